@@ -1,0 +1,31 @@
+"""im_drake: hierarchical reinforcement learning for Intelligent Machines (Lima & Saridis).
+
+The two-level Hierarchical Learning Stochastic Automaton learns, from success/failure feedback
+alone, which task (a string of a stochastic regular grammar) and which primitive algorithm for each
+event to use. This package is numpy/scipy only: Drake simulations live in ``systems`` and the
+model-based analysis in ``analysis``, both of which build on it.
+"""
+
+from im_drake.environment import Environment, Outcome, TableEnvironment
+from im_drake.experiment import ExperimentResult, ExperimentSettings, Schedule, run_experiment
+from im_drake.hlsa import HLSA, LearningConfig
+from im_drake.learning import FuScheme, RecursiveMean
+from im_drake.machine import Machine, MachineError, load_machine, parse_machine
+
+__all__ = [
+    "HLSA",
+    "Environment",
+    "ExperimentResult",
+    "ExperimentSettings",
+    "FuScheme",
+    "LearningConfig",
+    "Machine",
+    "MachineError",
+    "Outcome",
+    "RecursiveMean",
+    "Schedule",
+    "TableEnvironment",
+    "load_machine",
+    "parse_machine",
+    "run_experiment",
+]

@@ -1,0 +1,319 @@
+"""The ``im-drake`` command line.
+
+Core commands (``reproduce``, ``learn``) live here; packages that depend on this one (Drake
+simulations in ``systems``, model-based analysis in ``analysis``) add their commands and
+environments through the entry-point groups ``im_drake.commands`` and ``im_drake.environments``,
+so that this package never imports them.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import shutil
+import sys
+import tempfile
+from collections.abc import Callable, Sequence
+from importlib import metadata
+from pathlib import Path
+
+from im_drake.experiment import (
+    EnvironmentFactory,
+    ExperimentResult,
+    ExperimentSettings,
+    Schedule,
+    run_experiment,
+)
+from im_drake.machine import Machine, MachineError, default_machine_path, load_machine
+
+PAPER_FORGETTING = 0.95
+"""Forgetting factor of ``reproduce``: the paper used one but does not give its value."""
+
+COMMAND_GROUP = "im_drake.commands"
+ENVIRONMENT_GROUP = "im_drake.environments"
+
+
+class UsageError(Exception):
+    """A command-line input problem, reported as one line without a traceback."""
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    arguments = parser.parse_args(argv)
+    try:
+        return arguments.handler(arguments)
+    except (MachineError, UsageError, ValueError) as error:
+        print(f"im-drake: error: {error}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("im-drake: interrupted; nothing was written", file=sys.stderr)
+        return 130
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="im-drake",
+        description=(
+            "Hierarchical reinforcement learning for Intelligent Machines (Lima & Saridis): a "
+            "two-level learning stochastic automaton that learns which task and which primitive "
+            "algorithms to use from success/failure feedback."
+        ),
+    )
+    parser.add_argument("--version", action="version", version=_version())
+    commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    reproduce = commands.add_parser(
+        "reproduce",
+        help="run the paper's experiment (Figures 1-2) on its Table 1",
+        description=(
+            "The paper's experiment on the Grab-Strut machine shipped with the package: 50 runs "
+            "of 800 iterations, lights switched off (state 0 -> 1) after iteration 400 without the "
+            f"machine being told, reliability estimates with forgetting factor {PAPER_FORGETTING}. "
+            "Writes curves.csv, summary.json and the figures, and prints the off-line optimum per "
+            "state against the most probable design at the end of that state's phase."
+        ),
+    )
+    reproduce.add_argument(
+        "--out",
+        type=Path,
+        default=Path("out/reproduce"),
+        help="output folder (default: out/reproduce)",
+    )
+    reproduce.add_argument(
+        "--runs", type=_positive, default=50, help="independent runs (default: 50)"
+    )
+    reproduce.add_argument(
+        "--iterations", type=_positive, default=800, help="iterations per run (default: 800)"
+    )
+    reproduce.add_argument(
+        "--seed", type=int, default=0, help="seed of all randomness (default: 0)"
+    )
+    _progress_option(reproduce)
+    reproduce.set_defaults(handler=_reproduce)
+
+    learn = commands.add_parser(
+        "learn",
+        help="run the HLSA on any machine file",
+        description=(
+            "Run R independent HLSAs on MACHINE.toml for T iterations and write curves.csv, "
+            "summary.json and figures (plus runs.npz with --keep-runs)."
+        ),
+    )
+    learn.add_argument(
+        "machine", type=Path, metavar="MACHINE.toml", help="machine file (see README)"
+    )
+    learn.add_argument("--runs", type=_positive, default=50, help="independent runs (default: 50)")
+    learn.add_argument(
+        "--iterations", type=_positive, default=800, help="iterations per run (default: 800)"
+    )
+    learn.add_argument(
+        "--state", default="0", help="initial environment state, by index or name (default: 0)"
+    )
+    learn.add_argument(
+        "--switch-at",
+        type=_positive,
+        metavar="K",
+        help="switch the environment state after iteration K",
+    )
+    learn.add_argument(
+        "--switch-to", default=None, help="state after the switch (default: the next state)"
+    )
+    learn.add_argument(
+        "--observed",
+        action="store_true",
+        help="the machine observes the state: one set of automata per state "
+        "(default: one shared set)",
+    )
+    learn.add_argument(
+        "--forgetting",
+        type=float,
+        default=1.0,
+        metavar="B",
+        help="forgetting factor of the reliability estimate, in (0, 1]; 1 is the plain "
+        "recursive mean of eq. 2 (default: 1)",
+    )
+    learn.add_argument(
+        "--propagation",
+        choices=("best", "expected"),
+        default="best",
+        help="event R and C for the task cost: the best-rated algorithm's, or the "
+        "probability-weighted mean (default: best)",
+    )
+    learn.add_argument("--seed", type=int, default=0, help="seed of all randomness (default: 0)")
+    learn.add_argument(
+        "--env",
+        default="table",
+        help="environment: table (Bernoulli draws from the machine file) or one registered "
+        f"by an installed package ({', '.join(_environment_names()) or 'none installed'})",
+    )
+    learn.add_argument(
+        "--workers",
+        type=_positive,
+        default=1,
+        help="worker processes for simulated environments (default: 1)",
+    )
+    learn.add_argument(
+        "--keep-runs", action="store_true", help="also write every run's trajectories to runs.npz"
+    )
+    learn.add_argument("--out", type=Path, required=True, help="output folder")
+    _progress_option(learn)
+    learn.set_defaults(handler=_learn)
+
+    for entry_point in metadata.entry_points(group=COMMAND_GROUP):
+        register: Callable[[argparse._SubParsersAction], None] = entry_point.load()
+        register(commands)
+    return parser
+
+
+def _progress_option(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--no-progress", action="store_true", help="do not show a progress bar")
+
+
+def _positive(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
+    return value
+
+
+def _version() -> str:
+    try:
+        return metadata.version("im_drake")
+    except metadata.PackageNotFoundError:
+        return "unknown"
+
+
+def _environment_names() -> list[str]:
+    return sorted(
+        entry_point.name for entry_point in metadata.entry_points(group=ENVIRONMENT_GROUP)
+    )
+
+
+def environment_factory(name: str) -> EnvironmentFactory | None:
+    """None for the table environment, else the factory an installed package registered."""
+    if name == "table":
+        return None
+    for entry_point in metadata.entry_points(group=ENVIRONMENT_GROUP):
+        if entry_point.name == name:
+            return entry_point.load()
+    known = ", ".join(["table", *_environment_names()])
+    raise UsageError(f"unknown environment {name!r} (known: {known})")
+
+
+def _reproduce(arguments: argparse.Namespace) -> int:
+    machine = load_machine()
+    settings = ExperimentSettings(
+        runs=arguments.runs,
+        iterations=arguments.iterations,
+        schedule=Schedule.switch(0, 1, at=arguments.iterations // 2),
+        observed=False,
+        forgetting=PAPER_FORGETTING,
+        seed=arguments.seed,
+    )
+    result = run_experiment(machine, settings, progress=not arguments.no_progress)
+    written = write_outputs(result, arguments.out, str(default_machine_path()))
+    print_report(result, written)
+    return 0
+
+
+def _learn(arguments: argparse.Namespace) -> int:
+    machine = load_machine(arguments.machine)
+    initial = _state(machine, arguments.state, "--state")
+    if arguments.switch_at is not None:
+        after = (
+            _state(machine, arguments.switch_to, "--switch-to")
+            if arguments.switch_to is not None
+            else (initial + 1) % len(machine.states)
+        )
+        schedule = Schedule.switch(initial, after, at=arguments.switch_at)
+    elif arguments.switch_to is not None:
+        raise UsageError("--switch-to needs --switch-at K")
+    else:
+        schedule = Schedule.constant(initial)
+    if not 0.0 < arguments.forgetting <= 1.0:
+        raise UsageError(f"--forgetting must be in (0, 1], got {arguments.forgetting}")
+    factory = environment_factory(arguments.env)
+    if factory is None and not machine.has_reliabilities:
+        raise UsageError(
+            f"{arguments.machine}: the table environment needs a 'reliability' for every algorithm"
+        )
+    settings = ExperimentSettings(
+        runs=arguments.runs,
+        iterations=arguments.iterations,
+        schedule=schedule,
+        observed=arguments.observed,
+        forgetting=arguments.forgetting,
+        propagation=arguments.propagation,
+        seed=arguments.seed,
+    )
+    result = run_experiment(
+        machine,
+        settings,
+        factory,
+        workers=arguments.workers,
+        keep_trajectories=arguments.keep_runs,
+        progress=not arguments.no_progress,
+    )
+    written = write_outputs(result, arguments.out, str(arguments.machine))
+    print_report(result, written)
+    return 0
+
+
+def _state(machine: Machine, text: str, option: str) -> int:
+    try:
+        return machine.state_index(int(text) if text.lstrip("-").isdigit() else text)
+    except MachineError as error:
+        raise UsageError(f"{option}: {error}") from None
+
+
+def write_outputs(result: ExperimentResult, out: Path, machine_file: str) -> list[Path]:
+    """Write everything into a scratch folder beside ``out``, then move it in: an interrupted or
+    failed write leaves nothing half-written in ``out``."""
+    from im_drake.figures import save_figures
+    from im_drake.results import save
+
+    out.parent.mkdir(parents=True, exist_ok=True)
+    scratch = Path(tempfile.mkdtemp(prefix=f".{out.name}-", dir=out.parent))
+    try:
+        files = save(result, scratch, machine_file) + save_figures(result, scratch)
+        out.mkdir(exist_ok=True)
+        written = []
+        for path in files:
+            target = out / path.name
+            os.replace(path, target)
+            written.append(target)
+    finally:
+        shutil.rmtree(scratch, ignore_errors=True)
+    return written
+
+
+def print_report(result: ExperimentResult, written: Sequence[Path]) -> None:
+    from im_drake.results import phase_reports
+
+    print(
+        f"{result.machine.name}: {result.settings.runs} runs x {result.settings.iterations} "
+        f"iterations against the {result.environment} environment in "
+        f"{result.learning_seconds:.2f} s"
+    )
+    reports = phase_reports(result)
+    if reports and reports[0].optimum is not None:
+        print()
+        print("Off-line optimum per state (machine file's reliabilities) against the most probable")
+        print("design at the end of that state's phase (mean probabilities over runs):")
+        for report in reports:
+            state = result.machine.states[report.phase.state]
+            phase = f"iterations {report.phase.first}-{report.phase.last}"
+            print(f"  {state} ({phase}):")
+            print(f"    optimum  J={report.optimum.objective:.3f}  {report.optimum.label}")
+            print(f"    learned  J={report.learned.objective:.3f}  {report.learned.label}")
+            print(f"    {'agrees' if report.agrees else 'differs'}")
+    print()
+    for path in written:
+        print(f"wrote {path}")
+
+
+if __name__ == "__main__":
+    sys.exit(main())

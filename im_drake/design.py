@@ -1,0 +1,519 @@
+"""Off-line optimal design per environment state, by enumeration.
+
+A *design* is a task (one complete derivation of the machine's grammar) together with an algorithm
+for each of its event occurrences. It is scored like everything else in the library (DESIGN.md):
+the events run in series and fail independently, so
+
+    R = prod R(e, a)  over the occurrences,   C = sum C(a)  over the occurrences,
+    J = 1 - R + rho * C                          (eq. 1; the cost of every event is paid, even
+                                                  when an earlier event failed)
+
+Two readings of the design space (the ``per`` argument):
+
+- ``per="event"`` (default): one algorithm per event, the same at each of its occurrences. These
+  are exactly the designs the HLSA can converge to: its Coordination level has one learning
+  automaton per event, so an event that occurs twice in a task (``e1`` and ``e4`` in Grab-Strut)
+  is translated by the algorithm that automaton settles on, at both occurrences.
+- ``per="occurrence"``: an algorithm per occurrence (``e1(PD) ... e1(PI)`` allowed). A superset
+  of the above, so its optimum is never worse; it is what a planner free of the HLSA's structure
+  could choose.
+
+Reliabilities come from a :data:`ReliabilitySource` -- Table 1 of the machine file by default
+(:func:`table_reliability`), or any mapping or callable (event id, algorithm name, state index)
+-> R, e.g. model-based predictions or Monte Carlo estimates. Costs always come from the machine.
+
+Designs are ranked by J; designs whose J agree within :data:`TIE_TOLERANCE` are tied and keep file
+order (tasks in the grammar's production order, then algorithms in file order, earlier occurrences
+varying slowest), so the optimum of a tie is the first design in file order.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+import numbers
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from dataclasses import dataclass
+from typing import Literal
+
+from im_drake.machine import Machine, MachineError, Task
+
+Per = Literal["event", "occurrence"]
+"""How algorithms are assigned: one per event (what the HLSA can choose) or one per occurrence."""
+
+ReliabilitySource = Mapping[tuple[str, str, int], float] | Callable[[str, str, int], float]
+"""Success probability of (event id, algorithm name, state index): a dict or a callable."""
+
+TIE_TOLERANCE = 1e-12
+"""Designs whose J differ by at most this much are tied (the first in file order wins)."""
+
+PROBABILITY_SUM_TOLERANCE = 1e-6
+"""How far from 1 one automaton's learned probabilities may sum (they are then renormalised)."""
+
+
+# ---------------------------------------------------------------------------------------------
+# Reliability sources
+
+
+def table_reliability(machine: Machine) -> dict[tuple[str, str, int], float]:
+    """The reliabilities written in the machine file (the paper's Table 1), as a source."""
+    missing = [
+        f"events.{event.id}.algorithms.{algorithm.name}"
+        for event in machine.events
+        for algorithm in event.algorithms
+        if algorithm.reliability is None
+    ]
+    if missing:
+        raise MachineError(
+            f"machine {machine.name!r} gives no reliability for {', '.join(missing)}: add "
+            f"'reliability = [...]' there, or pass another reliability source"
+        )
+    return {
+        (event.id, algorithm.name, state): r
+        for event in machine.events
+        for algorithm in event.algorithms
+        for state, r in enumerate(algorithm.reliability or ())
+    }
+
+
+def reliabilities_in_state(
+    machine: Machine, state: str | int, source: ReliabilitySource | None = None
+) -> dict[tuple[str, str], float]:
+    """Validated reliability of every (event id, algorithm name) of ``machine`` in ``state``.
+
+    ``source`` defaults to :func:`table_reliability`. Raises :class:`ValueError` naming the event,
+    algorithm and state that the source does not cover or maps outside [0, 1].
+    """
+    state_index = machine.state_index(state)
+    source = table_reliability(machine) if source is None else source
+    where = f"state {state_index} ({machine.states[state_index]})"
+    values: dict[tuple[str, str], float] = {}
+    for event in machine.events:
+        for algorithm in event.algorithms:
+            key = (event.id, algorithm.name, state_index)
+            try:
+                value = source[key] if isinstance(source, Mapping) else source(*key)
+            except KeyError:
+                raise ValueError(
+                    f"the reliability source has no value for event {event.id!r}, algorithm "
+                    f"{algorithm.name!r} in {where} (key {key!r})"
+                ) from None
+            if isinstance(value, bool) or not isinstance(value, numbers.Real):
+                raise ValueError(
+                    f"the reliability of event {event.id!r}, algorithm {algorithm.name!r} in "
+                    f"{where} must be a number, got {value!r}"
+                )
+            if not 0.0 <= value <= 1.0:
+                raise ValueError(
+                    f"the reliability of event {event.id!r}, algorithm {algorithm.name!r} in "
+                    f"{where} is {value!r}, outside [0, 1]"
+                )
+            values[(event.id, algorithm.name)] = float(value)
+    return values
+
+
+# ---------------------------------------------------------------------------------------------
+# Designs
+
+
+@dataclass(frozen=True)
+class Design:
+    """A task with an algorithm per event occurrence, and its reliability, cost and J.
+
+    ``algorithms[i]`` translates ``task.events[i]``. ``label`` is the paper-style string, e.g.
+    ``e3(M0) e4 e1(PI) e2(MSD4) e4 e1(PI)`` (events with a single algorithm are written bare).
+    """
+
+    task: Task
+    algorithms: tuple[str, ...]
+    reliability: float
+    cost: float
+    objective: float
+    label: str
+
+    def __str__(self) -> str:
+        return self.label
+
+    @property
+    def task_string(self) -> str:
+        """The task's events, e.g. ``e3 e4 e1 e2 e4 e1``."""
+        return str(self.task)
+
+    @property
+    def choice(self) -> tuple[tuple[int, ...], tuple[str, ...]]:
+        """What identifies the design: the productions used and the algorithm per occurrence."""
+        return self.task.productions, self.algorithms
+
+    @property
+    def algorithm_per_event(self) -> dict[str, str]:
+        """The algorithm of each event of the task (a design of the ``per="event"`` reading).
+
+        Raises :class:`ValueError` for a per-occurrence design that translates one event by two
+        different algorithms.
+        """
+        chosen: dict[str, str] = {}
+        for event_id, algorithm in zip(self.task.events, self.algorithms, strict=True):
+            if chosen.setdefault(event_id, algorithm) != algorithm:
+                raise ValueError(
+                    f"design {self.label!r} translates event {event_id!r} by both "
+                    f"{chosen[event_id]!r} and {algorithm!r}: it has no single algorithm per event"
+                )
+        return chosen
+
+
+def design_label(machine: Machine, task: Task, algorithms: Sequence[str]) -> str:
+    """Paper-style label: ``e3(M0) e4 e1(PI)``; events with one algorithm are written bare."""
+    words = []
+    for event_id, algorithm in zip(task.events, algorithms, strict=True):
+        alternatives = machine.event(event_id).algorithms
+        words.append(event_id if len(alternatives) == 1 else f"{event_id}({algorithm})")
+    return " ".join(words)
+
+
+def _objective(reliability: float, cost: float, rho: float) -> float:
+    """Eq. 1, ``J = 1 - R + rho * C``."""
+    return 1.0 - reliability + rho * cost
+
+
+def _score(
+    machine: Machine,
+    task: Task,
+    algorithms: tuple[str, ...],
+    reliabilities: Mapping[tuple[str, str], float],
+    rho: float,
+) -> Design:
+    reliability = math.prod(
+        reliabilities[(e, a)] for e, a in zip(task.events, algorithms, strict=True)
+    )
+    cost = math.fsum(
+        machine.event(e).algorithms[machine.event(e).algorithm_index(a)].cost
+        for e, a in zip(task.events, algorithms, strict=True)
+    )
+    return Design(
+        task=task,
+        algorithms=algorithms,
+        reliability=reliability,
+        cost=cost,
+        objective=_objective(reliability, cost, rho),
+        label=design_label(machine, task, algorithms),
+    )
+
+
+def _assignments(machine: Machine, task: Task, per: Per) -> Iterator[tuple[str, ...]]:
+    """Every algorithm assignment of ``task`` under the reading ``per``, in file order."""
+    if per == "occurrence":
+        options = [[a.name for a in machine.event(e).algorithms] for e in task.events]
+        yield from itertools.product(*options)
+    elif per == "event":
+        distinct = tuple(dict.fromkeys(task.events))
+        options = [[a.name for a in machine.event(e).algorithms] for e in distinct]
+        for combination in itertools.product(*options):
+            chosen = dict(zip(distinct, combination, strict=True))
+            yield tuple(chosen[e] for e in task.events)
+    else:
+        raise ValueError(f"per must be 'event' or 'occurrence', got {per!r}")
+
+
+def rank_designs(designs: Sequence[Design]) -> tuple[Design, ...]:
+    """Sort designs given in file order by J; ties (:data:`TIE_TOLERANCE`) keep file order."""
+    by_value = sorted(range(len(designs)), key=lambda i: designs[i].objective)
+    group_of: dict[int, int] = {}
+    group, anchor = -1, -math.inf
+    for i in by_value:
+        if designs[i].objective - anchor > TIE_TOLERANCE:
+            group, anchor = group + 1, designs[i].objective
+        group_of[i] = group
+    return tuple(designs[i] for i in sorted(range(len(designs)), key=lambda i: (group_of[i], i)))
+
+
+def enumerate_designs(
+    machine: Machine,
+    state: str | int,
+    source: ReliabilitySource | None = None,
+    *,
+    per: Per = "event",
+    rho: float | None = None,
+) -> tuple[Design, ...]:
+    """All designs of ``machine`` in ``state``, least J first; ``rho`` defaults to the machine's."""
+    reliabilities = reliabilities_in_state(machine, state, source)
+    weight = machine.rho if rho is None else rho
+    designs = [
+        _score(machine, task, algorithms, reliabilities, weight)
+        for task in machine.grammar.tasks()
+        for algorithms in _assignments(machine, task, per)
+    ]
+    return rank_designs(designs)
+
+
+def optimal_design(
+    machine: Machine,
+    state: str | int,
+    source: ReliabilitySource | None = None,
+    *,
+    per: Per = "event",
+    rho: float | None = None,
+) -> Design:
+    """The least-J design in ``state`` (the first in file order among ties)."""
+    return enumerate_designs(machine, state, source, per=per, rho=rho)[0]
+
+
+def optimal_designs(
+    machine: Machine,
+    source: ReliabilitySource | None = None,
+    *,
+    per: Per = "event",
+    rho: float | None = None,
+) -> dict[str, Design]:
+    """The optimal design of every environment state, keyed by state name."""
+    return {
+        name: optimal_design(machine, index, source, per=per, rho=rho)
+        for index, name in enumerate(machine.states)
+    }
+
+
+def resolve_task(machine: Machine, task: Task | str) -> Task:
+    """The derivation named by ``task``: a :class:`Task` or its events as a string (``"e3 e4"``)."""
+    tasks = machine.grammar.tasks()
+    if isinstance(task, Task):
+        if task not in tasks:
+            raise ValueError(f"{task.productions} ({task}) is not a derivation of the grammar")
+        return task
+    wanted = tuple(task.split())
+    matches = [t for t in tasks if t.events == wanted]
+    if not matches:
+        known = "; ".join(str(t) for t in tasks)
+        raise ValueError(f"{task!r} is not a task of the grammar (tasks: {known})")
+    if len(matches) > 1:
+        derivations = "; ".join(str(t.productions) for t in matches)
+        raise ValueError(
+            f"{task!r} has several derivations (productions {derivations}): pass the Task itself"
+        )
+    return matches[0]
+
+
+def evaluate_design(
+    machine: Machine,
+    state: str | int,
+    task: Task | str,
+    algorithms: Mapping[str, str] | Sequence[str],
+    source: ReliabilitySource | None = None,
+    *,
+    rho: float | None = None,
+) -> Design:
+    """Score one design: ``algorithms`` is a mapping event id -> algorithm (events with a single
+    algorithm may be left out) or a sequence with one algorithm per occurrence of the task."""
+    resolved = resolve_task(machine, task)
+    if isinstance(algorithms, Mapping):
+        per_occurrence = []
+        for event_id in resolved.events:
+            alternatives = machine.event(event_id).algorithms
+            if event_id in algorithms:
+                per_occurrence.append(algorithms[event_id])
+            elif len(alternatives) == 1:
+                per_occurrence.append(alternatives[0].name)
+            else:
+                known = ", ".join(a.name for a in alternatives)
+                raise ValueError(
+                    f"no algorithm given for event {event_id!r} (choose one of {known})"
+                )
+        chosen = tuple(per_occurrence)
+    else:
+        chosen = tuple(algorithms)
+        if len(chosen) != len(resolved.events):
+            raise ValueError(
+                f"task {resolved} has {len(resolved.events)} event occurrences but "
+                f"{len(chosen)} algorithms were given"
+            )
+    for event_id, algorithm in zip(resolved.events, chosen, strict=True):
+        machine.event(event_id).algorithm_index(algorithm)
+    reliabilities = reliabilities_in_state(machine, state, source)
+    weight = machine.rho if rho is None else rho
+    return _score(machine, resolved, chosen, reliabilities, weight)
+
+
+# ---------------------------------------------------------------------------------------------
+# Learned machines
+
+
+def production_keys(machine: Machine) -> list[str]:
+    """The key of each production in learned probabilities: its string, ``"S -> e3 A"``.
+
+    Raises :class:`ValueError` when two productions print alike (a duplicate production), since
+    such keys cannot tell them apart.
+    """
+    names = [str(p) for p in machine.grammar.productions]
+    for k, name in enumerate(names):
+        if names.index(name) != k:
+            raise ValueError(
+                f"productions {names.index(name)} and {k} are both {name!r}: learned "
+                f"probabilities keyed by production cannot tell them apart; remove the duplicate"
+            )
+    return names
+
+
+@dataclass(frozen=True)
+class LearnedProbabilities:
+    """The HLSA's probabilities for one environment state.
+
+    ``productions`` maps a production's string (``"S -> e3 A"``, as :class:`Production` prints it)
+    to its probability in its conflict set; ``algorithms`` maps (event id, algorithm name) to its
+    probability in the event's automaton. Conflict sets with one production and events with one
+    algorithm may be left out (their probability is 1).
+    """
+
+    productions: Mapping[str, float]
+    algorithms: Mapping[tuple[str, str], float]
+
+    @classmethod
+    def converged_on(cls, machine: Machine, design: Design) -> LearnedProbabilities:
+        """The probabilities of a machine that has converged on ``design`` (a per-event design):
+        1 on its productions and algorithms, 0 elsewhere. A conflict set the design does not pass
+        through, and an event it does not contain, put probability 1 on their first alternative."""
+        chosen_algorithms = design.algorithm_per_event
+        used = set(design.task.productions)
+        grammar = machine.grammar
+        names = production_keys(machine)
+        productions = {}
+        for lhs in grammar.nonterminals:
+            members = grammar.conflict_set(lhs)
+            preferred = next((k for k in members if k in used), members[0])
+            for k in members:
+                productions[names[k]] = 1.0 if k == preferred else 0.0
+        algorithms = {}
+        for event in machine.events:
+            preferred_name = chosen_algorithms.get(event.id, event.algorithms[0].name)
+            for algorithm in event.algorithms:
+                algorithms[(event.id, algorithm.name)] = float(algorithm.name == preferred_name)
+        return cls(productions, algorithms)
+
+    def production_probabilities(self, machine: Machine) -> tuple[float, ...]:
+        """Validated probability of every production of ``machine``, by production index."""
+        names = production_keys(machine)
+        unknown = sorted(set(self.productions) - set(names))
+        if unknown:
+            raise ValueError(f"unknown production(s) {unknown} (known: {names})")
+        probabilities = [0.0] * len(names)
+        for lhs in machine.grammar.nonterminals:
+            members = machine.grammar.conflict_set(lhs)
+            given = [self.productions.get(names[i]) for i in members]
+            if len(members) == 1 and given[0] is None:
+                given = [1.0]
+            missing = [names[i] for i, p in zip(members, given, strict=True) if p is None]
+            if missing:
+                raise ValueError(f"conflict set {lhs!r}: no probability for {missing}")
+            normalised = _normalise(
+                [float(p) for p in given if p is not None], f"conflict set {lhs!r}"
+            )
+            for i, p in zip(members, normalised, strict=True):
+                probabilities[i] = p
+        return tuple(probabilities)
+
+    def algorithm_probabilities(self, machine: Machine) -> dict[str, tuple[float, ...]]:
+        """Validated probabilities of each event's algorithms (file order), by event id."""
+        known = {(e.id, a.name) for e in machine.events for a in e.algorithms}
+        unknown = sorted(set(self.algorithms) - known)
+        if unknown:
+            raise ValueError(f"unknown (event, algorithm) pair(s) {unknown}")
+        result: dict[str, tuple[float, ...]] = {}
+        for event in machine.events:
+            given = [self.algorithms.get((event.id, a.name)) for a in event.algorithms]
+            if len(given) == 1 and given[0] is None:
+                given = [1.0]
+            missing = [a.name for a, p in zip(event.algorithms, given, strict=True) if p is None]
+            if missing:
+                raise ValueError(f"event {event.id!r}: no probability for algorithm(s) {missing}")
+            result[event.id] = _normalise(
+                [float(p) for p in given if p is not None], f"event {event.id!r}"
+            )
+        return result
+
+
+def _normalise(probabilities: list[float], where: str) -> tuple[float, ...]:
+    if any(not 0.0 <= p <= 1.0 for p in probabilities):
+        raise ValueError(f"{where}: probabilities {probabilities} must lie in [0, 1]")
+    total = math.fsum(probabilities)
+    if abs(total - 1.0) > PROBABILITY_SUM_TOLERANCE:
+        raise ValueError(f"{where}: probabilities {probabilities} sum to {total!r}, not 1")
+    return tuple(p / total for p in probabilities)
+
+
+def most_probable_design(
+    machine: Machine,
+    state: str | int,
+    learned: LearnedProbabilities,
+    source: ReliabilitySource | None = None,
+    *,
+    rho: float | None = None,
+) -> Design:
+    """The design a learned machine would run most often: the most probable production at each
+    conflict set it passes and the most probable algorithm per event (ties: first in file order)."""
+    grammar = machine.grammar
+    production_p = learned.production_probabilities(machine)
+    algorithm_p = learned.algorithm_probabilities(machine)
+    used: list[int] = []
+    symbol: str | None = grammar.start
+    while symbol is not None:
+        members = grammar.conflict_set(symbol)
+        chosen = max(members, key=lambda i: (production_p[i], -i))
+        used.append(chosen)
+        tail = grammar.productions[chosen].rhs[-1]
+        symbol = tail if tail in grammar.nonterminals else None
+    task = next(t for t in grammar.tasks() if t.productions == tuple(used))
+    algorithms = {}
+    for event_id in dict.fromkeys(task.events):
+        event = machine.event(event_id)
+        probabilities = algorithm_p[event_id]
+        best = max(range(len(event.algorithms)), key=lambda j: (probabilities[j], -j))
+        algorithms[event_id] = event.algorithms[best].name
+    return evaluate_design(machine, state, task, algorithms, source, rho=rho)
+
+
+@dataclass(frozen=True)
+class DesignComparison:
+    """A learned design against the enumerated optimum of the same state and source.
+
+    ``rank`` is 1 for a design as good as the optimum (within :data:`TIE_TOLERANCE`), else 1 + the
+    number of designs strictly better; ``regret`` is ``J_learned - J_optimum`` (>= 0).
+    """
+
+    learned: Design
+    optimum: Design
+    rank: int
+    regret: float
+    designs: int
+
+    @property
+    def is_optimal(self) -> bool:
+        """True when the learned design's J equals the optimum's (ties count as optimal)."""
+        return self.rank == 1
+
+    @property
+    def is_the_optimum(self) -> bool:
+        """True when the learned design is the very design the tie rule selects."""
+        return self.learned.choice == self.optimum.choice
+
+
+def compare_with_optimum(
+    machine: Machine,
+    state: str | int,
+    learned: Design | LearnedProbabilities,
+    source: ReliabilitySource | None = None,
+    *,
+    per: Per = "event",
+    rho: float | None = None,
+) -> DesignComparison:
+    """Rank a learned design (or the most probable design of learned probabilities) among all
+    designs of ``state``; a given :class:`Design` is re-scored with ``source`` and ``rho``."""
+    if isinstance(learned, LearnedProbabilities):
+        scored = most_probable_design(machine, state, learned, source, rho=rho)
+    else:
+        scored = evaluate_design(machine, state, learned.task, learned.algorithms, source, rho=rho)
+    designs = enumerate_designs(machine, state, source, per=per, rho=rho)
+    better = sum(d.objective < scored.objective - TIE_TOLERANCE for d in designs)
+    return DesignComparison(
+        learned=scored,
+        optimum=designs[0],
+        rank=better + 1,
+        regret=max(0.0, scored.objective - designs[0].objective),
+        designs=len(designs),
+    )

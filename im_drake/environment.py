@@ -1,0 +1,81 @@
+"""What the HLSA acts on: an environment executes one primitive algorithm and reports success.
+
+An environment is anything with ``start_episode`` and ``execute`` (the :class:`Environment`
+protocol). One task is one episode: ``start_episode`` gives a context that flows from event to event
+(for the Drake environment, the world state: arm configuration, strut pose estimate), and every
+``execute`` returns an :class:`Outcome`. An exception or a fault inside a primitive is that
+primitive's failure: environments report it as ``Outcome(success=False, fault=...)``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Protocol, runtime_checkable
+
+import numpy as np
+
+from im_drake.machine import Machine, MachineError, Task
+
+
+@dataclass(frozen=True)
+class Outcome:
+    """The feedback of one executed algorithm.
+
+    ``success`` is the paper's z (True = met its spec). ``error`` is the measured spec quantity
+    (e.g. a pose error in m, a force error in N) when the primitive measures one; ``fault`` names a
+    simulation fault (solver failure, NaN, IK failure) that made the algorithm fail.
+    """
+
+    success: bool
+    error: float | None = None
+    fault: str | None = None
+    details: dict[str, Any] = field(default_factory=dict)
+
+
+@runtime_checkable
+class Environment(Protocol):
+    """The protocol between the HLSA and the world it acts on."""
+
+    def start_episode(self, state: int, task: Task, rng: np.random.Generator) -> Any:
+        """Begin one task in environment ``state``; return the episode's context."""
+
+    def execute(self, state: int, event: str, algorithm: str, context: Any) -> Outcome:
+        """Run ``algorithm`` for ``event`` in ``state`` within the episode ``context``."""
+
+
+@dataclass
+class TableContext:
+    rng: np.random.Generator
+
+
+class TableEnvironment:
+    """Bernoulli successes drawn from the machine file's reliabilities (the paper's simulation)."""
+
+    def __init__(self, machine: Machine) -> None:
+        if not machine.has_reliabilities:
+            missing = [
+                f"events.{e.id}.algorithms.{a.name}"
+                for e in machine.events
+                for a in e.algorithms
+                if a.reliability is None
+            ]
+            raise MachineError(
+                f"the table environment needs a 'reliability' for every algorithm; missing at "
+                f"{', '.join(missing)}"
+            )
+        self.machine = machine
+
+    def start_episode(self, state: int, task: Task, rng: np.random.Generator) -> TableContext:
+        return TableContext(rng)
+
+    def execute(self, state: int, event: str, algorithm: str, context: TableContext) -> Outcome:
+        spec = self.machine.event(event)
+        reliability = spec.algorithms[spec.algorithm_index(algorithm)].reliability
+        assert reliability is not None
+        return Outcome(success=bool(context.rng.random() < reliability[state]))
+
+    def reliability_table(self) -> np.ndarray:
+        """Reliabilities ``[state, algorithm]``, algorithms event by event in file order."""
+        return np.array(
+            [a.reliability for e in self.machine.events for a in e.algorithms], dtype=float
+        ).T

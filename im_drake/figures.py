@@ -1,0 +1,82 @@
+"""Figures like the paper's panels: probability and ``1 - R + rho C`` against iterations."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402 - the backend must be chosen first
+import numpy as np  # noqa: E402
+
+from im_drake.experiment import ExperimentResult  # noqa: E402
+
+LINE_STYLES = ("-", "--", ":", "-.")
+
+
+def learned_decisions(result: ExperimentResult) -> list[str]:
+    """Decisions (events, conflict sets) with more than one alternative: the ones that learn."""
+    counts: dict[str, int] = {}
+    for alternative in result.alternatives:
+        counts[alternative.decision] = counts.get(alternative.decision, 0) + 1
+    return [decision for decision, n in counts.items() if n > 1]
+
+
+def plot_curves(
+    result: ExperimentResult,
+    state_set: int = 0,
+    decisions: Sequence[str] | None = None,
+) -> plt.Figure:
+    """Probability (top) and estimated J (bottom) of each alternative, mean over runs with a 95%
+    band, one column per decision; dashed verticals where the environment state switches."""
+    decisions = list(decisions or learned_decisions(result))
+    figure, axes = plt.subplots(
+        2, len(decisions), figsize=(3.4 * len(decisions), 5.6), sharex=True, squeeze=False
+    )
+    iterations = np.arange(1, result.mean.shape[0] + 1)
+    switches = [first - 1 for first, _ in result.settings.schedule.changes[1:]]
+    for column, decision in enumerate(decisions):
+        members = [i for i, a in enumerate(result.alternatives) if a.decision == decision]
+        for quantity, ylabel in ((0, "probability"), (1, "1 - R + rho C")):
+            ax = axes[quantity, column]
+            for style, i in zip(LINE_STYLES * 3, members, strict=False):
+                mean = result.mean[:, quantity, state_set, i]
+                band = 1.96 * np.nan_to_num(result.se[:, quantity, state_set, i])
+                label = result.alternatives[i].name
+                (line,) = ax.plot(iterations, mean, style, lw=1.3, label=label)
+                ax.fill_between(
+                    iterations, mean - band, mean + band, color=line.get_color(), alpha=0.15, lw=0
+                )
+            for switch in switches:
+                ax.axvline(switch, color="0.5", ls="--", lw=0.8)
+            ax.set_ylabel(ylabel)
+            ax.grid(alpha=0.3)
+            if quantity == 0:
+                ax.set_ylim(0.0, 1.02)
+                ax.set_title(decision)
+                ax.legend(fontsize=7, loc="best")
+            else:
+                ax.set_xlabel("iterations")
+    set_name = result.set_names[state_set]
+    figure.suptitle(
+        f"{result.machine.name}: {result.settings.runs} runs, automata set '{set_name}'",
+        fontsize=10,
+    )
+    figure.tight_layout()
+    return figure
+
+
+def save_figures(
+    result: ExperimentResult, out: Path, decisions: Sequence[str] | None = None
+) -> list[Path]:
+    """One PNG per automata set: ``curves-<set>.png``."""
+    paths = []
+    for state_set, set_name in enumerate(result.set_names):
+        figure = plot_curves(result, state_set, decisions)
+        path = out / f"curves-{set_name}.png"
+        figure.savefig(path, dpi=120)
+        plt.close(figure)
+        paths.append(path)
+    return paths

@@ -1,0 +1,391 @@
+"""The two-level Hierarchical Learning Stochastic Automaton (HLSA), batched over independent runs.
+
+One :class:`HLSA` holds ``runs`` independent machines (sample functions). Each has one automaton
+per conflict set of the grammar (Organization level) and one per event (Coordination level), for
+every environment state when the state is observed, one shared set when it is not, plus a
+reliability estimate and an observation count per (state set, algorithm). One iteration follows
+DESIGN.md exactly:
+
+1. sample a task by walking the grammar with the current production probabilities;
+2. for each event occurrence in order: sample an algorithm, execute it, update its reliability
+   estimate, then update the event's automaton with Fu's scheme on the current estimated J of all
+   of its algorithms;
+3. for every conflict set the derivation passed through, compute each production's J by bottom-up
+   propagation (event -> task -> production) and update that automaton once.
+
+Two ways of executing step 2 give the same process: :meth:`HLSA.step_table` (vectorised Bernoulli
+draws; occurrences of *different* events commute, since they touch disjoint automata and estimates,
+so the first occurrences of all events are processed together, then the second ones, ...) and
+:meth:`HLSA.step_environment` (any :class:`~im_drake.environment.Environment`, one call per event
+in task order, the world state flowing through the episode's context).
+
+Arrays are laid out ``[state set, alternative, run]``: all algorithms of all events in file order
+(event by event), or all productions in file order (conflict set by conflict set).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+
+from im_drake.environment import Environment, Outcome
+from im_drake.learning import (
+    FuScheme,
+    Groups,
+    LearningScheme,
+    RecursiveMean,
+    ReliabilityEstimator,
+)
+from im_drake.machine import Machine, Task
+
+Propagation = Literal["best", "expected"]
+
+
+@dataclass(frozen=True)
+class LearningConfig:
+    """How the machine learns.
+
+    ``observed``: the machine knows the environment state (one automata set per state) or not (one
+    shared set). ``propagation``: an event's R and C are those of the algorithm currently rated best
+    (``"best"``, DESIGN.md's rule; ties to the first in file order) or the probability-weighted
+    means (``"expected"``).
+    """
+
+    observed: bool = False
+    propagation: Propagation = "best"
+    scheme: LearningScheme = field(default_factory=FuScheme)
+    estimator: ReliabilityEstimator = field(default_factory=RecursiveMean)
+
+
+class MachineLayout:
+    """Index arrays describing a machine for the batched engine (built once per machine).
+
+    Rows follow :class:`~im_drake.learning.Groups`' fast layout; ``algorithm_rows`` and
+    ``production_rows`` give the row of each algorithm and production in file order.
+    """
+
+    def __init__(self, machine: Machine) -> None:
+        self.machine = machine
+        grammar = machine.grammar
+        self.events = events = Groups(tuple(len(e.algorithms) for e in machine.events))
+        self.conflict_sets = sets = Groups(
+            tuple(len(grammar.conflict_set(x)) for x in grammar.nonterminals)
+        )
+        file_costs = np.array([a.cost for e in machine.events for a in e.algorithms])
+        self.cost = file_costs[events.alternative][:, None]
+        """Algorithm cost per row ``[row, 1]``."""
+        self.algorithm_rows = events.rows
+        by_conflict_set = np.concatenate([grammar.conflict_set(x) for x in grammar.nonterminals])
+        self.production_rows = np.argsort(by_conflict_set[sets.alternative])
+        self.block_starts = np.array([block.start for block in events.blocks])
+        """Row of (internal event k, slot j) is ``block_starts[j] + k``."""
+        internal_event = np.argsort(events.order)
+
+        self.tasks: tuple[Task, ...] = grammar.tasks()
+        event_index = {e.id: internal_event[k] for k, e in enumerate(machine.events)}
+        n_tasks = len(self.tasks)
+        self.task_event_counts = np.zeros((n_tasks, len(machine.events)), dtype=int)
+        """Occurrences ``[task, internal event]``."""
+        self.task_sequences = np.full((n_tasks, max(len(t.events) for t in self.tasks)), -1)
+        """Internal event index ``[task, position]``, -1 after the task's end."""
+        self.task_rows = np.full((n_tasks, max(len(t.productions) for t in self.tasks)), -1)
+        """Production rows of each task's derivation, -1 after its end."""
+        self.task_passes = np.zeros((n_tasks, len(grammar.nonterminals)), dtype=bool)
+        """Internal conflict sets each task's derivation passes through."""
+        self.production_in_task = np.zeros((len(grammar.productions), n_tasks), dtype=bool)
+        """``[production row, task]``."""
+        for d, task in enumerate(self.tasks):
+            for position, p in enumerate(task.productions):
+                row = self.production_rows[p]
+                self.task_rows[d, position] = row
+                self.task_passes[d, sets.owner[row]] = True
+                self.production_in_task[row, d] = True
+            for position, event_id in enumerate(task.events):
+                self.task_sequences[d, position] = event_index[event_id]
+                self.task_event_counts[d, event_index[event_id]] += 1
+        self.initial_production_probability = np.array(
+            [grammar.productions[p].p for p in by_conflict_set[sets.alternative]]
+        )[:, None]
+        self.initial_algorithm_probability = 1.0 / events.sorted_sizes[events.owner][:, None]
+
+    def event(self, internal: int):
+        """The machine's event behind internal event index ``internal``."""
+        return self.machine.events[self.events.order[internal]]
+
+
+@dataclass
+class Execution:
+    """One executed algorithm, as recorded by :meth:`HLSA.step_environment`."""
+
+    run: int
+    event: str
+    algorithm: str
+    outcome: Outcome
+
+
+class HLSA:
+    """``runs`` independent HLSAs for one machine, advanced together one iteration at a time."""
+
+    def __init__(self, machine: Machine, runs: int, config: LearningConfig | None = None) -> None:
+        if runs < 1:
+            raise ValueError(f"runs must be >= 1, got {runs}")
+        self.machine = machine
+        self.layout = layout = MachineLayout(machine)
+        self.config = config or LearningConfig()
+        self.runs = runs
+        n_sets = len(machine.states) if self.config.observed else 1
+        n_algorithms = len(layout.events.owner)
+        n_productions = len(layout.conflict_sets.owner)
+
+        self.reliability = np.zeros((n_sets, n_algorithms, runs))
+        self.weight = np.zeros_like(self.reliability)
+        self.observations = np.zeros_like(self.reliability)
+        self.algorithm_probability = np.empty_like(self.reliability)
+        self.algorithm_probability[...] = layout.initial_algorithm_probability
+        self.event_updates = np.zeros((n_sets, len(layout.events.sizes), runs))
+        self.production_probability = np.empty((n_sets, n_productions, runs))
+        self.production_probability[...] = layout.initial_production_probability
+        self.conflict_updates = np.zeros((n_sets, len(layout.conflict_sets.sizes), runs))
+        self._rho_cost = machine.rho * layout.cost
+        self._cost_offset = 1.0 + self._rho_cost
+        self._ones = np.ones((1, runs))
+        self._task_cost = layout.task_event_counts @ (layout.events.membership * self._rho_cost.T)
+        """``[task, row]``: rho times the task's cost when the row's algorithm serves its event."""
+        self.production_cost = np.stack([self._production_costs(s) for s in range(n_sets)])
+
+    # -- the cost function and its propagation ----------------------------------------------
+
+    def algorithm_costs(self, state_set: int | slice = slice(None)) -> np.ndarray:
+        """Estimated ``J = 1 - R + rho C`` of every algorithm ``[(set,) algorithm, run]``."""
+        return self._cost_offset - self.reliability[state_set]
+
+    def task_costs(self, state_set: int) -> np.ndarray:
+        """Estimated J of every task ``[task, run]`` by DESIGN.md's propagation rules.
+
+        Event: R and C of its best-rated algorithm (or the probability-weighted means). Task (its
+        events in series, independent): ``R = prod R_e``, ``C = sum C_e``.
+        """
+        layout = self.layout
+        if self.config.propagation == "best":
+            weights = layout.events.first_least(self.algorithm_costs(state_set))
+        else:
+            weights = self.algorithm_probability[state_set]
+        event_reliability = layout.events.total(weights * self.reliability[state_set])
+        padded = np.concatenate([event_reliability, self._ones])
+        task_reliability = padded[layout.task_sequences].prod(axis=1)
+        return 1.0 - task_reliability + self._task_cost @ weights
+
+    def _production_costs(self, state_set: int) -> np.ndarray:
+        """Each production's J ``[production row, run]``: the least J of the tasks through it."""
+        task_cost = self.task_costs(state_set)
+        through = np.where(self.layout.production_in_task[:, :, None], task_cost[None], np.inf)
+        return through.min(axis=1)
+
+    # -- one iteration -------------------------------------------------------------------------
+
+    def state_set(self, state: int) -> int:
+        """The automata set used in environment ``state``."""
+        return state if self.config.observed else 0
+
+    def sample_tasks(self, state_set: int, uniforms: np.ndarray) -> np.ndarray:
+        """Step 1: a task index per run, walking the grammar with the production probabilities.
+
+        A walk samples each derivation with the product of its productions' probabilities: that
+        product is computed for every task and one uniform per run picks one.
+        """
+        probability = np.concatenate(
+            [self.production_probability[state_set], np.ones((1, self.runs))]
+        )
+        task_probability = probability[self.layout.task_rows].prod(axis=1)
+        cumulative = np.cumsum(task_probability, axis=0)
+        chosen = (uniforms * cumulative[-1] >= cumulative).sum(axis=0)
+        return np.minimum(chosen, len(self.layout.tasks) - 1)
+
+    def learn_from(
+        self,
+        state_set: int,
+        active: np.ndarray,
+        executed: np.ndarray,
+        successes: np.ndarray,
+    ) -> None:
+        """Step 2's updates: the estimates of the executed algorithms, then their events' automata.
+
+        ``active[event, run]``: the event occurred; ``executed[row, run]``: the algorithm ran (one
+        per active event); ``successes[row, run]``: its z (read only where executed).
+        """
+        events = self.layout.events
+        self.config.estimator.update(
+            self.reliability[state_set], self.weight[state_set], executed, successes
+        )
+        self.observations[state_set] += executed
+        self.config.scheme.update(
+            events,
+            self.algorithm_probability[state_set],
+            self.event_updates[state_set],
+            self.algorithm_costs(state_set),
+            active,
+        )
+
+    def update_organization(self, state_set: int, tasks: np.ndarray) -> None:
+        """Step 3: update every conflict set the chosen derivations passed through."""
+        self.production_cost[state_set] = self._production_costs(state_set)
+        self.config.scheme.update(
+            self.layout.conflict_sets,
+            self.production_probability[state_set],
+            self.conflict_updates[state_set],
+            self.production_cost[state_set],
+            self.layout.task_passes[tasks].T,
+        )
+
+    def step_table(
+        self, state: int, reliability: np.ndarray, rng: np.random.Generator
+    ) -> np.ndarray:
+        """One iteration against Bernoulli outcomes, ``reliability[row, 1]`` in ``state``.
+
+        Returns the task index chosen by each run.
+        """
+        state_set = self.state_set(state)
+        events = self.layout.events
+        probability = self.algorithm_probability[state_set]
+        tasks = self.sample_tasks(state_set, rng.random(self.runs, dtype=np.float32))
+        occurrences = self.layout.task_event_counts[tasks].T
+        for round_ in range(int(occurrences.max())):
+            active = occurrences > round_
+            draws = rng.random((2, *active.shape), dtype=np.float32)
+            executed = events.choose(probability, np.where(active, draws[0], 3.0))
+            successes = events.spread(draws[1]) < reliability
+            self.learn_from(state_set, active, executed, successes)
+        self.update_organization(state_set, tasks)
+        return tasks
+
+    def step_environment(
+        self,
+        state: int,
+        environment: Environment,
+        rngs: Sequence[np.random.Generator],
+    ) -> tuple[np.ndarray, list[Execution]]:
+        """One iteration against any environment, event by event in task order.
+
+        ``rngs[r]`` is run r's generator: it samples the run's decisions and is handed to the
+        environment's episode, so a run's numbers do not depend on how runs are spread over
+        workers. Returns the chosen tasks and every executed algorithm with its outcome.
+        """
+        state_set = self.state_set(state)
+        layout = self.layout
+        tasks = self.sample_tasks(state_set, np.array([rng.random() for rng in rngs]))
+        contexts = [
+            environment.start_episode(state, layout.tasks[d], rng)
+            for d, rng in zip(tasks, rngs, strict=True)
+        ]
+        executions: list[Execution] = []
+        sequences = layout.task_sequences[tasks]
+        for position in range(sequences.shape[1]):
+            active = np.zeros((len(layout.events.sizes), self.runs), dtype=bool)
+            executed = np.zeros((len(layout.events.owner), self.runs), dtype=bool)
+            successes = np.zeros_like(executed)
+            for run in np.flatnonzero(sequences[:, position] >= 0):
+                k = sequences[run, position]
+                event = layout.event(k)
+                rows = layout.block_starts[: len(event.algorithms)] + k
+                cumulative = np.cumsum(self.algorithm_probability[state_set, rows, run])
+                slot = min(int((rngs[run].random() >= cumulative).sum()), len(rows) - 1)
+                name = event.algorithms[slot].name
+                outcome = _execute_safely(environment, state, event.id, name, contexts[run])
+                executions.append(Execution(int(run), event.id, name, outcome))
+                active[k, run] = True
+                executed[rows[slot], run] = True
+                successes[rows[slot], run] = outcome.success
+            self.learn_from(state_set, active, executed, successes)
+        self.update_organization(state_set, tasks)
+        return tasks, executions
+
+    # -- what is recorded ----------------------------------------------------------------------
+
+    def state_arrays(self) -> tuple[np.ndarray, ...]:
+        """The learned state in internal row order, as :meth:`arrange` takes it."""
+        return (
+            self.algorithm_probability,
+            self.reliability,
+            self.production_probability,
+            self.production_cost,
+        )
+
+    def arrange(
+        self,
+        algorithm_probability: np.ndarray,
+        reliability: np.ndarray,
+        production_probability: np.ndarray,
+        production_cost: np.ndarray,
+    ) -> np.ndarray:
+        """Stack state arrays ``[..., row, run]`` into ``[..., quantity, set, alternative, run]``.
+
+        Quantity 0 is the probability, 1 the estimated J. Alternatives are all algorithms in file
+        order (event by event), then all productions in file order. Leading axes (e.g. iterations)
+        are kept.
+        """
+        algorithms, productions = self.layout.algorithm_rows, self.layout.production_rows
+        probability = np.concatenate(
+            [
+                algorithm_probability[..., algorithms, :],
+                production_probability[..., productions, :],
+            ],
+            axis=-2,
+        )
+        cost = np.concatenate(
+            [
+                self._cost_offset[algorithms] - reliability[..., algorithms, :],
+                production_cost[..., productions, :],
+            ],
+            axis=-2,
+        )
+        return np.stack([probability, cost], axis=-4)
+
+    def snapshot(self) -> np.ndarray:
+        """Probability and estimated J of each alternative ``[quantity, set, alternative, run]``."""
+        return self.arrange(*self.state_arrays())
+
+    def moments(self) -> np.ndarray:
+        """Sums over runs of :meth:`snapshot` and of its square: ``[moment, quantity, set, alt]``.
+
+        Computed without building the snapshot (the hot path of large vectorised experiments):
+        an algorithm's J is ``c - R`` with ``c = 1 + rho C``, so its moments follow from R's.
+        """
+        runs = self.runs
+        offset = 1.0 + self._rho_cost[:, 0]
+
+        def sums(values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+            return values.sum(axis=-1), np.einsum("sar,sar->sa", values, values)
+
+        p_sum, p_square = sums(self.algorithm_probability)
+        r_sum, r_square = sums(self.reliability)
+        j_sum = runs * offset - r_sum
+        j_square = runs * offset**2 - 2.0 * offset * r_sum + r_square
+        q_sum, q_square = sums(self.production_probability)
+        c_sum, c_square = sums(self.production_cost)
+        algorithms, productions = self.layout.algorithm_rows, self.layout.production_rows
+
+        def joined(algorithm_part: np.ndarray, production_part: np.ndarray) -> np.ndarray:
+            return np.concatenate(
+                [algorithm_part[:, algorithms], production_part[:, productions]], axis=1
+            )
+
+        return np.array(
+            [
+                [joined(p_sum, q_sum), joined(j_sum, c_sum)],
+                [joined(p_square, q_square), joined(j_square, c_square)],
+            ]
+        )
+
+
+def _execute_safely(
+    environment: Environment, state: int, event: str, algorithm: str, context: object
+) -> Outcome:
+    """Run a primitive; any exception it raises is that primitive's failure, recorded as a fault."""
+    try:
+        outcome = environment.execute(state, event, algorithm, context)
+    except Exception as error:  # noqa: BLE001 - a fault inside a primitive is its failure
+        return Outcome(success=False, fault=f"{type(error).__name__}: {error}")
+    return outcome

@@ -1,0 +1,242 @@
+"""What an experiment writes: ``curves.csv``, ``summary.json`` and (optionally) ``runs.npz``.
+
+``curves.csv`` is tidy, one row per (iteration, automata set, alternative), columns
+``iteration, state, level, decision, alternative, probability, probability_se, cost, cost_se``:
+``iteration`` counts from 1 (values after that iteration's updates), ``state`` is the state whose
+automata the row belongs to (``shared`` when the machine does not observe the state), ``decision``
+the event id or the conflict set's left-hand side, ``alternative`` the algorithm or the production
+(``S -> e3 A``), ``cost`` the estimated J; means over runs with standard errors.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import platform
+from dataclasses import dataclass
+from importlib import metadata
+from pathlib import Path
+
+import numpy as np
+
+from im_drake.design import (
+    Design,
+    LearnedProbabilities,
+    most_probable_design,
+    optimal_design,
+)
+from im_drake.experiment import ExperimentResult
+
+CSV_COLUMNS = (
+    "iteration",
+    "state",
+    "level",
+    "decision",
+    "alternative",
+    "probability",
+    "probability_se",
+    "cost",
+    "cost_se",
+)
+
+
+def write_curves(result: ExperimentResult, path: Path) -> None:
+    """Write the tidy curves CSV (see the module docstring)."""
+    alternatives = result.alternatives
+    iterations, _, n_sets, width = result.mean.shape
+    labels = [(a.level, a.decision, a.name) for a in alternatives]
+    with path.open("w", newline="", encoding="utf-8") as handle:
+        writer = csv.writer(handle)
+        writer.writerow(CSV_COLUMNS)
+        for t in range(iterations):
+            for s, set_name in enumerate(result.set_names):
+                mean, se = result.mean[t, :, s], result.se[t, :, s]
+                for a in range(width):
+                    writer.writerow(
+                        (
+                            t + 1,
+                            set_name,
+                            *labels[a],
+                            f"{mean[0, a]:.6g}",
+                            f"{se[0, a]:.6g}",
+                            f"{mean[1, a]:.6g}",
+                            f"{se[1, a]:.6g}",
+                        )
+                    )
+
+
+@dataclass(frozen=True)
+class Phase:
+    """Iterations ``first..last`` (from 1) spent in environment ``state``."""
+
+    first: int
+    last: int
+    state: int
+
+
+def phases(result: ExperimentResult) -> list[Phase]:
+    """The schedule's phases within the experiment's iterations."""
+    iterations = result.settings.iterations
+    changes = [
+        (first, state) for first, state in result.settings.schedule.changes if first <= iterations
+    ]
+    ends = [first - 1 for first, _ in changes[1:]] + [iterations]
+    return [Phase(first, last, state) for (first, state), last in zip(changes, ends, strict=True)]
+
+
+def learned_probabilities(
+    result: ExperimentResult, iteration: int, state: int
+) -> LearnedProbabilities:
+    """Mean probabilities over runs after ``iteration`` of the automata used in ``state``."""
+    state_set = state if result.settings.observed else 0
+    probability = result.mean[iteration - 1, 0, state_set]
+    productions: dict[str, float] = {}
+    algorithms: dict[tuple[str, str], float] = {}
+    for value, alternative in zip(probability, result.alternatives, strict=True):
+        if alternative.level == "organization":
+            productions[alternative.name] = float(value)
+        else:
+            algorithms[(alternative.decision, alternative.name)] = float(value)
+    return LearnedProbabilities(productions=productions, algorithms=algorithms)
+
+
+@dataclass(frozen=True)
+class PhaseReport:
+    """At the end of a phase: the off-line optimum of its state against the most probable design."""
+
+    phase: Phase
+    optimum: Design | None
+    learned: Design | None
+
+    @property
+    def agrees(self) -> bool | None:
+        if self.optimum is None or self.learned is None:
+            return None
+        return self.optimum.label == self.learned.label
+
+
+def phase_reports(result: ExperimentResult) -> list[PhaseReport]:
+    """Per phase: the optimum (from the machine file's reliabilities) vs the learned design."""
+    machine = result.machine
+    reports = []
+    for phase in phases(result):
+        learned_p = learned_probabilities(result, phase.last, phase.state)
+        if machine.has_reliabilities:
+            optimum = optimal_design(machine, phase.state)
+            learned = most_probable_design(machine, phase.state, learned_p)
+        else:
+            optimum = learned = None
+        reports.append(PhaseReport(phase, optimum, learned))
+    return reports
+
+
+def _design_json(design: Design | None) -> dict | None:
+    if design is None:
+        return None
+    return {
+        "task": design.task_string,
+        "design": design.label,
+        "algorithms": design.algorithm_per_event,
+        "reliability": design.reliability,
+        "cost": design.cost,
+        "J": design.objective,
+    }
+
+
+def _versions() -> dict[str, str]:
+    versions = {"python": platform.python_version()}
+    for package in ("im_drake", "numpy", "scipy"):
+        try:
+            versions[package] = metadata.version(package)
+        except metadata.PackageNotFoundError:
+            versions[package] = "not installed"
+    return versions
+
+
+def summary(result: ExperimentResult, machine_file: str | None = None) -> dict:
+    """The experiment's settings, versions, final values, learned reliabilities and optima."""
+    machine = result.machine
+    final_mean, final_se = result.mean[-1], result.se[-1]
+    final: dict[str, list[dict]] = {}
+    for s, set_name in enumerate(result.set_names):
+        final[set_name] = [
+            {
+                "level": a.level,
+                "decision": a.decision,
+                "alternative": a.name,
+                "probability": float(final_mean[0, s, i]),
+                "probability_se": _finite(final_se[0, s, i]),
+                "cost": float(final_mean[1, s, i]),
+                "cost_se": _finite(final_se[1, s, i]),
+            }
+            for i, a in enumerate(result.alternatives)
+        ]
+    reliability = {
+        set_name: [
+            {
+                "event": event_id,
+                "algorithm": name,
+                "estimate": float(result.reliability[s, i].mean()),
+                "observations": float(result.observations[s, i].mean()),
+            }
+            for i, (event_id, name) in enumerate(
+                (e.id, a.name) for e in machine.events for a in e.algorithms
+            )
+        ]
+        for s, set_name in enumerate(result.set_names)
+    }
+    return {
+        "machine": {
+            "name": machine.name,
+            "file": machine_file,
+            "states": list(machine.states),
+            "rho": machine.rho,
+        },
+        "environment": result.environment,
+        "settings": result.settings.as_dict(),
+        "seed": result.settings.seed,
+        "versions": _versions(),
+        "learning_seconds": result.learning_seconds,
+        "final": final,
+        "learned_reliability": reliability,
+        "phases": [
+            {
+                "first_iteration": report.phase.first,
+                "last_iteration": report.phase.last,
+                "state": machine.states[report.phase.state],
+                "optimum": _design_json(report.optimum),
+                "most_probable": _design_json(report.learned),
+                "agrees": report.agrees,
+            }
+            for report in phase_reports(result)
+        ],
+        "optimum": (
+            {
+                state: _design_json(optimal_design(machine, s))
+                for s, state in enumerate(machine.states)
+            }
+            if machine.has_reliabilities
+            else None
+        ),
+    }
+
+
+def _finite(value: float) -> float | None:
+    return float(value) if np.isfinite(value) else None
+
+
+def save(result: ExperimentResult, out: Path, machine_file: str | None = None) -> list[Path]:
+    """Write ``curves.csv``, ``summary.json`` (and ``runs.npz`` when trajectories were kept)."""
+    out.mkdir(parents=True, exist_ok=True)
+    written = [out / "curves.csv", out / "summary.json"]
+    write_curves(result, written[0])
+    written[1].write_text(json.dumps(summary(result, machine_file), indent=2) + "\n")
+    if result.trajectories is not None:
+        written.append(out / "runs.npz")
+        np.savez_compressed(
+            written[-1],
+            trajectories=result.trajectories,
+            reliability=result.reliability,
+            observations=result.observations,
+        )
+    return written

@@ -1,0 +1,141 @@
+"""The command line end to end: outputs, reports, and errors without tracebacks."""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+import pytest
+
+from im_drake.cli import main
+from im_drake.machine import default_machine_path
+from im_drake.results import CSV_COLUMNS
+
+
+def run(argv: list[str], capsys) -> tuple[int, str, str]:
+    code = main(argv)
+    captured = capsys.readouterr()
+    return code, captured.out, captured.err
+
+
+def test_reproduce_writes_curves_summary_figures_and_the_report(tmp_path: Path, capsys) -> None:
+    out = tmp_path / "paper"
+    code, stdout, _ = run(
+        ["reproduce", "--out", str(out), "--runs", "8", "--iterations", "60", "--no-progress"],
+        capsys,
+    )
+    assert code == 0
+    assert "lights-on (iterations 1-30)" in stdout and "lights-off (iterations 31-60)" in stdout
+    assert "optimum  J=0.971  e3(M0) e4 e1(PI) e2(MSD4) e4 e1(PI)" in stdout
+    assert "optimum  J=1.057  e0 e4 e1(PI) e2(MSD1) e4 e1(PI)" in stdout
+    assert sorted(p.name for p in out.iterdir()) == [
+        "curves-shared.png",
+        "curves.csv",
+        "summary.json",
+    ]
+    with (out / "curves.csv").open() as handle:
+        rows = list(csv.DictReader(handle))
+    assert tuple(rows[0]) == CSV_COLUMNS
+    n_alternatives = 11 + 6
+    assert len(rows) == 60 * n_alternatives
+    first = rows[0]
+    assert first["iteration"] == "1" and first["state"] == "shared"
+    assert first["level"] == "coordination" and first["decision"] == "e0"
+    assert {r["alternative"] for r in rows if r["decision"] == "S"} == {"S -> e3 A", "S -> e0 A"}
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["settings"]["runs"] == 8 and summary["settings"]["forgetting"] == 0.95
+    assert summary["settings"]["schedule"] == [[1, 0], [31, 1]]
+    assert summary["optimum"]["lights-on"]["design"] == "e3(M0) e4 e1(PI) e2(MSD4) e4 e1(PI)"
+    assert summary["optimum"]["lights-off"]["J"] == pytest.approx(1.05705)
+    assert summary["versions"]["numpy"]
+    shared = {(r["decision"], r["alternative"]): r for r in summary["final"]["shared"]}
+    assert shared[("e4", "Paul")]["probability"] == 1.0
+
+
+def test_learn_with_the_same_seed_writes_the_same_csv(tmp_path: Path, capsys) -> None:
+    arguments = ["--runs", "5", "--iterations", "40", "--observed", "--switch-at", "20"]
+    for name in ("a", "b"):
+        code, _, _ = run(
+            [
+                "learn",
+                str(default_machine_path()),
+                *arguments,
+                "--seed",
+                "9",
+                "--out",
+                str(tmp_path / name),
+                "--no-progress",
+                "--keep-runs",
+            ],
+            capsys,
+        )
+        assert code == 0
+    a, b = (tmp_path / name / "curves.csv" for name in ("a", "b"))
+    assert a.read_bytes() == b.read_bytes()
+    states = {row["state"] for row in csv.DictReader(a.open())}
+    assert states == {"lights-on", "lights-off"}
+    assert (tmp_path / "a" / "runs.npz").exists()
+    assert (tmp_path / "a" / "curves-lights-off.png").exists()
+
+
+BAD_MACHINE = """
+[machine]
+name = "bad"
+rho = 1.0
+[events.e1.algorithms.A]
+cost = 0.1
+reliability = [1.5]
+[grammar]
+start = "S"
+productions = [{ lhs = "S", rhs = ["e1"], p = 1.0 }]
+"""
+
+
+@pytest.mark.parametrize(
+    ("arguments", "message"),
+    [
+        (["MISSING"], "cannot read the machine file"),
+        (["BAD"], "[events.e1.algorithms.A.reliability] reliability 1.5 for state 0 is outside"),
+        (["DEFAULT", "--state", "dark"], "--state: unknown environment state 'dark'"),
+        (["DEFAULT", "--forgetting", "1.5"], "--forgetting must be in (0, 1]"),
+        (["DEFAULT", "--env", "moon"], "unknown environment 'moon'"),
+        (["DEFAULT", "--switch-to", "1"], "--switch-to needs --switch-at K"),
+    ],
+)
+def test_bad_input_is_one_clear_line_and_nothing_is_written(
+    tmp_path: Path, capsys, arguments: list[str], message: str
+) -> None:
+    bad = tmp_path / "bad.toml"
+    bad.write_text(BAD_MACHINE)
+    paths = {
+        "MISSING": str(tmp_path / "none.toml"),
+        "BAD": str(bad),
+        "DEFAULT": str(default_machine_path()),
+    }
+    argv = ["learn", paths[arguments[0]], *arguments[1:], "--out", str(tmp_path / "out")]
+    code, stdout, stderr = run(argv, capsys)
+    assert code == 2
+    assert message in stderr and "Traceback" not in stderr
+    assert stderr.startswith("im-drake: error:") and stderr.count("\n") == 1
+    assert not (tmp_path / "out").exists()
+
+
+def test_help_explains_every_option(capsys) -> None:
+    with pytest.raises(SystemExit):
+        main(["learn", "--help"])
+    text = capsys.readouterr().out
+    for option in (
+        "--runs",
+        "--iterations",
+        "--switch-at",
+        "--observed",
+        "--forgetting",
+        "--seed",
+        "--env",
+        "--workers",
+        "--out",
+        "--propagation",
+        "--keep-runs",
+    ):
+        assert option in text

@@ -1,0 +1,158 @@
+"""The HLSA: convergence on the paper's machine, agreement with the plain reference loop."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from im_drake.design import optimal_design
+from im_drake.environment import Outcome, TableEnvironment
+from im_drake.experiment import ExperimentSettings, Schedule, alternatives, run_experiment
+from im_drake.machine import load_machine
+from im_drake.reference import ReferenceHLSA
+
+MACHINE = load_machine()
+ALTERNATIVES = alternatives(MACHINE)
+
+
+def true_cost(event_id: str, algorithm: str, state: int) -> float:
+    event = MACHINE.event(event_id)
+    spec = event.algorithms[event.algorithm_index(algorithm)]
+    return MACHINE.cost_function(spec.reliability[state], spec.cost)
+
+
+@pytest.mark.parametrize("state", [0, 1])
+def test_observed_stationary_machine_learns_the_optimum(state: int) -> None:
+    """50 runs x 3000 iterations in one state: at every automaton that learns, the optimal
+    alternative has the largest mean probability, above 0.55, and its estimated J is right."""
+    settings = ExperimentSettings(
+        runs=50, iterations=3000, schedule=Schedule.constant(state), observed=True, seed=11
+    )
+    result = run_experiment(MACHINE, settings, keep_trajectories=True)
+    optimum = optimal_design(MACHINE, state)
+    final = result.trajectories[-1][:, state]  # [quantity, alternative, run]
+    mean_probability = final[0].mean(axis=-1)
+    # The median over runs: Fu's scheme with R(0) = 0 never tries again an algorithm whose
+    # probability has decayed, so some runs end without ever executing the optimal one (its
+    # estimate is still R(0) = 0); the median run has converged.
+    median_cost = np.median(final[1], axis=-1)
+
+    optimal: dict[str, tuple[str, float]] = {
+        event: (algorithm, true_cost(event, algorithm, state))
+        for event, algorithm in optimum.algorithm_per_event.items()
+    }
+    grammar = MACHINE.grammar
+    for index in optimum.task.productions:
+        production = grammar.productions[index]
+        optimal[production.lhs] = (str(production), optimum.objective)
+
+    for decision, (best, cost) in optimal.items():
+        members = [i for i, a in enumerate(ALTERNATIVES) if a.decision == decision]
+        if len(members) == 1:
+            continue
+        best_index = next(i for i in members if ALTERNATIVES[i].name == best)
+        others = [mean_probability[i] for i in members if i != best_index]
+        assert mean_probability[best_index] > max(others), decision
+        assert mean_probability[best_index] > 0.55, decision
+        assert median_cost[best_index] == pytest.approx(cost, abs=0.05), decision
+
+
+def reference_curves(settings: ExperimentSettings, seed: int) -> np.ndarray:
+    """Mean probabilities ``[iteration, alternative]`` of the plain loop, over its runs."""
+    totals = np.zeros((settings.iterations, len(ALTERNATIVES)))
+    squares = np.zeros_like(totals)
+    grammar = MACHINE.grammar
+    for run in range(settings.runs):
+        machine = ReferenceHLSA(MACHINE, settings, seed + run)
+        for t in range(settings.iterations):
+            machine.step(settings.schedule.state_at(t + 1))
+            automata = machine.sets[0]
+            values = [p for e in MACHINE.events for p in automata.events[e.id].probabilities]
+            for production in grammar.productions:
+                members = grammar.conflict_set(production.lhs)
+                index = members.index(grammar.productions.index(production))
+                values.append(automata.conflict_sets[production.lhs].probabilities[index])
+            totals[t] += values
+            squares[t] += np.square(values)
+    mean = totals / settings.runs
+    se = np.sqrt(np.maximum(squares / settings.runs - mean**2, 0) / (settings.runs - 1))
+    return np.stack([mean, se])
+
+
+def test_vectorised_engine_agrees_with_the_plain_reference_loop() -> None:
+    settings = ExperimentSettings(
+        runs=150, iterations=160, schedule=Schedule.switch(0, 1, at=80), forgetting=0.9, seed=5
+    )
+    vectorised = run_experiment(MACHINE, settings)
+    reference_mean, reference_se = reference_curves(settings, seed=1000)
+    for t in (40, 80, 159):
+        mean, se = vectorised.mean[t, 0, 0], vectorised.se[t, 0, 0]
+        tolerance = 4.5 * np.sqrt(se**2 + reference_se[t] ** 2) + 1e-9
+        assert np.all(np.abs(mean - reference_mean[t]) <= tolerance), t
+
+
+class FlakyTable(TableEnvironment):
+    """The table environment whose M1 raises (a simulation fault) every time."""
+
+    def execute(self, state, event, algorithm, context):
+        if algorithm == "M1":
+            raise RuntimeError("solver failed")
+        return super().execute(state, event, algorithm, context)
+
+
+def test_episode_path_agrees_with_the_vectorised_path() -> None:
+    settings = ExperimentSettings(runs=120, iterations=100, forgetting=0.95, seed=8)
+    vectorised = run_experiment(MACHINE, settings)
+    episodes = run_experiment(MACHINE, settings, TableEnvironment)
+    mean_a, se_a = vectorised.mean[-1], vectorised.se[-1]
+    mean_b, se_b = episodes.mean[-1], episodes.se[-1]
+    tolerance = 4.5 * np.sqrt(se_a**2 + se_b**2) + 1e-9
+    assert np.all(np.abs(mean_a - mean_b) <= tolerance)
+    assert len(episodes.executions) == sum(
+        int(n) for n in episodes.observations.sum(axis=1).ravel()
+    )
+
+
+def test_a_fault_inside_a_primitive_is_its_failure_and_the_run_goes_on() -> None:
+    settings = ExperimentSettings(runs=2, iterations=60, seed=2)
+    result = run_experiment(MACHINE, settings, FlakyTable)
+    faults = [e for _, _, _, e in result.executions if e.outcome.fault]
+    assert faults and all(e.algorithm == "M1" and not e.outcome.success for e in faults)
+    assert all("solver failed" in e.outcome.fault for e in faults)
+    m1 = next(i for i, a in enumerate(ALTERNATIVES) if a.name == "M1")
+    assert (result.reliability[0, m1] == 0).all()
+    assert result.mean.shape[0] == 60
+
+
+def test_same_seed_same_numbers_other_seed_other_numbers() -> None:
+    settings = ExperimentSettings(runs=20, iterations=50, seed=3)
+    first = run_experiment(MACHINE, settings)
+    again = run_experiment(MACHINE, settings)
+    other = run_experiment(MACHINE, ExperimentSettings(runs=20, iterations=50, seed=4))
+    np.testing.assert_array_equal(first.mean, again.mean)
+    assert not np.array_equal(first.mean, other.mean)
+
+
+def test_episode_runs_do_not_depend_on_the_number_of_workers() -> None:
+    settings = ExperimentSettings(runs=4, iterations=30, seed=6)
+    serial = run_experiment(MACHINE, settings, TableEnvironment, workers=1)
+    parallel = run_experiment(MACHINE, settings, TableEnvironment, workers=2)
+    np.testing.assert_array_equal(serial.mean, parallel.mean)
+    np.testing.assert_array_equal(serial.reliability, parallel.reliability)
+
+
+def test_a_custom_environment_gets_each_episode_in_task_order() -> None:
+    seen: list[list[str]] = []
+
+    class Recording(TableEnvironment):
+        def start_episode(self, state, task, rng):
+            seen.append([])
+            return super().start_episode(state, task, rng)
+
+        def execute(self, state, event, algorithm, context):
+            seen[-1].append(event)
+            return Outcome(success=True)
+
+    run_experiment(MACHINE, ExperimentSettings(runs=1, iterations=5), Recording)
+    tasks = {tuple(t.events) for t in MACHINE.grammar.tasks()}
+    assert len(seen) == 5 and all(tuple(events) in tasks for events in seen)

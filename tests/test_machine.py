@@ -1,0 +1,153 @@
+"""The machine file: the shipped Grab-Strut machine and every validation error."""
+
+from __future__ import annotations
+
+import re
+
+import pytest
+
+from im_drake.machine import MachineError, load_machine, parse_machine
+
+VALID = """
+[machine]
+name = "toy"
+rho = 1.0
+states = ["on", "off"]
+
+[events.e1]
+description = "move"
+[events.e1.algorithms.PD]
+cost = 0.1
+reliability = [0.85, 0.85]
+[events.e1.algorithms.PI]
+cost = 0.1
+reliability = [0.95, 0.95]
+
+[events.e2]
+description = "grab"
+[events.e2.algorithms.MSD1]
+cost = 0.2
+reliability = [0.8, 0.9]
+
+[grammar]
+start = "S"
+productions = [
+  { lhs = "S", rhs = ["e1", "B"], p = 0.5 },
+  { lhs = "S", rhs = ["e2", "B"], p = 0.5 },
+  { lhs = "B", rhs = ["e2"], p = 1.0 },
+]
+"""
+
+
+def test_the_paper_machine_has_its_four_tasks_in_production_order() -> None:
+    machine = load_machine()
+    assert machine.name == "grab-strut"
+    assert machine.states == ("lights-on", "lights-off")
+    tasks = [str(task) for task in machine.grammar.tasks()]
+    assert tasks == [
+        "e3 e4 e1 e2 e4 e1",
+        "e3 e4 e1 e5 e4 e1",
+        "e0 e4 e1 e2 e4 e1",
+        "e0 e4 e1 e5 e4 e1",
+    ]
+    assert [t.productions for t in machine.grammar.tasks()] == [
+        (0, 2, 3, 5),
+        (0, 2, 4, 5),
+        (1, 2, 3, 5),
+        (1, 2, 4, 5),
+    ]
+    assert machine.grammar.nonterminals == ("S", "A", "B", "C")
+    assert machine.event("e2").algorithms[3].reliability == (0.95, 0.80)
+
+
+def test_a_valid_machine_loads() -> None:
+    machine = parse_machine(VALID)
+    assert [str(t) for t in machine.grammar.tasks()] == ["e1 e2", "e2 e2"]
+    assert machine.cost_function(0.9, 0.2) == pytest.approx(0.3)
+
+
+def edit(old: str, new: str) -> str:
+    assert old in VALID, old
+    return VALID.replace(old, new)
+
+
+INVALID = {
+    "unparsable TOML": (VALID + "\n[[broken", r"not valid TOML"),
+    "unknown event on a right-hand side": (
+        edit('rhs = ["e2"], p = 1.0', 'rhs = ["e9"], p = 1.0'),
+        r"production 2 \(B -> e9\): unknown symbol 'e9'",
+    ),
+    "unknown non-terminal on a right-hand side": (
+        edit('rhs = ["e1", "B"]', 'rhs = ["e1", "Q"]'),
+        r"production 0 \(S -> e1 Q\): unknown symbol 'Q'",
+    ),
+    "conflict set not summing to 1": (
+        edit('rhs = ["e2", "B"], p = 0.5', 'rhs = ["e2", "B"], p = 0.6'),
+        r"conflict set 'S': probabilities sum to 1\.1, not 1",
+    ),
+    "negative probability": (
+        edit('rhs = ["e1", "B"], p = 0.5', 'rhs = ["e1", "B"], p = -0.5'),
+        r"production 0 \(S -> e1 B\): probability -0\.5 is outside \[0, 1\]",
+    ),
+    "negative cost": (
+        edit("cost = 0.2", "cost = -0.2"),
+        r"\[events\.e2\.algorithms\.MSD1\.cost\] must be >= 0",
+    ),
+    "negative rho": (edit("rho = 1.0", "rho = -1.0"), r"\[machine\.rho\] must be >= 0"),
+    "reliability above 1": (
+        edit("reliability = [0.8, 0.9]", "reliability = [0.8, 1.2]"),
+        r"\[events\.e2\.algorithms\.MSD1\.reliability\] reliability 1\.2 for state 1 is outside",
+    ),
+    "reliability of the wrong length": (
+        edit("reliability = [0.8, 0.9]", "reliability = [0.8]"),
+        r"\[events\.e2\.algorithms\.MSD1\.reliability\] must be a list of 2 reliabilities",
+    ),
+    "event with no algorithm": (
+        VALID + '\n[events.e7]\ndescription = "idle"\n',
+        r"\[events\.e7\] event 'e7' has no algorithm",
+    ),
+    "unreachable non-terminal": (
+        edit("productions = [", 'productions = [\n  { lhs = "Z", rhs = ["e1"], p = 1.0 },'),
+        r"non-terminal\(s\) 'Z' cannot be reached from the start symbol 'S'",
+    ),
+    "unproductive non-terminal": (
+        edit('{ lhs = "B", rhs = ["e2"], p = 1.0 },', '{ lhs = "B", rhs = ["e2", "B"], p = 1.0 },'),
+        r"non-terminal\(s\) 'S', 'B' never derive a string of events",
+    ),
+    "recursive grammar": (
+        edit(
+            '{ lhs = "B", rhs = ["e2"], p = 1.0 },',
+            '{ lhs = "B", rhs = ["e2"], p = 0.5 },\n  { lhs = "B", rhs = ["e1", "B"], p = 0.5 },',
+        ),
+        r"the grammar is recursive \(B -> B\)",
+    ),
+    "non-terminal before the end of a right-hand side": (
+        edit('rhs = ["e1", "B"]', 'rhs = ["B", "e1"]'),
+        r"non-terminal 'B' must be the last symbol",
+    ),
+    "repeated production": (
+        edit(
+            '{ lhs = "B", rhs = ["e2"], p = 1.0 },',
+            '{ lhs = "B", rhs = ["e2"], p = 0.5 },\n  { lhs = "B", rhs = ["e2"], p = 0.5 },',
+        ),
+        r"production 3 \(B -> e2\) repeats production 2",
+    ),
+    "missing start production": (
+        edit('start = "S"', 'start = "T"'),
+        r"start symbol 'T' has no production",
+    ),
+    "missing grammar": (VALID.split("[grammar]")[0], r"missing table \[grammar\]"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(INVALID))
+def test_invalid_machines_are_rejected_naming_the_place(case: str) -> None:
+    text, message = INVALID[case]
+    with pytest.raises(MachineError, match=message) as caught:
+        parse_machine(text, source="toy.toml")
+    assert str(caught.value).startswith("toy.toml")
+
+
+def test_a_missing_file_is_a_machine_error(tmp_path) -> None:
+    with pytest.raises(MachineError, match=re.escape(str(tmp_path / "none.toml"))):
+        load_machine(tmp_path / "none.toml")
