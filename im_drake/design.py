@@ -336,19 +336,9 @@ def evaluate_design(
 
 
 def production_keys(machine: Machine) -> list[str]:
-    """The key of each production in learned probabilities: its string, ``"S -> e3 A"``.
-
-    Raises :class:`ValueError` when two productions print alike (a duplicate production), since
-    such keys cannot tell them apart.
-    """
-    names = [str(p) for p in machine.grammar.productions]
-    for k, name in enumerate(names):
-        if names.index(name) != k:
-            raise ValueError(
-                f"productions {names.index(name)} and {k} are both {name!r}: learned "
-                f"probabilities keyed by production cannot tell them apart; remove the duplicate"
-            )
-    return names
+    """The key of each production in learned probabilities: its string, ``"S -> e3 A"`` (unique:
+    the machine file rejects repeated productions)."""
+    return [str(p) for p in machine.grammar.productions]
 
 
 @dataclass(frozen=True)

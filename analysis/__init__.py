@@ -1,0 +1,1 @@
+"""Model-based analysis of the primitives: reliability models, bounds, design, model checks."""

@@ -1,0 +1,378 @@
+"""Off-line optimal design by enumeration (im_drake.design)."""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from im_drake.design import (
+    Design,
+    LearnedProbabilities,
+    compare_with_optimum,
+    enumerate_designs,
+    evaluate_design,
+    most_probable_design,
+    optimal_design,
+    optimal_designs,
+    reliabilities_in_state,
+    table_reliability,
+)
+from im_drake.machine import Machine, MachineError, load_machine, machine_from_dict
+
+LIGHTS_ON, LIGHTS_OFF = 0, 1
+
+# Names with characters PRISM identifiers cannot hold, and pairs that sanitise alike ("e.2",
+# "e_2"), so that the model-checking tests exercise the identifier mapping too.
+EVENT_NAMES = ("e1", "move-arm", "e.2", "e_2")
+ALGORITHM_NAMES = ("PI", "M-0", "a.b", "a_b")
+
+unit = st.floats(min_value=0.0, max_value=1.0, allow_nan=False)
+
+
+@st.composite
+def machines(draw: st.DrawFn, max_nonterminals: int = 3) -> Machine:
+    """Random small machines: 1-3 events with 1-3 algorithms, 1-2 states, and an acyclic
+    right-linear grammar whose non-terminal N_i only derives later ones (N_i -> N_i+1 first, so
+    every non-terminal is reachable and productive)."""
+    n_states = draw(st.integers(1, 2))
+    event_ids = draw(st.lists(st.sampled_from(EVENT_NAMES), min_size=1, max_size=3, unique=True))
+    events: dict[str, Any] = {}
+    for event_id in event_ids:
+        names = draw(
+            st.lists(st.sampled_from(ALGORITHM_NAMES), min_size=1, max_size=3, unique=True)
+        )
+        events[event_id] = {
+            "description": f"random event {event_id}",
+            "algorithms": {
+                name: {
+                    "cost": draw(unit),
+                    "reliability": draw(st.lists(unit, min_size=n_states, max_size=n_states)),
+                }
+                for name in names
+            },
+        }
+    n_nonterminals = draw(st.integers(1, max_nonterminals))
+    symbols = [f"N{i}" for i in range(n_nonterminals)]
+    productions = []
+    for i, lhs in enumerate(symbols):
+        later = symbols[i + 1 :]
+        alternatives: list[list[str]] = []
+        for m in range(draw(st.integers(1, 3))):
+            if m == 0 and later:
+                tail: str | None = later[0]
+            elif later:
+                tail = draw(st.none() | st.sampled_from(later))
+            else:
+                tail = None
+            words = draw(
+                st.lists(st.sampled_from(event_ids), min_size=0 if tail else 1, max_size=2)
+            )
+            rhs = words + ([tail] if tail else [])
+            if rhs not in alternatives:  # a duplicate production would be ambiguous
+                alternatives.append(rhs)
+        productions += [
+            {"lhs": lhs, "rhs": rhs, "p": 1.0 / len(alternatives)} for rhs in alternatives
+        ]
+    document = {
+        "machine": {
+            "name": "random",
+            "rho": draw(st.floats(0.0, 2.0, allow_nan=False)),
+            "states": [f"s{i}" for i in range(n_states)],
+        },
+        "events": events,
+        "grammar": {"start": "N0", "productions": productions},
+    }
+    return machine_from_dict(document, source="<hypothesis>")
+
+
+@pytest.fixture(scope="module")
+def grab_strut() -> Machine:
+    return load_machine()
+
+
+# ---------------------------------------------------------------------------------------------
+# The paper's machine (DESIGN.md's stated optimum)
+
+
+def test_lights_on_optimum_is_stereo_m0_with_msd4(grab_strut: Machine) -> None:
+    designs = enumerate_designs(grab_strut, LIGHTS_ON)
+    best = designs[0]
+    assert best.label == "e3(M0) e4 e1(PI) e2(MSD4) e4 e1(PI)"
+    assert best.objective == pytest.approx(1 - 0.85 * 0.95**3 + 0.7, abs=1e-12)
+    assert round(best.objective, 3) == 0.971
+    best_prior = next(d for d in designs if d.task.events[0] == "e0")
+    assert best_prior.label == "e0 e4 e1(PI) e2(MSD4) e4 e1(PI)"
+    assert round(best_prior.objective, 3) == 1.057
+
+
+def test_lights_off_optimum_is_the_prior_with_msd1(grab_strut: Machine) -> None:
+    designs = enumerate_designs(grab_strut, "lights-off")
+    best = designs[0]
+    assert best.label == "e0 e4 e1(PI) e2(MSD1) e4 e1(PI)"
+    assert round(best.objective, 3) == 1.057
+    best_stereo = next(d for d in designs if d.task.events[0] == "e3")
+    assert best_stereo.label == "e3(M0) e4 e1(PI) e2(MSD1) e4 e1(PI)"
+    assert round(best_stereo.objective, 3) == 1.100
+
+
+def test_optimal_designs_per_state_and_design_fields(grab_strut: Machine) -> None:
+    optima = optimal_designs(grab_strut)
+    assert list(optima) == ["lights-on", "lights-off"]
+    best = optima["lights-on"]
+    assert best.task_string == "e3 e4 e1 e2 e4 e1"
+    assert best.algorithm_per_event == {
+        "e3": "M0",
+        "e4": "Paul",
+        "e1": "PI",
+        "e2": "MSD4",
+    }
+    assert best.cost == pytest.approx(0.7)
+    assert best.reliability == pytest.approx(0.85 * 0.95**3)
+    assert str(best) == best.label
+
+
+def test_design_counts_and_readings(grab_strut: Machine) -> None:
+    per_event = enumerate_designs(grab_strut, LIGHTS_ON)
+    per_occurrence = enumerate_designs(grab_strut, LIGHTS_ON, per="occurrence")
+    # Tasks: e3 + e2 (2*2*4), e3 + e5 (2*2), e0 + e2 (2*4), e0 + e5 (2); e1 twice per task.
+    assert len(per_event) == 16 + 4 + 8 + 2
+    assert len(per_occurrence) == 32 + 8 + 16 + 4
+    assert {d.choice for d in per_event} <= {d.choice for d in per_occurrence}
+    for state in (LIGHTS_ON, LIGHTS_OFF):
+        assert (
+            optimal_design(grab_strut, state, per="occurrence").choice
+            == optimal_design(grab_strut, state).choice
+        )
+    mixed = next(d for d in per_occurrence if d.algorithms[2] != d.algorithms[-1])
+    with pytest.raises(ValueError, match="translates event 'e1' by both"):
+        _ = mixed.algorithm_per_event
+    with pytest.raises(ValueError, match="per must be"):
+        enumerate_designs(grab_strut, LIGHTS_ON, per="task")  # type: ignore[arg-type]
+
+
+def test_rho_overrides_the_machine_weight(grab_strut: Machine) -> None:
+    # Without a cost weight, the most reliable design wins: stereo M1 with MSD4 and PI.
+    best = optimal_design(grab_strut, LIGHTS_ON, rho=0.0)
+    assert best.label == "e3(M1) e4 e1(PI) e2(MSD4) e4 e1(PI)"
+    assert best.objective == pytest.approx(1 - 0.95**4)
+
+
+# ---------------------------------------------------------------------------------------------
+# Ties, sources, errors
+
+
+def _two_equal_alternatives() -> Machine:
+    return machine_from_dict(
+        {
+            "machine": {"name": "tie", "rho": 1.0},
+            "events": {
+                "a": {"algorithms": {"X": {"cost": 0.1, "reliability": 0.9}}},
+                "b": {"algorithms": {"Y": {"cost": 0.1, "reliability": 0.9}}},
+                "c": {
+                    "algorithms": {
+                        "first": {"cost": 0.2, "reliability": 0.5},
+                        "second": {"cost": 0.2, "reliability": 0.5},
+                    }
+                },
+            },
+            "grammar": {
+                "start": "S",
+                "productions": [
+                    {"lhs": "S", "rhs": ["a", "T"], "p": 0.5},
+                    {"lhs": "S", "rhs": ["b", "T"], "p": 0.5},
+                    {"lhs": "T", "rhs": ["c"], "p": 1.0},
+                ],
+            },
+        }
+    )
+
+
+def test_ties_go_to_the_first_design_in_file_order() -> None:
+    machine = _two_equal_alternatives()
+    designs = enumerate_designs(machine, 0)
+    assert [d.label for d in designs] == ["a c(first)", "a c(second)", "b c(first)", "b c(second)"]
+    assert len({d.objective for d in designs}) == 1
+
+
+def test_sources_dict_and_callable(grab_strut: Machine) -> None:
+    table = table_reliability(grab_strut)
+    assert table[("e2", "MSD1", LIGHTS_OFF)] == 0.95
+    flipped = {(e, a, s): table[(e, a, 1 - s)] for e, a, s in table}
+    # Swapping the states swaps the optima.
+    assert (
+        optimal_design(grab_strut, LIGHTS_ON, flipped).choice
+        == optimal_design(grab_strut, LIGHTS_OFF).choice
+    )
+
+    def always_sure(event_id: str, algorithm: str, state: int) -> float:
+        return 1.0
+
+    cheapest = optimal_design(grab_strut, LIGHTS_ON, always_sure)
+    assert cheapest.reliability == 1.0
+    assert cheapest.cost == pytest.approx(0.3)
+
+
+def test_source_errors_name_what_is_missing(grab_strut: Machine) -> None:
+    table = table_reliability(grab_strut)
+    del table[("e2", "MSD4", LIGHTS_OFF)]
+    with pytest.raises(ValueError, match=r"event 'e2', algorithm 'MSD4' in state 1 \(lights-off\)"):
+        enumerate_designs(grab_strut, LIGHTS_OFF, table)
+    enumerate_designs(grab_strut, LIGHTS_ON, table)  # the other state does not need it
+    with pytest.raises(ValueError, match="outside"):
+        reliabilities_in_state(grab_strut, 0, lambda e, a, s: 1.5)
+    with pytest.raises(MachineError, match="unknown environment state"):
+        enumerate_designs(grab_strut, "dusk")
+    bare = machine_from_dict(
+        {
+            "machine": {"name": "bare", "rho": 1.0},
+            "events": {"a": {"algorithms": {"X": {"cost": 0.1}}}},
+            "grammar": {"start": "S", "productions": [{"lhs": "S", "rhs": ["a"], "p": 1.0}]},
+        }
+    )
+    with pytest.raises(MachineError, match="events.a.algorithms.X"):
+        optimal_design(bare, 0)
+    assert optimal_design(bare, 0, {("a", "X", 0): 0.5}).objective == pytest.approx(0.6)
+
+
+def test_evaluate_design_by_mapping_or_sequence(grab_strut: Machine) -> None:
+    by_event = evaluate_design(
+        grab_strut, LIGHTS_ON, "e3 e4 e1 e2 e4 e1", {"e3": "M0", "e1": "PI", "e2": "MSD4"}
+    )
+    assert by_event.choice == optimal_design(grab_strut, LIGHTS_ON).choice
+    by_occurrence = evaluate_design(
+        grab_strut, LIGHTS_ON, by_event.task, ["M0", "Paul", "PD", "MSD4", "Paul", "PI"]
+    )
+    assert by_occurrence.reliability == pytest.approx(0.85 * 0.85 * 0.95 * 0.95)
+    with pytest.raises(ValueError, match="no algorithm given for event 'e2'"):
+        evaluate_design(grab_strut, LIGHTS_ON, "e0 e4 e1 e2 e4 e1", {"e1": "PI"})
+    with pytest.raises(ValueError, match="not a task of the grammar"):
+        evaluate_design(grab_strut, LIGHTS_ON, "e1 e2", {})
+    with pytest.raises(ValueError, match="6 event occurrences but 2"):
+        evaluate_design(grab_strut, LIGHTS_ON, by_event.task, ["M0", "Paul"])
+    with pytest.raises(MachineError, match="no algorithm 'PID'"):
+        evaluate_design(
+            grab_strut, LIGHTS_ON, by_event.task, {"e3": "M0", "e1": "PID", "e2": "MSD4"}
+        )
+
+
+# ---------------------------------------------------------------------------------------------
+# Learned designs
+
+
+def _learned(stereo: float, msd4: float) -> LearnedProbabilities:
+    rest = (1.0 - msd4) / 3
+    return LearnedProbabilities(
+        productions={
+            "S -> e3 A": stereo,
+            "S -> e0 A": 1 - stereo,
+            "B -> e2 C": 0.8,
+            "B -> e5 C": 0.2,
+        },
+        algorithms={
+            ("e1", "PD"): 0.1,
+            ("e1", "PI"): 0.9,
+            ("e2", "MSD1"): rest,
+            ("e2", "MSD2"): rest,
+            ("e2", "MSD3"): rest,
+            ("e2", "MSD4"): msd4,
+            ("e3", "M0"): 0.7,
+            ("e3", "M1"): 0.3,
+        },
+    )
+
+
+def test_most_probable_design_and_comparison(grab_strut: Machine) -> None:
+    converged = _learned(stereo=0.9, msd4=0.85)
+    design = most_probable_design(grab_strut, LIGHTS_ON, converged)
+    assert design.label == "e3(M0) e4 e1(PI) e2(MSD4) e4 e1(PI)"
+    comparison = compare_with_optimum(grab_strut, LIGHTS_ON, converged)
+    assert comparison.is_optimal and comparison.is_the_optimum
+    assert comparison.rank == 1 and comparison.regret == 0.0 and comparison.designs == 30
+
+    # The same learned machine after the lights went off: the prior task is now better.
+    stale = compare_with_optimum(grab_strut, LIGHTS_OFF, design)
+    assert not stale.is_optimal
+    assert stale.optimum.label == "e0 e4 e1(PI) e2(MSD1) e4 e1(PI)"
+    assert stale.regret == pytest.approx(stale.learned.objective - stale.optimum.objective)
+    assert stale.rank == 1 + sum(
+        d.objective < stale.learned.objective - 1e-12
+        for d in enumerate_designs(grab_strut, LIGHTS_OFF)
+    )
+
+
+def test_converged_probabilities_round_trip(grab_strut: Machine) -> None:
+    for state in (LIGHTS_ON, LIGHTS_OFF):
+        for design in enumerate_designs(grab_strut, state):
+            learned = LearnedProbabilities.converged_on(grab_strut, design)
+            assert most_probable_design(grab_strut, state, learned).choice == design.choice
+
+
+def test_learned_probabilities_are_validated(grab_strut: Machine) -> None:
+    good = _learned(0.5, 0.25)
+    assert good.production_probabilities(grab_strut)[2] == 1.0  # A -> e4 e1 B, left out
+    assert good.algorithm_probabilities(grab_strut)["e4"] == (1.0,)
+    typo = LearnedProbabilities({**good.productions, "S -> e3 B": 0.1}, good.algorithms)
+    with pytest.raises(ValueError, match="unknown production"):
+        typo.production_probabilities(grab_strut)
+    short = LearnedProbabilities({"S -> e3 A": 0.5, "S -> e0 A": 0.4}, good.algorithms)
+    with pytest.raises(ValueError, match="conflict set 'S'.*sum to"):
+        short.production_probabilities(grab_strut)
+    missing = LearnedProbabilities(good.productions, {("e1", "PD"): 1.0})
+    with pytest.raises(ValueError, match=r"event 'e1': no probability for algorithm\(s\) \['PI'\]"):
+        missing.algorithm_probabilities(grab_strut)
+
+
+# ---------------------------------------------------------------------------------------------
+# Properties on random machines
+
+
+def _brute_force_optimum(machine: Machine, state: int) -> float:
+    """Least J over tasks and per-event algorithm choices, computed apart from im_drake.design."""
+    table = table_reliability(machine)
+    best = math.inf
+    for task in machine.grammar.tasks():
+        counts = {e: task.events.count(e) for e in task.events}
+        partial: list[tuple[float, float]] = [(1.0, 0.0)]
+        for event_id, n in counts.items():
+            options = [
+                (table[(event_id, a.name, state)] ** n, a.cost * n)
+                for a in machine.event(event_id).algorithms
+            ]
+            partial = [(r * r2, c + c2) for r, c in partial for r2, c2 in options]
+        best = min(best, min(1 - r + machine.rho * c for r, c in partial))
+    return best
+
+
+def _file_order(machine: Machine, design: Design) -> tuple[int, tuple[int, ...]]:
+    choices = dict(zip(design.task.events, design.algorithms, strict=True))
+    return machine.grammar.tasks().index(design.task), tuple(
+        machine.event(e).algorithm_index(a) for e, a in choices.items()
+    )
+
+
+@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(machine=machines(), data=st.data())
+def test_enumeration_properties(machine: Machine, data: st.DataObject) -> None:
+    state = data.draw(st.integers(0, len(machine.states) - 1))
+    per_event = enumerate_designs(machine, state)
+    per_occurrence = enumerate_designs(machine, state, per="occurrence")
+    for designs in (per_event, per_occurrence):
+        objectives = [d.objective for d in designs]
+        assert all(b >= a - 1e-12 for a, b in zip(objectives, objectives[1:], strict=False))
+        for d in designs:
+            assert d.objective == pytest.approx(1 - d.reliability + machine.rho * d.cost, abs=1e-12)
+    assert per_event[0].objective == pytest.approx(_brute_force_optimum(machine, state), abs=1e-12)
+    assert per_occurrence[0].objective <= per_event[0].objective + 1e-12
+    expected_count = sum(
+        math.prod(len(machine.event(e).algorithms) for e in set(task.events))
+        for task in machine.grammar.tasks()
+    )
+    assert len(per_event) == expected_count
+    assert len({d.choice for d in per_event}) == expected_count
+    # The optimum is the first design in file order among those tied with the least J.
+    tied = [d for d in per_event if d.objective <= per_event[0].objective + 1e-12]
+    assert min(tied, key=lambda d: _file_order(machine, d)).choice == per_event[0].choice
