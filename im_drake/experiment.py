@@ -158,7 +158,6 @@ class _Recorder:
 
     def __init__(self, hlsa: HLSA, iterations: int, keep: bool) -> None:
         self.hlsa = hlsa
-        self.runs = hlsa.runs
         arrays = hlsa.state_arrays()
         raw_bytes = iterations * sum(a.nbytes for a in arrays)
         self.raw = (
@@ -177,27 +176,19 @@ class _Recorder:
         else:
             self.moments[t] = self.hlsa.moments()
 
-    def finish(self) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
-        """Mean and standard error over runs per iteration, and the trajectories if kept."""
-        if self.raw is not None:
-            trajectories = self.hlsa.arrange(*self.raw)
-            mean, se = _mean_and_se(trajectories)
-            return mean, se, trajectories if self.keep else None
-        total, squares = self.moments[:, 0], self.moments[:, 1]
-        mean = total / self.runs
-        if self.runs < 2:
-            return mean, np.full_like(mean, np.nan), None
-        variance = np.maximum(squares - self.runs * mean**2, 0.0) / (self.runs - 1)
-        return mean, np.sqrt(variance / self.runs), None
+    def finish(self) -> tuple[np.ndarray, np.ndarray | None]:
+        """Sums over runs (of the values and their squares) per iteration; trajectories if kept."""
+        if self.raw is None:
+            return self.moments, None
+        trajectories = self.hlsa.arrange(*self.raw)
+        moments = np.stack([trajectories.sum(axis=-1), np.square(trajectories).sum(axis=-1)], 1)
+        return moments, trajectories if self.keep else None
 
 
-def _mean_and_se(trajectories: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Mean and standard error over the last axis (the runs)."""
-    runs = trajectories.shape[-1]
-    mean = trajectories.mean(axis=-1)
-    if runs < 2:
-        return mean, np.full_like(mean, np.nan)
-    return mean, trajectories.std(axis=-1, ddof=1) / np.sqrt(runs)
+TABLE_CHUNK_RUNS = 2500
+"""Vectorised table runs are advanced in chunks of at most this many runs, each with its own
+generator spawned from the seed: the chunks can run in parallel, and the numbers do not depend on
+the number of workers."""
 
 
 def run_experiment(
@@ -212,147 +203,179 @@ def run_experiment(
     """Run the experiment; the table environment (vectorised) when ``environment`` is None.
 
     ``environment`` is a factory ``machine -> Environment``: it is called once per worker process
-    (Drake diagrams are built once per worker and re-used across episodes).
+    (Drake diagrams are built once per worker and re-used across episodes). ``workers`` processes
+    share the runs (chunks of table runs, or single episode runs).
     """
     settings.validate(machine)
     if environment is None:
-        return _run_table(machine, settings, keep_trajectories, progress)
-    return _run_episodes(machine, settings, environment, workers, keep_trajectories, progress)
-
-
-def _run_table(
-    machine: Machine, settings: ExperimentSettings, keep: bool, progress: bool
-) -> ExperimentResult:
-    table = TableEnvironment(machine).reliability_table()
-    rng = np.random.Generator(np.random.PCG64(np.random.SeedSequence(settings.seed)))
-    hlsa = HLSA(machine, settings.runs, settings.learning_config())
-    table = table[:, hlsa.layout.events.alternative, None]
-    states = settings.schedule.states(settings.iterations)
-    recorder = _Recorder(hlsa, settings.iterations, keep)
+        sizes = _chunk_sizes(settings.runs)
+        jobs = [
+            (_table_chunk, (machine, settings, size, seed, keep_trajectories))
+            for size, seed in zip(
+                sizes, np.random.SeedSequence(settings.seed).spawn(len(sizes)), strict=True
+            )
+        ]
+        name = "table"
+    else:
+        seeds = np.random.SeedSequence(settings.seed).spawn(settings.runs)
+        jobs = [
+            (_episode_run, (machine, settings, run, seeds[run])) for run in range(settings.runs)
+        ]
+        name = getattr(environment, "name", getattr(environment, "__name__", "environment"))
     start = time.perf_counter()
-    # The engine's matrix products are tiny: BLAS threads only add wake-up latency to each.
-    with threadpool_limits(limits=1, user_api="blas"):
-        for t in tqdm(
-            range(settings.iterations), disable=not progress, desc="iterations", leave=False
-        ):
-            hlsa.step_table(states[t], table[states[t]], rng)
-            recorder.record(t)
+    total = settings.iterations * len(jobs)
+    with tqdm(total=total, disable=not progress, desc="iterations", leave=False) as bar:
+        outputs = _execute(jobs, machine, environment, workers, bar)
     seconds = time.perf_counter() - start
-    mean, se, trajectories = recorder.finish()
+
+    moments = sum(o.moments for o in outputs)
+    mean = moments[:, 0] / settings.runs
+    if settings.runs > 1:
+        variance = np.maximum(moments[:, 1] - settings.runs * mean**2, 0.0) / (settings.runs - 1)
+        se = np.sqrt(variance / settings.runs)
+    else:
+        se = np.full_like(mean, np.nan)
     return ExperimentResult(
         machine=machine,
         settings=settings,
-        environment="table",
+        environment=name,
         mean=mean,
         se=se,
-        final=hlsa.snapshot(),
-        reliability=hlsa.reliability[:, hlsa.layout.algorithm_rows],
-        observations=hlsa.observations[:, hlsa.layout.algorithm_rows],
+        final=np.concatenate([o.final for o in outputs], axis=-1),
+        reliability=np.concatenate([o.reliability for o in outputs], axis=-1),
+        observations=np.concatenate([o.observations for o in outputs], axis=-1),
         learning_seconds=seconds,
+        trajectories=(
+            np.concatenate([o.trajectories for o in outputs], axis=-1)
+            if keep_trajectories
+            else None
+        ),
+        executions=[execution for o in outputs for execution in o.executions],
+    )
+
+
+def _chunk_sizes(runs: int) -> list[int]:
+    chunks = -(-runs // TABLE_CHUNK_RUNS)
+    return [len(part) for part in np.array_split(np.arange(runs), chunks)]
+
+
+@dataclass
+class _Output:
+    """What one job (a chunk of table runs, or one episode run) hands back."""
+
+    moments: np.ndarray  # [iteration, moment, quantity, set, alternative]: sums over its runs
+    final: np.ndarray  # [quantity, set, alternative, run]
+    reliability: np.ndarray  # [set, algorithm, run], algorithms in file order
+    observations: np.ndarray
+    trajectories: np.ndarray | None  # [iteration, quantity, set, alternative, run]
+    executions: list[tuple[int, int, int, Execution]] = field(default_factory=list)
+
+
+def _output(hlsa: HLSA, moments: np.ndarray, trajectories: np.ndarray | None) -> _Output:
+    rows = hlsa.layout.algorithm_rows
+    return _Output(
+        moments=moments,
+        final=hlsa.snapshot(),
+        reliability=hlsa.reliability[:, rows],
+        observations=hlsa.observations[:, rows],
         trajectories=trajectories,
     )
 
 
-# -- episodes against a general environment, one run per job, over worker processes -------------
+def _table_chunk(
+    machine: Machine,
+    settings: ExperimentSettings,
+    runs: int,
+    seed: np.random.SeedSequence,
+    keep: bool,
+) -> _Output:
+    rng = np.random.Generator(np.random.PCG64(seed))
+    hlsa = HLSA(machine, runs, settings.learning_config())
+    table = TableEnvironment(machine).reliability_table()[:, hlsa.layout.events.alternative, None]
+    states = settings.schedule.states(settings.iterations)
+    recorder = _Recorder(hlsa, settings.iterations, keep)
+    # The engine's matrix products are tiny: BLAS threads only add wake-up latency to each.
+    with threadpool_limits(limits=1, user_api="blas"):
+        for t in range(settings.iterations):
+            hlsa.step_table(states[t], table[states[t]], rng)
+            recorder.record(t)
+            _tick()
+    moments, trajectories = recorder.finish()
+    return _output(hlsa, moments, trajectories)
 
-_worker_environment: Environment | None = None
-_worker_ticks: multiprocessing.Queue | None = None
 
-
-@dataclass
-class _RunOutput:
-    run: int
-    trajectory: np.ndarray  # [iteration, quantity, set, alternative]
-    reliability: np.ndarray  # [set, algorithm]
-    observations: np.ndarray
-    executions: list[tuple[int, int, Execution]]  # (iteration, state, execution)
-
-
-def _initialise_worker(
-    machine: Machine, factory: EnvironmentFactory, ticks: multiprocessing.Queue | None
-) -> None:
-    global _worker_environment, _worker_ticks
-    _worker_environment = factory(machine)
-    _worker_ticks = ticks
-
-
-def _one_run(
+def _episode_run(
     machine: Machine, settings: ExperimentSettings, run: int, seed: np.random.SeedSequence
-) -> _RunOutput:
+) -> _Output:
     assert _worker_environment is not None
     rng = np.random.Generator(np.random.PCG64(seed))
     hlsa = HLSA(machine, 1, settings.learning_config())
     states = settings.schedule.states(settings.iterations)
-    trajectory = np.zeros((settings.iterations, *hlsa.snapshot()[..., 0].shape))
-    log: list[tuple[int, int, Execution]] = []
+    recorder = _Recorder(hlsa, settings.iterations, keep=True)
+    log: list[tuple[int, int, int, Execution]] = []
     for t in range(settings.iterations):
         _, executions = hlsa.step_environment(int(states[t]), _worker_environment, [rng])
-        log.extend((t + 1, int(states[t]), replace(e, run=run)) for e in executions)
-        trajectory[t] = hlsa.snapshot()[..., 0]
-        if _worker_ticks is not None:
-            _worker_ticks.put(1)
-    rows = hlsa.layout.algorithm_rows
-    return _RunOutput(
-        run, trajectory, hlsa.reliability[:, rows, 0], hlsa.observations[:, rows, 0], log
-    )
+        log.extend((run, t + 1, int(states[t]), replace(e, run=run)) for e in executions)
+        recorder.record(t)
+        _tick()
+    moments, trajectories = recorder.finish()
+    output = _output(hlsa, moments, trajectories)
+    output.executions = log
+    return output
 
 
-def _run_episodes(
+# -- running jobs in this process or over worker processes --------------------------------------
+
+_worker_environment: Environment | None = None
+_worker_ticks: multiprocessing.Queue | None = None
+_local_bar: tqdm | None = None
+
+
+def _initialise_worker(
+    machine: Machine, factory: EnvironmentFactory | None, ticks: multiprocessing.Queue | None
+) -> None:
+    global _worker_environment, _worker_ticks
+    _worker_environment = factory(machine) if factory is not None else None
+    _worker_ticks = ticks
+
+
+def _tick() -> None:
+    """One iteration done: advance the progress bar (through a queue from a worker process)."""
+    if _worker_ticks is not None:
+        _worker_ticks.put(1)
+    elif _local_bar is not None:
+        _local_bar.update(1)
+
+
+def _call(job: tuple[Callable, tuple]) -> _Output:
+    function, arguments = job
+    return function(*arguments)
+
+
+def _execute(
+    jobs: Sequence[tuple[Callable, tuple]],
     machine: Machine,
-    settings: ExperimentSettings,
-    factory: EnvironmentFactory,
-    workers: int,
-    keep: bool,
-    progress: bool,
-) -> ExperimentResult:
-    seeds = np.random.SeedSequence(settings.seed).spawn(settings.runs)
-    jobs = [(machine, settings, run, seeds[run]) for run in range(settings.runs)]
-    total_steps = settings.runs * settings.iterations
-    start = time.perf_counter()
-    with tqdm(total=total_steps, disable=not progress, desc="episodes", leave=False) as bar:
-        if workers <= 1:
-            _initialise_worker(machine, factory, None)
-            outputs = []
-            for job in jobs:
-                outputs.append(_one_run(*job))
-                bar.update(settings.iterations)
-        else:
-            outputs = _run_pool(machine, factory, jobs, workers, bar)
-    seconds = time.perf_counter() - start
-    outputs.sort(key=lambda output: output.run)
-
-    trajectories = np.stack([o.trajectory for o in outputs], axis=-1)
-    mean, se = _mean_and_se(trajectories)
-    return ExperimentResult(
-        machine=machine,
-        settings=settings,
-        environment=getattr(factory, "name", getattr(factory, "__name__", "environment")),
-        mean=mean,
-        se=se,
-        final=trajectories[-1],
-        reliability=np.stack([o.reliability for o in outputs], axis=-1),
-        observations=np.stack([o.observations for o in outputs], axis=-1),
-        learning_seconds=seconds,
-        trajectories=trajectories if keep else None,
-        executions=[(o.run, t, s, e) for o in outputs for t, s, e in o.executions],
-    )
-
-
-def _run_pool(
-    machine: Machine,
-    factory: EnvironmentFactory,
-    jobs: Sequence[tuple],
+    factory: EnvironmentFactory | None,
     workers: int,
     bar: tqdm,
-) -> list[_RunOutput]:
+) -> list[_Output]:
+    global _local_bar
+    if workers <= 1 or len(jobs) == 1:
+        _initialise_worker(machine, factory, None)
+        _local_bar = bar
+        try:
+            return [_call(job) for job in jobs]
+        finally:
+            _local_bar = None
     context = multiprocessing.get_context("fork" if os.name == "posix" else "spawn")
     ticks = context.Queue()
-    with context.Pool(workers, _initialise_worker, (machine, factory, ticks)) as pool:
-        pending = [pool.apply_async(_one_run, job) for job in jobs]
+    with context.Pool(
+        min(workers, len(jobs)), _initialise_worker, (machine, factory, ticks)
+    ) as pool:
+        pending = [pool.apply_async(_call, (job,)) for job in jobs]
         while not all(p.ready() for p in pending):
             try:
                 bar.update(ticks.get(timeout=0.2))
             except queue.Empty:
                 continue
-        outputs = [p.get() for p in pending]
-    return outputs
+        return [p.get() for p in pending]

@@ -110,6 +110,7 @@ class MachineLayout:
             [grammar.productions[p].p for p in by_conflict_set[sets.alternative]]
         )[:, None]
         self.initial_algorithm_probability = 1.0 / events.sorted_sizes[events.owner][:, None]
+        self.max_occurrences = int(self.task_event_counts.max())
 
     def event(self, internal: int):
         """The machine's event behind internal event index ``internal``."""
@@ -152,6 +153,7 @@ class HLSA:
         self._rho_cost = machine.rho * layout.cost
         self._cost_offset = 1.0 + self._rho_cost
         self._ones = np.ones((1, runs))
+        self._event_shape = (len(layout.events.sizes), runs)
         self._task_cost = layout.task_event_counts @ (layout.events.membership * self._rho_cost.T)
         """``[task, row]``: rho times the task's cost when the row's algorithm serves its event."""
         self.production_cost = np.stack([self._production_costs(s) for s in range(n_sets)])
@@ -201,8 +203,7 @@ class HLSA:
         )
         task_probability = probability[self.layout.task_rows].prod(axis=1)
         cumulative = np.cumsum(task_probability, axis=0)
-        chosen = (uniforms * cumulative[-1] >= cumulative).sum(axis=0)
-        return np.minimum(chosen, len(self.layout.tasks) - 1)
+        return (uniforms * cumulative[-1] >= cumulative).sum(axis=0)
 
     def learn_from(
         self,
@@ -250,13 +251,14 @@ class HLSA:
         state_set = self.state_set(state)
         events = self.layout.events
         probability = self.algorithm_probability[state_set]
-        tasks = self.sample_tasks(state_set, rng.random(self.runs, dtype=np.float32))
+        # One call to the generator per iteration: the task's uniform, then two per event per round.
+        draws = rng.random((1 + 2 * self.layout.max_occurrences, *self._event_shape), np.float32)
+        tasks = self.sample_tasks(state_set, draws[0, 0])
         occurrences = self.layout.task_event_counts[tasks].T
         for round_ in range(int(occurrences.max())):
             active = occurrences > round_
-            draws = rng.random((2, *active.shape), dtype=np.float32)
-            executed = events.choose(probability, np.where(active, draws[0], 3.0))
-            successes = events.spread(draws[1]) < reliability
+            executed = events.choose(probability, np.where(active, draws[1 + 2 * round_], 3.0))
+            successes = events.spread(draws[2 + 2 * round_]) < reliability
             self.learn_from(state_set, active, executed, successes)
         self.update_organization(state_set, tasks)
         return tasks

@@ -73,9 +73,10 @@ class Groups:
         return np.less_equal(costs, self.spread(self.minimum(costs)), out=marks)
 
     def first_least(self, costs: np.ndarray) -> np.ndarray:
-        """Boolean ``[row, run]``: the first alternative (lowest slot) of least cost."""
+        """``1.0`` on the first alternative (lowest slot) of least cost in its automaton, else 0."""
         least = self.least(costs)
-        return (least > 0.5) & (self._running @ least < 1.5)
+        least *= self._running @ least < 1.5
+        return least
 
     def choose(self, probabilities: np.ndarray, uniforms: np.ndarray) -> np.ndarray:
         """Sample one alternative per automaton and run: a one-hot boolean ``[row, run]``.
@@ -148,8 +149,10 @@ class FuScheme:
         costs: np.ndarray,
         active: np.ndarray,
     ) -> None:
-        gain = groups.spread(active / (counts + 2.0))
-        probabilities += gain * (self.reinforcement(groups, costs) - probabilities)
+        step = self.reinforcement(groups, costs)
+        step -= probabilities
+        step *= groups.spread(active / (counts + 2.0))
+        probabilities += step
         counts += active
 
 

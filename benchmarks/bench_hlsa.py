@@ -1,0 +1,89 @@
+"""Benchmark of the HLSA on the paper's experiment, measured side by side in one process.
+
+Targets (issue 2): the paper's experiment (50 runs x 800 iterations) in at most 0.1 s of learning
+time and at least 50x faster than a plain per-step Python loop of the same algorithm; 10,000 runs
+x 800 iterations in at most 5 s.
+
+Two plain loops are measured, both one run at a time and one iteration at a time:
+- "per-step engine": the library's own HLSA stepped with one run and one environment call per
+  event (the path every simulated environment, such as Drake, takes);
+- "scalar reference": ``im_drake.reference``, the same algorithm in scalar Python over dicts.
+
+Run: ``python3 benchmarks/bench_hlsa.py`` (``--quick`` for a short smoke run).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+
+from im_drake.environment import TableEnvironment
+from im_drake.experiment import ExperimentSettings, Schedule, run_experiment
+from im_drake.machine import load_machine
+from im_drake.reference import ReferenceHLSA
+
+MACHINE = load_machine()
+
+
+def paper_settings(runs: int, iterations: int = 800) -> ExperimentSettings:
+    return ExperimentSettings(
+        runs=runs,
+        iterations=iterations,
+        schedule=Schedule.switch(0, 1, at=iterations // 2),
+        forgetting=0.95,
+        seed=1,
+    )
+
+
+def vectorised(runs: int, repeats: int, workers: int = 1) -> float:
+    """Best learning time of ``repeats`` runs of the experiment."""
+    return min(
+        run_experiment(MACHINE, paper_settings(runs), workers=workers).learning_seconds
+        for _ in range(repeats)
+    )
+
+
+def per_step_engine(runs: int) -> float:
+    return run_experiment(MACHINE, paper_settings(runs), TableEnvironment).learning_seconds
+
+
+def scalar_reference(runs: int) -> float:
+    settings = paper_settings(runs)
+    start = time.perf_counter()
+    for run in range(runs):
+        machine = ReferenceHLSA(MACHINE, settings, seed=run)
+        for t in range(1, settings.iterations + 1):
+            machine.step(settings.schedule.state_at(t))
+    return time.perf_counter() - start
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="small sizes (smoke test)")
+    arguments = parser.parse_args()
+    paper_runs, large_runs, plain_runs = (50, 10_000, 50) if not arguments.quick else (50, 500, 5)
+
+    print(f"machine: {MACHINE.name}; {os.cpu_count()} cores; 800 iterations per run")
+    paper = vectorised(paper_runs, repeats=5)
+    engine = per_step_engine(plain_runs) * paper_runs / plain_runs
+    reference = scalar_reference(plain_runs) * paper_runs / plain_runs
+    large_one = vectorised(large_runs, repeats=1, workers=1)
+    large_two = vectorised(large_runs, repeats=1, workers=2)
+
+    def row(label: str, seconds: float, target: str = "") -> None:
+        print(f"  {label:<44s} {seconds:8.3f} s  {target}")
+
+    print(f"paper experiment, {paper_runs} runs x 800:")
+    row("vectorised (best of 5)", paper, f"target <= 0.1 s: {'met' if paper <= 0.1 else 'MISSED'}")
+    row(f"per-step engine, one run at a time ({plain_runs} runs)", engine)
+    row(f"scalar reference, one run at a time ({plain_runs} runs)", reference)
+    print(f"  speed-up over the per-step engine:   {engine / paper:7.1f}x (target >= 50x)")
+    print(f"  speed-up over the scalar reference:  {reference / paper:7.1f}x")
+    print(f"large experiment, {large_runs} runs x 800:")
+    row("vectorised, 1 worker", large_one)
+    row("vectorised, 2 workers", large_two, f"target <= 5 s: {'met' if large_two <= 5 else 'MISSED'}")
+
+
+if __name__ == "__main__":
+    main()
