@@ -82,7 +82,8 @@ def main() -> None:
     print(f"  speed-up over the scalar reference:  {reference / paper:7.1f}x")
     print(f"large experiment, {large_runs} runs x 800:")
     row("vectorised, 1 worker", large_one)
-    row("vectorised, 2 workers", large_two, f"target <= 5 s: {'met' if large_two <= 5 else 'MISSED'}")
+    verdict = "met" if large_two <= 5 else "MISSED"
+    row("vectorised, 2 workers", large_two, f"target <= 5 s: {verdict}")
 
 
 if __name__ == "__main__":
