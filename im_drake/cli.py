@@ -160,7 +160,10 @@ def build_parser() -> argparse.ArgumentParser:
     learn.set_defaults(handler=_learn)
 
     for entry_point in metadata.entry_points(group=COMMAND_GROUP):
-        register: Callable[[argparse._SubParsersAction], None] = entry_point.load()
+        try:
+            register: Callable[[argparse._SubParsersAction], None] = entry_point.load()
+        except ImportError:  # the package providing these commands is not importable here
+            continue
         register(commands)
     return parser
 

@@ -5,13 +5,11 @@ from __future__ import annotations
 from collections.abc import Sequence
 from pathlib import Path
 
-import matplotlib
+import matplotlib.pyplot as plt
+import numpy as np
+from matplotlib.figure import Figure
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402 - the backend must be chosen first
-import numpy as np  # noqa: E402
-
-from im_drake.experiment import ExperimentResult  # noqa: E402
+from im_drake.experiment import ExperimentResult
 
 LINE_STYLES = ("-", "--", ":", "-.")
 
@@ -28,7 +26,7 @@ def plot_curves(
     result: ExperimentResult,
     state_set: int = 0,
     decisions: Sequence[str] | None = None,
-) -> plt.Figure:
+) -> Figure:
     """Probability (top) and estimated J (bottom) of each alternative, mean over runs with a 95%
     band, one column per decision; dashed verticals where the environment state switches."""
     decisions = list(decisions or learned_decisions(result))
