@@ -139,6 +139,14 @@ def build_parser() -> argparse.ArgumentParser:
         help="event R and C for the task cost: the best-rated algorithm's, or the "
         "probability-weighted mean (default: best)",
     )
+    learn.add_argument(
+        "--coordination",
+        choices=("event", "task"),
+        default="event",
+        help="one Coordination automaton per event (the paper's), or per (task, event): the "
+        "algorithm choice and its reliability estimates keyed by the task being executed "
+        "(default: event)",
+    )
     learn.add_argument("--seed", type=int, default=0, help="seed of all randomness (default: 0)")
     learn.add_argument(
         "--env",
@@ -250,6 +258,7 @@ def _learn(arguments: argparse.Namespace) -> int:
         observed=arguments.observed,
         forgetting=arguments.forgetting,
         propagation=arguments.propagation,
+        coordination=arguments.coordination,
         seed=arguments.seed,
     )
     result = run_experiment(

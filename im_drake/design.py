@@ -427,6 +427,22 @@ def _normalise(probabilities: list[float], where: str) -> tuple[float, ...]:
     return tuple(p / total for p in probabilities)
 
 
+def most_probable_task(machine: Machine, learned: LearnedProbabilities) -> Task:
+    """The task of the most probable production at each conflict set along the walk (ties: first
+    in file order)."""
+    grammar = machine.grammar
+    production_p = learned.production_probabilities(machine)
+    used: list[int] = []
+    symbol: str | None = grammar.start
+    while symbol is not None:
+        members = grammar.conflict_set(symbol)
+        chosen = max(members, key=lambda i: (production_p[i], -i))
+        used.append(chosen)
+        tail = grammar.productions[chosen].rhs[-1]
+        symbol = tail if tail in grammar.nonterminals else None
+    return next(t for t in grammar.tasks() if t.productions == tuple(used))
+
+
 def most_probable_design(
     machine: Machine,
     state: str | int,
@@ -437,18 +453,8 @@ def most_probable_design(
 ) -> Design:
     """The design a learned machine would run most often: the most probable production at each
     conflict set it passes and the most probable algorithm per event (ties: first in file order)."""
-    grammar = machine.grammar
-    production_p = learned.production_probabilities(machine)
+    task = most_probable_task(machine, learned)
     algorithm_p = learned.algorithm_probabilities(machine)
-    used: list[int] = []
-    symbol: str | None = grammar.start
-    while symbol is not None:
-        members = grammar.conflict_set(symbol)
-        chosen = max(members, key=lambda i: (production_p[i], -i))
-        used.append(chosen)
-        tail = grammar.productions[chosen].rhs[-1]
-        symbol = tail if tail in grammar.nonterminals else None
-    task = next(t for t in grammar.tasks() if t.productions == tuple(used))
     algorithms = {}
     for event_id in dict.fromkeys(task.events):
         event = machine.event(event_id)

@@ -10,11 +10,14 @@ primitive's failure: environments report it as ``Outcome(success=False, fault=..
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any, Protocol, runtime_checkable
+from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
 
 import numpy as np
 
 from im_drake.machine import Machine, MachineError, Task
+
+if TYPE_CHECKING:
+    from im_drake.hlsa import MachineLayout
 
 
 @dataclass(frozen=True)
@@ -74,8 +77,7 @@ class TableEnvironment:
         assert reliability is not None
         return Outcome(success=bool(context.rng.random() < reliability[state]))
 
-    def reliability_table(self) -> np.ndarray:
-        """Reliabilities ``[state, algorithm]``, algorithms event by event in file order."""
-        return np.array(
-            [a.reliability for e in self.machine.events for a in e.algorithms], dtype=float
-        ).T
+    def reliability_table(self, layout: MachineLayout) -> np.ndarray:
+        """Reliabilities ``[state, alternative]`` of the layout's algorithms (automaton by
+        automaton), for the vectorised path."""
+        return np.array([a.reliability for a in layout.algorithms], dtype=float).T

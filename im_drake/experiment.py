@@ -21,7 +21,7 @@ from threadpoolctl import threadpool_limits
 from tqdm import tqdm
 
 from im_drake.environment import Environment, TableEnvironment
-from im_drake.hlsa import HLSA, Execution, LearningConfig, Propagation
+from im_drake.hlsa import HLSA, Coordination, Execution, LearningConfig, MachineLayout, Propagation
 from im_drake.learning import RecursiveMean
 from im_drake.machine import Machine, MachineError
 
@@ -75,6 +75,7 @@ class ExperimentSettings:
     observed: bool = False
     forgetting: float = 1.0
     propagation: Propagation = "best"
+    coordination: Coordination = "event"
     seed: int = 0
 
     def validate(self, machine: Machine) -> None:
@@ -91,6 +92,7 @@ class ExperimentSettings:
         return LearningConfig(
             observed=self.observed,
             propagation=self.propagation,
+            coordination=self.coordination,
             estimator=RecursiveMean(self.forgetting),
         )
 
@@ -109,10 +111,13 @@ class Alternative:
     name: str  # algorithm name, or the production written "S -> e3 A"
 
 
-def alternatives(machine: Machine) -> tuple[Alternative, ...]:
+def alternatives(machine: Machine, coordination: Coordination = "event") -> tuple[Alternative, ...]:
     """The alternatives in the order of :meth:`HLSA.snapshot`."""
+    layout = MachineLayout(machine, coordination)
     algorithms = [
-        Alternative("coordination", e.id, a.name) for e in machine.events for a in e.algorithms
+        Alternative("coordination", layout.decision(i), a.name)
+        for i, (_, k) in enumerate(layout.automata)
+        for a in machine.events[k].algorithms
     ]
     productions = [Alternative("organization", p.lhs, str(p)) for p in machine.grammar.productions]
     return tuple(algorithms + productions)
@@ -147,7 +152,7 @@ class ExperimentResult:
 
     @property
     def alternatives(self) -> tuple[Alternative, ...]:
-        return alternatives(self.machine)
+        return alternatives(self.machine, self.settings.coordination)
 
 
 class _Recorder:
@@ -291,7 +296,9 @@ def _table_chunk(
 ) -> _Output:
     rng = np.random.Generator(np.random.PCG64(seed))
     hlsa = HLSA(machine, runs, settings.learning_config())
-    table = TableEnvironment(machine).reliability_table()[:, hlsa.layout.events.alternative, None]
+    table = TableEnvironment(machine).reliability_table(hlsa.layout)[
+        :, hlsa.layout.events.alternative, None
+    ]
     states = settings.schedule.states(settings.iterations)
     recorder = _Recorder(hlsa, settings.iterations, keep)
     # The engine's matrix products are tiny: BLAS threads only add wake-up latency to each.

@@ -39,9 +39,10 @@ from im_drake.learning import (
     RecursiveMean,
     ReliabilityEstimator,
 )
-from im_drake.machine import Machine, Task
+from im_drake.machine import Event, Machine, Task
 
 Propagation = Literal["best", "expected"]
+Coordination = Literal["event", "task"]
 
 
 @dataclass(frozen=True)
@@ -51,11 +52,13 @@ class LearningConfig:
     ``observed``: the machine knows the environment state (one automata set per state) or not (one
     shared set). ``propagation``: an event's R and C are those of the algorithm currently rated best
     (``"best"``, DESIGN.md's rule; ties to the first in file order) or the probability-weighted
-    means (``"expected"``).
+    means (``"expected"``). ``coordination``: one Coordination automaton per event, or per
+    (task, event) (see :class:`MachineLayout`).
     """
 
     observed: bool = False
     propagation: Propagation = "best"
+    coordination: Coordination = "event"
     scheme: LearningScheme = field(default_factory=FuScheme)
     estimator: ReliabilityEstimator = field(default_factory=RecursiveMean)
 
@@ -63,34 +66,58 @@ class LearningConfig:
 class MachineLayout:
     """Index arrays describing a machine for the batched engine (built once per machine).
 
+    The Coordination level has one automaton per event (``coordination="event"``, the paper's) or
+    one per (task, event) pair (``"task"``: the automaton, and the reliability estimates of its
+    algorithms, are keyed by the task being executed, so a grasp after stereo and a grasp after the
+    prior pose learn apart). ``automata[i] = (task index or None, event index)`` in caller order.
     Rows follow :class:`~im_drake.learning.Groups`' fast layout; ``algorithm_rows`` and
-    ``production_rows`` give the row of each algorithm and production in file order.
+    ``production_rows`` give the row of each algorithm (automaton by automaton) and of each
+    production (file order).
     """
 
-    def __init__(self, machine: Machine) -> None:
+    def __init__(self, machine: Machine, coordination: Coordination = "event") -> None:
         self.machine = machine
         grammar = machine.grammar
-        self.events = events = Groups(tuple(len(e.algorithms) for e in machine.events))
+        self.tasks: tuple[Task, ...] = grammar.tasks()
+        event_index = {e.id: k for k, e in enumerate(machine.events)}
+        if coordination == "event":
+            self.automata = tuple((None, k) for k in range(len(machine.events)))
+        else:
+            self.automata = tuple(
+                (d, event_index[event_id])
+                for d, task in enumerate(self.tasks)
+                for event_id in dict.fromkeys(task.events)
+            )
+        self.events = events = Groups(
+            tuple(len(machine.events[k].algorithms) for _, k in self.automata)
+        )
         self.conflict_sets = sets = Groups(
             tuple(len(grammar.conflict_set(x)) for x in grammar.nonterminals)
         )
-        file_costs = np.array([a.cost for e in machine.events for a in e.algorithms])
+        self.algorithms = tuple(
+            machine.events[k].algorithms[j]
+            for _, k in self.automata
+            for j in range(len(machine.events[k].algorithms))
+        )
+        """The algorithm of each caller-order alternative (automaton by automaton)."""
+        file_costs = np.array([a.cost for a in self.algorithms])
         self.cost = file_costs[events.alternative][:, None]
         """Algorithm cost per row ``[row, 1]``."""
         self.algorithm_rows = events.rows
         by_conflict_set = np.concatenate([grammar.conflict_set(x) for x in grammar.nonterminals])
         self.production_rows = np.argsort(by_conflict_set[sets.alternative])
         self.block_starts = np.array([block.start for block in events.blocks])
-        """Row of (internal event k, slot j) is ``block_starts[j] + k``."""
-        internal_event = np.argsort(events.order)
+        """Row of (internal automaton k, slot j) is ``block_starts[j] + k``."""
+        internal = {self.automata[a]: i for i, a in enumerate(events.order)}
 
-        self.tasks: tuple[Task, ...] = grammar.tasks()
-        event_index = {e.id: internal_event[k] for k, e in enumerate(machine.events)}
+        def automaton(d: int, event_id: str) -> int:
+            return internal[(None if coordination == "event" else d, event_index[event_id])]
+
         n_tasks = len(self.tasks)
-        self.task_event_counts = np.zeros((n_tasks, len(machine.events)), dtype=int)
-        """Occurrences ``[task, internal event]``."""
+        self.task_event_counts = np.zeros((n_tasks, len(self.automata)), dtype=int)
+        """Occurrences ``[task, internal automaton]``."""
         self.task_sequences = np.full((n_tasks, max(len(t.events) for t in self.tasks)), -1)
-        """Internal event index ``[task, position]``, -1 after the task's end."""
+        """Internal automaton ``[task, position]``, -1 after the task's end."""
         self.task_rows = np.full((n_tasks, max(len(t.productions) for t in self.tasks)), -1)
         """Production rows of each task's derivation, -1 after its end."""
         self.task_passes = np.zeros((n_tasks, len(grammar.nonterminals)), dtype=bool)
@@ -104,17 +131,23 @@ class MachineLayout:
                 self.task_passes[d, sets.owner[row]] = True
                 self.production_in_task[row, d] = True
             for position, event_id in enumerate(task.events):
-                self.task_sequences[d, position] = event_index[event_id]
-                self.task_event_counts[d, event_index[event_id]] += 1
+                self.task_sequences[d, position] = automaton(d, event_id)
+                self.task_event_counts[d, automaton(d, event_id)] += 1
         self.initial_production_probability = np.array(
             [grammar.productions[p].p for p in by_conflict_set[sets.alternative]]
         )[:, None]
         self.initial_algorithm_probability = 1.0 / events.sorted_sizes[events.owner][:, None]
         self.max_occurrences = int(self.task_event_counts.max())
 
-    def event(self, internal: int):
-        """The machine's event behind internal event index ``internal``."""
-        return self.machine.events[self.events.order[internal]]
+    def event(self, internal: int) -> Event:
+        """The machine's event behind internal automaton ``internal``."""
+        return self.machine.events[self.automata[self.events.order[internal]][1]]
+
+    def decision(self, automaton: int) -> str:
+        """Label of caller-order automaton ``automaton``: ``e2``, or ``e2 @ <task>`` by task."""
+        task, k = self.automata[automaton]
+        event_id = self.machine.events[k].id
+        return event_id if task is None else f"{event_id} @ {self.tasks[task]}"
 
 
 @dataclass
@@ -134,8 +167,8 @@ class HLSA:
         if runs < 1:
             raise ValueError(f"runs must be >= 1, got {runs}")
         self.machine = machine
-        self.layout = layout = MachineLayout(machine)
         self.config = config or LearningConfig()
+        self.layout = layout = MachineLayout(machine, self.config.coordination)
         self.runs = runs
         n_sets = len(machine.states) if self.config.observed else 1
         n_algorithms = len(layout.events.owner)
@@ -146,14 +179,14 @@ class HLSA:
         self.observations = np.zeros_like(self.reliability)
         self.algorithm_probability = np.empty_like(self.reliability)
         self.algorithm_probability[...] = layout.initial_algorithm_probability
-        self.event_updates = np.zeros((n_sets, len(layout.events.sizes), runs))
+        self.event_updates = np.zeros((n_sets, len(layout.automata), runs))
         self.production_probability = np.empty((n_sets, n_productions, runs))
         self.production_probability[...] = layout.initial_production_probability
         self.conflict_updates = np.zeros((n_sets, len(layout.conflict_sets.sizes), runs))
         self._rho_cost = machine.rho * layout.cost
         self._cost_offset = 1.0 + self._rho_cost
         self._ones = np.ones((1, runs))
-        self._event_shape = (len(layout.events.sizes), runs)
+        self._event_shape = (len(layout.automata), runs)
         self._task_cost = layout.task_event_counts @ (layout.events.membership * self._rho_cost.T)
         """``[task, row]``: rho times the task's cost when the row's algorithm serves its event."""
         self.production_cost = np.stack([self._production_costs(s) for s in range(n_sets)])

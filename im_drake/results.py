@@ -23,6 +23,7 @@ from im_drake.design import (
     Design,
     LearnedProbabilities,
     most_probable_design,
+    most_probable_task,
     optimal_design,
 )
 from im_drake.experiment import ExperimentResult
@@ -87,16 +88,26 @@ def phases(result: ExperimentResult) -> list[Phase]:
 def learned_probabilities(
     result: ExperimentResult, iteration: int, state: int
 ) -> LearnedProbabilities:
-    """Mean probabilities over runs after ``iteration`` of the automata used in ``state``."""
+    """Mean probabilities over runs after ``iteration`` of the automata used in ``state``.
+
+    With Coordination automata keyed by task, the algorithm probabilities are those of the
+    automata of the most probable task.
+    """
     state_set = state if result.settings.observed else 0
     probability = result.mean[iteration - 1, 0, state_set]
-    productions: dict[str, float] = {}
-    algorithms: dict[tuple[str, str], float] = {}
-    for value, alternative in zip(probability, result.alternatives, strict=True):
-        if alternative.level == "organization":
-            productions[alternative.name] = float(value)
-        else:
-            algorithms[(alternative.decision, alternative.name)] = float(value)
+    pairs = list(zip(probability, result.alternatives, strict=True))
+    productions = {a.name: float(p) for p, a in pairs if a.level == "organization"}
+    prefix = ""
+    if result.settings.coordination == "task":
+        task = most_probable_task(result.machine, LearnedProbabilities(productions, {}))
+        prefix = f" @ {task}"
+    algorithms = {
+        (a.decision.removesuffix(prefix), a.name): float(p)
+        for p, a in pairs
+        if a.level == "coordination"
+        and a.decision.endswith(prefix)
+        and (prefix or " @ " not in a.decision)
+    }
     return LearnedProbabilities(productions=productions, algorithms=algorithms)
 
 
@@ -171,17 +182,16 @@ def summary(result: ExperimentResult, machine_file: str | None = None) -> dict:
             }
             for i, a in enumerate(result.alternatives)
         ]
+    coordination = [a for a in result.alternatives if a.level == "coordination"]
     reliability = {
         set_name: [
             {
-                "event": event_id,
-                "algorithm": name,
+                "event": alternative.decision,
+                "algorithm": alternative.name,
                 "estimate": float(result.reliability[s, i].mean()),
                 "observations": float(result.observations[s, i].mean()),
             }
-            for i, (event_id, name) in enumerate(
-                (e.id, a.name) for e in machine.events for a in e.algorithms
-            )
+            for i, alternative in enumerate(coordination)
         ]
         for s, set_name in enumerate(result.set_names)
     }

@@ -156,3 +156,27 @@ def test_a_custom_environment_gets_each_episode_in_task_order() -> None:
     run_experiment(MACHINE, ExperimentSettings(runs=1, iterations=5), Recording)
     tasks = {tuple(t.events) for t in MACHINE.grammar.tasks()}
     assert len(seen) == 5 and all(tuple(events) in tasks for events in seen)
+
+
+def test_task_keyed_coordination_learns_each_task_apart() -> None:
+    """Keyed by task, e2 after stereo and e2 after the prior are two automata, each learning its
+    own reliabilities; in the stationary observed case both settle on the optimal MSD4."""
+    settings = ExperimentSettings(
+        runs=40,
+        iterations=1500,
+        schedule=Schedule.constant(0),
+        observed=True,
+        coordination="task",
+        seed=12,
+    )
+    result = run_experiment(MACHINE, settings)
+    names = [(a.decision, a.name) for a in result.alternatives]
+    stereo_e2 = [d for d, _ in names if d.startswith("e2 @ e3")]
+    prior_e2 = [d for d, _ in names if d.startswith("e2 @ e0")]
+    assert stereo_e2 and prior_e2
+    final = result.mean[-1, 0, 0]
+    for decision in (stereo_e2[0], prior_e2[0]):
+        members = {n: final[i] for i, (d, n) in enumerate(names) if d == decision}
+        assert max(members, key=members.get) == "MSD4", decision
+    counts = result.observations[0].mean(axis=-1)
+    assert len(counts) == sum(a.level == "coordination" for a in result.alternatives)
