@@ -1,0 +1,292 @@
+"""Controller LeafSystems of the Grab-Strut primitives, their parameters and the reference source.
+
+Joint-space vectors are ordered as :attr:`systems.puma560.ArmHandles.actuated_joints`: the six arm
+joints (rad, N·m) then the two finger slides (m, N). A state vector is [positions; velocities].
+
+- :class:`JointPD` and :class:`JointPI` (e1): independent joint trackers with no gravity
+  compensation and no cancellation of the arm's dynamics. The PD leaves a gravity-induced
+  steady-state error e_ss ≈ (Kp + ∂τ_g/∂q)⁻¹ τ_g(q) (τ_g the gravity load); the PI's integral
+  removes it. The PI keeps a velocity-damping term (a pure PI on position is unstable).
+- :class:`PositionAccommodationController` (e2, PAC): an admittance
+  M x'' + B x' + K x = F_meas - F_des along the approach axis u whose offset x moves the nominal
+  palm position to p_nom - x·u; it feeds a joint tracker. :data:`MSD_ADMITTANCES` holds MSD1..MSD4.
+- :class:`JointTrajectorySource`: the reference [q_d; v_d](t) from a trajectory kept in the
+  context, so one diagram serves every primitive and episode.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.systems.framework import BasicVector, LeafSystem
+from pydrake.trajectories import PiecewisePolynomial
+
+from systems.puma560 import GripperParameters, Puma560Parameters, palm_jacobian
+
+FINGER_KP = (300.0, 300.0)
+FINGER_KD = (8.0, 8.0)
+"""The finger slides' servo gains (N/m, N·s/m), the same under every arm tracker."""
+
+
+@dataclass(frozen=True)
+class JointPDGains:
+    """u = Kp (q_d - q) + Kd (v_d - v), per joint (arm: N·m/rad, N·m·s/rad; fingers: N/m, N·s/m).
+
+    The arm's defaults place the PI's three closed-loop poles of each joint at -ω (triple) for
+    a nominal joint inertia m_i (with the reflected rotor inertia): Kp = 3 ω² m, Kd = 3 ω m,
+    Ki = ω³ m, with ω = 12 rad/s (joints 1-3, m = 4, 5, 1.2 kg·m²) and 15 rad/s (wrist,
+    m = 0.2 kg·m²). The PD uses the same Kp and Kd (damping ratio 0.87).
+    """
+
+    kp: tuple[float, ...] = (1728.0, 2160.0, 518.4, 135.0, 135.0, 135.0, *FINGER_KP)
+    kd: tuple[float, ...] = (144.0, 180.0, 43.2, 9.0, 9.0, 9.0, *FINGER_KD)
+
+
+@dataclass(frozen=True)
+class JointPIGains:
+    """u = Kp e + Ki ∫e dt + Kd (v_d - v), e = q_d - q (Ki in N·m/(rad·s) or N/(m·s))."""
+
+    kp: tuple[float, ...] = JointPDGains.kp
+    ki: tuple[float, ...] = (6912.0, 8640.0, 2073.6, 675.0, 675.0, 675.0, 0.0, 0.0)
+    kd: tuple[float, ...] = JointPDGains.kd
+
+
+@dataclass(frozen=True)
+class Admittance:
+    """The PAC admittance M x'' + B x' + K x = F_meas - F_des (kg, N·s/m, N/m)."""
+
+    mass: float
+    damping: float
+    stiffness: float
+
+
+MSD_ADMITTANCES: dict[str, Admittance] = {
+    "MSD1": Admittance(mass=4.0, damping=400.0, stiffness=250.0),
+    "MSD2": Admittance(mass=4.0, damping=400.0, stiffness=1000.0),
+    "MSD3": Admittance(mass=4.0, damping=400.0, stiffness=2000.0),
+    "MSD4": Admittance(mass=4.0, damping=400.0, stiffness=4000.0),
+}
+"""e2's four parameter sets, of increasing stiffness K.
+
+Against the nominal pad stiffness k = 5000 N/m the share of the position error the admittance
+keeps, K / (K + k), is 0.05, 0.17, 0.29 and 0.44, and the share of the force-measurement error
+the complement: MSD1 trusts the wrist sensor, MSD4 the estimated pose. M and B are common: in
+free space the admittance advances towards the strut at up to F_des / B (2.5 cm/s at 10 N); in
+contact it is overdamped (poles near -(K + k)/B and -B/M).
+"""
+
+
+class _StateTracker(LeafSystem):
+    """Joint trackers' ports: ``estimated_state``, ``desired_state`` in; ``actuation`` out."""
+
+    def __init__(self, kp: tuple[float, ...], kd: tuple[float, ...]) -> None:
+        super().__init__()
+        self._kp = np.asarray(kp, dtype=float)
+        self._kd = np.asarray(kd, dtype=float)
+        self._n = len(kp)
+        self._estimated = self.DeclareVectorInputPort("estimated_state", 2 * self._n)
+        self._desired = self.DeclareVectorInputPort("desired_state", 2 * self._n)
+
+    def _errors(self, context) -> tuple[np.ndarray, np.ndarray]:
+        """(q_d - q, v_d - v)."""
+        error = self._desired.Eval(context) - self._estimated.Eval(context)
+        return error[: self._n], error[self._n :]
+
+
+class JointPD(_StateTracker):
+    """e1 PD tracker: actuation = Kp (q_d - q) + Kd (v_d - v). No gravity compensation."""
+
+    def __init__(self, gains: JointPDGains) -> None:
+        super().__init__(gains.kp, gains.kd)
+        self.DeclareVectorOutputPort("actuation", self._n, self._calc_actuation)
+
+    def _calc_actuation(self, context, output) -> None:
+        position_error, velocity_error = self._errors(context)
+        output.SetFromVector(self._kp * position_error + self._kd * velocity_error)
+
+
+class JointPI(_StateTracker):
+    """PI tracker with damping (e1 PI; also e5's position grasp and PAC's inner loop):
+    actuation = Kp e + Ki z + Kd (v_d - v), ż = e = q_d - q. No gravity compensation.
+
+    Continuous state z (the integral of the position error, rad·s or m·s); each primitive starts
+    it with :meth:`start_bumpless`.
+    """
+
+    def __init__(self, gains: JointPIGains) -> None:
+        super().__init__(gains.kp, gains.kd)
+        self._ki = np.asarray(gains.ki, dtype=float)
+        self.DeclareContinuousState(self._n)
+        self.DeclareVectorOutputPort("actuation", self._n, self._calc_actuation)
+
+    def start_bumpless(self, context, actuation: np.ndarray) -> None:
+        """Initialise z so that the output continues ``actuation`` (the last applied one).
+
+        Bumpless transfer: z = (u - Kp e - Kd (v_d - v)) / Ki on the joints with Ki > 0 (zero
+        elsewhere), evaluated with the inputs already in ``context``. It uses no model of the arm,
+        only the actuation that was being applied when this tracker takes over.
+        """
+        position_error, velocity_error = self._errors(context)
+        integral = np.zeros(self._n)
+        has_integral = self._ki > 0.0
+        integral[has_integral] = (
+            np.asarray(actuation)[has_integral]
+            - self._kp[has_integral] * position_error[has_integral]
+            - self._kd[has_integral] * velocity_error[has_integral]
+        ) / self._ki[has_integral]
+        context.get_mutable_continuous_state_vector().SetFromVector(integral)
+
+    def _calc_actuation(self, context, output) -> None:
+        position_error, velocity_error = self._errors(context)
+        integral = context.get_continuous_state_vector().CopyToVector()
+        output.SetFromVector(
+            self._kp * position_error + self._ki * integral + self._kd * velocity_error
+        )
+
+    def DoCalcTimeDerivatives(self, context, derivatives) -> None:
+        derivatives.get_mutable_vector().SetFromVector(self._errors(context)[0])
+
+
+@dataclass(frozen=True, eq=False)
+class JointTrajectory:
+    """A joint-space reference made of blocks of joints (e.g. the arm, the fingers), each a
+    trajectory of positions q_d(t) held at its own ends with v_d = 0 there; the desired state is
+    [q_d of every block; v_d of every block]."""
+
+    blocks: tuple[PiecewisePolynomial, ...]
+
+    @staticmethod
+    def constant(q: np.ndarray) -> JointTrajectory:
+        """Hold ``q`` forever."""
+        return JointTrajectory((PiecewisePolynomial(np.asarray(q, float)[:, None]),))
+
+    def desired_state(self, t: float) -> np.ndarray:
+        """[q_d; v_d] at time ``t`` (s)."""
+        positions, velocities = [], []
+        for block in self.blocks:
+            start, end = block.start_time(), block.end_time()
+            if start < t < end:
+                positions.append(block.value(t)[:, 0])
+                velocities.append(block.EvalDerivative(t, 1)[:, 0])
+            else:
+                positions.append(block.value(min(max(t, start), end))[:, 0])
+                velocities.append(np.zeros(block.rows()))
+        return np.concatenate(positions + velocities)
+
+
+class JointTrajectorySource(LeafSystem):
+    """Output ``desired_state`` (2n) from the :class:`JointTrajectory` in its context."""
+
+    def __init__(self, num_joints: int) -> None:
+        super().__init__()
+        self._trajectory_index = self.DeclareAbstractParameter(
+            AbstractValue.Make(JointTrajectory.constant(np.zeros(num_joints)))
+        )
+        self.DeclareVectorOutputPort(
+            "desired_state",
+            2 * num_joints,
+            self._calc_desired_state,
+            prerequisites_of_calc={self.time_ticket(), self.all_parameters_ticket()},
+        )
+
+    def set_trajectory(self, context, trajectory: JointTrajectory) -> None:
+        context.get_mutable_abstract_parameter(self._trajectory_index).set_value(trajectory)
+
+    def _calc_desired_state(self, context, output) -> None:
+        trajectory = context.get_abstract_parameter(self._trajectory_index).get_value()
+        output.SetFromVector(trajectory.desired_state(context.get_time()))
+
+
+class PositionAccommodationController(LeafSystem):
+    """e2 PAC: an admittance along the approach axis that shifts the nominal joint reference.
+
+    With x the admittance offset (m, positive = retreat) and u the approach axis (unit, world;
+    the palm normal pointing into the strut),
+
+        M x'' + B x' + K x = F_meas - F_des,   F_meas = -wrist_force·u  (compressive, N),
+
+    and the commanded palm position is p_nom - x·u with the nominal orientation: the arm joints'
+    reference becomes q_nom + J⁻¹[0; -x u] and v_nom + J⁻¹[0; -x' u], J the palm Jacobian at
+    q_nom (the finger references pass through). In steady state, with a joint tracker that
+    reaches its reference, an environment of stiffness k_env, a nominal penetration δ and a
+    measurement bias b = F_meas - F_true, the force error is
+    F - F_des = (K (k_env δ - F_des) - k_env b) / (K + k_env); for δ = b = 0 it is
+    -K F_des / (K + k_env).
+
+    Input ports: ``nominal_state`` (2n), ``wrist_force`` (3, N, world).
+    Output port: ``desired_state`` (2n); it depends on the state and ``nominal_state`` only,
+    which breaks the force feedback loop (no algebraic loop).
+    Numeric parameter: [M, B, K, F_des, u_x, u_y, u_z]. Continuous state: [x, x'] (m, m/s).
+    """
+
+    def __init__(self, arm: Puma560Parameters, gripper: GripperParameters, num_joints: int) -> None:
+        super().__init__()
+        self._arm = arm
+        self._gripper = gripper
+        self._n = num_joints
+        self._nominal = self.DeclareVectorInputPort("nominal_state", 2 * num_joints)
+        self._wrist_force = self.DeclareVectorInputPort("wrist_force", 3)
+        first = MSD_ADMITTANCES["MSD1"]
+        self._parameter_index = self.DeclareNumericParameter(
+            BasicVector([first.mass, first.damping, first.stiffness, 0.0, 0.0, 0.0, -1.0])
+        )
+        self.DeclareContinuousState(2)
+        self.DeclareVectorOutputPort(
+            "desired_state",
+            2 * num_joints,
+            self._calc_desired_state,
+            prerequisites_of_calc={
+                self.all_state_ticket(),
+                self.all_parameters_ticket(),
+                self._nominal.ticket(),
+            },
+        )
+
+    def configure(
+        self, context, admittance: Admittance, desired_force: float, approach_axis: np.ndarray
+    ) -> None:
+        """Set the admittance, F_des (N) and u (world) in this system's ``context``."""
+        axis = np.asarray(approach_axis, dtype=float)
+        axis = axis / np.linalg.norm(axis)
+        context.get_mutable_numeric_parameter(self._parameter_index).SetFromVector(
+            [admittance.mass, admittance.damping, admittance.stiffness, desired_force, *axis]
+        )
+
+    def reset_offset(self, context) -> None:
+        """x = x' = 0: the reference starts on the nominal."""
+        context.get_mutable_continuous_state_vector().SetFromVector(np.zeros(2))
+
+    def offset(self, context) -> tuple[float, float]:
+        """(x, x'): the current retreat offset (m) and its rate (m/s)."""
+        x, x_dot = context.get_continuous_state_vector().CopyToVector()
+        return float(x), float(x_dot)
+
+    def measured_force(self, context) -> float:
+        """F_meas = -wrist_force·u (N)."""
+        axis = context.get_numeric_parameter(self._parameter_index).value()[4:]
+        return float(-self._wrist_force.Eval(context) @ axis)
+
+    def _calc_desired_state(self, context, output) -> None:
+        nominal = self._nominal.Eval(context).copy()
+        axis = context.get_numeric_parameter(self._parameter_index).value()[4:]
+        x, x_dot = context.get_continuous_state_vector().CopyToVector()
+        jacobian = palm_jacobian(nominal[:6], self._arm, self._gripper)
+        twists = np.zeros((6, 2))
+        twists[3:, 0] = -x * axis
+        twists[3:, 1] = -x_dot * axis
+        corrections = np.linalg.solve(jacobian, twists)
+        nominal[:6] += corrections[:, 0]
+        nominal[self._n : self._n + 6] += corrections[:, 1]
+        output.SetFromVector(nominal)
+
+    def DoCalcTimeDerivatives(self, context, derivatives) -> None:
+        mass, damping, stiffness, desired_force = context.get_numeric_parameter(
+            self._parameter_index
+        ).value()[:4]
+        x, x_dot = context.get_continuous_state_vector().CopyToVector()
+        x_ddot = (
+            self.measured_force(context) - desired_force - damping * x_dot - stiffness * x
+        ) / mass
+        derivatives.get_mutable_vector().SetFromVector([x_dot, x_ddot])
