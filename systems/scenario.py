@@ -1,0 +1,79 @@
+"""The Grab-Strut scenario: every spec and every random distribution of the Drake case study.
+
+One :class:`GrabStrutScenario` holds what the primitives (``systems``) simulate and what the
+model-based analysis (``analysis``) predicts from, so that the two always use the same numbers:
+
+========================  =====================================================================
+spec / distribution       default (where it lives)
+========================  =====================================================================
+eps1 (e1)                 palm position error < 0.019 m at the end of the motion window
+                          (``move.eps1``; window = plan duration + 0.5 s)
+eps2 (e2, e5)             |mean contact force - 10 N| < 0.6 N over the last 0.5 s of a 2.5 s
+                          grasp window (``grasp.eps2``, ``grasp.desired_force``)
+eps3 (e3)                 strut centre error within +-2 / +-2 / +-5 mm (x, y, z) and yaw error
+                          within 17.5 mrad (``stereo.eps3_*``)
+e4                        the straight line is planned: IK finds every sample within the joint
+                          limits (``station.planner``)
+strut pose                centre uniform in +-0.08 m x +-0.12 m around the table-top centre, yaw
+                          uniform in pi/2 +- 0.5 rad (``randomness.placement``)
+prior pose error          Gaussian, 5 mm per horizontal axis, 0.05 rad yaw (``prior``)
+pixel noise               Gaussian, 0.71 px (lights on), 1.01 px (lights off) (``stereo``)
+manipulator fluctuation   link masses and viscous friction scaled by factors drawn per episode
+                          (``randomness.manipulator``)
+contact stiffness         uniform in [4600, 5400] N/m (``station.contact``)
+========================  =====================================================================
+
+The e0 pseudo-event "use-prior-pose" has no spec of its own: it hands the prior to the grasp,
+which then succeeds or fails from the error that the prior really leaves.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from systems.scene import PriorPoseError, SceneParameters, StrutPlacement
+from systems.station import (
+    EpisodeRandomness,
+    GraspParameters,
+    MoveParameters,
+    StationParameters,
+)
+from systems.stereo import StereoParams
+
+
+def stereo_params_for(
+    scene: SceneParameters, placement: StrutPlacement, **overrides: object
+) -> StereoParams:
+    """Stereo parameters whose rig looks down at this scene's strut: cameras above the centre of
+    the placement area, the strut's size, the middle of the yaw range as the nominal yaw."""
+    cx, cy = scene.table.top_center
+    x_mid = cx + sum(placement.x_range) / 2
+    y_mid = cy + sum(placement.y_range) / 2
+    return StereoParams(
+        nominal_strut_center_W=(x_mid, y_mid, scene.table.top_height + scene.strut.radius),
+        nominal_strut_yaw_rad=sum(placement.yaw_range) / 2,
+        strut_radius_m=scene.strut.radius,
+        strut_length_m=scene.strut.length,
+        **overrides,
+    )
+
+
+@dataclass(frozen=True)
+class GrabStrutScenario:
+    """The Drake Grab-Strut case study's parameters (see the module docstring for the values)."""
+
+    station: StationParameters = field(default_factory=StationParameters)
+    randomness: EpisodeRandomness = field(default_factory=EpisodeRandomness)
+    prior: PriorPoseError = field(default_factory=PriorPoseError)
+    stereo: StereoParams | None = None
+    move: MoveParameters = field(default_factory=MoveParameters)
+    grasp: GraspParameters = field(default_factory=GraspParameters)
+    pregrasp_height: float = 0.05
+    """Height (m) of the pre-grasp palm pose above the grasp pose, along the approach axis."""
+    lift_height: float = 0.10
+    """Height (m) the palm rises after the grasp."""
+
+    def __post_init__(self) -> None:
+        if self.stereo is None:
+            stereo = stereo_params_for(self.station.scene, self.randomness.placement)
+            object.__setattr__(self, "stereo", stereo)
