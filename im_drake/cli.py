@@ -100,7 +100,11 @@ def build_parser() -> argparse.ArgumentParser:
         ),
     )
     learn.add_argument(
-        "machine", type=Path, metavar="MACHINE.toml", help="machine file (see README)"
+        "machine",
+        type=Path,
+        metavar="MACHINE.toml",
+        help="machine file (see README), or a shipped machine: grab-strut (Table 1) or "
+        "grab-strut-drake (for --env drake)",
     )
     learn.add_argument("--runs", type=_positive, default=50, help="independent runs (default: 50)")
     learn.add_argument(

@@ -156,14 +156,30 @@ class Machine:
 # Loading and validation
 
 
+SHIPPED_MACHINES = {"grab-strut": "grab_strut.toml", "grab-strut-drake": "grab_strut_drake.toml"}
+"""Machines shipped in the package, by name: the paper's (Table 1) and its Drake twin (no
+reliabilities, ``rho = 0.5``)."""
+
+
 def default_machine_path() -> Path:
     """The paper's Grab-Strut machine (with DESIGN.md's a-priori pseudo-event ``e0``)."""
-    return Path(str(resources.files("im_drake") / "data" / "grab_strut.toml"))
+    return shipped_machine_path("grab-strut")
+
+
+def shipped_machine_path(name: str) -> Path:
+    return Path(str(resources.files("im_drake") / "data" / SHIPPED_MACHINES[name]))
 
 
 def load_machine(path: str | Path | None = None) -> Machine:
-    """Load and validate a machine file (the paper's Grab-Strut machine when ``path`` is None)."""
-    path = default_machine_path() if path is None else Path(path)
+    """Load and validate a machine file (the paper's Grab-Strut machine when ``path`` is None).
+
+    ``path`` may also name a shipped machine (:data:`SHIPPED_MACHINES`) when no such file exists.
+    """
+    if path is None:
+        path = default_machine_path()
+    elif not Path(path).exists() and str(path) in SHIPPED_MACHINES:
+        path = shipped_machine_path(str(path))
+    path = Path(path)
     try:
         text = path.read_text(encoding="utf-8")
     except OSError as error:
