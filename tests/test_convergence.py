@@ -1,0 +1,37 @@
+"""Learned argmin against the off-line optimum, run by run."""
+
+from __future__ import annotations
+
+import pytest
+
+from analysis.convergence import convergence
+from im_drake.design import optimal_design
+from im_drake.experiment import ExperimentSettings, Schedule, run_experiment
+from im_drake.machine import load_machine
+
+MACHINE = load_machine()
+
+
+@pytest.mark.parametrize("coordination", ["event", "task"])
+def test_most_runs_settle_on_the_optimum_in_a_stationary_state(coordination: str) -> None:
+    settings = ExperimentSettings(
+        runs=30,
+        iterations=1500,
+        schedule=Schedule.constant(0),
+        observed=True,
+        coordination=coordination,
+        seed=21,
+    )
+    result = run_experiment(MACHINE, settings, keep_trajectories=True)
+    report = convergence(result, 0, optimal_design(MACHINE, 0))
+    assert report.fraction[0] <= 0.2  # after one task few runs have seen every optimal choice
+    assert report.final_fraction >= 0.5
+    assert report.fraction[-200:].mean() > report.fraction[:100].mean()
+    assert 0.4 <= report.settled_fraction() <= 1.0
+    assert all(s is None or 1 <= s <= 1500 for s in report.settled_from)
+
+
+def test_needs_trajectories() -> None:
+    result = run_experiment(MACHINE, ExperimentSettings(runs=2, iterations=5))
+    with pytest.raises(ValueError, match="keep_trajectories"):
+        convergence(result, 0, optimal_design(MACHINE, 0))
