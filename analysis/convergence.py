@@ -38,7 +38,7 @@ class Convergence:
 
 
 def optimal_alternatives(result: ExperimentResult, optimum: Design) -> list[tuple[list[int], int]]:
-    """For each decision the optimum makes: (the decision's alternative indices, the optimal one)."""
+    """Per decision of the optimum: (the decision's alternative indices, the optimal one)."""
     machine = result.machine
     alternatives = result.alternatives
     by_decision: dict[str, list[int]] = {}
