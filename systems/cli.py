@@ -5,6 +5,7 @@ Meshcat). pydrake is imported inside the handlers, so the core CLI starts withou
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
 from im_drake.machine import MachineError
 
@@ -43,6 +44,29 @@ def register(commands: argparse._SubParsersAction) -> None:
     )
     primitive.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     primitive.set_defaults(handler=_primitive)
+
+    replay = commands.add_parser(
+        "replay",
+        help="record one Grab-Strut task with Meshcat into a self-contained HTML file",
+        description=(
+            "Run one full task (every event, even after a failure) in Drake, drawing to Meshcat, "
+            "and write the recording as one HTML file that plays offline in a browser."
+        ),
+    )
+    replay.add_argument(
+        "--out", type=Path, default=Path("episode.html"), help="HTML file (default: episode.html)"
+    )
+    replay.add_argument("--seed", type=int, default=0, help="episode seed (default: 0)")
+    replay.add_argument(
+        "--state", default="0", help="lights: 0 / lights-on or 1 / lights-off (default: 0)"
+    )
+    replay.add_argument(
+        "--design",
+        default=None,
+        help='algorithm per event, e.g. "e3:M0 e1:PI e2:MSD4" (events with one algorithm may be '
+        "written bare, e4 left out); default: the lights-on optimum of the paper",
+    )
+    replay.set_defaults(handler=_replay)
 
 
 def _positive(text: str) -> int:
@@ -88,4 +112,36 @@ def _primitive(arguments: argparse.Namespace) -> int:
         f"95% Wilson [{low:.3f}, {high:.3f}]  ({result.successes}/{result.trials} episodes)"
     )
     print(f"mean measured error: {result.mean_error:.4g}; faults: {result.faults}")
+    return 0
+
+
+def _replay(arguments: argparse.Namespace) -> int:
+    from im_drake.design import design_label
+    from im_drake.machine import load_machine
+    from systems.replay import (
+        DEFAULT_DESIGN,
+        ERROR_UNITS,
+        parse_design,
+        record_episode,
+        resolve_design,
+    )
+
+    lights = _lights(arguments.state)
+    machine = load_machine()
+    design = parse_design(arguments.design or DEFAULT_DESIGN, machine)
+    task, algorithms = resolve_design(machine, design)
+    print(design_label(machine, task, algorithms))
+    for entry in record_episode(arguments.out, arguments.seed, lights, design, machine=machine):
+        outcome = entry.outcome
+        verdict = "success" if outcome.success else f"failure {outcome.fault or ''}".rstrip()
+        error = (
+            "-"
+            if outcome.error is None
+            else f"{outcome.error:.3g} {ERROR_UNITS.get(entry.event, '')}"
+        )
+        print(
+            f"  {entry.event} {entry.algorithm:<11s} t = {entry.start:6.3f} s + "
+            f"{entry.duration:5.3f} s  error {error:<18s} {verdict}"
+        )
+    print(f"wrote {arguments.out}")
     return 0

@@ -1,0 +1,286 @@
+"""Benchmark of the Drake Grab-Strut environment, measured side by side in one run.
+
+Prints the wall time of every primitive (e0, e3 M0/M1, e4, e1 PD/PI, e2 MSD1..MSD4, e5) and of a
+full task episode (all six events, with contact), the real-time factor (simulated time / wall
+time, the simulated time being the station's ``MoveResult.simulated_time`` and
+``GraspResult.simulated_time``), the learning rate in episodes per second of ``run_experiment``
+against ``systems.environment.DrakeEnvironment`` with 1 and 2 workers, and the time a
+Drake-in-the-loop learning run of 8 runs x 400 iterations would take on 2 workers.
+
+Targets: a full episode at least 10x faster than real time on one core; 8 x 400 on 2 cores in at
+most 15 minutes. The projection uses the measured 2-worker rate; ``--full`` runs 8 x 400 itself.
+
+The machine's cores may be shared with other jobs: the load average is printed, and the 1- and
+2-worker learning rates are measured alternately (best of each) so that both see the same load.
+
+Run: ``python3 benchmarks/bench_drake.py`` (about 1-2 minutes; ``--full`` adds the 8 x 400 run).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import statistics
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from importlib.metadata import version
+
+import numpy as np
+
+from im_drake.design import design_label
+from im_drake.experiment import ExperimentSettings, Schedule, run_experiment
+from im_drake.machine import load_machine
+from systems.environment import DrakeEnvironment
+from systems.planner import PlanResult
+from systems.replay import resolve_design
+from systems.scenario import GrabStrutScenario
+from systems.scene import StrutPose
+from systems.station import (
+    GrabStrutStation,
+    GraspParameters,
+    GraspResult,
+    MoveParameters,
+    MoveResult,
+    StationParameters,
+    WorldState,
+)
+
+MACHINE = load_machine()
+LIGHTS_ON = 0
+PRIMITIVE_CASES = (
+    ("e0", "rough-prior"),
+    ("e3", "M0"),
+    ("e3", "M1"),
+    ("e4", "Paul"),
+    ("e1", "PD"),
+    ("e1", "PI"),
+    ("e2", "MSD1"),
+    ("e2", "MSD2"),
+    ("e2", "MSD3"),
+    ("e2", "MSD4"),
+    ("e5", "PI"),
+)
+EPISODE_DESIGN = {"e3": "M0", "e1": "PI", "e2": "MSD4"}
+"""The full task timed: the lights-on design e3(M0) e4 e1(PI) e2(MSD4) e4 e1(PI)."""
+EPISODE_TASK, EPISODE_ALGORITHMS = resolve_design(MACHINE, EPISODE_DESIGN)
+LEARNING_RUNS, LEARNING_ITERATIONS = 4, 10
+FULL_RUNS, FULL_ITERATIONS = 8, 400
+RTF_TARGET = 10.0
+"""A full episode at least this many times faster than real time, on one core."""
+FULL_TARGET_SECONDS = 15 * 60.0
+"""8 x 400 Drake-in-the-loop learning on 2 cores within this wall time (s)."""
+
+
+DEFAULT_MOVE, DEFAULT_GRASP = MoveParameters(), GraspParameters()
+"""The station's defaults (frozen)."""
+
+
+class TimedStation(GrabStrutStation):
+    """The station, adding up in ``simulated`` the simulated time (s) of its moves and grasps."""
+
+    def __init__(self, parameters: StationParameters) -> None:
+        super().__init__(parameters)
+        self.simulated = 0.0
+
+    def move(
+        self,
+        state: WorldState,
+        plan: PlanResult,
+        tracker: str,
+        parameters: MoveParameters = DEFAULT_MOVE,
+    ) -> MoveResult:
+        result = super().move(state, plan, tracker, parameters)
+        self.simulated += result.simulated_time
+        return result
+
+    def grasp(
+        self,
+        state: WorldState,
+        strut_estimate: StrutPose,
+        algorithm: str,
+        parameters: GraspParameters = DEFAULT_GRASP,
+    ) -> GraspResult:
+        result = super().grasp(state, strut_estimate, algorithm, parameters)
+        self.simulated += result.simulated_time
+        return result
+
+
+@dataclass
+class Timing:
+    """Wall times (s) of repeated executions and the simulated time (s) they added up to."""
+
+    walls: list[float]
+    simulated: float
+
+    @property
+    def mean(self) -> float:
+        return statistics.fmean(self.walls)
+
+    @property
+    def real_time_factor(self) -> float:
+        """Simulated time / wall time (nan when nothing was simulated)."""
+        return self.simulated / sum(self.walls) if self.simulated > 0 else float("nan")
+
+
+def make_environment() -> tuple[DrakeEnvironment, TimedStation]:
+    scenario = GrabStrutScenario()
+    station = TimedStation(scenario.station)
+    return DrakeEnvironment(MACHINE, scenario, station), station
+
+
+SETUP: dict[str, tuple[tuple[str, str], ...]] = {
+    "e0": (),
+    "e3": (),
+    "e4": (),
+    "e1": (("e4", "Paul"),),
+    "e2": (("e3", "M1"), ("e4", "Paul"), ("e1", "PI")),
+    "e5": (("e3", "M1"), ("e4", "Paul"), ("e1", "PI")),
+}
+"""What runs before the timed primitive (untimed), the way a task reaches it."""
+
+
+def time_primitive(
+    environment: DrakeEnvironment, station: TimedStation, event: str, algorithm: str, trials: int
+) -> Timing:
+    """Wall time of ``trials`` executions of one primitive, each in a fresh episode (seed i)."""
+    walls, simulated = [], 0.0
+    for seed in range(trials):
+        context = environment.start_episode(LIGHTS_ON, EPISODE_TASK, np.random.default_rng(seed))
+        for setup_event, setup_algorithm in SETUP[event]:
+            environment.execute(LIGHTS_ON, setup_event, setup_algorithm, context)
+        before = station.simulated
+        started = time.perf_counter()
+        environment.execute(LIGHTS_ON, event, algorithm, context)
+        walls.append(time.perf_counter() - started)
+        simulated += station.simulated - before
+    return Timing(walls, simulated)
+
+
+def time_episodes(environment: DrakeEnvironment, station: TimedStation, episodes: int) -> Timing:
+    """Wall time of ``episodes`` full tasks of ``EPISODE_DESIGN``, episode set-up included."""
+    task = EPISODE_TASK
+    walls, simulated = [], 0.0
+    for seed in range(episodes):
+        before = station.simulated
+        started = time.perf_counter()
+        context = environment.start_episode(LIGHTS_ON, task, np.random.default_rng(seed))
+        for event, algorithm in zip(task.events, EPISODE_ALGORITHMS, strict=True):
+            environment.execute(LIGHTS_ON, event, algorithm, context)
+        walls.append(time.perf_counter() - started)
+        simulated += station.simulated - before
+    return Timing(walls, simulated)
+
+
+def learning_settings(runs: int, iterations: int) -> ExperimentSettings:
+    """The paper's protocol: lights on, then off after half the iterations."""
+    return ExperimentSettings(
+        runs=runs,
+        iterations=iterations,
+        schedule=Schedule.switch(0, 1, at=iterations // 2),
+        forgetting=0.95,
+        seed=1,
+    )
+
+
+def learning_seconds(runs: int, iterations: int, workers: int, progress: bool = False) -> float:
+    """Wall time (s) of ``run_experiment`` against the Drake environment (worker start-up and
+    each worker's station build included)."""
+    result = run_experiment(
+        MACHINE,
+        learning_settings(runs, iterations),
+        DrakeEnvironment,
+        workers=workers,
+        progress=progress,
+    )
+    return result.learning_seconds
+
+
+def best_of_alternating(measures: dict[int, Callable[[], float]], repeats: int) -> dict[int, float]:
+    """Best of ``repeats`` of each measure, run alternately so that all see the same load."""
+    best = {key: float("inf") for key in measures}
+    for _ in range(repeats):
+        for key, measure in measures.items():
+            best[key] = min(best[key], measure())
+    return best
+
+
+def verdict(met: bool) -> str:
+    return "met" if met else "MISSED"
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument(
+        "--full", action="store_true", help=f"also run {FULL_RUNS} x {FULL_ITERATIONS} (2 workers)"
+    )
+    parser.add_argument("--trials", type=int, default=8, help="episodes per primitive (8)")
+    parser.add_argument("--episodes", type=int, default=20, help="full-task episodes (20)")
+    arguments = parser.parse_args()
+
+    load = os.getloadavg()[0]
+    print(
+        f"drake {version('drake')}, Python {platform.python_version()}, {os.cpu_count()} "
+        f"cores, load average {load:.2f} at start (cores shared: numbers are noisy)"
+    )
+    environment, station = make_environment()
+    time_episodes(environment, station, 1)  # warm-up: the simulators' first initialisations
+
+    print(f"primitives, lights on, {arguments.trials} episodes each (one core):")
+    print(
+        f"  {'primitive':<16s} {'wall mean':>10s} {'wall min':>10s} {'simulated':>10s} {'RTF':>7s}"
+    )
+    for event, algorithm in PRIMITIVE_CASES:
+        timing = time_primitive(environment, station, event, algorithm, arguments.trials)
+        simulated = timing.simulated / arguments.trials
+        rtf = f"{timing.real_time_factor:6.1f}x" if simulated > 0 else "      -"
+        print(
+            f"  {event + ' ' + algorithm:<16s} {1e3 * timing.mean:8.1f} ms "
+            f"{1e3 * min(timing.walls):7.1f} ms {simulated:8.3f} s {rtf}"
+        )
+
+    episodes = time_episodes(environment, station, arguments.episodes)
+    rtf = episodes.real_time_factor
+    label = design_label(MACHINE, EPISODE_TASK, EPISODE_ALGORITHMS)
+    print(f"full episode {label} ({arguments.episodes} episodes, one core):")
+    print(
+        f"  wall {1e3 * episodes.mean:.0f} ms mean, {1e3 * min(episodes.walls):.0f} ms min; "
+        f"simulated {episodes.simulated / arguments.episodes:.3f} s; real-time factor {rtf:.1f}x "
+        f"(target >= {RTF_TARGET:.0f}x: {verdict(rtf >= RTF_TARGET)})"
+    )
+
+    count = LEARNING_RUNS * LEARNING_ITERATIONS
+    seconds = best_of_alternating(
+        {w: lambda w=w: learning_seconds(LEARNING_RUNS, LEARNING_ITERATIONS, w) for w in (1, 2)},
+        repeats=2,
+    )
+    rates = {workers: count / value for workers, value in seconds.items()}
+    print(
+        f"learning, run_experiment vs DrakeEnvironment, {LEARNING_RUNS} runs x "
+        f"{LEARNING_ITERATIONS} iterations = {count} episodes (best of 2, alternating):"
+    )
+    for workers, rate in rates.items():
+        print(
+            f"  {workers} worker{'s' if workers > 1 else ' '}: {seconds[workers]:6.2f} s, "
+            f"{rate:5.2f} episodes/s ({1e3 / rate:.0f} ms per episode)"
+        )
+    print(f"  speed-up with 2 workers: {rates[2] / rates[1]:.2f}x")
+    full_episodes = FULL_RUNS * FULL_ITERATIONS
+    projected = full_episodes / rates[2]
+    print(
+        f"  projected {FULL_RUNS} x {FULL_ITERATIONS} = {full_episodes} episodes on 2 workers: "
+        f"{projected / 60:.1f} min (target <= {FULL_TARGET_SECONDS / 60:.0f} min: "
+        f"{verdict(projected <= FULL_TARGET_SECONDS)})"
+    )
+    if arguments.full:
+        measured = learning_seconds(FULL_RUNS, FULL_ITERATIONS, workers=2, progress=True)
+        print(
+            f"  measured {FULL_RUNS} x {FULL_ITERATIONS} on 2 workers: {measured / 60:.1f} min, "
+            f"{full_episodes / measured:.2f} episodes/s (target <= "
+            f"{FULL_TARGET_SECONDS / 60:.0f} min: {verdict(measured <= FULL_TARGET_SECONDS)})"
+        )
+
+
+if __name__ == "__main__":
+    main()
