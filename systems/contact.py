@@ -34,10 +34,13 @@ class ContactStiffnessRange:
     """The pad–strut contact: stiffness interval (N/m, uniform per episode) and damping (N·s/m).
 
     The pad's damping is fixed; its stiffness is what the grasp does not know exactly. The
-    nominal value (the interval's centre) is what the position grasps preload against.
+    nominal value (the interval's centre) is what the position grasps preload against: the
+    preload depth F_des / k_nom gives the force k·F_des / k_nom, so a position grasp's
+    steady-state force error is uniform in ±F_des·(half-width / k_nom) (±0.5 N at 10 N with the
+    default ±5 %), of which an admittance keeps the share K / (K + k).
     """
 
-    stiffness_range: tuple[float, float] = (4600.0, 5400.0)
+    stiffness_range: tuple[float, float] = (4750.0, 5250.0)
     damping: float = 50.0
 
     @property

@@ -63,18 +63,27 @@ class Admittance:
 
 
 MSD_ADMITTANCES: dict[str, Admittance] = {
-    "MSD1": Admittance(mass=4.0, damping=400.0, stiffness=250.0),
-    "MSD2": Admittance(mass=4.0, damping=400.0, stiffness=1000.0),
-    "MSD3": Admittance(mass=4.0, damping=400.0, stiffness=2000.0),
-    "MSD4": Admittance(mass=4.0, damping=400.0, stiffness=4000.0),
+    "MSD1": Admittance(mass=1.0, damping=150.0, stiffness=250.0),
+    "MSD2": Admittance(mass=1.0, damping=150.0, stiffness=1200.0),
+    "MSD3": Admittance(mass=1.0, damping=150.0, stiffness=2200.0),
+    "MSD4": Admittance(mass=1.0, damping=150.0, stiffness=5000.0),
 }
 """e2's four parameter sets, of increasing stiffness K.
 
 Against the nominal pad stiffness k = 5000 N/m the share of the position error the admittance
-keeps, K / (K + k), is 0.05, 0.17, 0.29 and 0.44, and the share of the force-measurement error
-the complement: MSD1 trusts the wrist sensor, MSD4 the estimated pose. M and B are common: in
-free space the admittance advances towards the strut at up to F_des / B (2.5 cm/s at 10 N); in
-contact it is overdamped (poles near -(K + k)/B and -B/M).
+keeps, K / (K + k), is 0.05, 0.19, 0.31 and 0.50, and the share of the force-measurement error
+the complement: MSD1 trusts the wrist sensor, MSD4 the sensor and the estimated pose equally.
+M and B are common: in free space the admittance advances towards the strut at up to F_des / B
+(6.7 cm/s at 10 N) with the time constant B / K (0.6 s for MSD1, 0.03 s for MSD4); against a
+rigidly held pad the poles of M s² + B s + (K + k) are -56 and -94 /s (MSD1) to -75 ± 66j /s
+(MSD4, damping ratio 0.75).
+
+The damping is what lets every admittance settle within the grasp window: the force loop must
+also reject the slow mode of the joint PI behind it (its integral removing the arm's deflection
+under the contact load). With B = 400 N·s/m the soft admittances rang with that mode (MSD1 still
+±0.5 N off its steady state 1.5 s after the approach); with B = 150 N·s/m MSD1..MSD3 are within
+about 0.05 N of it 1.3 s after the approach (the default hold). MSD4, whose loop gain k / K is
+the lowest, still carries about 0.1 N of the PI's residual deficit then.
 """
 
 

@@ -192,7 +192,7 @@ class GraspParameters:
     desired_force: float = 10.0
     preload_stiffness: float | None = None
     approach_time: float = 1.0
-    hold_time: float = 1.5
+    hold_time: float = 1.3
     measure_time: float = 0.5
     finger_close_time: float = 0.3
     finger_clearance: float = 0.002
