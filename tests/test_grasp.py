@@ -84,10 +84,10 @@ def test_wrist_sensor_reads_the_contact_force_vector_at_rest(station):
 
 
 def test_preload_and_sensor_bias_enter_as_the_analytic_model_says(station):
-    """Preload δ0 = F_des / 5000 N/m (the nominal stiffness) against k = 5400 N/m, a gripper
-    10 % heavier than the sensor's tare (bias b = -0.1 m g):
+    """Preload δ0 = F_des / 5000 N/m (the nominal stiffness) against the stiffest pad of the
+    stated interval (5250 N/m), a gripper 10 % heavier than the sensor's tare (bias b = -0.1 m g):
     F - F_des = (K (k δ0 - F_des) - k b) / (K + k); the position grasp gives k δ0 - F_des."""
-    stiffness = 5400.0
+    stiffness = ContactStiffnessRange().stiffness_range[1]
     state = _at_pregrasp(station, gripper_mass_scale=1.1, stiffness=stiffness)
     spec = GraspParameters(hold_time=LONG_HOLD)
     bias = -0.1 * station.parameters.scene.gripper.subtree_mass * 9.81
@@ -101,6 +101,25 @@ def test_preload_and_sensor_bias_enter_as_the_analytic_model_says(station):
             predicted = (gain * position_error - stiffness * bias) / (gain + stiffness)
         assert result.force_error == pytest.approx(predicted, abs=FORCE_TOLERANCE), algorithm
         assert result.measured_force - result.mean_force == pytest.approx(bias, abs=0.02)
+
+
+def test_in_the_default_window_the_admittances_have_settled_and_the_position_grasp_has_not(
+    station,
+):
+    """e5 has no force loop: its force comes only as fast as the joint PI's integral removes the
+    arm's deflection under the contact load, so at the end of the default window it is still
+    short of its steady state, while the admittances' force loops have settled (MSD4, a position
+    grasp for half, carries a little of the PI's deficit)."""
+    state = _at_pregrasp(station)
+    window, steady = GraspParameters(), GraspParameters(hold_time=LONG_HOLD)
+    for algorithm, tolerance in (("MSD1", 0.05), ("MSD2", 0.05), ("MSD3", 0.05), ("MSD4", 0.15)):
+        settled = station.grasp(state, STRUT, algorithm, steady).force_error
+        in_window = station.grasp(state, STRUT, algorithm, window).force_error
+        assert in_window == pytest.approx(settled, abs=tolerance), algorithm
+    settled = station.grasp(state, STRUT, "PI", steady).force_error
+    in_window = station.grasp(state, STRUT, "PI", window).force_error
+    assert settled == pytest.approx(0.0, abs=FORCE_TOLERANCE)  # k = the nominal stiffness
+    assert in_window < settled - 0.3
 
 
 def test_a_lateral_pose_error_lowers_the_position_grasps_force(station):

@@ -1,0 +1,166 @@
+"""The Drake Grab-Strut analysis: every primitive's reliability by model, by Monte Carlo and as
+learned by the HLSA, side by side; the off-line optimal design from each source.
+
+Cases are the (event, algorithm, lights[, pose source]) of :func:`systems.primitives.all_cases`;
+their keys in the tables are ``(event, algorithm, state name, pose source or "")``.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from pydrake.math import RigidTransform, RotationMatrix
+
+from analysis import arm_reliability, grasp_reliability, path_feasibility
+from analysis.agreement import Key, Learned, ModelPrediction
+from analysis.drake_design import ConditionalReliability, conditional_optimum
+from analysis.monte_carlo import Proportion, monte_carlo
+from analysis.stereo_reliability import model_reliability
+from im_drake.design import Design
+from im_drake.machine import Machine
+from systems.primitives import PrimitiveCase, PrimitiveTrials
+from systems.scenario import GrabStrutScenario
+from systems.scene import sample_strut_pose
+
+STATE_NAMES = ("lights-on", "lights-off")
+
+
+def case_key(case: PrimitiveCase) -> Key:
+    return (case.event, case.algorithm, STATE_NAMES[case.lights], case.pose_source)
+
+
+def stereo_prediction(
+    case: PrimitiveCase, scenario: GrabStrutScenario, poses: int = 24, seed: int = 0
+) -> ModelPrediction:
+    """e3 over the strut pose distribution: the mean of the Gaussian point reliability, and the
+    mean of the Chebyshev SDP lower bounds (a lower bound of the mean), over seeded poses."""
+    rng = np.random.default_rng(seed)
+    values, bounds = [], []
+    for _ in range(poses):
+        pose = sample_strut_pose(rng, scenario.station.scene, scenario.randomness.placement)
+        X_WS = RigidTransform(RotationMatrix.MakeZRotation(pose.yaw), [pose.x, pose.y, pose.z])
+        model = model_reliability(scenario.stereo, case.algorithm, case.lights, X_WS)
+        values.append(model.gaussian)
+        bounds.append(model.chebyshev.probability_lower_bound)
+    return ModelPrediction(
+        point=float(np.mean(values)),
+        bound=float(np.clip(np.mean(bounds), 0.0, 1.0)),
+        method=f"linearised triangulation, Gaussian box probability over {poses} strut poses; "
+        "bound: generalised Chebyshev SDP",
+        note="distribution-free bound vacuous below R ~ 0.9 (depth dominates the eps3 box)",
+    )
+
+
+def prior_prediction(case: PrimitiveCase, scenario: GrabStrutScenario) -> ModelPrediction:
+    return ModelPrediction(
+        point=1.0, bound=1.0, method="by definition", note="e0 has no spec of its own"
+    )
+
+
+Predictor = Callable[[PrimitiveCase, GrabStrutScenario], ModelPrediction]
+
+
+def _e1(case: PrimitiveCase, scenario: GrabStrutScenario) -> ModelPrediction:
+    return arm_reliability.model_prediction("e1", case.algorithm, case.lights, scenario)
+
+
+def _e4(case: PrimitiveCase, scenario: GrabStrutScenario) -> ModelPrediction:
+    return path_feasibility.model_prediction("e4", case.algorithm, case.lights, scenario)
+
+
+def _grasp(case: PrimitiveCase, scenario: GrabStrutScenario) -> ModelPrediction:
+    return grasp_reliability.model_prediction(
+        case.event, case.algorithm, case.lights, scenario, pose_source=case.pose_source
+    )
+
+
+PREDICTORS: dict[str, Predictor] = {
+    "e0": prior_prediction,
+    "e1": _e1,
+    "e3": stereo_prediction,
+    "e4": _e4,
+    "e2": _grasp,
+    "e5": _grasp,
+}
+"""Model-based predictor per event."""
+
+
+def model_predictions(
+    cases: Sequence[PrimitiveCase], scenario: GrabStrutScenario
+) -> dict[Key, ModelPrediction]:
+    """The model row of every case (each predictor's result re-used across lights states where
+    the lights do not enter it)."""
+    predictions: dict[Key, ModelPrediction] = {}
+    cache: dict[tuple[str, str, str, int], ModelPrediction] = {}
+    for case in cases:
+        lights_matter = case.event in ("e3",) or case.pose_source in ("M0", "M1")
+        memo = (case.event, case.algorithm, case.pose_source, case.lights if lights_matter else -1)
+        if memo not in cache:
+            predictor = PREDICTORS.get(case.event)
+            if predictor is None:
+                raise ValueError(f"no model-based predictor for {case.event}")
+            cache[memo] = predictor(case, scenario)
+        predictions[case_key(case)] = cache[memo]
+    return predictions
+
+
+def measured_reliabilities(
+    cases: Sequence[PrimitiveCase],
+    trials: int,
+    seed: int = 0,
+    workers: int = 1,
+    progress: bool = False,
+) -> dict[Key, Proportion]:
+    """Drake Monte Carlo of every case."""
+    results = monte_carlo(PrimitiveTrials, cases, trials, seed, workers=workers, progress=progress)
+    return {case_key(case): results[case] for case in cases}
+
+
+def learned_reliabilities(summary_path: Path) -> dict[tuple[str, str, str], Learned]:
+    """The HLSA's learned estimates and counts from a learning run's ``summary.json`` (an observed
+    run has one set per state; an unobserved one, a shared set, is reported for both states)."""
+    summary = json.loads(summary_path.read_text())
+    learned = {}
+    for set_name, rows in summary["learned_reliability"].items():
+        states = STATE_NAMES if set_name == "shared" else (set_name,)
+        for row in rows:
+            for state in states:
+                learned[(row["event"], row["algorithm"], state)] = Learned(
+                    row["estimate"], row["observations"]
+                )
+    return learned
+
+
+def conditional_table(values: Mapping[Key, float], machine: Machine) -> ConditionalReliability:
+    """Reliabilities keyed for :mod:`analysis.drake_design` (state index instead of name)."""
+    return {
+        (event, algorithm, STATE_NAMES.index(state), condition): value
+        for (event, algorithm, state, condition), value in values.items()
+    }
+
+
+@dataclass(frozen=True)
+class Optima:
+    """The off-line optimal design per state from the model and from the Monte Carlo."""
+
+    model: dict[str, Design]
+    monte_carlo: dict[str, Design]
+
+
+def optima(
+    machine: Machine,
+    models: Mapping[Key, ModelPrediction],
+    measured: Mapping[Key, Proportion],
+) -> Optima:
+    return Optima(
+        model=conditional_optimum(
+            machine, conditional_table({k: m.point for k, m in models.items()}, machine)
+        ),
+        monte_carlo=conditional_optimum(
+            machine, conditional_table({k: p.estimate for k, p in measured.items()}, machine)
+        ),
+    )

@@ -1,0 +1,148 @@
+"""The grasp reliability model (e2 PAC MSD1..4, e5 PI) against closed forms, trends and Drake."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from analysis.agreement import AGREEMENT_TOLERANCE
+from analysis.grasp_reliability import (
+    contact_distance,
+    crest_drop,
+    force_error,
+    grasp_reliability,
+    model_prediction,
+    pac_linear_steady_error,
+    pac_steady_error,
+    pi_steady_error,
+    vertical_force,
+    window_gains,
+)
+from systems.controllers import MSD_ADMITTANCES
+from systems.scenario import GrabStrutScenario
+from systems.scene import PriorPoseError
+
+SCENARIO = GrabStrutScenario()
+F_DES = SCENARIO.grasp.desired_force
+K_NOM = SCENARIO.station.contact.nominal_stiffness
+
+
+# --------------------------------------------------------------------------- closed forms
+
+
+@pytest.mark.parametrize("k", [4750.0, 5000.0, 5250.0, 20000.0])
+@pytest.mark.parametrize("algorithm", list(MSD_ADMITTANCES))
+def test_pac_steady_state_on_the_crest_is_the_admittance_formula(algorithm: str, k: float) -> None:
+    """d = 0: F - F_des = (K (k delta - F_des) - k b) / (K + k); with k = k_nom, b = 0 the
+    preload cancels the -K F_des / (K + k) of drake-facts (delta = F_des / k_nom)."""
+    K = MSD_ADMITTANCES[algorithm].stiffness
+    for bias in (-0.9, 0.0, 0.5):
+        exact = pac_steady_error(K, k, 0.0, bias, SCENARIO)
+        delta = F_DES / K_NOM
+        closed = (K * (k * delta - F_DES) - k * bias) / (K + k)
+        assert float(exact) == pytest.approx(closed, abs=1e-6)
+        assert float(pac_linear_steady_error(K, k, bias, SCENARIO)) == pytest.approx(closed)
+    # no preload: the drake-facts expression -K F_des / (K + k)
+    assert (K * (0.0 - F_DES)) / (K + k) == pytest.approx(-K * F_DES / (K + k))
+
+
+@pytest.mark.parametrize("k", [4750.0, 5000.0, 5250.0])
+def test_pi_steady_state_on_the_crest(k: float) -> None:
+    assert float(pi_steady_error(k, 0.0, SCENARIO)) == pytest.approx(F_DES * (k / K_NOM - 1.0))
+
+
+def test_crest_drop_formula_and_geometry() -> None:
+    distance = contact_distance(SCENARIO)
+    assert distance == pytest.approx(0.020)
+    for d in (0.0, 0.001, 0.005, 0.012):
+        drop = float(crest_drop(d, distance))
+        assert drop == pytest.approx(distance - math.sqrt(distance**2 - d**2))
+        # the pad first touches (zero force) exactly `drop` below the crest
+        assert float(vertical_force(drop - 1e-9, d, 5000.0, distance)) == 0.0
+        assert float(vertical_force(drop + 1e-6, d, 5000.0, distance)) > 0.0
+    assert float(crest_drop(0.001, distance)) == pytest.approx(0.001**2 / (2 * distance), rel=1e-2)
+
+
+def test_small_offset_lowers_the_force_by_k_times_the_crest_drop() -> None:
+    d, k = 0.0005, 5000.0
+    drop = float(crest_drop(d, contact_distance(SCENARIO)))
+    # to second order in d, with h = r + R - delta the pad centre's height above the axis:
+    # depth = delta - d^2 / (2 h), force along the axis = k depth (1 - d^2 / (2 h^2))
+    h = contact_distance(SCENARIO) - F_DES / K_NOM
+    second_order = -k * d**2 / (2 * h) - F_DES * d**2 / (2 * h**2)
+    assert float(pi_steady_error(k, d, SCENARIO)) == pytest.approx(second_order, rel=0.02)
+    assert k * drop == pytest.approx(k * d**2 / (2 * contact_distance(SCENARIO)), rel=1e-3)
+    K = MSD_ADMITTANCES["MSD4"].stiffness
+    expected = pac_linear_steady_error(K, k, 0.0, SCENARIO, drop=drop)
+    # the tilted normal (cos^2 theta on the stiffness, cos theta on the force) adds its share
+    assert float(pac_steady_error(K, k, d, 0.0, SCENARIO)) == pytest.approx(expected, rel=0.3)
+
+
+def test_transient_residual_signs() -> None:
+    """The PI's integral is the slow mode: e5 is still short of its steady force in the window
+    (drake-facts, the controllers' docstring); MSD1..3 within ~0.05 N, MSD4 ~0.1 N (this
+    reduced model: 0.2 N)."""
+    delta = F_DES / K_NOM
+    pi = window_gains("PI", K_NOM, SCENARIO)[0] * delta
+    assert -1.0 < pi < -0.3
+    for algorithm, limit in (("MSD1", 0.05), ("MSD2", 0.05), ("MSD3", 0.08), ("MSD4", 0.25)):
+        gains = window_gains(algorithm, K_NOM, SCENARIO)
+        residual = gains[0] * delta + gains[2] * F_DES
+        assert abs(residual) < limit, algorithm
+
+
+# --------------------------------------------------------------------------- trends
+
+
+def test_stiff_msd4_reliability_falls_with_pose_error() -> None:
+    values = []
+    for sigma in (0.0005, 0.002, 0.004, 0.008):
+        scenario = GrabStrutScenario(prior=PriorPoseError(sigma_xy=sigma))
+        values.append(grasp_reliability("MSD4", "prior", 0, scenario, samples=8000).point)
+    assert all(a > b for a, b in zip(values, values[1:], strict=False)), values
+
+
+def test_error_is_monotone_in_stiffness_for_the_position_grasp() -> None:
+    ks = np.linspace(4750.0, 5250.0, 6)
+    errors = force_error("PI", ks, 0.001, 0.0, SCENARIO)
+    assert np.all(np.diff(errors) > 0.0)
+
+
+def test_stereo_beats_the_prior_and_bound_is_below_point() -> None:
+    for event, algorithm in (("e2", "MSD3"), ("e5", "PI")):
+        prior = model_prediction(event, algorithm, 0, SCENARIO, "prior", samples=8000)
+        stereo = model_prediction(event, algorithm, 0, SCENARIO, "M0", samples=8000)
+        assert stereo.point > prior.point
+        assert stereo.bound <= stereo.point and prior.bound <= prior.point
+
+
+def test_rejects_unknown_cases() -> None:
+    with pytest.raises(ValueError):
+        model_prediction("e2", "PI", 0, SCENARIO, "M0")
+    with pytest.raises(ValueError):
+        model_prediction("e5", "PI", 0, SCENARIO, "M7")
+
+
+# --------------------------------------------------------------------------- against Drake
+
+
+@pytest.mark.drake
+def test_model_agrees_with_a_small_drake_monte_carlo() -> None:
+    from analysis.monte_carlo import monte_carlo
+    from systems.primitives import PrimitiveCase, PrimitiveTrials
+
+    cases = [PrimitiveCase("e2", "MSD3", 0, "M0"), PrimitiveCase("e2", "MSD2", 0, "prior")]
+    measured = monte_carlo(PrimitiveTrials, cases, 50, seed=11, workers=2)
+    for case in cases:
+        prediction = model_prediction(
+            case.event, case.algorithm, case.lights, SCENARIO, case.pose_source
+        )
+        proportion = measured[case]
+        low, high = proportion.interval()
+        print(case, prediction.point, proportion.estimate, (low, high))
+        assert abs(prediction.point - proportion.estimate) <= AGREEMENT_TOLERANCE or (
+            low <= prediction.point <= high
+        )
+        assert prediction.bound <= high
