@@ -7,6 +7,7 @@ their keys in the tables are ``(event, algorithm, state name, pose source or "")
 
 from __future__ import annotations
 
+import functools
 import json
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
@@ -34,7 +35,7 @@ def case_key(case: PrimitiveCase) -> Key:
 
 
 def stereo_prediction(
-    case: PrimitiveCase, scenario: GrabStrutScenario, poses: int = 24, seed: int = 0
+    case: PrimitiveCase, scenario: GrabStrutScenario, poses: int = 12, seed: int = 0
 ) -> ModelPrediction:
     """e3 over the strut pose distribution: the mean of the Gaussian point reliability, and the
     mean of the Chebyshev SDP lower bounds (a lower bound of the mean), over seeded poses."""
@@ -64,12 +65,28 @@ def prior_prediction(case: PrimitiveCase, scenario: GrabStrutScenario) -> ModelP
 Predictor = Callable[[PrimitiveCase, GrabStrutScenario], ModelPrediction]
 
 
+E1_DRAWS_PER_CELL = 8
+"""Manipulator-parameter draws per believed-pose cell of the e1 model (405 cells: 3240 samples,
+a standard error of about 0.006 on PD's reliability)."""
+
+
+@functools.lru_cache(maxsize=4)
+def _feasibility(scenario: GrabStrutScenario) -> path_feasibility.PathFeasibility:
+    """e4's quadrature over the believed pose, shared by the e1 and e4 models."""
+    return path_feasibility.path_feasibility(scenario)
+
+
 def _e1(case: PrimitiveCase, scenario: GrabStrutScenario) -> ModelPrediction:
-    return arm_reliability.model_prediction("e1", case.algorithm, case.lights, scenario)
+    result = arm_reliability.e1_reliability(
+        case.algorithm, scenario, _feasibility(scenario), draws_per_cell=E1_DRAWS_PER_CELL
+    )
+    return arm_reliability.model_prediction("e1", case.algorithm, case.lights, result=result)
 
 
 def _e4(case: PrimitiveCase, scenario: GrabStrutScenario) -> ModelPrediction:
-    return path_feasibility.model_prediction("e4", case.algorithm, case.lights, scenario)
+    return path_feasibility.model_prediction(
+        "e4", case.algorithm, case.lights, scenario, feasibility=_feasibility(scenario)
+    )
 
 
 def _grasp(case: PrimitiveCase, scenario: GrabStrutScenario) -> ModelPrediction:

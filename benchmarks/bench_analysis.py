@@ -1,0 +1,77 @@
+"""Benchmark of the model-based analysis: every primitive's model reliability (all algorithms,
+both lights states, every pose source), the off-line optimal designs, and Storm's checks.
+
+Target (issue 4): under 30 s in all on one core. Run: ``python3 benchmarks/bench_analysis.py``.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+
+from analysis.drake_design import conditional_optimum
+from analysis.grab_strut import conditional_table, model_predictions
+from analysis.model_checking import pareto_front, storm_optimum, verify_learned
+from im_drake.design import LearnedProbabilities, optimal_design
+from im_drake.machine import load_machine
+from systems.primitives import all_cases
+from systems.scenario import GrabStrutScenario
+
+
+def timed(label: str, work):
+    start = time.perf_counter()
+    value = work()
+    seconds = time.perf_counter() - start
+    print(f"  {label:<58s} {seconds:7.2f} s")
+    return value, seconds
+
+
+def main() -> None:
+    print(f"{os.cpu_count()} cores (one used); load average {os.getloadavg()[0]:.2f} at start")
+    scenario = GrabStrutScenario()
+    cases = all_cases()
+    drake_machine = load_machine("grab-strut-drake")
+    paper = load_machine()
+    total = 0.0
+
+    models, seconds = timed(
+        f"model reliability of {len(cases)} cases", lambda: model_predictions(cases, scenario)
+    )
+    total += seconds
+    table = conditional_table({k: m.point for k, m in models.items()}, drake_machine)
+    optimum, seconds = timed(
+        "conditional optimal design, Drake machine, both states",
+        lambda: conditional_optimum(drake_machine, table),
+    )
+    total += seconds
+    enumerated, seconds = timed(
+        "enumerated optimum, paper machine, both states",
+        lambda: [optimal_design(paper, s) for s in (0, 1)],
+    )
+    total += seconds
+    storm, seconds = timed(
+        "Storm minimal expected J + scheduler, paper machine, both states",
+        lambda: [storm_optimum(paper, s) for s in (0, 1)],
+    )
+    total += seconds
+    learned = LearnedProbabilities.converged_on(paper, enumerated[0])
+    _, seconds = timed(
+        "Storm DTMC of a learned machine, P>=0.7 [F success]",
+        lambda: verify_learned(paper, 0, learned, properties=['P>=0.7 [F "success"]']),
+    )
+    total += seconds
+    _, seconds = timed(
+        "Storm Pareto front, paper machine, both states",
+        lambda: [pareto_front(paper, s) for s in (0, 1)],
+    )
+    total += seconds
+    print(f"  {'total':<58s} {total:7.2f} s  (target < 30 s: {'met' if total < 30 else 'MISSED'})")
+    for state, design in optimum.items():
+        print(f"model optimum, {state}: {design.label}  J = {design.objective:.3f}")
+    for state, (a, b) in enumerate(zip(enumerated, storm, strict=True)):
+        same = a.label == b.design.label and abs(a.objective - b.value) < 1e-9
+        print(f"paper machine, state {state}: enumeration {a.label} = Storm: {same}")
+
+
+if __name__ == "__main__":
+    main()
