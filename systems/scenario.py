@@ -8,8 +8,11 @@ spec / distribution       default (where it lives)
 ========================  =====================================================================
 eps1 (e1)                 palm position error < 0.019 m at the end of the motion window
                           (``move.eps1``; window = plan duration + 0.5 s)
-eps2 (e2, e5)             |mean contact force - 10 N| < 0.6 N over the last 0.5 s of a 2.5 s
-                          grasp window (``grasp.eps2``, ``grasp.desired_force``)
+eps2 (e2, e5)             |mean contact force - 10 N| < 0.6 N over the last 0.5 s of a 2.3 s
+                          grasp window: 1.0 s approach + 1.3 s hold (``grasp.eps2``,
+                          ``grasp.desired_force``, ``grasp.approach_time``, ``grasp.hold_time``)
+e2 admittances            MSD1..MSD4: M = 1 kg, B = 150 N·s/m, K = 250, 1200, 2200, 5000 N/m
+                          (``systems.controllers.MSD_ADMITTANCES``)
 eps3 (e3)                 strut centre error within +-2 / +-2 / +-5 mm (x, y, z) and yaw error
                           within 17.5 mrad (``stereo.eps3_*``)
 e4                        the straight line is planned: IK finds every sample within the joint
@@ -18,13 +21,29 @@ strut pose                centre uniform in +-0.08 m x +-0.12 m around the table
                           uniform in pi/2 +- 0.5 rad (``randomness.placement``)
 prior pose error          Gaussian, 5 mm per horizontal axis, 0.05 rad yaw (``prior``)
 pixel noise               Gaussian, 0.71 px (lights on), 1.01 px (lights off) (``stereo``)
-manipulator fluctuation   link masses and viscous friction scaled by factors drawn per episode
+manipulator fluctuation   factors uniform per episode: link masses 1 +- 0.10, gripper mass
+                          1 +- 0.10 (the wrist sensor's tare stays nominal: a force bias uniform
+                          in +-0.94 N), joint viscous friction 1 +- 0.30
                           (``randomness.manipulator``)
-contact stiffness         uniform in [4600, 5400] N/m (``station.contact``)
+contact stiffness         uniform in [4750, 5250] N/m; the grasp preloads against 5000 N/m
+                          (``station.contact``)
 ========================  =====================================================================
 
 The e0 pseudo-event "use-prior-pose" has no spec of its own: it hands the prior to the grasp,
 which then succeeds or fails from the error that the prior really leaves.
+
+What decides a grasp (measured; see ``systems.station.GraspParameters``). With k the episode's pad
+stiffness, e the estimate's horizontal error across the strut's axis, h = r + R - F_des/5000 the
+planned height of the pad centre over the axis (r + R = 20 mm) and d = sqrt(e² + h²), the
+position grasp's steady-state error is P = k (r + R - d) h / d - F_des: the pad-stiffness error
+(uniform in +-0.5 N) plus the crest loss (about -k e² / (2 (r + R)), -3 N at e = 5 mm). The
+admittance MSDi settles at (K P - k b) / (K + k), b the wrist-sensor bias of the gripper mass:
+the soft ones are hurt by b, the stiff ones by the crest. e5's PI has no force loop: at the end of
+the window its integral has not yet removed the arm's deflection under the contact load and its
+force is 0.5 +- 0.24 N short of P (MSD4 inherits about 0.1 N of that deficit; MSD1..MSD3 have
+settled). After stereo (M0/M1, e of 0.2-0.4 mm) the crest loss is negligible and the order is
+MSD4 > MSD3 > MSD2 > MSD1 > e5; after the prior (e of 5 mm) it is MSD1 > ... > MSD4 > e5; an
+estimate more than about 8.5 mm off lets MSD1 slide off the strut's flank (no force at all).
 """
 
 from __future__ import annotations
