@@ -8,6 +8,8 @@ import argparse
 import json
 from pathlib import Path
 
+from im_drake.cli import positive_int
+
 
 def register(commands: argparse._SubParsersAction) -> None:
     analyze = commands.add_parser(
@@ -26,7 +28,10 @@ def register(commands: argparse._SubParsersAction) -> None:
         "--out", type=Path, default=Path("out/analyze"), help="output folder (default: out/analyze)"
     )
     analyze.add_argument(
-        "--episodes", type=int, default=300, help="Monte Carlo episodes per case (default: 300)"
+        "--episodes",
+        type=positive_int,
+        default=300,
+        help="Monte Carlo episodes per case (default: 300)",
     )
     analyze.add_argument(
         "--learned",
@@ -35,7 +40,9 @@ def register(commands: argparse._SubParsersAction) -> None:
         help="a learning run's output folder (its summary.json)",
     )
     analyze.add_argument("--seed", type=int, default=0, help="seed (default: 0)")
-    analyze.add_argument("--workers", type=int, default=1, help="worker processes (default: 1)")
+    analyze.add_argument(
+        "--workers", type=positive_int, default=1, help="worker processes (default: 1)"
+    )
     analyze.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     analyze.set_defaults(handler=_analyze)
 
@@ -82,8 +89,6 @@ def _analyze(arguments: argparse.Namespace) -> int:
     from systems.primitives import all_cases
     from systems.scenario import GrabStrutScenario
 
-    if arguments.episodes < 1:
-        raise ValueError(f"--episodes must be >= 1, got {arguments.episodes}")
     learned = None
     if arguments.learned is not None:
         summary = arguments.learned / "summary.json"

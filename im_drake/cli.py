@@ -80,10 +80,10 @@ def build_parser() -> argparse.ArgumentParser:
         help="output folder (default: out/reproduce)",
     )
     reproduce.add_argument(
-        "--runs", type=_positive, default=50, help="independent runs (default: 50)"
+        "--runs", type=positive_int, default=50, help="independent runs (default: 50)"
     )
     reproduce.add_argument(
-        "--iterations", type=_positive, default=800, help="iterations per run (default: 800)"
+        "--iterations", type=positive_int, default=800, help="iterations per run (default: 800)"
     )
     reproduce.add_argument(
         "--seed", type=int, default=0, help="seed of all randomness (default: 0)"
@@ -106,16 +106,18 @@ def build_parser() -> argparse.ArgumentParser:
         help="machine file (see README), or a shipped machine: grab-strut (Table 1) or "
         "grab-strut-drake (for --env drake)",
     )
-    learn.add_argument("--runs", type=_positive, default=50, help="independent runs (default: 50)")
     learn.add_argument(
-        "--iterations", type=_positive, default=800, help="iterations per run (default: 800)"
+        "--runs", type=positive_int, default=50, help="independent runs (default: 50)"
+    )
+    learn.add_argument(
+        "--iterations", type=positive_int, default=800, help="iterations per run (default: 800)"
     )
     learn.add_argument(
         "--state", default="0", help="initial environment state, by index or name (default: 0)"
     )
     learn.add_argument(
         "--switch-at",
-        type=_positive,
+        type=positive_int,
         metavar="K",
         help="switch the environment state after iteration K",
     )
@@ -160,7 +162,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     learn.add_argument(
         "--workers",
-        type=_positive,
+        type=positive_int,
         default=1,
         help="worker processes for simulated environments (default: 1)",
     )
@@ -184,7 +186,8 @@ def _progress_option(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-progress", action="store_true", help="do not show a progress bar")
 
 
-def _positive(text: str) -> int:
+def positive_int(text: str) -> int:
+    """argparse type: a whole number >= 1."""
     try:
         value = int(text)
     except ValueError:

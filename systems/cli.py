@@ -7,6 +7,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from im_drake.cli import positive_int
 from im_drake.machine import MachineError
 
 LIGHTS = {"0": 0, "1": 1, "lights-on": 0, "lights-off": 1, "on": 0, "off": 1}
@@ -30,7 +31,7 @@ def register(commands: argparse._SubParsersAction) -> None:
         "--state", default="0", help="lights: 0 / lights-on or 1 / lights-off (default: 0)"
     )
     primitive.add_argument(
-        "--episodes", type=_positive, default=100, help="episodes (default: 100)"
+        "--episodes", type=positive_int, default=100, help="episodes (default: 100)"
     )
     primitive.add_argument(
         "--pose-source",
@@ -40,7 +41,7 @@ def register(commands: argparse._SubParsersAction) -> None:
     )
     primitive.add_argument("--seed", type=int, default=0, help="seed (default: 0)")
     primitive.add_argument(
-        "--workers", type=_positive, default=1, help="worker processes (default: 1)"
+        "--workers", type=positive_int, default=1, help="worker processes (default: 1)"
     )
     primitive.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     primitive.set_defaults(handler=_primitive)
@@ -67,16 +68,6 @@ def register(commands: argparse._SubParsersAction) -> None:
         "written bare, e4 left out); default: the lights-on optimum of the paper",
     )
     replay.set_defaults(handler=_replay)
-
-
-def _positive(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
-    return value
 
 
 def _lights(text: str) -> int:
