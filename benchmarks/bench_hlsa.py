@@ -4,6 +4,10 @@ Targets (issue 2): the paper's experiment (50 runs x 800 iterations) in at most 
 time and at least 50x faster than a plain per-step Python loop of the same algorithm; 10,000 runs
 x 800 iterations in at most 5 s.
 
+The vectorised table path runs each iteration as a numba kernel when numba is installed (the
+``fast`` extra); its numpy iteration, the path without numba, is measured beside it on the same
+loop.
+
 Two plain loops are measured, both one run at a time and one iteration at a time:
 - "per-step engine": the library's own HLSA stepped with one run and one environment call per
   event (the path every simulated environment, such as Drake, takes);
@@ -16,10 +20,17 @@ from __future__ import annotations
 
 import argparse
 import os
+import subprocess
+import sys
 import time
+from dataclasses import replace
 
+import numpy as np
+
+from im_drake.accelerated import numba
 from im_drake.environment import TableEnvironment
 from im_drake.experiment import ExperimentSettings, Schedule, run_experiment
+from im_drake.hlsa import HLSA
 from im_drake.machine import load_machine
 from im_drake.reference import ReferenceHLSA
 
@@ -44,6 +55,38 @@ def vectorised(runs: int, repeats: int, workers: int = 1) -> float:
     )
 
 
+def iteration_loop(runs: int, compiled: bool, repeats: int) -> float:
+    """Best time of ``repeats`` bare 800-iteration loops of ``HLSA.step_table`` (no recording)."""
+    settings = paper_settings(runs)
+    config = replace(settings.learning_config(), compiled=compiled)
+    states = settings.schedule.states(settings.iterations)
+    best = float("inf")
+    for _ in range(repeats):
+        hlsa = HLSA(MACHINE, runs, config)
+        table = TableEnvironment(MACHINE).reliability_table(hlsa.layout)
+        table = table[:, hlsa.layout.events.alternative, None]
+        rng = np.random.default_rng(1)
+        start = time.perf_counter()
+        for state in states:
+            hlsa.step_table(state, table[state], rng)
+        best = min(best, time.perf_counter() - start)
+    return best
+
+
+def first_call_in_a_new_process() -> float:
+    """Learning time of a fresh process's first 50 x 800 (loads the compiled kernel)."""
+    code = (
+        "from benchmarks.bench_hlsa import MACHINE, paper_settings;"
+        "from im_drake.experiment import run_experiment;"
+        "print(run_experiment(MACHINE, paper_settings(50)).learning_seconds)"
+    )
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    output = subprocess.run(
+        [sys.executable, "-c", code], cwd=root, capture_output=True, text=True, check=True
+    )
+    return float(output.stdout.split()[-1])
+
+
 def per_step_engine(runs: int) -> float:
     return run_experiment(MACHINE, paper_settings(runs), TableEnvironment).learning_seconds
 
@@ -64,22 +107,31 @@ def main() -> None:
     arguments = parser.parse_args()
     paper_runs, large_runs, plain_runs = (50, 10_000, 50) if not arguments.quick else (50, 500, 5)
 
+    kernel = "numba " + numba.__version__ if numba is not None else "none (numba not installed)"
     print(f"machine: {MACHINE.name}; {os.cpu_count()} cores; 800 iterations per run")
+    print(f"compiled kernel: {kernel}; load average {os.getloadavg()[0]:.2f} at start")
+    first = first_call_in_a_new_process()
     paper = vectorised(paper_runs, repeats=5)
+    loop_compiled = iteration_loop(paper_runs, compiled=True, repeats=5)
+    loop_numpy = iteration_loop(paper_runs, compiled=False, repeats=5)
     engine = per_step_engine(plain_runs) * paper_runs / plain_runs
     reference = scalar_reference(plain_runs) * paper_runs / plain_runs
     large_one = vectorised(large_runs, repeats=1, workers=1)
     large_two = vectorised(large_runs, repeats=1, workers=2)
 
     def row(label: str, seconds: float, target: str = "") -> None:
-        print(f"  {label:<44s} {seconds:8.3f} s  {target}")
+        print(f"  {label:<52s} {seconds:8.3f} s  {target}")
 
     print(f"paper experiment, {paper_runs} runs x 800:")
     row("vectorised (best of 5)", paper, f"target <= 0.1 s: {'met' if paper <= 0.1 else 'MISSED'}")
+    row("same, first call in a new process", first)
+    row("bare iteration loop, compiled kernel (best of 5)", loop_compiled)
+    row("bare iteration loop, numpy iteration (best of 5)", loop_numpy)
     row(f"per-step engine, one run at a time ({plain_runs} runs)", engine)
     row(f"scalar reference, one run at a time ({plain_runs} runs)", reference)
     print(f"  speed-up over the per-step engine:   {engine / paper:7.1f}x (target >= 50x)")
     print(f"  speed-up over the scalar reference:  {reference / paper:7.1f}x")
+    print(f"  compiled kernel over numpy iteration: {loop_numpy / loop_compiled:6.1f}x")
     print(f"large experiment, {large_runs} runs x 800:")
     row("vectorised, 1 worker", large_one)
     verdict = "met" if large_two <= 5 else "MISSED"

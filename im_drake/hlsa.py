@@ -31,6 +31,7 @@ from typing import Literal
 
 import numpy as np
 
+from im_drake.accelerated import table_kernel
 from im_drake.environment import Environment, Outcome
 from im_drake.learning import (
     FuScheme,
@@ -53,7 +54,9 @@ class LearningConfig:
     shared set). ``propagation``: an event's R and C are those of the algorithm currently rated best
     (``"best"``, DESIGN.md's rule; ties to the first in file order) or the probability-weighted
     means (``"expected"``). ``coordination``: one Coordination automaton per event, or per
-    (task, event) (see :class:`MachineLayout`).
+    (task, event) (see :class:`MachineLayout`). ``compiled``: run :meth:`HLSA.step_table` as the
+    numba kernel of :mod:`im_drake.accelerated` when it can (same numbers, faster); False keeps
+    the numpy iteration.
     """
 
     observed: bool = False
@@ -61,6 +64,7 @@ class LearningConfig:
     coordination: Coordination = "event"
     scheme: LearningScheme = field(default_factory=FuScheme)
     estimator: ReliabilityEstimator = field(default_factory=RecursiveMean)
+    compiled: bool = True
 
 
 class MachineLayout:
@@ -190,6 +194,19 @@ class HLSA:
         self._task_cost = layout.task_event_counts @ (layout.events.membership * self._rho_cost.T)
         """``[task, row]``: rho times the task's cost when the row's algorithm serves its event."""
         self.production_cost = np.stack([self._production_costs(s) for s in range(n_sets)])
+        self._kernel = table_kernel(self.config) if self.config.compiled else None
+        self._kernel_layout = (
+            layout.block_starts,
+            np.array(layout.events.sorted_sizes),
+            layout.events.owner,
+            np.array([block.start for block in layout.conflict_sets.blocks]),
+            np.array(layout.conflict_sets.sorted_sizes),
+            layout.task_rows,
+            layout.task_sequences,
+            layout.task_event_counts,
+            layout.task_passes,
+            layout.production_in_task,
+        )
 
     # -- the cost function and its propagation ----------------------------------------------
 
@@ -279,13 +296,35 @@ class HLSA:
     ) -> np.ndarray:
         """One iteration against Bernoulli outcomes, ``reliability[row, 1]`` in ``state``.
 
-        Returns the task index chosen by each run.
+        Returns the task index chosen by each run. With numba installed and Fu's scheme with the
+        recursive mean, the iteration runs compiled (:mod:`im_drake.accelerated`) on the same draws.
         """
         state_set = self.state_set(state)
         events = self.layout.events
         probability = self.algorithm_probability[state_set]
         # One call to the generator per iteration: the task's uniform, then two per event per round.
         draws = rng.random((1 + 2 * self.layout.max_occurrences, *self._event_shape), np.float32)
+        if self._kernel is not None:
+            tasks = np.empty(self.runs, dtype=np.int64)
+            self._kernel(
+                draws,
+                probability,
+                self.reliability[state_set],
+                self.weight[state_set],
+                self.observations[state_set],
+                self.event_updates[state_set],
+                self.production_probability[state_set],
+                self.conflict_updates[state_set],
+                self.production_cost[state_set],
+                reliability[:, 0],
+                self._cost_offset[:, 0],
+                self._task_cost,
+                self.config.estimator.forgetting,
+                self.config.propagation == "expected",
+                *self._kernel_layout,
+                tasks,
+            )
+            return tasks
         tasks = self.sample_tasks(state_set, draws[0, 0])
         occurrences = self.layout.task_event_counts[tasks].T
         for round_ in range(int(occurrences.max())):

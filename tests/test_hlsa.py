@@ -8,6 +8,8 @@ import pytest
 from im_drake.design import optimal_design
 from im_drake.environment import Outcome, TableEnvironment
 from im_drake.experiment import ExperimentSettings, Schedule, alternatives, run_experiment
+from im_drake.hlsa import HLSA, LearningConfig
+from im_drake.learning import FuScheme, RecursiveMean
 from im_drake.machine import load_machine
 from im_drake.reference import ReferenceHLSA
 
@@ -180,3 +182,41 @@ def test_task_keyed_coordination_learns_each_task_apart() -> None:
         assert max(members, key=members.get) == "MSD4", decision
     counts = result.observations[0].mean(axis=-1)
     assert len(counts) == sum(a.level == "coordination" for a in result.alternatives)
+
+
+@pytest.mark.parametrize(
+    ("observed", "propagation", "coordination", "forgetting"),
+    [
+        (False, "best", "event", 0.95),
+        (True, "best", "event", 1.0),
+        (True, "expected", "event", 0.9),
+        (False, "best", "task", 1.0),
+        (True, "expected", "task", 0.95),
+    ],
+)
+def test_compiled_iteration_is_the_numpy_iteration(
+    observed: bool, propagation: str, coordination: str, forgetting: float
+) -> None:
+    """The numba kernel and the numpy iteration, on the same draws, give the same machines."""
+    pytest.importorskip("numba")
+
+    def machines(compiled: bool) -> tuple[HLSA, list[np.ndarray]]:
+        config = LearningConfig(
+            observed, propagation, coordination, FuScheme(), RecursiveMean(forgetting), compiled
+        )
+        hlsa = HLSA(MACHINE, 40, config)
+        table = TableEnvironment(MACHINE).reliability_table(hlsa.layout)
+        table = table[:, hlsa.layout.events.alternative, None]
+        rng = np.random.default_rng(7)
+        tasks = [hlsa.step_table(t // 150, table[t // 150], rng) for t in range(300)]
+        return hlsa, tasks
+
+    compiled, compiled_tasks = machines(True)
+    plain, plain_tasks = machines(False)
+    assert compiled._kernel is not None and plain._kernel is None
+    np.testing.assert_array_equal(np.array(compiled_tasks), np.array(plain_tasks))
+    np.testing.assert_array_equal(compiled.observations, plain.observations)
+    np.testing.assert_array_equal(compiled.event_updates, plain.event_updates)
+    np.testing.assert_array_equal(compiled.conflict_updates, plain.conflict_updates)
+    for a, b in zip(compiled.state_arrays(), plain.state_arrays(), strict=True):
+        np.testing.assert_allclose(a, b, rtol=0, atol=1e-12)
