@@ -220,3 +220,16 @@ def test_compiled_iteration_is_the_numpy_iteration(
     np.testing.assert_array_equal(compiled.conflict_updates, plain.conflict_updates)
     for a, b in zip(compiled.state_arrays(), plain.state_arrays(), strict=True):
         np.testing.assert_allclose(a, b, rtol=0, atol=1e-12)
+
+
+def test_without_numba_the_numpy_iteration_runs(monkeypatch: pytest.MonkeyPatch) -> None:
+    """im_drake needs only numpy: with numba absent the HLSA learns through its numpy iteration."""
+    import im_drake.accelerated
+
+    monkeypatch.setattr(im_drake.accelerated, "numba", None)
+    settings = ExperimentSettings(runs=5, iterations=50, seed=3)
+    hlsa = HLSA(MACHINE, 5, settings.learning_config())
+    assert hlsa._kernel is None
+    result = run_experiment(MACHINE, settings)
+    monkeypatch.undo()
+    np.testing.assert_allclose(result.mean, run_experiment(MACHINE, settings).mean, atol=1e-12)
