@@ -7,10 +7,10 @@ their keys in the tables are ``(event, algorithm, state name, pose source or "")
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import json
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -131,10 +131,39 @@ def measured_reliabilities(
     seed: int = 0,
     workers: int = 1,
     progress: bool = False,
+    cache: Path | None = None,
 ) -> dict[Key, Proportion]:
-    """Drake Monte Carlo of every case."""
+    """Drake Monte Carlo of every case (default scenario), ``trials`` each.
+
+    With ``cache`` (a JSON file) the proportions are read from it when it holds this very
+    measurement (same cases, trials, seed and scenario), else measured and written to it: the
+    report's notebooks share one Monte Carlo this way.
+    """
+    fingerprint = {
+        "cases": [list(case_key(case)) for case in cases],
+        "trials": trials,
+        "seed": seed,
+        "scenario": repr(GrabStrutScenario()),
+    }
+    if cache is not None and cache.is_file():
+        stored = json.loads(cache.read_text(encoding="utf-8"))
+        if stored["fingerprint"] == fingerprint:
+            return {
+                case_key(case): Proportion(**fields)
+                for case, fields in zip(cases, stored["proportions"], strict=True)
+            }
     results = monte_carlo(PrimitiveTrials, cases, trials, seed, workers=workers, progress=progress)
-    return {case_key(case): results[case] for case in cases}
+    measured = {case_key(case): results[case] for case in cases}
+    if cache is not None:
+        cache.parent.mkdir(parents=True, exist_ok=True)
+        stored = {
+            "fingerprint": fingerprint,
+            "proportions": [dataclasses.asdict(results[case]) for case in cases],
+        }
+        partial = cache.with_name(cache.name + ".partial")
+        partial.write_text(json.dumps(stored, indent=1) + "\n", encoding="utf-8")
+        partial.replace(cache)
+    return measured
 
 
 def learned_reliabilities(summary_path: Path) -> dict[tuple[str, str, str], Learned]:
@@ -160,7 +189,7 @@ def conditional_table(values: Mapping[Key, float], machine: Machine) -> Conditio
     }
 
 
-@dataclass(frozen=True)
+@dataclasses.dataclass(frozen=True)
 class Optima:
     """The off-line optimal design per state from the model and from the Monte Carlo."""
 

@@ -47,19 +47,28 @@ def notebook_paths(folder: Path | None = None) -> list[Path]:
     return paths
 
 
-def with_parameters(notebook: nbformat.NotebookNode, values: Mapping[str, Any]) -> None:
-    """Replace the assignments of the cell tagged ``parameters`` by ``values`` (known names)."""
+def _parameters_cell(notebook: nbformat.NotebookNode) -> nbformat.NotebookNode:
     cells = [c for c in notebook.cells if "parameters" in c.get("metadata", {}).get("tags", [])]
     if len(cells) != 1:
         raise ValueError("a report notebook needs exactly one cell tagged 'parameters'")
-    cell = cells[0]
-    known = {
+    return cells[0]
+
+
+def parameter_names(notebook: nbformat.NotebookNode) -> set[str]:
+    """The names the notebook's ``parameters`` cell assigns."""
+    return {
         target.id
-        for node in ast.parse(cell.source).body
+        for node in ast.parse(_parameters_cell(notebook).source).body
         if isinstance(node, ast.Assign)
         for target in node.targets
         if isinstance(target, ast.Name)
     }
+
+
+def with_parameters(notebook: nbformat.NotebookNode, values: Mapping[str, Any]) -> None:
+    """Replace the assignments of the cell tagged ``parameters`` by ``values`` (known names)."""
+    cell = _parameters_cell(notebook)
+    known = parameter_names(notebook)
     unknown = set(values) - known
     if unknown:
         raise ValueError(f"unknown notebook parameter(s) {sorted(unknown)}; known: {sorted(known)}")
@@ -68,15 +77,33 @@ def with_parameters(notebook: nbformat.NotebookNode, values: Mapping[str, Any]) 
     cell.source = "\n".join(lines)
 
 
+def prepared_notebook(
+    path: Path,
+    parameters: Mapping[str, Any] | None = None,
+    shared: Mapping[str, Any] | None = None,
+) -> nbformat.NotebookNode:
+    """The notebook read from its jupytext source with its parameters set (see run_notebook)."""
+    notebook = jupytext.read(path)
+    known = parameter_names(notebook)
+    values = {name: value for name, value in (shared or {}).items() if name in known}
+    with_parameters(notebook, {**values, **(parameters or {})})
+    return notebook
+
+
 def run_notebook(
     path: Path,
     parameters: Mapping[str, Any] | None = None,
     html_dir: Path | None = None,
-    timeout: int = 1800,
+    timeout: int = 3600,
+    shared: Mapping[str, Any] | None = None,
 ) -> NotebookRun:
-    """Execute one notebook (raises ``nbclient`` errors on a failing cell); write HTML if asked."""
-    notebook = jupytext.read(path)
-    with_parameters(notebook, parameters or {})
+    """Execute one notebook (raises ``nbclient`` errors on a failing cell); write HTML if asked.
+
+    ``parameters`` must all be names of the notebook's ``parameters`` cell; ``shared`` values
+    are set only in the notebooks that declare them (e.g. ``measurements``, the Monte Carlo cache
+    that the report's notebooks share). ``timeout`` is per cell, in seconds.
+    """
+    notebook = prepared_notebook(path, parameters, shared)
     NotebookClient(
         notebook,
         timeout=timeout,

@@ -23,8 +23,11 @@
 episodes = 300
 workers = 2
 seed = 0
+measurements = None  # a JSON file: the Monte Carlo is read from it if it holds this one, else kept
 
 # %%
+from pathlib import Path
+
 import matplotlib.pyplot as plt
 import numpy as np
 from IPython.display import Markdown, display
@@ -38,7 +41,9 @@ from systems.scenario import GrabStrutScenario
 scenario = GrabStrutScenario()
 cases = all_cases()
 models = model_predictions(cases, scenario)
-measured = measured_reliabilities(cases, episodes, seed, workers)
+measured = measured_reliabilities(
+    cases, episodes, seed, workers, cache=Path(measurements) if measurements else None
+)
 rows = agreement_rows(models, measured)
 display(Markdown(markdown_table(rows)))
 print(
