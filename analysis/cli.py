@@ -70,7 +70,7 @@ def register(commands: argparse._SubParsersAction) -> None:
 def _report(arguments: argparse.Namespace) -> int:
     from analysis.report import SMALL_PARAMETERS, notebook_paths, run_notebook
 
-    shared = {"measurements": str((arguments.out / "monte-carlo.json").resolve())}
+    shared = {"cache_dir": str(arguments.out.resolve())}
     for path in notebook_paths(arguments.notebooks):
         parameters = SMALL_PARAMETERS.get(path.stem, {}) if arguments.small else {}
         run = run_notebook(path, parameters, html_dir=arguments.out, shared=shared)

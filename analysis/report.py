@@ -100,8 +100,9 @@ def run_notebook(
     """Execute one notebook (raises ``nbclient`` errors on a failing cell); write HTML if asked.
 
     ``parameters`` must all be names of the notebook's ``parameters`` cell; ``shared`` values
-    are set only in the notebooks that declare them (e.g. ``measurements``, the Monte Carlo cache
-    that the report's notebooks share). ``timeout`` is per cell, in seconds.
+    are set only in the notebooks that declare them (e.g. ``cache_dir``, where the report's
+    notebooks keep and share their Drake Monte Carlo and learning runs). ``timeout`` is per
+    cell, in seconds.
     """
     notebook = prepared_notebook(path, parameters, shared)
     NotebookClient(

@@ -23,7 +23,7 @@
 episodes = 300
 workers = 2
 seed = 0
-measurements = None  # a JSON file: the Monte Carlo is read from it if it holds this one, else kept
+cache_dir = None  # a folder: Drake runs are kept there and re-used when asked for again
 
 # %%
 from pathlib import Path
@@ -42,7 +42,11 @@ scenario = GrabStrutScenario()
 cases = all_cases()
 models = model_predictions(cases, scenario)
 measured = measured_reliabilities(
-    cases, episodes, seed, workers, cache=Path(measurements) if measurements else None
+    cases,
+    episodes,
+    seed,
+    workers,
+    cache=Path(cache_dir) / "monte-carlo.json" if cache_dir else None,
 )
 rows = agreement_rows(models, measured)
 display(Markdown(markdown_table(rows)))

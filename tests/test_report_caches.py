@@ -1,15 +1,16 @@
-"""The report notebooks share one Drake Monte Carlo through a cache file."""
+"""The report notebooks keep their Drake runs (Monte Carlo, learning) in cache files."""
 
 from __future__ import annotations
 
 import json
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 pytest.importorskip("pydrake")
 
-from analysis import grab_strut  # noqa: E402
+from analysis import drake_learning, grab_strut  # noqa: E402
 from systems.primitives import PrimitiveCase  # noqa: E402
 
 CASES = [PrimitiveCase("e3", "M0", 0, ""), PrimitiveCase("e4", "Paul", 1, "")]
@@ -37,3 +38,25 @@ def test_cache_is_reused_only_for_the_same_measurement(
     assert all(p.trials == 5 for p in other.values())
     assert json.loads(cache.read_text())["fingerprint"]["trials"] == 5
     assert not list(tmp_path.glob("*.partial"))
+
+
+def test_learning_run_is_reused_only_for_the_same_experiment(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    cache = tmp_path / "drake-learning-event.pkl"
+    first = drake_learning.drake_learning("event", 1, 2, seed=5, cache=cache)
+    assert first.trajectories is not None and cache.is_file()
+
+    calls = []
+    real = drake_learning.run_experiment
+
+    def counting(machine, settings, *args, **kwargs):
+        calls.append(settings.iterations)
+        return real(machine, settings, *args, **kwargs)
+
+    monkeypatch.setattr(drake_learning, "run_experiment", counting)
+    again = drake_learning.drake_learning("event", 1, 2, seed=5, cache=cache)
+    assert calls == []
+    np.testing.assert_array_equal(again.trajectories, first.trajectories)
+    drake_learning.drake_learning("event", 1, 3, seed=5, cache=cache)
+    assert calls == [3]
