@@ -22,6 +22,17 @@ exactly the designs of :mod:`im_drake.design` (under the same ``per`` reading): 
 are drawn with a learned machine's probabilities, one algorithm per occurrence, as the HLSA draws
 them.
 
+*Conditional reliabilities.* Every function takes its reliabilities from an unconditional
+``source`` (event, algorithm, state) -> R, or, with ``conditional=``, from a
+:data:`analysis.drake_design.ConditionalReliability`: the Drake machine's grasps (e2, e5) then
+succeed with ``R(grasp | pose source)``, the pose source being the algorithm chosen for the
+localisation event e3, or ``prior`` when the task has no e3 (it goes through e0). The PRISM text
+declares one constant ``R_<grasp>_<algorithm>_<source>`` per pose source and makes
+``R_<grasp>_<algorithm>`` a formula that selects among them by the e3 choice variable, which is
+set in the choose phase, before the grasp runs; nothing else of the model changes. Designs are
+then scored with their own pose source's table, as :func:`analysis.drake_design.conditional_designs`
+does, so Storm's optimum is :func:`analysis.drake_design.conditional_optimum`'s.
+
 All checks use Storm's exact (rational) engine: the models are small and acyclic, and the results
 are then exact up to the decimal constants written in the PRISM text.
 """
@@ -33,7 +44,7 @@ import math
 import re
 import tempfile
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -41,18 +52,25 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import stormpy
 
+from analysis.drake_design import (
+    GRASP_EVENTS,
+    LOCALISATION_EVENT,
+    ConditionalReliability,
+    source_table,
+)
 from im_drake.design import (
     TIE_TOLERANCE,
     Design,
     LearnedProbabilities,
     Per,
     ReliabilitySource,
+    enumerate_designs,
     evaluate_design,
     most_probable_design,
-    optimal_design,
+    rank_designs,
     reliabilities_in_state,
 )
-from im_drake.machine import Event, Machine
+from im_drake.machine import Event, Machine, Task
 
 if TYPE_CHECKING:
     from matplotlib.axes import Axes
@@ -65,6 +83,85 @@ SUCCESS_PROBABILITY = 'P=? [F "success"]'
 EXPECTED_COST = 'R{"cost"}=? [F "done"]'
 EXPECTED_J = 'R{"J"}=? [F "done"]'
 PARETO_QUERY = 'multi(Pmax=? [F "success"], R{"cost"}min=? [F "done"])'
+
+
+# ---------------------------------------------------------------------------------------------
+# Reliabilities, unconditional or conditional on the pose source
+
+
+class _Reliabilities:
+    """The validated reliabilities of one check in one state, and how designs are scored with them.
+
+    Unconditional (``conditional`` is None): one table, from ``source``. Conditional: one table per
+    pose source (``prior``, then the localisation event's algorithms), each the table seen by a
+    design whose grasps act on that pose (:func:`analysis.drake_design.source_table`, which names
+    a missing key); ``conditions`` lists them, ``("",)`` when unconditional.
+    """
+
+    def __init__(
+        self,
+        machine: Machine,
+        state: str | int,
+        source: ReliabilitySource | None,
+        conditional: ConditionalReliability | None,
+    ) -> None:
+        self.machine = machine
+        self.state_index = machine.state_index(state)
+        self.sources: dict[str, ReliabilitySource | None]
+        if conditional is None:
+            self.conditions: tuple[str, ...] = ("",)
+            self.sources = {"": source}
+        else:
+            if source is not None:
+                raise ValueError(
+                    "pass either an unconditional reliability source or conditional "
+                    "reliabilities (conditional=...), not both"
+                )
+            if LOCALISATION_EVENT not in {event.id for event in machine.events}:
+                raise ValueError(
+                    f"conditional reliabilities condition the grasps on the localisation event "
+                    f"{LOCALISATION_EVENT!r}, which machine {machine.name!r} does not have"
+                )
+            localisation = machine.event(LOCALISATION_EVENT)
+            self.conditions = ("prior",) + tuple(a.name for a in localisation.algorithms)
+            self.sources = {c: source_table(machine, conditional, c) for c in self.conditions}
+        self.values = {
+            condition: reliabilities_in_state(machine, self.state_index, table)
+            for condition, table in self.sources.items()
+        }
+
+    @property
+    def conditional(self) -> bool:
+        return self.conditions != ("",)
+
+    def condition_of(self, task: Task, algorithms: Sequence[str]) -> str:
+        """The pose source of a design: its localisation algorithm, or ``prior`` (``""`` when
+        unconditional)."""
+        if not self.conditional:
+            return ""
+        return next(
+            (a for e, a in zip(task.events, algorithms, strict=True) if e == LOCALISATION_EVENT),
+            "prior",
+        )
+
+    def evaluate(self, task: Task, algorithms: Sequence[str], rho: float) -> Design:
+        """One design (an algorithm per occurrence), scored given its own pose source."""
+        table = self.sources[self.condition_of(task, algorithms)]
+        return evaluate_design(self.machine, self.state_index, task, algorithms, table, rho=rho)
+
+    def designs(self, per: Per, rho: float) -> tuple[Design, ...]:
+        """All designs, each scored given its own pose source, least J first (ties: pose sources
+        in :attr:`conditions` order, then file order)."""
+        return rank_designs(
+            [
+                design
+                for condition, table in self.sources.items()
+                for design in enumerate_designs(
+                    self.machine, self.state_index, table, per=per, rho=rho
+                )
+                if self.condition_of(design.task, design.algorithms) == condition
+            ]
+        )
 
 
 # ---------------------------------------------------------------------------------------------
@@ -105,7 +202,7 @@ class _Slot:
 class _Encoding:
     """The identifiers and structure shared by the MDP and the DTMC of one machine."""
 
-    def __init__(self, machine: Machine, per: Per) -> None:
+    def __init__(self, machine: Machine, per: Per, conditions: Sequence[str] = ("",)) -> None:
         if per not in ("event", "occurrence"):
             raise ValueError(f"per must be 'event' or 'occurrence', got {per!r}")
         self.machine = machine
@@ -178,6 +275,40 @@ class _Encoding:
         self.algorithm_constant = {
             key: namer.take(f"Q_{key[0]}_{key[1]}") for key in self.reliability
         }
+        # Conditional reliabilities: R_<grasp>_<algorithm> becomes a formula selecting, by the
+        # localisation slot's choice, among the constants R_<grasp>_<algorithm>_<pose source>.
+        self.conditional = tuple(conditions) != ("",)
+        self.conditions = tuple(conditions)
+        self.conditional_reliability: dict[tuple[str, str, str], str] = {}
+        self.pose_slot: _Slot | None = None
+        if self.conditional:
+            for event_id, algorithm_name in self.reliability:
+                if event_id in GRASP_EVENTS:
+                    for condition in self.conditions:
+                        self.conditional_reliability[(event_id, algorithm_name, condition)] = (
+                            namer.take(f"R_{event_id}_{algorithm_name}_{condition}")
+                        )
+            pose_slots = [s for s in self.slots if s.event.id == LOCALISATION_EVENT]
+            if len(pose_slots) > 1:
+                listed = "; ".join(s.description for s in pose_slots)
+                raise ValueError(
+                    f"the grasps' pose source must be one algorithm choice per task, but event "
+                    f"{LOCALISATION_EVENT!r} has {len(pose_slots)} ({listed}); the MDP with "
+                    "per='event' has one"
+                )
+            self.pose_slot = pose_slots[0] if pose_slots else None
+
+    def pose_selection(self, event_id: str, algorithm_name: str) -> str:
+        """The expression of a grasp's reliability given the pose source: the localisation slot's
+        choice selects the constant (0, the task has no localisation: the prior)."""
+        expression = self.conditional_reliability[(event_id, algorithm_name, "prior")]
+        if self.pose_slot is None:
+            return expression
+        names = [a.name for a in self.pose_slot.event.algorithms]
+        for a in reversed(range(len(names))):
+            chosen = self.conditional_reliability[(event_id, algorithm_name, names[a])]
+            expression = f"({self.pose_slot.variable}={a + 1} ? {chosen} : {expression})"
+        return expression
 
     # -- pieces of commands -------------------------------------------------------------------
 
@@ -217,12 +348,23 @@ class _Encoding:
 
 
 def _header(
-    machine: Machine, state_index: int, per: str, rho: float, kind: str, what: str
+    encoding: _Encoding, state_index: int, per: str, rho: float, kind: str, what: str
 ) -> list[str]:
-    return [
+    machine = encoding.machine
+    lines = [
         f"// {kind} of machine {machine.name!r} in environment state {state_index} "
         f"({machine.states[state_index]}), rho = {rho!r}; written by analysis.model_checking.",
         f"// {what}",
+    ]
+    if encoding.conditional:
+        grasps = ", ".join(e.id for e in machine.events if e.id in GRASP_EVENTS)
+        lines += [
+            f"// Conditional reliabilities: the grasps ({grasps}) succeed with R given the pose "
+            f"source, the algorithm chosen for {LOCALISATION_EVENT}",
+            f"// or the prior when the task has no {LOCALISATION_EVENT} "
+            "(formulas R_<grasp>_<algorithm> below).",
+        ]
+    return lines + [
         "// phase 0 derive: one production per conflict set reached (p_<X> = its rank in the set);",
         "// phase 1 choose: one algorithm per "
         + ("event" if per == "event" else "event occurrence")
@@ -235,19 +377,39 @@ def _header(
     ]
 
 
-def _constants(
-    encoding: _Encoding, reliabilities: Mapping[tuple[str, str], float], rho: float
-) -> list[str]:
+def _pose_source_comment(condition: str) -> str:
+    if condition == "prior":
+        return f"after the prior pose (no {LOCALISATION_EVENT} in the task)"
+    return f"after {LOCALISATION_EVENT}({condition})"
+
+
+def _constants(encoding: _Encoding, reliabilities: _Reliabilities, rho: float) -> list[str]:
     lines = [f"const double rho = {rho!r};  // weight of the cost in J = 1 - R + rho*C", ""]
     lines.append("// reliability R and cost C of every algorithm")
+    unconditional = reliabilities.values[reliabilities.conditions[0]]
     for event in encoding.machine.events:
         lines.append(f"// event {event.id}: {_comment(event.description)}")
+        conditioned = encoding.conditional and event.id in GRASP_EVENTS
+        if conditioned:
+            lines.append(
+                f"// R_{event.id}_<algorithm>_<source>: its reliability given the pose source "
+                f"the grasp acts on"
+            )
         for algorithm in event.algorithms:
             key = (event.id, algorithm.name)
-            lines.append(
-                f"const double {encoding.reliability[key]} = {reliabilities[key]!r};  "
-                f"// {_comment(algorithm.name)}"
-            )
+            if conditioned:
+                for condition in encoding.conditions:
+                    name = encoding.conditional_reliability[(*key, condition)]
+                    value = reliabilities.values[condition][key]
+                    lines.append(
+                        f"const double {name} = {value!r};  // {_comment(algorithm.name)} "
+                        f"{_pose_source_comment(condition)}"
+                    )
+            else:
+                lines.append(
+                    f"const double {encoding.reliability[key]} = {unconditional[key]!r};  "
+                    f"// {_comment(algorithm.name)}"
+                )
             lines.append(f"const double {encoding.cost[key]} = {algorithm.cost!r};")
     lines.append("")
     return lines
@@ -264,6 +426,23 @@ def _formulas(encoding: _Encoding) -> list[str]:
         terms = " + ".join(f"({encoding.used[k]} ? 1 : 0)" for k, _ in slot.occurrences)
         lines.append(f"formula {slot.count} = {terms};  // {slot.description}")
     lines.append("")
+    if encoding.conditional:
+        if encoding.pose_slot is None:
+            chosen = f"the grammar has no {LOCALISATION_EVENT}: always the prior"
+        else:
+            listed = ", ".join(
+                f"{a + 1} = {algorithm.name}"
+                for a, algorithm in enumerate(encoding.pose_slot.event.algorithms)
+            )
+            chosen = f"{encoding.pose_slot.variable} = 0 (not in the task): the prior, {listed}"
+        lines.append(f"// each grasp's reliability given the pose source, chosen by {chosen}")
+        for event_id, algorithm_name in encoding.reliability:
+            if event_id in GRASP_EVENTS:
+                lines.append(
+                    f"formula {encoding.reliability[(event_id, algorithm_name)]} = "
+                    f"{encoding.pose_selection(event_id, algorithm_name)};"
+                )
+        lines.append("")
     return lines
 
 
@@ -338,18 +517,26 @@ def prism_mdp(
     state: str | int,
     source: ReliabilitySource | None = None,
     *,
+    conditional: ConditionalReliability | None = None,
     per: Per = "event",
     rho: float | None = None,
 ) -> str:
-    """PRISM MDP text whose deterministic schedulers are the designs of ``state`` (``per``)."""
-    state_index = machine.state_index(state)
-    reliabilities = reliabilities_in_state(machine, state_index, source)
+    """PRISM MDP text whose deterministic schedulers are the designs of ``state`` (``per``).
+
+    Reliabilities come from ``source`` or, for grasps conditional on the pose source, from
+    ``conditional`` (not both; a missing key raises :class:`ValueError` naming it).
+    """
     weight = _check_rho(machine, rho)
-    encoding = _Encoding(machine, per)
-    grammar = machine.grammar
+    reliabilities = _Reliabilities(machine, state, source, conditional)
+    return _mdp_text(_Encoding(machine, per, reliabilities.conditions), reliabilities, per, weight)
+
+
+def _mdp_text(encoding: _Encoding, reliabilities: _Reliabilities, per: Per, weight: float) -> str:
+    """The text of :func:`prism_mdp`, for a validated ``weight`` (rho)."""
+    grammar = encoding.machine.grammar
     lines = _header(
-        machine,
-        state_index,
+        encoding,
+        reliabilities.state_index,
         per,
         weight,
         "MDP",
@@ -407,23 +594,31 @@ def prism_dtmc(
     learned: LearnedProbabilities,
     source: ReliabilitySource | None = None,
     *,
+    conditional: ConditionalReliability | None = None,
     rho: float | None = None,
 ) -> str:
     """PRISM DTMC text of the machine run with frozen learned probabilities in ``state``.
 
     Productions are drawn with their probabilities; each event *occurrence* draws its algorithm
-    from its event's probabilities, independently, as the HLSA does at every step.
+    from its event's probabilities, independently, as the HLSA does at every step. With
+    ``conditional``, a grasp succeeds with its reliability given the localisation algorithm drawn
+    for the task (the prior for a task without localisation).
     """
-    state_index = machine.state_index(state)
-    reliabilities = reliabilities_in_state(machine, state_index, source)
     weight = _check_rho(machine, rho)
+    reliabilities = _Reliabilities(machine, state, source, conditional)
+    return _dtmc_text(reliabilities, learned, weight)
+
+
+def _dtmc_text(reliabilities: _Reliabilities, learned: LearnedProbabilities, weight: float) -> str:
+    """The text of :func:`prism_dtmc`, for a validated ``weight`` (rho)."""
+    machine = reliabilities.machine
     production_p = learned.production_probabilities(machine)
     algorithm_p = learned.algorithm_probabilities(machine)
-    encoding = _Encoding(machine, "occurrence")
+    encoding = _Encoding(machine, "occurrence", reliabilities.conditions)
     grammar = machine.grammar
     lines = _header(
-        machine,
-        state_index,
+        encoding,
+        reliabilities.state_index,
         "occurrence",
         weight,
         "DTMC",
@@ -493,15 +688,16 @@ def write_prism(
     state: str | int,
     source: ReliabilitySource | None = None,
     *,
+    conditional: ConditionalReliability | None = None,
     per: Per = "event",
     learned: LearnedProbabilities | None = None,
     rho: float | None = None,
 ) -> Path:
     """Write the MDP of ``state`` (given ``learned``: the learned machine's DTMC) to ``path``."""
     if learned is None:
-        text = prism_mdp(machine, state, source, per=per, rho=rho)
+        text = prism_mdp(machine, state, source, conditional=conditional, per=per, rho=rho)
     else:
-        text = prism_dtmc(machine, state, learned, source, rho=rho)
+        text = prism_dtmc(machine, state, learned, source, conditional=conditional, rho=rho)
     target = Path(path)
     target.write_text(text, encoding="utf-8")
     return target
@@ -553,15 +749,14 @@ class StormOptimum:
 
 
 def _decode_scheduler(
-    machine: Machine,
-    state: str | int,
-    source: ReliabilitySource | None,
+    reliabilities: _Reliabilities,
     rho: float,
     encoding: _Encoding,
     model: Any,
     scheduler: Any,
 ) -> Design:
-    """Follow the scheduler through the derive and choose phases, read the design off the state."""
+    """Follow the scheduler through the derive and choose phases, read the design off the state
+    and score it (given its own pose source when the reliabilities are conditional)."""
     current = model.initial_states[0]
     matrix = model.transition_matrix
     while _valuation(model, current)["phase"] < RUN:
@@ -572,7 +767,7 @@ def _decode_scheduler(
             raise RuntimeError(f"the derive/choose phases must be deterministic, got {successors}")
         current = successors[0]
     valuation = _valuation(model, current)
-    grammar = machine.grammar
+    grammar = encoding.machine.grammar
     used = []
     symbol: str | None = grammar.start
     while symbol is not None:
@@ -585,7 +780,7 @@ def _decode_scheduler(
         for j, _ in enumerate(encoding.words[k]):
             slot = encoding.slot_of[(k, j)]
             algorithms.append(slot.event.algorithms[valuation[slot.variable] - 1].name)
-    return evaluate_design(machine, state, task, algorithms, source, rho=rho)
+    return reliabilities.evaluate(task, algorithms, rho)
 
 
 def storm_optimum(
@@ -593,20 +788,24 @@ def storm_optimum(
     state: str | int,
     source: ReliabilitySource | None = None,
     *,
+    conditional: ConditionalReliability | None = None,
     per: Per = "event",
     rho: float | None = None,
 ) -> StormOptimum:
-    """Storm's ``R{"J"}min=? [F "done"]`` on the MDP, with its scheduler decoded into a design."""
+    """Storm's ``R{"J"}min=? [F "done"]`` on the MDP, with its scheduler decoded into a design.
+
+    With ``conditional`` (grasps conditional on the pose source) and ``per="event"``, this is
+    :func:`analysis.drake_design.conditional_optimum`'s design of ``state``.
+    """
     weight = _check_rho(machine, rho)
     started = time.perf_counter()
-    text = prism_mdp(machine, state, source, per=per, rho=weight)
-    program, model = _build(text)
+    reliabilities = _Reliabilities(machine, state, source, conditional)
+    encoding = _Encoding(machine, per, reliabilities.conditions)
+    program, model = _build(_mdp_text(encoding, reliabilities, per, weight))
     result = _check(program, model, MINIMAL_J, scheduler=True)
     value = float(result.get_value(model.initial_states[0]))
     seconds = time.perf_counter() - started
-    design = _decode_scheduler(
-        machine, state, source, weight, _Encoding(machine, per), model, result.get_scheduler()
-    )
+    design = _decode_scheduler(reliabilities, weight, encoding, model, result.get_scheduler())
     return StormOptimum(value, design, model.nr_states, model.nr_transitions, seconds)
 
 
@@ -642,15 +841,25 @@ def verify_learned(
     learned: LearnedProbabilities,
     source: ReliabilitySource | None = None,
     *,
+    conditional: ConditionalReliability | None = None,
     properties: Sequence[str] = (),
     rho: float | None = None,
 ) -> LearnedVerification:
     """Check the learned machine's DTMC with Storm: success probability, expected cost and J, and
     the given PCTL properties, next to the learned machine's most probable design and the
-    enumeration's optimum per event (what the HLSA can reach)."""
+    enumeration's optimum per event (what the HLSA can reach).
+
+    With ``conditional``, the grasps' reliability is the one given the pose source drawn in each
+    task, and both designs are scored given their own pose source.
+    """
     weight = _check_rho(machine, rho)
-    program, model = _build(prism_dtmc(machine, state, learned, source, rho=weight))
+    reliabilities = _Reliabilities(machine, state, source, conditional)
+    program, model = _build(_dtmc_text(reliabilities, learned, weight))
     initial = model.initial_states[0]
+    # Which design is most probable depends on the probabilities only; score it afterwards.
+    most_probable = most_probable_design(
+        machine, state, learned, reliabilities.sources[reliabilities.conditions[0]], rho=weight
+    )
 
     def value(formula: str) -> bool | float:
         result = _check(program, model, formula)
@@ -662,8 +871,8 @@ def verify_learned(
         success_probability=float(value(SUCCESS_PROBABILITY)),
         expected_cost=float(value(EXPECTED_COST)),
         expected_objective=float(value(EXPECTED_J)),
-        most_probable=most_probable_design(machine, state, learned, source, rho=weight),
-        optimum=optimal_design(machine, state, source, rho=weight),
+        most_probable=reliabilities.evaluate(most_probable.task, most_probable.algorithms, weight),
+        optimum=reliabilities.designs("event", weight)[0],
         properties={formula: value(formula) for formula in properties},
     )
 
@@ -700,12 +909,14 @@ def pareto_front(
     state: str | int,
     source: ReliabilitySource | None = None,
     *,
+    conditional: ConditionalReliability | None = None,
     per: Per = "event",
     precision: float = 1e-9,
 ) -> ParetoFront:
-    """Storm's ``multi(Pmax=? [F "success"], R{"cost"}min=? [F "done"])`` front of ``state``."""
+    """Storm's ``multi(Pmax=? [F "success"], R{"cost"}min=? [F "done"])`` front of ``state``
+    (with ``conditional``: of the designs scored given their own pose source)."""
     started = time.perf_counter()
-    program, model = _build(prism_mdp(machine, state, source, per=per))
+    program, model = _build(prism_mdp(machine, state, source, conditional=conditional, per=per))
     environment = stormpy.environments.default(model)
     environment.modelchecker().multi().precision = stormpy.Rational(repr(precision))
     prop = stormpy.parse_properties(PARETO_QUERY, program)[0]
