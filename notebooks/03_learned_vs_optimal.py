@@ -20,8 +20,10 @@
 #    runs the learned argmin is the optimum, and from which iteration — with the paper's
 #    Coordination automata (one per event) and with automata keyed by the task (context), side by
 #    side.
-# 3. Storm: the learned machine (on the paper's Table 1) verified as a DTMC against the optimum,
-#    and the reliability–cost Pareto front with the J-optimal design marked.
+# 3. Storm: the optimum of the Drake machine with the grasps conditional on the pose source, and
+#    the Drake-learned machine verified as a DTMC against it; the learned machine on the paper's
+#    Table 1 verified as a DTMC against the optimum, and the reliability–cost Pareto front with the
+#    J-optimal design marked.
 
 # %% tags=["parameters"]
 runs = 8
@@ -29,29 +31,61 @@ iterations = 400
 episodes = 300
 workers = 2
 seed = 0
+cache_dir = None  # a folder: Drake runs are kept there and re-used when asked for again
 
 # %%
+from pathlib import Path
+
 import matplotlib.pyplot as plt
 import numpy as np
 
 from analysis.convergence import convergence
-from analysis.drake_design import conditional_optimum
-from analysis.grab_strut import STATE_NAMES, conditional_table, measured_reliabilities
-from analysis.model_checking import pareto_front, plot_pareto_front, verify_learned
+from analysis.drake_design import conditional_designs, conditional_optimum
+from analysis.drake_learning import drake_learning
+from analysis.grab_strut import (
+    STATE_NAMES,
+    conditional_table,
+    measured_reliabilities,
+    model_predictions,
+)
+from analysis.model_checking import (
+    pareto_front,
+    plot_pareto_front,
+    storm_optimum,
+    verify_learned,
+)
 from im_drake import ExperimentSettings, Schedule, load_machine, run_experiment
 from im_drake.design import enumerate_designs
 from im_drake.results import learned_probabilities
-from systems.environment import DrakeEnvironment
 from systems.primitives import all_cases
+from systems.scenario import GrabStrutScenario
+
+
+def cached(name: str) -> Path | None:
+    return Path(cache_dir) / name if cache_dir else None
+
 
 drake_machine = load_machine("grab-strut-drake")
 cases = all_cases()
-measured = measured_reliabilities(cases, episodes, seed, workers)
-optimum = conditional_optimum(
-    drake_machine, conditional_table({k: p.estimate for k, p in measured.items()}, drake_machine)
-)
+measured = measured_reliabilities(cases, episodes, seed, workers, cache=cached("monte-carlo.json"))
+measured_table = conditional_table({k: p.estimate for k, p in measured.items()}, drake_machine)
+optimum = conditional_optimum(drake_machine, measured_table)
 for state, design in optimum.items():
     print(f"{state}: {design.label}  J={design.objective:.3f}  R={design.reliability:.3f}")
+
+# %% [markdown]
+# The same optimum by Storm: the Drake machine as a PRISM MDP whose grasp reliabilities are
+# selected by the pose source chosen at run time (the e3 algorithm, or the prior through e0), from
+# the Monte Carlo table, next to the enumeration.
+
+# %%
+for state, name in enumerate(STATE_NAMES):
+    storm = storm_optimum(drake_machine, state, conditional=measured_table)
+    print(
+        f"{name}: Storm {storm.design.label}  J={storm.value:.6f} ({storm.seconds:.2f} s, "
+        f"{storm.states} states); enumeration {optimum[name].label}  "
+        f"J={optimum[name].objective:.6f}"
+    )
 
 # %% [markdown]
 # ## The HLSA in Drake
@@ -59,47 +93,65 @@ for state, design in optimum.items():
 # %%
 results = {}
 for coordination in ("event", "task"):
-    settings = ExperimentSettings(
-        runs=runs,
-        iterations=iterations,
-        schedule=Schedule.switch(0, 1, at=iterations // 2),
-        observed=True,
-        coordination=coordination,
-        seed=seed,
+    results[coordination] = drake_learning(
+        coordination,
+        runs,
+        iterations,
+        seed,
+        workers,
+        cache=cached(f"drake-learning-{coordination}.pkl"),
     )
-    results[coordination] = run_experiment(
-        drake_machine, settings, DrakeEnvironment, workers=workers, keep_trajectories=True
+    print(
+        f"{coordination}-keyed Coordination: {runs} runs x {iterations} iterations, "
+        f"learning {results[coordination].learning_seconds:.0f} s"
     )
-    print(f"{coordination}: {results[coordination].learning_seconds:.0f} s")
 
 # %% [markdown]
-# Learned J of e2's algorithms (per-event automata) in each state's phase, against the Monte
-# Carlo reliability of the same algorithm after the pose source the optimum uses (band: 95%
-# Wilson interval mapped to J).
+# Learned J of every algorithm with a choice (per-event automata, mean over runs) in each state's
+# phase, against the model's point value (dotted) and the Monte Carlo band (95% Wilson interval
+# mapped to J). A grasp's reference is its reliability after the pose source the state's optimum
+# uses; the per-event automaton pools grasps after every source.
 
 # %%
 result = results["event"]
-fig, axes = plt.subplots(1, 2, figsize=(11, 3.6), sharey=True)
 half = iterations // 2
-for state, ax in enumerate(axes):
-    source = optimum[STATE_NAMES[state]].algorithm_per_event.get("e3", "prior")
+models = model_predictions(cases, GrabStrutScenario())
+events_with_choice = [e.id for e in drake_machine.events if len(e.algorithms) > 1]
+fig, axes = plt.subplots(
+    len(events_with_choice), 2, figsize=(11, 2.6 * len(events_with_choice)), sharex=True
+)
+for state, name in enumerate(STATE_NAMES):
+    source = optimum[name].algorithm_per_event.get("e3", "prior")
     phase = slice(0, half) if state == 0 else slice(half, iterations)
     steps = np.arange(1, iterations + 1)[phase]
-    for i, alternative in enumerate(result.alternatives):
-        if alternative.decision != "e2":
-            continue
-        (line,) = ax.plot(steps, result.mean[phase, 1, state, i], label=alternative.name)
-        cost = drake_machine.rho * drake_machine.event("e2").algorithms[0].cost
-        low, high = measured[("e2", alternative.name, STATE_NAMES[state], source)].interval()
-        ax.fill_between(steps, 1 - high + cost, 1 - low + cost, color=line.get_color(), alpha=0.15)
-    ax.set_title(f"{STATE_NAMES[state]} (MC band after {source})")
+    for ax, event_id in zip(axes[:, state], events_with_choice, strict=True):
+        event = drake_machine.event(event_id)
+        condition = source if event_id in ("e2", "e5") else ""
+        for i, alternative in enumerate(result.alternatives):
+            if alternative.decision != event_id:
+                continue
+            algorithm = event.algorithms[event.algorithm_index(alternative.name)]
+            cost = drake_machine.rho * algorithm.cost
+            key = (event_id, alternative.name, name, condition)
+            (line,) = ax.plot(steps, result.mean[phase, 1, state, i], label=alternative.name)
+            low, high = measured[key].interval()
+            ax.fill_between(
+                steps, 1 - high + cost, 1 - low + cost, color=line.get_color(), alpha=0.15
+            )
+            ax.axhline(1 - models[key].point + cost, color=line.get_color(), linestyle=":")
+        ax.set_title(f"{event_id}, {name}" + (f" (after {source})" if condition else ""))
+        ax.legend(fontsize=7)
+for ax in axes[:, 0]:
+    ax.set_ylabel("1 - R + rho C")
+for ax in axes[-1]:
     ax.set_xlabel("iterations")
-axes[0].set_ylabel("estimated 1 - R + rho C")
-axes[0].legend(fontsize=8)
+fig.tight_layout()
 plt.show()
 
 # %% [markdown]
-# Fraction of runs whose learned argmin equals the off-line optimum, per state's phase.
+# Fraction of runs whose learned argmin (least estimated J at every automaton along the optimal
+# design) equals the off-line optimum, per state's phase; at the end of the phase, how many runs
+# have settled on it and from which iteration (median over those runs).
 
 # %%
 fig, ax = plt.subplots(figsize=(7, 3.4))
@@ -113,15 +165,38 @@ for coordination, result in results.items():
             "-" if coordination == "event" else "--",
             label=f"{coordination}-keyed, {STATE_NAMES[state]}",
         )
+        settling = report.median_settling()
         print(
-            f"{coordination}-keyed, {STATE_NAMES[state]}: final fraction "
-            f"{report.fraction[phase][-1]:.2f}"
+            f"{coordination}-keyed, {STATE_NAMES[state]}: {report.fraction[phase][-1]:.2f} of "
+            f"runs at the optimum at iteration {phase.stop} (most over the phase "
+            f"{report.fraction[phase].max():.2f}); {report.settled_fraction():.2f} settled on it, "
+            f"from iteration {settling if settling is None else int(settling)} (median)"
         )
 ax.set_xlabel("iterations")
 ax.set_ylabel("runs at the optimum")
 ax.set_ylim(0, 1)
 ax.legend(fontsize=8)
 plt.show()
+
+# %% [markdown]
+# Storm on the Drake-learned machine (per-event automata): the DTMC of the mean learned
+# probabilities at the end of each state's phase, the grasps succeeding with the Monte Carlo
+# reliability given the pose source drawn in each task, against the conditional optimum.
+
+# %%
+for state, name in enumerate(STATE_NAMES):
+    end_of_phase = half if state == 0 else iterations
+    drake_check = verify_learned(
+        drake_machine,
+        state,
+        learned_probabilities(results["event"], end_of_phase, state),
+        conditional=measured_table,
+    )
+    print(
+        f"{name} (iteration {end_of_phase}): P(success) {drake_check.success_probability:.3f}, "
+        f"expected J {drake_check.expected_objective:.3f}; optimum {drake_check.optimum.label} "
+        f"J {drake_check.optimum.objective:.3f}; most probable {drake_check.most_probable.label}"
+    )
 
 # %% [markdown]
 # ## Storm: the learned machine on Table 1, and the Pareto front
@@ -154,4 +229,20 @@ print(verification.properties)
 # %%
 front = pareto_front(paper, 0)
 plot_pareto_front(front, enumerate_designs(paper, 0), paper.rho)
+plt.show()
+
+# %% [markdown]
+# The Drake machine's reliability–cost front in each state, every design scored given its own
+# pose source (Monte Carlo table), with the J-optimal design for its rho marked.
+
+# %%
+fig, axes = plt.subplots(1, 2, figsize=(11, 3.8), sharey=True)
+for state, ax in enumerate(axes):
+    plot_pareto_front(
+        pareto_front(drake_machine, state, conditional=measured_table),
+        conditional_designs(drake_machine, state, measured_table),
+        drake_machine.rho,
+        ax=ax,
+    )
+    ax.set_title(f"Drake machine, {STATE_NAMES[state]}")
 plt.show()

@@ -10,6 +10,7 @@ from analysis.report import (  # noqa: E402
     NOTEBOOKS,
     SMALL_PARAMETERS,
     notebook_paths,
+    prepared_notebook,
     run_notebook,
     with_parameters,
 )
@@ -46,3 +47,16 @@ def test_unknown_parameters_are_rejected() -> None:
     notebook = jupytext.read(NOTEBOOKS / "01_paper_reproduction.py")
     with pytest.raises(ValueError, match="unknown notebook parameter"):
         with_parameters(notebook, {"nonsense": 1})
+
+
+def test_shared_parameters_reach_only_the_notebooks_that_declare_them() -> None:
+    shared = {"cache_dir": "/tmp/report"}
+    declared = {}
+    for path in notebook_paths(NOTEBOOKS):
+        text = "".join(cell.source for cell in prepared_notebook(path, shared=shared).cells)
+        declared[path.stem] = "cache_dir = '/tmp/report'" in text
+    assert declared == {
+        "01_paper_reproduction": False,
+        "02_primitive_reliability": True,
+        "03_learned_vs_optimal": True,
+    }
