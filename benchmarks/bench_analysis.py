@@ -22,7 +22,7 @@ def timed(label: str, work):
     start = time.perf_counter()
     value = work()
     seconds = time.perf_counter() - start
-    print(f"  {label:<58s} {seconds:7.2f} s")
+    print(f"  {label:<66s} {seconds:7.2f} s")
     return value, seconds
 
 
@@ -65,9 +65,29 @@ def main() -> None:
         lambda: [pareto_front(paper, s) for s in (0, 1)],
     )
     total += seconds
-    print(f"  {'total':<58s} {total:7.2f} s  (target < 30 s: {'met' if total < 30 else 'MISSED'})")
-    for state, design in optimum.items():
-        print(f"model optimum, {state}: {design.label}  J = {design.objective:.3f}")
+    drake_storm, seconds = timed(
+        "Storm conditional optimum + scheduler, Drake machine, both states",
+        lambda: [storm_optimum(drake_machine, s, conditional=table) for s in (0, 1)],
+    )
+    total += seconds
+    drake_learned = LearnedProbabilities.converged_on(drake_machine, optimum["lights-on"])
+    _, seconds = timed(
+        "Storm conditional DTMC of a learned Drake machine",
+        lambda: verify_learned(drake_machine, 0, drake_learned, conditional=table),
+    )
+    total += seconds
+    _, seconds = timed(
+        "Storm conditional Pareto front, Drake machine, both states",
+        lambda: [pareto_front(drake_machine, s, conditional=table) for s in (0, 1)],
+    )
+    total += seconds
+    print(f"  {'total':<66s} {total:7.2f} s  (target < 30 s: {'met' if total < 30 else 'MISSED'})")
+    for (state, design), storm_check in zip(optimum.items(), drake_storm, strict=True):
+        same = design.label == storm_check.design.label
+        same &= abs(design.objective - storm_check.value) < 1e-9
+        print(
+            f"model optimum, {state}: {design.label}  J = {design.objective:.3f}; = Storm: {same}"
+        )
     for state, (a, b) in enumerate(zip(enumerated, storm, strict=True)):
         same = a.label == b.design.label and abs(a.objective - b.value) < 1e-9
         print(f"paper machine, state {state}: enumeration {a.label} = Storm: {same}")
