@@ -27,7 +27,7 @@
 
 # %% tags=["parameters"]
 runs = 8
-iterations = 400
+iterations = 800
 episodes = 300
 workers = 2
 seed = 0
