@@ -75,6 +75,17 @@ def _fu_update(probability, counts, costs, cost_column, starts, size, automaton,
 
 
 @_compile
+def _padded_product(indices, values):
+    """The product of ``values[i]`` over ``indices`` in order, up to the first -1 (padding)."""
+    product = 1.0
+    for i in indices:
+        if i < 0:
+            break
+        product *= values[i]
+    return product
+
+
+@_compile
 def _table_iteration(
     draws,  # [1 + 2 * rounds, automaton, run] float32 uniforms, as the numpy path draws them
     algorithm_probability,  # [row, run], internal event rows
@@ -114,13 +125,7 @@ def _table_iteration(
         # Step 1: the task, by inverse CDF over the tasks' derivation probabilities.
         total = 0.0
         for d in range(n_tasks):
-            p = 1.0
-            for position in range(task_rows.shape[1]):
-                row = task_rows[d, position]
-                if row < 0:
-                    break
-                p *= production_probability[row, run]
-            total += p
+            total += _padded_product(task_rows[d], production_probability[:, run])
             task_cumulative[d] = total
         u = np.float64(draws[0, 0, run]) * task_cumulative[n_tasks - 1]
         task = 0
@@ -187,12 +192,7 @@ def _table_iteration(
         for row in range(n_rows):
             event_reliability[event_owner[row]] += weights[row] * reliability[row, run]
         for d in range(n_tasks):
-            task_reliability = 1.0
-            for position in range(task_sequences.shape[1]):
-                k = task_sequences[d, position]
-                if k < 0:
-                    break
-                task_reliability *= event_reliability[k]
+            task_reliability = _padded_product(task_sequences[d], event_reliability)
             cost = 0.0
             for row in range(n_rows):
                 cost += task_cost[d, row] * weights[row]
