@@ -17,7 +17,9 @@ Two ways of executing step 2 give the same process: :meth:`HLSA.step_table` (vec
 draws; occurrences of *different* events commute, since they touch disjoint automata and estimates,
 so the first occurrences of all events are processed together, then the second ones, ...) and
 :meth:`HLSA.step_environment` (any :class:`~im_drake.environment.Environment`, one call per event
-in task order, the world state flowing through the episode's context).
+in task order, the world state flowing through the episode's context). With numba installed,
+:meth:`HLSA.step_table` runs each iteration as the compiled kernel of :mod:`im_drake.accelerated`
+(the same draws and expressions, so the same numbers).
 
 Arrays are laid out ``[state set, alternative, run]``: all algorithms of all events in file order
 (event by event), or all productions in file order (conflict set by conflict set).
