@@ -161,7 +161,10 @@ class MoveParameters:
 
 @dataclass(frozen=True, eq=False)
 class MoveResult:
-    """e1's outcome: ``position_error`` (m) of the palm w.r.t. the set point at the window's end."""
+    """e1's outcome: ``position_error`` (m) of the palm w.r.t. the set point at the window's end.
+
+    ``simulated_time`` (s): how far the simulation got, the whole window unless a fault stopped it.
+    """
 
     success: bool
     position_error: float
@@ -205,7 +208,8 @@ class GraspResult:
 
     ``mean_force`` is the true contact force's component against the approach axis (N, the
     force the pad presses the strut with along it: what F_des prescribes), ``measured_force``
-    the wrist sensor's reading of the same component at the window's end.
+    the wrist sensor's reading of the same component at the window's end. ``simulated_time``
+    (s): how far the simulation got, the whole window unless a fault stopped it.
     """
 
     success: bool
@@ -468,7 +472,7 @@ class GrabStrutStation:
             position_error=error if fault is None else math.inf,
             state=final,
             fault=fault,
-            simulated_time=window,
+            simulated_time=arm_diagram.context.get_time(),
             wall_time=time.perf_counter() - started,
         )
 
@@ -539,7 +543,7 @@ class GrabStrutStation:
             measured_force=measured,
             state=self._state(arm_diagram, payload),
             fault=fault,
-            simulated_time=window,
+            simulated_time=arm_diagram.context.get_time(),
             wall_time=time.perf_counter() - started,
         )
 

@@ -61,6 +61,7 @@ def test_pac_steady_state_force_error_is_k_fdes_over_k_plus_kenv(station, algori
     stiffness = MSD_ADMITTANCES[algorithm].stiffness
     predicted = -stiffness * spec.desired_force / (stiffness + K_ENV)
     assert result.fault is None
+    assert result.simulated_time == pytest.approx(spec.approach_time + spec.hold_time)
     assert result.force_error == pytest.approx(predicted, abs=FORCE_TOLERANCE)
     # The wrist sensor (nominal gripper mass) reads the contact force.
     assert result.measured_force == pytest.approx(result.mean_force, abs=FORCE_TOLERANCE)
