@@ -5,7 +5,8 @@ At the paper's size (50 runs, a dozen algorithms) the vectorised numpy iteration
 ~100 array operations it issues per iteration, not by arithmetic. This kernel runs the same
 iteration run by run in compiled loops, on the same uniform draws (drawn by the caller's
 generator exactly as the numpy path draws them) and with the same floating-point expressions, so
-the two paths give the same process: the tests check that their curves agree to 1e-9.
+the two paths give the same numbers: the tests check the task choices and counts equal and every
+probability and estimate equal to 1e-12.
 
 numba is optional (the ``fast`` extra): without it :func:`table_kernel` returns None and the HLSA
 uses its numpy iteration, which serves every :class:`~im_drake.learning.LearningScheme` and
@@ -113,6 +114,7 @@ def _table_iteration(
     production_in_task,  # [production row, task]
     tasks,  # out: [run] the task index each run chose
 ):
+    """One iteration of :meth:`HLSA.step_table` for every run, updating the arrays in place."""
     n_rows, runs = algorithm_probability.shape
     n_automata = event_sizes.shape[0]
     n_tasks = task_rows.shape[0]
