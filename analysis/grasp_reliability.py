@@ -30,26 +30,35 @@ Steady state (exact geometry, joint PI at its reference):
   solves phi(delta_nom - x) + b - F_des = K x (bisection, phi decreasing in x); at d = 0 the error
   is (K (k delta_nom - F_des) - k b) / (K + k) (``PositionAccommodationController``'s formula).
 
-In-window transient: the joint PI's integral is the slow mode (the arm deflects under the contact
-load through Kp, the integral removes it). A reduced linear model — six decoupled joints
+In-window transient, e5: the joint PI's integral is the slow mode (the arm deflects under the
+contact load through Kp, the integral removes it). A reduced linear model — six decoupled joints
 m_i y'' + Kd y' + Kp y + Ki int y = -a_i F (m_i the gains' nominal joint inertias, a = J_v^T u the
 palm Jacobian at the nominal grasp configuration projected on the approach axis u), the contact
 F = k_eff p + c p' (k_eff = k cos^2 theta the vertical stiffness off the crest, c the pad damping)
-engaged from the end of the approach as a step of the reference, and the admittance for e2 —
-gives the window-mean force and its steady state; their difference (linear in delta, b, F_des for
-a given k) is added to the exact steady state. It is tabulated on a grid of k and interpolated.
+engaged from the end of the approach as a step of the reference — gives the window-mean force and
+its steady state; their difference (linear in delta, b, F_des for a given k) is added to the exact
+steady state. It is tabulated on a grid of k and interpolated.
 
-Numbers: ``point`` = P(|error| < eps2) over the three laws; ``bound`` = the reliability at the
-worst stiffness of the interval (min over a grid of k, the other two laws integrated): the answer
-if k were adversarial instead of uniform. No cvxpy bound: the error is a monotone function of k
-(for fixed d, b) and the other two inputs are integrated exactly enough by sampling; a moment bound
-would be vacuous at these reliabilities (R < 0.9).
+Approach model, e2 (see the section's comment): the admittance advances in free space from the
+start of the window, so the PAC meets the strut during the approach, with an impact whose
+tilted normal pushes the arm sideways — offsets of 8-10 mm slide off the flank (MSD1). A reduced
+nonlinear model (the arm linearised at the grasp configuration with its mass matrix, friction and
+gravity stiffness, the PI, the admittance with the wrist sensor's inertial term, the exact
+pad-cylinder contact in the plane across the axis, the planned quintic approach) is integrated
+from the pre-grasp pose; its window-mean error minus the exact steady state is tabulated over
+signed d, b, k at a few strut poses and added to the exact steady state.
 
-Left out (say so in the table): the approach phase itself (contact starts earlier than the end of
-the approach, and for the PAC the admittance advances in free space at up to F_des / B), the arm's
-inertial coupling and joint friction, the lateral force of the tilted normal (it deflects the arm
-sideways, moving d), the PI tracker's residual move error (< 0.15 mm) and the yaw error (the pad
-is a sphere at the estimated centre: the yaw only turns the fingers).
+Numbers: ``point`` = P(|error| < eps2) over the three laws (and, for e2, a uniform mixture over
+the table's strut poses); ``bound`` = the reliability at the worst stiffness of the interval and,
+for e2, the worst of those poses (min over a grid of k x poses, the other two laws integrated):
+the answer if k and the arm's configuration were adversarial instead of random. No cvxpy bound:
+the error is a monotone function of k (for fixed d, b) and the other two inputs are integrated
+exactly enough by sampling; a moment bound would be vacuous at these reliabilities (R < 0.9).
+
+Left out (say so in the table): e5's approach phase and lateral deflection (the linear transient
+starts the contact at the end of the approach), the arm's nonlinearity and its link-mass and
+friction draws, the PI tracker's residual move error (< 0.15 mm) and the yaw error (the pad is a
+sphere at the estimated centre: the yaw only turns the fingers).
 """
 
 from __future__ import annotations
@@ -148,16 +157,23 @@ def pac_linear_steady_error(stiffness_K: float, k, bias, scenario: GrabStrutScen
 # --------------------------------------------------------------------------- transient model
 
 
-def grasp_configuration(scenario: GrabStrutScenario) -> np.ndarray:
-    """Arm joints (rad) at the grasp pose over the nominal strut (centre of the placement)."""
+def nominal_strut_pose(scenario: GrabStrutScenario) -> StrutPose:
+    """The centre of the placement, at the middle of the yaw range."""
     scene, placement = scenario.station.scene, scenario.randomness.placement
     cx, cy = scene.table.top_center
-    nominal = StrutPose(
+    return StrutPose(
         x=cx + sum(placement.x_range) / 2,
         y=cy + sum(placement.y_range) / 2,
         z=scene.table.top_height + scene.strut.radius,
         yaw=sum(placement.yaw_range) / 2,
     )
+
+
+def grasp_configuration(scenario: GrabStrutScenario, pose: StrutPose | None = None) -> np.ndarray:
+    """Arm joints (rad) at the grasp pose over ``pose`` (default: the nominal strut, centre of
+    the placement), reached as a trial does: home -> pre-grasp -> grasp pose."""
+    scene = scenario.station.scene
+    nominal = pose if pose is not None else nominal_strut_pose(scenario)
     home = palm_pose(Q_HOME, scene.arm, scene.gripper)
     goal = grasp_palm_pose(nominal, scene, home)
     pregrasp = offset_along_approach(goal, -scenario.pregrasp_height)
@@ -284,14 +300,24 @@ def transient_residual(algorithm, k_eff, delta, bias, scenario: GrabStrutScenari
     return gains[0] * delta + gains[1] * bias + gains[2] * scenario.grasp.desired_force
 
 
-def force_error(algorithm, k, offset, bias, scenario: GrabStrutScenario, transient=True):
-    """The model's window-mean force error (N) per sample of (k, d, b) (arrays broadcast)."""
+def force_error(
+    algorithm, k, offset, bias, scenario: GrabStrutScenario, transient=True, pose_index=0
+):
+    """The model's window-mean force error (N) per sample of (k, d, b) (arrays broadcast).
+
+    e5: exact steady state + the linear joint-PI transient. e2: exact steady state + the
+    approach model's residual at the table's pose ``pose_index`` (0: the nominal strut pose);
+    ``transient=False``: the steady state alone.
+    """
     k, offset, bias = np.broadcast_arrays(*(np.asarray(v, dtype=float) for v in (k, offset, bias)))
     distance = contact_distance(scenario)
     if algorithm == "PI":
         error = pi_steady_error(k, offset, scenario)
     elif algorithm in MSD_ADMITTANCES:
         error = pac_steady_error(MSD_ADMITTANCES[algorithm].stiffness, k, offset, bias, scenario)
+        if transient:
+            return error + approach_residual(algorithm, k, offset, bias, scenario, pose_index)
+        return error
     else:
         raise ValueError(f"unknown grasp {algorithm!r}; expected one of {GRASP_ALGORITHMS}")
     if transient:
@@ -300,6 +326,284 @@ def force_error(algorithm, k, offset, bias, scenario: GrabStrutScenario, transie
         delta_eff = delta - crest_drop(offset, distance)
         error = error + transient_residual(algorithm, k * cos_sq, delta_eff, bias, scenario)
     return error
+
+
+# --------------------------------------------------------------------------- approach model (e2)
+#
+# Why (measured against Drake, MSD1 after the prior, the report's 600 trials of seed 0): the
+# admittance runs from the start of the grasp window, so in free space it advances the palm by
+# -F_des / K (1 - exp(-K t / B)) — 24 mm by t = 0.5 s for MSD1 (K = 250), 8 mm for MSD2, 2 mm for
+# MSD4. The pad therefore meets the strut about 0.5 s before the approach ends, at ~8 cm/s, and
+# the nominal path still descends ~20 mm: the impact overshoots (15-20 N) while the tilted
+# normal's lateral force F tan(theta) pushes the arm sideways through the PI's compliance. An
+# offset of 8-10 mm grows to ~15 mm during the impact and the pad slides down the flank (zero
+# force in the window: 38 of the 600 trials, all |d| > 7.8 mm); smaller offsets leave a force
+# deficit still settling in the window, worse for one sign of d (-0.25 N at d = -6..-8 mm). The
+# steady state + linear transient above sees none of it (it starts the contact at the end of
+# the approach, on the crest).
+#
+# Model (no constant fitted to Drake; every number is the scenario's): the arm linearised at the
+# grasp configuration over the (estimated) strut — joint deviations e from the reference,
+#   M e'' = -M q_ref'' - D q_ref' - (D + Kd) e' - (Kp + G) e + Ki w + J_C^T f,   w' = -e,
+# M the mass matrix (rotor inertias included), D the joints' viscous friction, G the gravity
+# stiffness (nominal link masses and friction), J_C the pad centre's Jacobian, w the PI
+# integral's deviation from the holding torque; the reference is the planned straight line
+# (quintic time scaling from the pre-grasp pose, ``pregrasp_height`` + delta_nom in
+# ``approach_time``) shifted by the admittance exactly along the approach axis, q_ref =
+# q_nom - x J^-1 [0; u]; the admittance M_a x'' + B x' + K x = F_meas - F_des with the wrist
+# sensor's reading F_meas = f_z + b - m_grip a_z (the tool subtree's inertial force included);
+# the contact is the exact pad-cylinder spring-damper (``systems.contact``) in the plane across
+# the strut's axis: pad centre (d + n.J_C e, h_nom(t) + x + z.J_C e) from the axis. Integrated
+# by RK4 (2 ms) from rest at the pre-grasp pose. Left out: the arm's nonlinearity (second order in
+# the 2-4 cm admittance shift), link-mass/friction draws, the e1 move's residual, the fingers.
+# Checked on the same 600 Drake trials: 330 successes predicted for 332 measured, 19 trials
+# classified differently (8 within 0.05 N of eps2), every Drake slide-off predicted.
+#
+# Use: the residual (this model's window-mean error minus the exact steady state) is tabulated on
+# a grid of signed d, b and k at APPROACH_POSES strut poses (the nominal one and seeded draws
+# of the placement) and interpolated; e2's error = exact steady state + residual.
+
+APPROACH_POSES = 8
+"""Strut poses of the approach model's table: the nominal pose then seeded placement draws (the
+lateral compliance, hence the slide-off offset, depends on the arm's configuration)."""
+APPROACH_OFFSETS = np.linspace(-0.016, 0.016, 33)
+"""Signed offsets d (m) of the table (1 mm steps; 0.5 mm steps move MSD1's reliability after the
+prior by 0.002); beyond, the edge value is used."""
+APPROACH_STEP = 2e-3
+"""RK4 step (s) of the approach model (against 1 ms the errors differ by at most 2e-3 N, 1e-4 N
+for 95% of the table)."""
+
+
+@dataclass(frozen=True)
+class ApproachArm:
+    """The linearised arm at one grasp configuration (``approach_arm``)."""
+
+    mass: np.ndarray  # M (6, 6)
+    stiffness: np.ndarray  # Kp + G (6, 6)
+    damping: np.ndarray  # D (6,), joint viscous friction
+    lateral: np.ndarray  # n.J_C (6,): pad centre across the axis per joint deviation
+    vertical: np.ndarray  # z.J_C (6,)
+    palm_vertical: np.ndarray  # z.J_v (6,): the palm's (tool subtree's) vertical motion
+    shift: np.ndarray  # J^-1 [0; u] (6,): the joint motion per metre along the approach axis
+
+
+def _pad_centre(q: np.ndarray, scenario: GrabStrutScenario) -> np.ndarray:
+    scene = scenario.station.scene
+    X = palm_pose(q, scene.arm, scene.gripper)
+    return X[:3, 3] - scene.gripper.pad_radius * X[:3, 2]
+
+
+def approach_arm(scenario: GrabStrutScenario, pose: StrutPose) -> ApproachArm:
+    """M, Kp + G, D and the Jacobians at the grasp configuration over ``pose``."""
+    from analysis.arm_reliability import ArmModel
+    from systems.puma560 import ArmDynamicsSample
+
+    scene = scenario.station.scene
+    q = grasp_configuration(scenario, pose)
+    arm, nominal = ArmModel(scenario), ArmDynamicsSample()
+    step = 1e-6
+    pad_jacobian = np.column_stack(
+        [
+            (_pad_centre(q + step * unit, scenario) - _pad_centre(q - step * unit, scenario))
+            / (2 * step)
+            for unit in np.eye(6)
+        ]
+    )
+    jacobian = palm_jacobian(q, scene.arm, scene.gripper)
+    normal = np.array([-math.sin(pose.yaw), math.cos(pose.yaw), 0.0])
+    up = np.array([0.0, 0.0, 1.0])
+    return ApproachArm(
+        mass=arm.mass_matrix(q, nominal),
+        stiffness=np.diag(scenario.station.pi_gains.kp[:6]) + arm.gravity_stiffness(q, nominal),
+        damping=arm.joint_damping(nominal),
+        lateral=normal @ pad_jacobian,
+        vertical=up @ pad_jacobian,
+        palm_vertical=up @ jacobian[3:],
+        shift=np.linalg.solve(jacobian, np.concatenate([np.zeros(3), -up])),
+    )
+
+
+def approach_poses(scenario: GrabStrutScenario, count: int = APPROACH_POSES) -> list[StrutPose]:
+    rng = np.random.default_rng(0)
+    draws = [
+        sample_strut_pose(rng, scenario.station.scene, scenario.randomness.placement)
+        for _ in range(count - 1)
+    ]
+    return [nominal_strut_pose(scenario), *draws]
+
+
+def quintic(t: float, duration: float) -> tuple[float, float, float]:
+    """s, s', s'' of the planner's quintic time scaling 10 tau^3 - 15 tau^4 + 6 tau^5."""
+    if t >= duration:
+        return 1.0, 0.0, 0.0
+    tau = max(t, 0.0) / duration
+    return (
+        tau**3 * (10 - 15 * tau + 6 * tau**2),
+        30 * tau**2 * (1 - tau) ** 2 / duration,
+        60 * tau * (1 - tau) * (1 - 2 * tau) / duration**2,
+    )
+
+
+def approach_window_error(
+    algorithm: str,
+    k,
+    offset,
+    bias,
+    scenario: GrabStrutScenario,
+    arms: list[ApproachArm],
+    pose_index,
+    step: float = APPROACH_STEP,
+) -> np.ndarray:
+    """The approach model's window-mean force error (N) per sample (arrays broadcast); sample
+    j uses the arm ``arms[pose_index[j]]``. ``algorithm`` is an admittance MSDi or "PI"."""
+    k, offset, bias, pose_index = np.broadcast_arrays(
+        *(np.atleast_1d(np.asarray(v, dtype=float)) for v in (k, offset, bias, pose_index))
+    )
+    k, offset, bias = k.ravel(), offset.ravel(), bias.ravel()
+    index = pose_index.ravel().astype(int)
+    count = k.size
+    pick = lambda name: np.array([getattr(arm, name) for arm in arms])[index]  # noqa: E731
+    mass, stiffness, damping = pick("mass"), pick("stiffness"), pick("damping")
+    lateral, vertical, palm_vertical, shift = (
+        pick(n) for n in ("lateral", "vertical", "palm_vertical", "shift")
+    )
+    gains = scenario.station.pi_gains
+    kd, ki = np.array(gains.kd[:6]), np.array(gains.ki[:6])
+    grasp = scenario.grasp
+    f_des = grasp.desired_force
+    distance = contact_distance(scenario)
+    delta = f_des / scenario.station.contact.nominal_stiffness
+    travel = scenario.pregrasp_height + delta
+    duration = grasp.approach_time
+    pad_damping = scenario.station.contact.damping
+    subtree = scenario.station.scene.gripper.subtree_mass
+    pac = algorithm in MSD_ADMITTANCES
+    if not pac and algorithm != "PI":
+        raise ValueError(f"unknown grasp {algorithm!r}; expected one of {GRASP_ALGORITHMS}")
+    adm = MSD_ADMITTANCES.get(algorithm)
+    # accelerations [e''; x''] from M e'' - M shift x'' = r_arm (q_ref'' = q_nom'' - shift x'')
+    # and (M_a + m) x'' + m z.J_v e'' = r_adm (a_z = h'' + x'' + z.J_v e''); x'' = 0 for e5
+    system = np.zeros((count, 7, 7))
+    system[:, :6, :6] = mass
+    system[:, 6, 6] = 1.0
+    if pac:
+        system[:, :6, 6] = -np.einsum("nij,nj->ni", mass, shift)
+        system[:, 6, :6] = subtree * palm_vertical
+        system[:, 6, 6] = adm.mass + subtree
+    inverse = np.linalg.inv(system)
+    mass_shift = np.einsum("nij,nj->ni", mass, shift)
+
+    def derivative(t, state):
+        e, e_dot, w = state[:, :6], state[:, 6:12], state[:, 12:18]
+        x, x_dot = state[:, 18], state[:, 19]
+        s, s_dot, s_ddot = quintic(t, duration)
+        height = distance - delta + travel * (1.0 - s)
+        across = offset + np.einsum("ni,ni->n", lateral, e)
+        up = height + x + np.einsum("ni,ni->n", vertical, e)
+        across_dot = np.einsum("ni,ni->n", lateral, e_dot)
+        up_dot = -travel * s_dot + x_dot + np.einsum("ni,ni->n", vertical, e_dot)
+        rho = np.sqrt(across**2 + up**2)
+        rate = -(across * across_dot + up * up_dot) / rho
+        normal = np.where(
+            rho < distance, np.maximum(k * (distance - rho) + pad_damping * rate, 0.0), 0.0
+        )
+        f_across, f_up = normal * across / rho, normal * up / rho
+        # nominal joint motion along the straight line: q_nom' = shift * (descent rate)
+        q_ref_dot = shift * (travel * s_dot) - shift * x_dot[:, None]
+        r_arm = (
+            -mass_shift * (travel * s_ddot)
+            - damping * q_ref_dot
+            - (damping + kd) * e_dot
+            - np.einsum("nij,nj->ni", stiffness, e)
+            + ki * w
+            + f_across[:, None] * lateral
+            + f_up[:, None] * vertical
+        )
+        if pac:
+            r_adm = (
+                f_up
+                + bias
+                - f_des
+                - adm.damping * x_dot
+                - adm.stiffness * x
+                - subtree * (-travel * s_ddot)
+            )
+        else:
+            r_adm = np.zeros(count)
+        accel = np.einsum("nij,nj->ni", inverse, np.column_stack([r_arm, r_adm]))
+        x_ddot = accel[:, 6] if pac else np.zeros(count)
+        return np.column_stack([e_dot, accel[:, :6], -e, x_dot, x_ddot]), f_up
+
+    end = duration + grasp.hold_time
+    start = end - grasp.measure_time
+    state = np.zeros((count, 20))
+    impulse = np.zeros(count)
+    for i in range(int(round(end / step))):
+        t = i * step
+        k1, f1 = derivative(t, state)
+        k2, f2 = derivative(t + step / 2, state + step / 2 * k1)
+        k3, f3 = derivative(t + step / 2, state + step / 2 * k2)
+        k4, f4 = derivative(t + step, state + step * k3)
+        if t >= start - 1e-9:
+            impulse += step * (f1 + 2 * f2 + 2 * f3 + f4) / 6
+        state = state + step / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    return impulse / grasp.measure_time - f_des
+
+
+def _steady_error(algorithm, k, offset, bias, scenario: GrabStrutScenario) -> np.ndarray:
+    if algorithm == "PI":
+        return pi_steady_error(k, offset, scenario)
+    return pac_steady_error(MSD_ADMITTANCES[algorithm].stiffness, k, offset, bias, scenario)
+
+
+@lru_cache(maxsize=16)
+def _approach_table(algorithm: str, scenario: GrabStrutScenario):
+    """(arms, b grid, k grid, residual[pose, d, b, k]) of the approach model."""
+    arms = [approach_arm(scenario, pose) for pose in approach_poses(scenario)]
+    bias_grid = gripper_bias(np.array([1.0, 0.0, -1.0]), scenario)  # increasing
+    k_grid = np.array(scenario.station.contact.stiffness_range, dtype=float)
+    pose, d, b, k = np.meshgrid(
+        np.arange(len(arms)), APPROACH_OFFSETS, bias_grid, k_grid, indexing="ij"
+    )
+    window = approach_window_error(algorithm, k, d, b, scenario, arms, pose).reshape(pose.shape)
+    residual = window - _steady_error(algorithm, k, d, b, scenario)
+    return arms, bias_grid, k_grid, residual
+
+
+def approach_residual(algorithm, k, offset, bias, scenario: GrabStrutScenario, pose_index=0):
+    """The approach model's window-mean minus steady-state error (N), interpolated (linear in
+    d, b, k; clamped to the table) at the table's pose ``pose_index`` (arrays broadcast)."""
+    _, bias_grid, k_grid, table = _approach_table(algorithm, _table_key(scenario))
+    k, offset, bias, pose_index = np.broadcast_arrays(
+        *(np.asarray(v, dtype=float) for v in (k, offset, bias, pose_index))
+    )
+    coords = []
+    for grid, value in ((APPROACH_OFFSETS, offset), (bias_grid, bias), (k_grid, k)):
+        position = np.interp(value, grid, np.arange(len(grid)))
+        low = np.minimum(np.floor(position).astype(int), len(grid) - 2)
+        coords.append((low, position - low))
+    pose = pose_index.astype(int)
+    result = np.zeros(k.shape)
+    for corner in range(8):
+        weight = np.ones(k.shape)
+        indices = []
+        for axis, (low, frac) in enumerate(coords):
+            upper = (corner >> axis) & 1
+            weight = weight * (frac if upper else 1.0 - frac)
+            indices.append(low + upper)
+        result = result + weight * table[pose, indices[0], indices[1], indices[2]]
+    return result
+
+
+def _table_key(scenario: GrabStrutScenario) -> GrabStrutScenario:
+    """The table depends on the station, grasp, placement and pre-grasp height only: one table
+    serves scenarios that differ in the prior or the stereo rig."""
+    return GrabStrutScenario(
+        station=scenario.station,
+        randomness=scenario.randomness,
+        grasp=scenario.grasp,
+        pregrasp_height=scenario.pregrasp_height,
+    )
 
 
 # --------------------------------------------------------------------------- input laws
@@ -371,15 +675,24 @@ def grasp_reliability(
     scenario = scenario or GrabStrutScenario()
     eps2 = scenario.grasp.eps2
     k, offset, bias = sample_inputs(pose_source, lights, scenario, samples, seed)
-    error = force_error(algorithm, k, offset, bias, scenario, transient)
+    # e2's approach model: each sample's strut pose among the table's (uniform mixture)
+    pac = algorithm in MSD_ADMITTANCES and transient
+    poses = APPROACH_POSES if pac else 1
+    pose = np.random.default_rng(seed + 1).integers(poses, size=samples)
+    error = force_error(algorithm, k, offset, bias, scenario, transient, pose)
     point = float(np.mean(np.abs(error) < eps2))
+    # bound: the worst k of the interval and, for e2, the worst of the table's arm
+    # configurations (the approach residual's other parameter), the other laws integrated
     worst, worst_k = 1.0, math.nan
     sub = slice(0, max(samples // 4, 1000))
     for k_grid in np.linspace(*scenario.station.contact.stiffness_range, stiffness_points):
-        fixed = force_error(algorithm, k_grid, offset[sub], bias[sub], scenario, transient)
-        value = float(np.mean(np.abs(fixed) < eps2))
-        if value < worst:
-            worst, worst_k = value, float(k_grid)
+        for index in range(poses):
+            fixed = force_error(
+                algorithm, k_grid, offset[sub], bias[sub], scenario, transient, index
+            )
+            value = float(np.mean(np.abs(fixed) < eps2))
+            if value < worst:
+                worst, worst_k = value, float(k_grid)
     return GraspReliability(point, worst, worst_k, float(np.mean(error)))
 
 
@@ -404,13 +717,24 @@ def model_prediction(
         point=float(np.clip(result.point, 0.0, 1.0)),
         bound=float(np.clip(min(result.worst, result.point), 0.0, 1.0)),
         method=(
-            f"steady-state force error with crest geometry + reduced linear joint-PI transient, "
-            f"seeded model Monte Carlo ({samples}) over k, gripper mass and the {pose_source} "
+            "steady-state force error with crest geometry + "
+            + (
+                "reduced nonlinear approach model (admittance advance, impact, lateral "
+                "deflection, joint PI), "
+                if event == "e2"
+                else "reduced linear joint-PI transient, "
+            )
+            + f"seeded model Monte Carlo ({samples}) over k, gripper mass and the {pose_source} "
             "offset; bound: reliability at the worst k of the interval"
+            + (" and worst arm configuration" if event == "e2" else "")
         ),
         note=(
             f"model mean force error {result.mean_error:+.2f} N; worst k {result.worst_k:.0f} N/m; "
-            "left out: the approach phase (contact before the approach ends, PAC free-space "
-            "advance), inertial coupling and friction, the tilted normal's lateral deflection"
+            + (
+                "left out: the arm's nonlinearity, link-mass and friction draws"
+                if event == "e2"
+                else "left out: the approach phase (contact before the approach ends), "
+                "inertial coupling and friction, the tilted normal's lateral deflection"
+            )
         ),
     )

@@ -9,20 +9,25 @@ import pytest
 
 from analysis.agreement import AGREEMENT_TOLERANCE
 from analysis.grasp_reliability import (
+    approach_arm,
+    approach_window_error,
     contact_distance,
     crest_drop,
     force_error,
     grasp_reliability,
     model_prediction,
+    nominal_strut_pose,
     pac_linear_steady_error,
     pac_steady_error,
     pi_steady_error,
+    quintic,
     vertical_force,
     window_gains,
 )
 from systems.controllers import MSD_ADMITTANCES
 from systems.scenario import GrabStrutScenario
 from systems.scene import PriorPoseError
+from systems.station import GraspParameters
 
 SCENARIO = GrabStrutScenario()
 F_DES = SCENARIO.grasp.desired_force
@@ -91,6 +96,59 @@ def test_transient_residual_signs() -> None:
         gains = window_gains(algorithm, K_NOM, SCENARIO)
         residual = gains[0] * delta + gains[2] * F_DES
         assert abs(residual) < limit, algorithm
+
+
+def test_quintic_time_scaling() -> None:
+    """s = 10 tau^3 - 15 tau^4 + 6 tau^5: rest to rest, s' = 30 tau^2 (1 - tau)^2 / T."""
+    T = 1.0
+    assert quintic(0.0, T) == pytest.approx((0.0, 0.0, 0.0))
+    assert quintic(T, T) == pytest.approx((1.0, 0.0, 0.0))
+    assert quintic(0.5, T) == pytest.approx((0.5, 30 / 16, 0.0))
+    for t in (0.2, 0.7):  # derivatives by central differences
+        h = 1e-6
+        s_minus, s_plus = quintic(t - h, T), quintic(t + h, T)
+        assert quintic(t, T)[1] == pytest.approx((s_plus[0] - s_minus[0]) / (2 * h), rel=1e-6)
+        assert quintic(t, T)[2] == pytest.approx((s_plus[1] - s_minus[1]) / (2 * h), rel=1e-5)
+
+
+@pytest.fixture(scope="module")
+def nominal_arm():
+    return approach_arm(SCENARIO, nominal_strut_pose(SCENARIO))
+
+
+@pytest.mark.parametrize("algorithm", ["MSD1", "MSD3"])
+def test_approach_model_settles_at_the_admittance_formula(algorithm: str, nominal_arm) -> None:
+    """With a long hold the approach model's window mean is the closed-form steady state
+    (K (k delta - F_des) - k b) / (K + k) on the crest: the joint PI reaches its reference."""
+    long_hold = GrabStrutScenario(grasp=GraspParameters(hold_time=6.0))
+    K = MSD_ADMITTANCES[algorithm].stiffness
+    for k, bias in ((4800.0, -0.5), (5200.0, 0.8)):
+        window = approach_window_error(algorithm, k, 0.0, bias, long_hold, [nominal_arm], 0)
+        closed = (K * (k * F_DES / K_NOM - F_DES) - k * bias) / (K + k)
+        assert float(window[0]) == pytest.approx(closed, abs=0.01)
+
+
+def test_approach_model_without_contact_measures_no_force(nominal_arm) -> None:
+    """An offset beyond r + R: the pad passes beside the strut, the window's force is zero."""
+    for algorithm in ("MSD2", "PI"):
+        window = approach_window_error(algorithm, 5000.0, 0.03, 0.0, SCENARIO, [nominal_arm], 0)
+        assert float(window[0]) == pytest.approx(-F_DES, abs=1e-12)
+
+
+def test_soft_admittance_slides_off_a_large_offset(nominal_arm) -> None:
+    """MSD1's free-space advance makes it hit the strut during the approach: an offset of 11 mm
+    ends beside the strut (zero force, as every Drake trial with |d| > 9.9 mm did), while the
+    stiff MSD4 keeps pressing; near the crest the approach changes the error by < 0.1 N."""
+    errors = approach_window_error(
+        "MSD1", 5000.0, np.array([-0.011, 0.011, 0.0, 0.003]), 0.0, SCENARIO, [nominal_arm], 0
+    )
+    assert errors[:2] == pytest.approx([-F_DES, -F_DES], abs=1e-9)
+    steady = pac_steady_error(
+        MSD_ADMITTANCES["MSD1"].stiffness, 5000.0, [0.0, 0.003], 0.0, SCENARIO
+    )
+    assert np.all(np.abs(errors[2:] - steady) < 0.1)
+    stiff = approach_window_error("MSD4", 5000.0, -0.011, 0.0, SCENARIO, [nominal_arm], 0)
+    assert float(stiff[0]) > -F_DES + 1.0
 
 
 # --------------------------------------------------------------------------- trends
