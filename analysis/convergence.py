@@ -5,10 +5,16 @@ J. It equals the off-line optimum when, along the optimal design's derivation, e
 least-J production is the optimal one and every event of the optimal task has the optimal
 algorithm as its least-J alternative (with Coordination automata keyed by task, the automata of
 the optimal task). Ties count as a match only if the optimal alternative is among the least.
+
+When designs are nearly tied (with the lights on, the Drake machine's stereo M0 and M1 designs
+are a few thousandths apart in J, well inside the Monte Carlo's uncertainty), "the optimum" may
+be a set: :func:`convergence` takes several designs and counts a run whose learned argmin is any
+of them; :func:`near_optimal` gives the designs within a tolerance of the least J.
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -58,15 +64,32 @@ def optimal_alternatives(result: ExperimentResult, optimum: Design) -> list[tupl
     return [(members, best) for members, best in decisions if len(members) > 1]
 
 
-def convergence(result: ExperimentResult, state: int, optimum: Design) -> Convergence:
-    """Compare every run's learned argmin in ``state`` with ``optimum`` (needs trajectories)."""
+def near_optimal(designs: Sequence[Design], tolerance: float) -> list[Design]:
+    """The designs whose J is within ``tolerance`` of the least (``designs`` in any order)."""
+    if tolerance < 0:
+        raise ValueError(f"tolerance must be >= 0, got {tolerance}")
+    least = min(design.objective for design in designs)
+    return [design for design in designs if design.objective <= least + tolerance]
+
+
+def convergence(
+    result: ExperimentResult, state: int, optimum: Design | Sequence[Design]
+) -> Convergence:
+    """Compare every run's learned argmin in ``state`` with ``optimum`` (one design, or a set of
+    them: a run matches when its learned argmin is any of them); needs trajectories."""
     if result.trajectories is None:
         raise ValueError("the experiment kept no trajectories: run it with keep_trajectories=True")
+    designs = [optimum] if isinstance(optimum, Design) else list(optimum)
+    if not designs:
+        raise ValueError("no optimal design to compare with")
     state_set = state if result.settings.observed else 0
     cost = result.trajectories[:, 1, state_set]  # [iteration, alternative, run]
-    matches = np.ones((cost.shape[0], cost.shape[-1]), dtype=bool)
-    for members, best in optimal_alternatives(result, optimum):
-        matches &= cost[:, best] <= cost[:, members].min(axis=1)
+    matches = np.zeros((cost.shape[0], cost.shape[-1]), dtype=bool)
+    for design in designs:
+        design_matches = np.ones_like(matches)
+        for members, best in optimal_alternatives(result, design):
+            design_matches &= cost[:, best] <= cost[:, members].min(axis=1)
+        matches |= design_matches
     fraction = matches.mean(axis=1)
     settled = []
     for run in range(matches.shape[1]):

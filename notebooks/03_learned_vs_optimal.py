@@ -39,7 +39,7 @@ from pathlib import Path
 import matplotlib.pyplot as plt
 import numpy as np
 
-from analysis.convergence import convergence
+from analysis.convergence import convergence, near_optimal
 from analysis.drake_design import conditional_designs, conditional_optimum
 from analysis.drake_learning import drake_learning
 from analysis.grab_strut import (
@@ -149,33 +149,47 @@ fig.tight_layout()
 plt.show()
 
 # %% [markdown]
-# Fraction of runs whose learned argmin (least estimated J at every automaton along the optimal
-# design) equals the off-line optimum, per state's phase; at the end of the phase, how many runs
-# have settled on it and from which iteration (median over those runs).
+# Fraction of runs whose learned argmin (least estimated J at every automaton along the design)
+# is the off-line optimum, per state's phase; at the end of the phase, how many runs have settled
+# on it and from which iteration (median over those runs). Right: the same against the designs
+# within `tolerance` of the optimal J (near-ties the Monte Carlo cannot separate count as optimal).
 
 # %%
-fig, ax = plt.subplots(figsize=(7, 3.4))
+tolerance = 0.01
+near = {
+    name: near_optimal(conditional_designs(drake_machine, state, measured_table), tolerance)
+    for state, name in enumerate(STATE_NAMES)
+}
+for name, designs in near.items():
+    print(f"{name}: within {tolerance} of J* = {optimum[name].objective:.3f}:")
+    for design in designs:
+        print(f"    {design.label}  J={design.objective:.3f}")
+fig, axes = plt.subplots(1, 2, figsize=(12, 3.6), sharey=True)
 for coordination, result in results.items():
-    for state in (0, 1):
-        report = convergence(result, state, optimum[STATE_NAMES[state]])
+    for state, name in enumerate(STATE_NAMES):
         phase = slice(0, half) if state == 0 else slice(half, iterations)
-        ax.plot(
-            np.arange(1, iterations + 1)[phase],
-            report.fraction[phase],
-            "-" if coordination == "event" else "--",
-            label=f"{coordination}-keyed, {STATE_NAMES[state]}",
-        )
-        settling = report.median_settling()
-        print(
-            f"{coordination}-keyed, {STATE_NAMES[state]}: {report.fraction[phase][-1]:.2f} of "
-            f"runs at the optimum at iteration {phase.stop} (most over the phase "
-            f"{report.fraction[phase].max():.2f}); {report.settled_fraction():.2f} settled on it, "
-            f"from iteration {settling if settling is None else int(settling)} (median)"
-        )
-ax.set_xlabel("iterations")
-ax.set_ylabel("runs at the optimum")
-ax.set_ylim(0, 1)
-ax.legend(fontsize=8)
+        steps = np.arange(1, iterations + 1)[phase]
+        style = "-" if coordination == "event" else "--"
+        for ax, target, what in (
+            (axes[0], optimum[name], "the optimum"),
+            (axes[1], near[name], f"within {tolerance} of J*"),
+        ):
+            report = convergence(result, state, target)
+            ax.plot(steps, report.fraction[phase], style, label=f"{coordination}-keyed, {name}")
+            settling = report.median_settling()
+            print(
+                f"{coordination}-keyed, {name}, {what}: {report.fraction[phase][-1]:.2f} of runs "
+                f"at iteration {phase.stop} (most over the phase "
+                f"{report.fraction[phase].max():.2f}); {report.settled_fraction():.2f} settled, "
+                f"from iteration {settling if settling is None else int(settling)} (median)"
+            )
+axes[0].set_title("learned argmin = the optimum")
+axes[1].set_title(f"learned argmin within {tolerance} of J*")
+for ax in axes:
+    ax.set_xlabel("iterations")
+    ax.set_ylim(0, 1)
+axes[0].set_ylabel("fraction of runs")
+axes[0].legend(fontsize=8)
 plt.show()
 
 # %% [markdown]

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import pytest
 
-from analysis.convergence import convergence
-from im_drake.design import optimal_design
+from analysis.convergence import convergence, near_optimal
+from im_drake.design import enumerate_designs, optimal_design
 from im_drake.experiment import ExperimentSettings, Schedule, run_experiment
 from im_drake.machine import load_machine
 
@@ -35,3 +35,21 @@ def test_needs_trajectories() -> None:
     result = run_experiment(MACHINE, ExperimentSettings(runs=2, iterations=5))
     with pytest.raises(ValueError, match="keep_trajectories"):
         convergence(result, 0, optimal_design(MACHINE, 0))
+
+
+def test_a_set_of_designs_matches_where_any_of_them_does() -> None:
+    settings = ExperimentSettings(
+        runs=12, iterations=600, schedule=Schedule.constant(0), observed=True, seed=4
+    )
+    result = run_experiment(MACHINE, settings, keep_trajectories=True)
+    designs = sorted(enumerate_designs(MACHINE, 0), key=lambda d: d.objective)
+    best, second = designs[0], designs[1]
+    alone = [convergence(result, 0, design).fraction for design in (best, second)]
+    both = convergence(result, 0, [best, second]).fraction
+    assert (both >= alone[0]).all() and (both >= alone[1]).all()
+    assert (both <= alone[0] + alone[1] + 1e-12).all()
+    assert (convergence(result, 0, best).fraction == alone[0]).all()
+    assert near_optimal(designs, 0.0) == [best]
+    assert near_optimal(designs, second.objective - best.objective) == [best, second]
+    with pytest.raises(ValueError, match="tolerance"):
+        near_optimal(designs, -0.1)
