@@ -686,10 +686,15 @@ def grasp_reliability(
     worst, worst_k = 1.0, math.nan
     sub = slice(0, max(samples // 4, 1000))
     for k_grid in np.linspace(*scenario.station.contact.stiffness_range, stiffness_points):
-        for index in range(poses):
-            fixed = force_error(
-                algorithm, k_grid, offset[sub], bias[sub], scenario, transient, index
+        if pac:  # force_error's sum, the steady state (independent of the pose) computed once
+            steady = force_error(algorithm, k_grid, offset[sub], bias[sub], scenario, False)
+            errors = (
+                steady + approach_residual(algorithm, k_grid, offset[sub], bias[sub], scenario, i)
+                for i in range(poses)
             )
+        else:
+            errors = (force_error(algorithm, k_grid, offset[sub], bias[sub], scenario, transient),)
+        for fixed in errors:
             value = float(np.mean(np.abs(fixed) < eps2))
             if value < worst:
                 worst, worst_k = value, float(k_grid)
