@@ -20,8 +20,10 @@ def register(commands: argparse._SubParsersAction) -> None:
             "scenario: the model-based reliability and its bound, the Drake Monte Carlo estimate "
             "with its 95%% Wilson interval, and (with --learned) the HLSA's learned estimate and "
             "count; flags whether the bound holds and the model agrees. Also the off-line optimal "
-            "design per state from the model and from the Monte Carlo. Writes agreement.csv, "
-            "agreement.md and optimum.json into --out."
+            "design per state from the model and from the Monte Carlo, and by Storm from the "
+            "Monte Carlo (grasps conditional on the pose source). Writes agreement.csv, "
+            "agreement.md, optimum.json and the Storm model of each state "
+            "(grab-strut-drake-<state>.prism, PRISM MDP) into --out."
         ),
     )
     analyze.add_argument(
@@ -81,11 +83,13 @@ def _report(arguments: argparse.Namespace) -> int:
 def _analyze(arguments: argparse.Namespace) -> int:
     from analysis.agreement import agreement_rows, markdown_table, write_csv
     from analysis.grab_strut import (
+        conditional_table,
         learned_reliabilities,
         measured_reliabilities,
         model_predictions,
         optima,
     )
+    from analysis.model_checking import storm_optimum, write_prism
     from im_drake.machine import load_machine
     from systems.primitives import all_cases
     from systems.scenario import GrabStrutScenario
@@ -116,6 +120,20 @@ def _analyze(arguments: argparse.Namespace) -> int:
         }
         for source, designs in (("model", best.model), ("monte_carlo", best.monte_carlo))
     }
+    # Storm on the Monte Carlo table, grasps conditional on the pose source; the MDPs kept.
+    table_mc = conditional_table({k: p.estimate for k, p in measured.items()}, machine)
+    optimum["storm_monte_carlo"] = {}
+    written = ["agreement.csv", "agreement.md", "optimum.json"]
+    for index, state in enumerate(machine.states):
+        name = f"{machine.name}-{state}.prism"
+        write_prism(arguments.out / name, machine, index, conditional=table_mc)
+        written.append(name)
+        storm = storm_optimum(machine, index, conditional=table_mc)
+        optimum["storm_monte_carlo"][state] = {
+            "design": storm.design.label,
+            "J": storm.value,
+            "R": storm.design.reliability,
+        }
     (arguments.out / "optimum.json").write_text(json.dumps(optimum, indent=2) + "\n")
     print(table)
     agreeing = sum(r.agrees for r in rows)
@@ -123,10 +141,12 @@ def _analyze(arguments: argparse.Namespace) -> int:
     print(f"\n{agreeing}/{len(rows)} rows agree; the bound holds in {holding}/{len(rows)}")
     for state in best.model:
         model, measured_best = best.model[state], best.monte_carlo[state]
+        storm = optimum["storm_monte_carlo"][state]
         print(
             f"optimum, {state}: model {model.label} (J={model.objective:.3f}); "
-            f"Monte Carlo {measured_best.label} (J={measured_best.objective:.3f})"
+            f"Monte Carlo {measured_best.label} (J={measured_best.objective:.3f}); "
+            f"Storm on the Monte Carlo {storm['design']} (J={storm['J']:.3f})"
         )
-    for name in ("agreement.csv", "agreement.md", "optimum.json"):
+    for name in written:
         print(f"wrote {arguments.out / name}")
     return 0

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import csv
+import json
 import math
 
 import pytest
@@ -39,3 +41,35 @@ def test_missing_model_and_bad_values_are_errors() -> None:
         agreement_rows({}, {("e1", "PI", "on", ""): Proportion(1, 2)})
     with pytest.raises(ValueError, match="outside"):
         ModelPrediction(point=1.2, bound=0.5, method="x")
+
+
+@pytest.mark.drake
+def test_analyze_writes_the_table_the_optima_and_the_storm_models(tmp_path, capsys) -> None:
+    pytest.importorskip("pydrake")
+    import stormpy
+
+    from im_drake.cli import main
+
+    out = tmp_path / "analyze"
+    argv = ["analyze", "--episodes", "2", "--workers", "2", "--out", str(out), "--no-progress"]
+    assert main(argv) == 0
+    stdout = capsys.readouterr().out
+    assert "rows agree; the bound holds in" in stdout
+    names = sorted(p.name for p in out.iterdir())
+    assert names == [
+        "agreement.csv",
+        "agreement.md",
+        "grab-strut-drake-lights-off.prism",
+        "grab-strut-drake-lights-on.prism",
+        "optimum.json",
+    ]
+    with (out / "agreement.csv").open() as handle:
+        assert len(list(csv.DictReader(handle))) == 42
+    optimum = json.loads((out / "optimum.json").read_text())
+    for state in ("lights-on", "lights-off"):
+        storm, enumerated = optimum["storm_monte_carlo"][state], optimum["monte_carlo"][state]
+        assert storm["J"] == pytest.approx(enumerated["J"], abs=1e-9)
+        assert "model" in optimum and state in optimum["model"]
+        text = (out / f"grab-strut-drake-{state}.prism").read_text()
+        assert "R_e2_MSD4_prior" in text and text.startswith("// MDP")
+        stormpy.parse_prism_program(str(out / f"grab-strut-drake-{state}.prism"))
