@@ -4,6 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from test_design import machines
 
 from im_drake.design import optimal_design
 from im_drake.environment import Outcome, TableEnvironment
@@ -233,3 +236,38 @@ def test_without_numba_the_numpy_iteration_runs(monkeypatch: pytest.MonkeyPatch)
     result = run_experiment(MACHINE, settings)
     monkeypatch.undo()
     np.testing.assert_allclose(result.mean, run_experiment(MACHINE, settings).mean, atol=1e-12)
+
+
+@settings(
+    max_examples=15, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow]
+)
+@given(
+    machine=machines(),
+    observed=st.booleans(),
+    propagation=st.sampled_from(["best", "expected"]),
+    coordination=st.sampled_from(["event", "task"]),
+)
+def test_compiled_iteration_is_the_numpy_iteration_on_random_machines(
+    machine, observed: bool, propagation: str, coordination: str
+) -> None:
+    """Any grammar and event layout (repeated events, one-algorithm events, one state)."""
+    pytest.importorskip("numba")
+    states = len(machine.states)
+
+    def machines_after(compiled: bool) -> tuple[HLSA, np.ndarray]:
+        config = LearningConfig(
+            observed, propagation, coordination, FuScheme(), RecursiveMean(0.9), compiled
+        )
+        hlsa = HLSA(machine, 6, config)
+        table = TableEnvironment(machine).reliability_table(hlsa.layout)
+        table = table[:, hlsa.layout.events.alternative, None]
+        rng = np.random.default_rng(3)
+        tasks = [hlsa.step_table(t % states, table[t % states], rng) for t in range(40)]
+        return hlsa, np.array(tasks)
+
+    compiled, compiled_tasks = machines_after(True)
+    plain, plain_tasks = machines_after(False)
+    np.testing.assert_array_equal(compiled_tasks, plain_tasks)
+    np.testing.assert_array_equal(compiled.observations, plain.observations)
+    for a, b in zip(compiled.state_arrays(), plain.state_arrays(), strict=True):
+        np.testing.assert_allclose(a, b, rtol=0, atol=1e-12)
