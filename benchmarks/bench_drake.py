@@ -30,7 +30,7 @@ from importlib.metadata import version
 import numpy as np
 
 from im_drake.design import design_label
-from im_drake.experiment import ExperimentSettings, Schedule, run_experiment
+from im_drake.experiment import ExperimentSettings, run_experiment
 from im_drake.machine import load_machine
 from systems.environment import DrakeEnvironment
 from systems.planner import PlanResult
@@ -175,13 +175,7 @@ def time_episodes(environment: DrakeEnvironment, station: TimedStation, episodes
 
 def learning_settings(runs: int, iterations: int) -> ExperimentSettings:
     """The paper's protocol: lights on, then off after half the iterations."""
-    return ExperimentSettings(
-        runs=runs,
-        iterations=iterations,
-        schedule=Schedule.switch(0, 1, at=iterations // 2),
-        forgetting=0.95,
-        seed=1,
-    )
+    return ExperimentSettings.paper(runs, iterations, seed=1)
 
 
 def learning_seconds(runs: int, iterations: int, workers: int, progress: bool = False) -> float:

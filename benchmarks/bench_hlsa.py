@@ -29,7 +29,7 @@ import numpy as np
 
 from im_drake.accelerated import numba
 from im_drake.environment import TableEnvironment
-from im_drake.experiment import ExperimentSettings, Schedule, run_experiment
+from im_drake.experiment import ExperimentSettings, run_experiment
 from im_drake.hlsa import HLSA
 from im_drake.machine import load_machine
 from im_drake.reference import ReferenceHLSA
@@ -38,13 +38,7 @@ MACHINE = load_machine()
 
 
 def paper_settings(runs: int, iterations: int = 800) -> ExperimentSettings:
-    return ExperimentSettings(
-        runs=runs,
-        iterations=iterations,
-        schedule=Schedule.switch(0, 1, at=iterations // 2),
-        forgetting=0.95,
-        seed=1,
-    )
+    return ExperimentSettings.paper(runs, iterations, seed=1)
 
 
 def vectorised(runs: int, repeats: int, workers: int = 1) -> float:

@@ -18,6 +18,7 @@ from importlib import metadata
 from pathlib import Path
 
 from im_drake.experiment import (
+    PAPER_FORGETTING,
     EnvironmentFactory,
     ExperimentResult,
     ExperimentSettings,
@@ -26,7 +27,6 @@ from im_drake.experiment import (
 )
 from im_drake.machine import Machine, MachineError, default_machine_path, load_machine
 
-PAPER_FORGETTING = 0.95
 """Forgetting factor of ``reproduce``: the paper used one but does not give its value."""
 
 COMMAND_GROUP = "im_drake.commands"
@@ -223,14 +223,7 @@ def environment_factory(name: str) -> EnvironmentFactory | None:
 
 def _reproduce(arguments: argparse.Namespace) -> int:
     machine = load_machine()
-    settings = ExperimentSettings(
-        runs=arguments.runs,
-        iterations=arguments.iterations,
-        schedule=Schedule.switch(0, 1, at=arguments.iterations // 2),
-        observed=False,
-        forgetting=PAPER_FORGETTING,
-        seed=arguments.seed,
-    )
+    settings = ExperimentSettings.paper(arguments.runs, arguments.iterations, arguments.seed)
     result = run_experiment(machine, settings, progress=not arguments.no_progress)
     written = write_outputs(result, arguments.out, str(default_machine_path()))
     print_report(result, written)

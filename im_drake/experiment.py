@@ -65,6 +65,10 @@ class Schedule:
         return np.array([self.state_at(t) for t in range(1, iterations + 1)])
 
 
+PAPER_FORGETTING = 0.95
+"""The forgetting factor of the reliability estimates in the paper's experiment."""
+
+
 @dataclass(frozen=True)
 class ExperimentSettings:
     """Everything that determines an experiment's numbers, besides the machine and environment."""
@@ -94,6 +98,19 @@ class ExperimentSettings:
             propagation=self.propagation,
             coordination=self.coordination,
             estimator=RecursiveMean(self.forgetting),
+        )
+
+    @classmethod
+    def paper(cls, runs: int = 50, iterations: int = 800, seed: int = 0) -> ExperimentSettings:
+        """The paper's protocol: state 0 (lights on) for the first half of the iterations, then
+        state 1, unobserved, estimates with forgetting factor :data:`PAPER_FORGETTING`."""
+        return cls(
+            runs=runs,
+            iterations=iterations,
+            schedule=Schedule.switch(0, 1, at=iterations // 2),
+            observed=False,
+            forgetting=PAPER_FORGETTING,
+            seed=seed,
         )
 
     def as_dict(self) -> dict:

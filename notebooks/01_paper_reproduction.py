@@ -27,19 +27,12 @@ seed = 0
 import matplotlib.pyplot as plt
 import numpy as np
 
-from im_drake import ExperimentSettings, Schedule, load_machine, run_experiment
-from im_drake.cli import PAPER_FORGETTING
+from im_drake import ExperimentSettings, load_machine, run_experiment
 from im_drake.figures import plot_curves
 from im_drake.results import phase_reports
 
 machine = load_machine()
-settings = ExperimentSettings(
-    runs=runs,
-    iterations=iterations,
-    schedule=Schedule.switch(0, 1, at=iterations // 2),
-    forgetting=PAPER_FORGETTING,
-    seed=seed,
-)
+settings = ExperimentSettings.paper(runs, iterations, seed)
 result = run_experiment(machine, settings, keep_trajectories=True)
 print(f"{runs} runs x {iterations} iterations in {result.learning_seconds:.2f} s")
 
