@@ -17,13 +17,18 @@ from im_drake.machine import load_machine
 from systems.primitives import all_cases
 from systems.scenario import GrabStrutScenario
 
+TIMES: list[float] = []
+"""Seconds of every timed step, in order."""
+
 
 def timed(label: str, work):
+    """Run ``work()``, print and keep its time, return its value."""
     start = time.perf_counter()
     value = work()
     seconds = time.perf_counter() - start
+    TIMES.append(seconds)
     print(f"  {label:<66s} {seconds:7.2f} s")
-    return value, seconds
+    return value
 
 
 def main() -> None:
@@ -32,55 +37,46 @@ def main() -> None:
     cases = all_cases()
     drake_machine = load_machine("grab-strut-drake")
     paper = load_machine()
-    total = 0.0
 
-    models, seconds = timed(
+    models = timed(
         f"model reliability of {len(cases)} cases", lambda: model_predictions(cases, scenario)
     )
-    total += seconds
     table = conditional_table({k: m.point for k, m in models.items()}, drake_machine)
-    optimum, seconds = timed(
+    optimum = timed(
         "conditional optimal design, Drake machine, both states",
         lambda: conditional_optimum(drake_machine, table),
     )
-    total += seconds
-    enumerated, seconds = timed(
+    enumerated = timed(
         "enumerated optimum, paper machine, both states",
         lambda: [optimal_design(paper, s) for s in (0, 1)],
     )
-    total += seconds
-    storm, seconds = timed(
+    storm = timed(
         "Storm minimal expected J + scheduler, paper machine, both states",
         lambda: [storm_optimum(paper, s) for s in (0, 1)],
     )
-    total += seconds
     learned = LearnedProbabilities.converged_on(paper, enumerated[0])
-    _, seconds = timed(
+    timed(
         "Storm DTMC of a learned machine, P>=0.7 [F success]",
         lambda: verify_learned(paper, 0, learned, properties=['P>=0.7 [F "success"]']),
     )
-    total += seconds
-    _, seconds = timed(
+    timed(
         "Storm Pareto front, paper machine, both states",
         lambda: [pareto_front(paper, s) for s in (0, 1)],
     )
-    total += seconds
-    drake_storm, seconds = timed(
+    drake_storm = timed(
         "Storm conditional optimum + scheduler, Drake machine, both states",
         lambda: [storm_optimum(drake_machine, s, conditional=table) for s in (0, 1)],
     )
-    total += seconds
     drake_learned = LearnedProbabilities.converged_on(drake_machine, optimum["lights-on"])
-    _, seconds = timed(
+    timed(
         "Storm conditional DTMC of a learned Drake machine",
         lambda: verify_learned(drake_machine, 0, drake_learned, conditional=table),
     )
-    total += seconds
-    _, seconds = timed(
+    timed(
         "Storm conditional Pareto front, Drake machine, both states",
         lambda: [pareto_front(drake_machine, s, conditional=table) for s in (0, 1)],
     )
-    total += seconds
+    total = sum(TIMES)
     print(f"  {'total':<66s} {total:7.2f} s  (target < 30 s: {'met' if total < 30 else 'MISSED'})")
     for (state, design), storm_check in zip(optimum.items(), drake_storm, strict=True):
         same = design.label == storm_check.design.label
