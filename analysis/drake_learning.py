@@ -12,6 +12,7 @@ from __future__ import annotations
 import pickle
 from pathlib import Path
 
+from analysis.files import write_atomically
 from im_drake.experiment import ExperimentResult, ExperimentSettings, Schedule, run_experiment
 from im_drake.hlsa import Coordination
 from im_drake.machine import load_machine
@@ -65,9 +66,5 @@ def drake_learning(
         progress=progress,
     )
     if cache is not None:
-        cache.parent.mkdir(parents=True, exist_ok=True)
-        partial = cache.with_name(cache.name + ".partial")
-        with partial.open("wb") as file:
-            pickle.dump({"fingerprint": fingerprint, "result": result}, file)
-        partial.replace(cache)
+        write_atomically(cache, pickle.dumps({"fingerprint": fingerprint, "result": result}))
     return result

@@ -19,6 +19,7 @@ from pydrake.math import RigidTransform, RotationMatrix
 from analysis import arm_reliability, grasp_reliability, path_feasibility
 from analysis.agreement import Key, Learned, ModelPrediction
 from analysis.drake_design import ConditionalReliability, conditional_optimum
+from analysis.files import write_atomically
 from analysis.monte_carlo import Proportion, monte_carlo
 from analysis.stereo_reliability import model_reliability
 from im_drake.design import Design
@@ -155,14 +156,11 @@ def measured_reliabilities(
     results = monte_carlo(PrimitiveTrials, cases, trials, seed, workers=workers, progress=progress)
     measured = {case_key(case): results[case] for case in cases}
     if cache is not None:
-        cache.parent.mkdir(parents=True, exist_ok=True)
         stored = {
             "fingerprint": fingerprint,
             "proportions": [dataclasses.asdict(results[case]) for case in cases],
         }
-        partial = cache.with_name(cache.name + ".partial")
-        partial.write_text(json.dumps(stored, indent=1) + "\n", encoding="utf-8")
-        partial.replace(cache)
+        write_atomically(cache, (json.dumps(stored, indent=1) + "\n").encode("utf-8"))
     return measured
 
 
