@@ -56,7 +56,7 @@ from analysis.model_checking import (
 )
 from im_drake import ExperimentSettings, Schedule, load_machine, run_experiment
 from im_drake.design import enumerate_designs
-from im_drake.results import learned_probabilities
+from im_drake.results import learned_probabilities, phases
 from systems.primitives import all_cases
 from systems.scenario import GrabStrutScenario
 
@@ -114,7 +114,9 @@ for coordination in ("event", "task"):
 
 # %%
 result = results["event"]
-half = iterations // 2
+# each lights state's phase of the schedule: iterations first..last (from 1)
+phase_of = {phase.state: phase for phase in phases(result)}
+window = {state: slice(p.first - 1, p.last) for state, p in phase_of.items()}
 models = model_predictions(cases, GrabStrutScenario())
 events_with_choice = [e.id for e in drake_machine.events if len(e.algorithms) > 1]
 fig, axes = plt.subplots(
@@ -122,7 +124,7 @@ fig, axes = plt.subplots(
 )
 for state, name in enumerate(STATE_NAMES):
     source = optimum[name].algorithm_per_event.get("e3", "prior")
-    phase = slice(0, half) if state == 0 else slice(half, iterations)
+    phase = window[state]
     steps = np.arange(1, iterations + 1)[phase]
     for ax, event_id in zip(axes[:, state], events_with_choice, strict=True):
         event = drake_machine.event(event_id)
@@ -167,7 +169,7 @@ for name, designs in near.items():
 fig, axes = plt.subplots(1, 2, figsize=(12, 3.6), sharey=True)
 for coordination, result in results.items():
     for state, name in enumerate(STATE_NAMES):
-        phase = slice(0, half) if state == 0 else slice(half, iterations)
+        phase = window[state]
         steps = np.arange(1, iterations + 1)[phase]
         style = "-" if coordination == "event" else "--"
         for ax, target, what in (
@@ -179,7 +181,7 @@ for coordination, result in results.items():
             settling = report.median_settling()
             print(
                 f"{coordination}-keyed, {name}, {what}: {report.fraction[phase][-1]:.2f} of runs "
-                f"at iteration {phase.stop} (most over the phase "
+                f"at iteration {phase_of[state].last} (most over the phase "
                 f"{report.fraction[phase].max():.2f}); {report.settled_fraction():.2f} settled, "
                 f"from iteration {settling if settling is None else int(settling)} (median)"
             )
@@ -199,7 +201,7 @@ plt.show()
 
 # %%
 for state, name in enumerate(STATE_NAMES):
-    end_of_phase = half if state == 0 else iterations
+    end_of_phase = phase_of[state].last
     drake_check = verify_learned(
         drake_machine,
         state,
