@@ -1,10 +1,10 @@
 """Off-line optimal design per environment state, by enumeration.
 
 A *design* is a task (one complete derivation of the machine's grammar) together with an algorithm
-for each of its event occurrences. It is scored like everything else in the library (DESIGN.md):
-the events run in series and fail independently, so
+for each of its event occurrences. It is scored like everything else in the library
+(docs/design.md): the events run in series and fail independently given their contexts, so
 
-    R = prod R(e, a)  over the occurrences,   C = sum C(a)  over the occurrences,
+    R = prod R(e, a | c)  over the occurrences,   C = sum C(a)  over the occurrences,
     J = 1 - R + rho * C                          (eq. 1; the cost of every event is paid, even
                                                   when an earlier event failed)
 
@@ -18,7 +18,9 @@ Two readings of the design space (the ``per`` argument):
   of the above, so its optimum is never worse; it is what a planner free of the HLSA's structure
   could choose.
 
-Reliabilities come from a :data:`ReliabilitySource` -- Table 1 of the machine file by default
+``c`` is the occurrence's context value (:class:`~im_drake.machine.Context`: which earlier event
+of the design ran, with which algorithm; ``""`` for events without a context). Reliabilities come
+from a :data:`ReliabilitySource` -- Table 1 of the machine file by default
 (:func:`table_reliability`), or any mapping or callable (event id, algorithm name, state index)
 -> R, e.g. model-based predictions or Monte Carlo estimates. Costs always come from the machine.
 
@@ -36,13 +38,21 @@ from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Literal
 
-from im_drake.machine import Machine, MachineError, Task
+from im_drake.machine import Event, Machine, MachineError, Task
 
 Per = Literal["event", "occurrence"]
 """How algorithms are assigned: one per event (what the HLSA can choose) or one per occurrence."""
 
-ReliabilitySource = Mapping[tuple[str, str, int], float] | Callable[[str, str, int], float]
-"""Success probability of (event id, algorithm name, state index): a dict or a callable."""
+ReliabilitySource = (
+    Mapping[tuple[str, str, int], float]
+    | Mapping[tuple[str, str, int, str], float]
+    | Callable[..., float]
+)
+"""Success probability of (event id, algorithm name, state index[, context value]): a dict or a
+callable. For an event with a context (:class:`~im_drake.machine.Context`) the key
+``(event, algorithm, state, context value)`` is looked up first, then the key without the value
+(the same reliability in every context); a callable is called with the context value as a fourth
+argument for such events only. Events without a context have the context value ``""``."""
 
 TIE_TOLERANCE = 1e-12
 """Designs whose J differ by at most this much are tied (the first in file order wins)."""
@@ -55,13 +65,15 @@ PROBABILITY_SUM_TOLERANCE = 1e-6
 # Reliability sources
 
 
-def table_reliability(machine: Machine) -> dict[tuple[str, str, int], float]:
-    """The reliabilities written in the machine file (the paper's Table 1), as a source."""
+def table_reliability(machine: Machine) -> dict[tuple, float]:
+    """The reliabilities written in the machine file (the paper's Table 1), as a source keyed
+    ``(event, algorithm, state)``, and ``(event, algorithm, state, context value)`` for events
+    with a context."""
     missing = [
         f"events.{event.id}.algorithms.{algorithm.name}"
         for event in machine.events
         for algorithm in event.algorithms
-        if algorithm.reliability is None
+        if algorithm.reliability is None and algorithm.conditional is None
     ]
     if missing:
         raise MachineError(
@@ -69,46 +81,80 @@ def table_reliability(machine: Machine) -> dict[tuple[str, str, int], float]:
             f"'reliability = [...]' there, or pass another reliability source"
         )
     return {
-        (event.id, algorithm.name, state): r
+        (event.id, algorithm.name, state, *([context] if context else [])): (
+            algorithm.reliability_in(context, state)
+        )
         for event in machine.events
         for algorithm in event.algorithms
-        for state, r in enumerate(algorithm.reliability or ())
+        for context in event.context_values
+        for state in range(len(machine.states))
     }
+
+
+def _look_up(source: ReliabilitySource, event: Event, algorithm: str, state: int, context: str):
+    if not isinstance(source, Mapping):
+        if event.context is None:
+            return source(event.id, algorithm, state)
+        return source(event.id, algorithm, state, context)
+    key = (event.id, algorithm, state, context)
+    if key in source:
+        return source[key]
+    return source[key[:3]]
+
+
+def conditional_reliabilities(
+    machine: Machine, state: str | int, source: ReliabilitySource | None = None
+) -> dict[tuple[str, str, str], float]:
+    """Validated reliability of every (event id, algorithm name, context value) in ``state``.
+
+    ``source`` defaults to :func:`table_reliability`. Events without a context have the one value
+    ``""``. Raises :class:`ValueError` naming the event, algorithm, context value and state that
+    the source does not cover or maps outside [0, 1].
+    """
+    state_index = machine.state_index(state)
+    source = table_reliability(machine) if source is None else source
+    where = f"state {state_index} ({machine.states[state_index]})"
+    values: dict[tuple[str, str, str], float] = {}
+    for event in machine.events:
+        for algorithm in event.algorithms:
+            for context in event.context_values:
+                what = f"event {event.id!r}, algorithm {algorithm.name!r}" + (
+                    f", context {context!r}" if context else ""
+                )
+                try:
+                    value = _look_up(source, event, algorithm.name, state_index, context)
+                except KeyError:
+                    raise ValueError(
+                        f"the reliability source has no value for {what} in {where}"
+                    ) from None
+                if isinstance(value, bool) or not isinstance(value, numbers.Real):
+                    raise ValueError(
+                        f"the reliability of {what} in {where} must be a number, got {value!r}"
+                    )
+                if not 0.0 <= value <= 1.0:
+                    raise ValueError(
+                        f"the reliability of {what} in {where} is {value!r}, outside [0, 1]"
+                    )
+                values[(event.id, algorithm.name, context)] = float(value)
+    return values
 
 
 def reliabilities_in_state(
     machine: Machine, state: str | int, source: ReliabilitySource | None = None
 ) -> dict[tuple[str, str], float]:
-    """Validated reliability of every (event id, algorithm name) of ``machine`` in ``state``.
-
-    ``source`` defaults to :func:`table_reliability`. Raises :class:`ValueError` naming the event,
-    algorithm and state that the source does not cover or maps outside [0, 1].
-    """
-    state_index = machine.state_index(state)
-    source = table_reliability(machine) if source is None else source
-    where = f"state {state_index} ({machine.states[state_index]})"
+    """Validated reliability of every (event id, algorithm name) of ``machine`` in ``state``, for
+    a machine whose reliabilities do not depend on context (:func:`conditional_reliabilities` is
+    the general case). Raises :class:`ValueError` for an event whose reliability differs between
+    its context values."""
     values: dict[tuple[str, str], float] = {}
-    for event in machine.events:
-        for algorithm in event.algorithms:
-            key = (event.id, algorithm.name, state_index)
-            try:
-                value = source[key] if isinstance(source, Mapping) else source(*key)
-            except KeyError:
-                raise ValueError(
-                    f"the reliability source has no value for event {event.id!r}, algorithm "
-                    f"{algorithm.name!r} in {where} (key {key!r})"
-                ) from None
-            if isinstance(value, bool) or not isinstance(value, numbers.Real):
-                raise ValueError(
-                    f"the reliability of event {event.id!r}, algorithm {algorithm.name!r} in "
-                    f"{where} must be a number, got {value!r}"
-                )
-            if not 0.0 <= value <= 1.0:
-                raise ValueError(
-                    f"the reliability of event {event.id!r}, algorithm {algorithm.name!r} in "
-                    f"{where} is {value!r}, outside [0, 1]"
-                )
-            values[(event.id, algorithm.name)] = float(value)
+    for (event, algorithm, context), value in conditional_reliabilities(
+        machine, state, source
+    ).items():
+        if values.setdefault((event, algorithm), value) != value:
+            raise ValueError(
+                f"the reliability of event {event!r}, algorithm {algorithm!r} depends on its "
+                f"context (value {context!r}): use conditional_reliabilities"
+            )
     return values
 
 
@@ -179,11 +225,13 @@ def _score(
     machine: Machine,
     task: Task,
     algorithms: tuple[str, ...],
-    reliabilities: Mapping[tuple[str, str], float],
+    reliabilities: Mapping[tuple[str, str, str], float],
     rho: float,
 ) -> Design:
+    """Score a design; each occurrence's reliability is taken in its own context value."""
+    contexts = machine.occurrence_contexts(task, algorithms)
     reliability = math.prod(
-        reliabilities[(e, a)] for e, a in zip(task.events, algorithms, strict=True)
+        reliabilities[(e, a, c)] for e, a, c in zip(task.events, algorithms, contexts, strict=True)
     )
     cost = math.fsum(
         machine.event(e).algorithms[machine.event(e).algorithm_index(a)].cost
@@ -235,7 +283,7 @@ def enumerate_designs(
     rho: float | None = None,
 ) -> tuple[Design, ...]:
     """All designs of ``machine`` in ``state``, least J first; ``rho`` defaults to the machine's."""
-    reliabilities = reliabilities_in_state(machine, state, source)
+    reliabilities = conditional_reliabilities(machine, state, source)
     weight = machine.rho if rho is None else rho
     designs = [
         _score(machine, task, algorithms, reliabilities, weight)
@@ -326,7 +374,7 @@ def evaluate_design(
             )
     for event_id, algorithm in zip(resolved.events, chosen, strict=True):
         machine.event(event_id).algorithm_index(algorithm)
-    reliabilities = reliabilities_in_state(machine, state, source)
+    reliabilities = conditional_reliabilities(machine, state, source)
     weight = machine.rho if rho is None else rho
     return _score(machine, resolved, chosen, reliabilities, weight)
 

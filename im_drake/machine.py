@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 import tomllib
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
@@ -22,17 +22,71 @@ class MachineError(ValueError):
     """A machine description is invalid. The message names the place and the fix."""
 
 
+NO_CONTEXT = ""
+"""The context value of an event that declares no context."""
+
+
 @dataclass(frozen=True)
 class Algorithm:
     """A primitive algorithm that translates one event.
 
     ``reliability`` holds one success probability per environment state; it is only used by the
-    table environment (the HLSA itself never reads it). ``None`` when the machine file gives none.
+    table environment and the off-line optimum (the HLSA itself never reads it). ``None`` when the
+    machine file gives none. For an event with a context, ``conditional`` holds one such tuple per
+    context value (``reliability`` is then None unless every value has the same tuple).
     """
 
     name: str
     cost: float
     reliability: tuple[float, ...] | None = None
+    conditional: Mapping[str, tuple[float, ...]] | None = None
+
+    def reliability_in(self, context: str, state: int) -> float | None:
+        """The success probability in context value ``context`` (:data:`NO_CONTEXT` for an event
+        without context) and environment state ``state``, or None when the file gives none."""
+        if self.conditional is not None:
+            return self.conditional[context][state]
+        return None if self.reliability is None else self.reliability[state]
+
+
+@dataclass(frozen=True)
+class Context:
+    """What an event's outcome depends on: the earlier events of the task, and their algorithms.
+
+    ``values[name]`` lists the executions that give context value ``name``: ``(event, None)`` for
+    any algorithm of that event, ``(event, algorithm)`` for one algorithm. An occurrence takes the
+    value of the *last* execution before it, in its task, of any event named in ``values``; the
+    value whose list is empty (at most one) applies when none ran before. ``learned[name]`` is the
+    key under which the learner keeps its statistics for value ``name``: values listed together
+    under ``learn`` in the file are pooled, the others learn alone (the key is the value itself).
+    See docs/design.md, "Contexts".
+    """
+
+    values: Mapping[str, tuple[tuple[str, str | None], ...]]
+    learned: Mapping[str, str]
+
+    @property
+    def sources(self) -> tuple[str, ...]:
+        """The events this context depends on, in order of first mention."""
+        return tuple(dict.fromkeys(e for patterns in self.values.values() for e, _ in patterns))
+
+    @property
+    def otherwise(self) -> str | None:
+        """The value that applies when no source event ran before the occurrence."""
+        return next((name for name, patterns in self.values.items() if not patterns), None)
+
+    def value_of(self, event: str, algorithm: str) -> str:
+        """The context value given by the execution of ``algorithm`` for ``event``."""
+        for name, patterns in self.values.items():
+            for source, wanted in patterns:
+                if source == event and wanted in (None, algorithm):
+                    return name
+        raise MachineError(f"no context value for {event}:{algorithm}")
+
+    @property
+    def learned_keys(self) -> tuple[str, ...]:
+        """The learner's keys, in order of first appearance."""
+        return tuple(dict.fromkeys(self.learned[name] for name in self.values))
 
 
 @dataclass(frozen=True)
@@ -42,6 +96,12 @@ class Event:
     id: str
     description: str
     algorithms: tuple[Algorithm, ...]
+    context: Context | None = None
+
+    @property
+    def context_values(self) -> tuple[str, ...]:
+        """The event's context values (``("",)``, :data:`NO_CONTEXT`, when it declares none)."""
+        return (NO_CONTEXT,) if self.context is None else tuple(self.context.values)
 
     def algorithm_index(self, name: str) -> int:
         for index, algorithm in enumerate(self.algorithms):
@@ -148,15 +208,42 @@ class Machine:
 
     @property
     def has_reliabilities(self) -> bool:
-        """True when every algorithm carries a reliability per state (the table environment)."""
-        return all(a.reliability is not None for e in self.events for a in e.algorithms)
+        """True when every algorithm carries a reliability per state (and per context value, for
+        an event with a context): what the table environment needs."""
+        return all(
+            a.reliability is not None or a.conditional is not None
+            for e in self.events
+            for a in e.algorithms
+        )
+
+    @property
+    def has_contexts(self) -> bool:
+        """True when some event declares a context."""
+        return any(e.context is not None for e in self.events)
+
+    def occurrence_contexts(self, task: Task, algorithms: Sequence[str]) -> tuple[str, ...]:
+        """The context value of each occurrence of ``task`` executed with ``algorithms`` (one per
+        occurrence); :data:`NO_CONTEXT` for events without a context."""
+        values = []
+        for position, event_id in enumerate(task.events):
+            context = self.event(event_id).context
+            values.append(
+                NO_CONTEXT
+                if context is None
+                else _context_at(context, task.events[:position], algorithms[:position])
+            )
+        return tuple(values)
 
 
 # ---------------------------------------------------------------------------------------------
 # Loading and validation
 
 
-SHIPPED_MACHINES = {"grab-strut": "grab_strut.toml", "grab-strut-drake": "grab_strut_drake.toml"}
+SHIPPED_MACHINES = {
+    "grab-strut": "grab_strut.toml",
+    "grab-strut-drake": "grab_strut_drake.toml",
+    "grab-strut-drake-table": "grab_strut_drake_table.toml",
+}
 """Machines shipped in the package, by name: the paper's (Table 1) and its Drake twin (no
 reliabilities, ``rho = 0.5``)."""
 
@@ -205,7 +292,9 @@ def machine_from_dict(document: Mapping[str, Any], source: str = "<machine>") ->
     states = _states(header.get("states"), where.key("machine.states"))
     events = _events(_table(document, "events", where), len(states), where)
     grammar = _grammar(_table(document, "grammar", where), {e.id for e in events}, where)
-    return Machine(name=name, rho=rho, states=states, events=events, grammar=grammar)
+    machine = Machine(name=name, rho=rho, states=states, events=events, grammar=grammar)
+    _check_contexts(machine, where)
+    return machine
 
 
 @dataclass(frozen=True)
@@ -278,15 +367,162 @@ def _events(table: Mapping[str, Any], n_states: int, where: _Where) -> tuple[Eve
             raise place.error(
                 f"event {event_id!r} has no algorithm: add [events.{event_id}.algorithms.<name>]"
             )
+        context = (
+            None
+            if body.get("context") is None
+            else _context(body["context"], where.key(f"events.{event_id}.context"))
+        )
+        values = None if context is None else tuple(context.values)
         algorithms = tuple(
-            _algorithm(name, spec, n_states, where.key(f"events.{event_id}.algorithms.{name}"))
+            _algorithm(
+                name, spec, n_states, values, where.key(f"events.{event_id}.algorithms.{name}")
+            )
             for name, spec in algorithms_table.items()
         )
-        events.append(Event(event_id, description, algorithms))
+        events.append(Event(event_id, description, algorithms, context))
     return tuple(events)
 
 
-def _algorithm(name: str, spec: Any, n_states: int, where: _Where) -> Algorithm:
+def _context(table: Any, where: _Where) -> Context:
+    example = 'values = { prior = ["e0"], stereo = ["e3:M0", "e3:M1"] }'
+    if not isinstance(table, Mapping):
+        raise where.error(f"must be a table such as {{ {example} }}")
+    unknown = sorted(set(table) - {"values", "learn"})
+    if unknown:
+        raise where.error(
+            f"unknown key(s) {', '.join(unknown)}: a context has 'values' and 'learn'"
+        )
+    raw = table.get("values")
+    if not isinstance(raw, Mapping) or not raw:
+        raise where.error(f"needs 'values', a table of context values, e.g. {example}")
+    values: dict[str, tuple[tuple[str, str | None], ...]] = {}
+    for name, patterns in raw.items():
+        if not name.strip():
+            raise where.error("context value names must be non-empty")
+        if not isinstance(patterns, list) or not all(isinstance(p, str) for p in patterns):
+            raise where.error(
+                f"value {name!r} must be a list of 'event' or 'event:algorithm' strings"
+            )
+        parsed = []
+        for pattern in patterns:
+            event, _, algorithm = pattern.partition(":")
+            if not event or (":" in pattern and not algorithm):
+                raise where.error(
+                    f"value {name!r}: {pattern!r} is neither 'event' nor 'event:algorithm'"
+                )
+            parsed.append((event, algorithm or None))
+        values[name] = tuple(parsed)
+    if sum(not patterns for patterns in values.values()) > 1:
+        empty = ", ".join(repr(n) for n, p in values.items() if not p)
+        raise where.error(
+            f"values {empty} are all empty: only one value may apply when no source event ran"
+        )
+    learned = {name: name for name in values}
+    pools = table.get("learn", {})
+    if not isinstance(pools, Mapping):
+        raise where.error('\'learn\' must be a table such as { stereo = ["M0", "M1"] }')
+    for pool, members in pools.items():
+        if not isinstance(members, list) or not all(isinstance(m, str) for m in members):
+            raise where.error(f"learn.{pool} must be a list of context value names")
+        if pool in values and pool not in members:
+            raise where.error(
+                f"learn.{pool}: the pool's name is the name of another context value: rename it"
+            )
+        for member in members:
+            if member not in values:
+                raise where.error(
+                    f"learn.{pool}: {member!r} is not a context value (values: {', '.join(values)})"
+                )
+            if learned[member] != member:
+                raise where.error(
+                    f"learn: value {member!r} is in two pools ({learned[member]!r}, {pool!r})"
+                )
+            learned[member] = pool
+    return Context(values=values, learned=learned)
+
+
+def _context_at(context: Context, before: Sequence[str], algorithms: Sequence[str]) -> str:
+    """The context value of an occurrence preceded by events ``before`` run with ``algorithms``."""
+    sources = set(context.sources)
+    for event, algorithm in zip(reversed(before), reversed(algorithms), strict=True):
+        if event in sources:
+            return context.value_of(event, algorithm)
+    otherwise = context.otherwise
+    if otherwise is None:
+        raise MachineError("an occurrence without context value")
+    return otherwise
+
+
+def _check_contexts(machine: Machine, where: _Where) -> None:
+    """Contexts name known events and algorithms, cover every algorithm of a source event once,
+    form no cycle, and give every occurrence of their event in every task a value."""
+    tasks = machine.grammar.tasks()
+    known = {e.id: e for e in machine.events}
+    for event in machine.events:
+        context = event.context
+        if context is None:
+            continue
+        place = where.key(f"events.{event.id}.context")
+        covered: dict[tuple[str, str], str] = {}
+        for name, patterns in context.values.items():
+            for source, algorithm in patterns:
+                if source not in known:
+                    raise place.error(
+                        f"value {name!r}: unknown event {source!r} (events: {', '.join(known)})"
+                    )
+                names = [a.name for a in known[source].algorithms]
+                if algorithm is not None and algorithm not in names:
+                    raise place.error(
+                        f"value {name!r}: event {source!r} has no algorithm {algorithm!r} "
+                        f"(algorithms: {', '.join(names)})"
+                    )
+                for a in names if algorithm is None else [algorithm]:
+                    if covered.setdefault((source, a), name) != name:
+                        raise place.error(
+                            f"{source}:{a} gives two context values ({covered[(source, a)]!r} "
+                            f"and {name!r}): each execution must give one"
+                        )
+        for source in context.sources:
+            missing = [a.name for a in known[source].algorithms if (source, a.name) not in covered]
+            if missing:
+                raise place.error(
+                    f"event {source!r} is a source of this context but its algorithm(s) "
+                    f"{', '.join(missing)} give no value: add them to a value (or name the event "
+                    f"alone, '{source}', for all of its algorithms)"
+                )
+            if not any(
+                source in task.events[:position]
+                for task in tasks
+                for position, e in enumerate(task.events)
+                if e == event.id
+            ):
+                raise place.error(
+                    f"event {source!r} never runs before {event.id!r} in any task, so it cannot "
+                    f"be part of its context: remove it"
+                )
+        if context.otherwise is None:
+            for task in tasks:
+                for position, e in enumerate(task.events):
+                    if e == event.id and not set(context.sources) & set(task.events[:position]):
+                        raise place.error(
+                            f"in task '{task}', {event.id} runs before any of its context's "
+                            f"events ({', '.join(context.sources)}): add a value with an empty "
+                            f"list for that case, e.g. none = []"
+                        )
+    cycle = _find_cycle(
+        {e.id: set() if e.context is None else set(e.context.sources) for e in machine.events},
+        None,
+    )
+    if cycle:
+        raise where.key("events").error(
+            f"contexts form a cycle ({' -> '.join(cycle)}): an event's outcome cannot depend on "
+            f"itself; remove one of these dependencies"
+        )
+
+
+def _algorithm(
+    name: str, spec: Any, n_states: int, contexts: tuple[str, ...] | None, where: _Where
+) -> Algorithm:
     if not isinstance(spec, Mapping):
         raise where.error("must be a table with 'cost' (and 'reliability' for the table env)")
     if "cost" not in spec:
@@ -296,6 +532,32 @@ def _algorithm(name: str, spec: Any, n_states: int, where: _Where) -> Algorithm:
     if reliability is None:
         return Algorithm(name, cost, None)
     place = where.key(f"{where.place}.reliability")
+    if isinstance(reliability, Mapping):
+        if contexts is None:
+            raise place.error(
+                "a table of reliabilities per context value needs a [context] on the event; "
+                "give a list with one reliability per state instead"
+            )
+        if set(reliability) != set(contexts):
+            missing = [c for c in contexts if c not in reliability]
+            extra = [c for c in reliability if c not in contexts]
+            raise place.error(
+                f"needs one entry per context value ({', '.join(contexts)})"
+                + (f"; missing {', '.join(missing)}" if missing else "")
+                + (f"; unknown {', '.join(extra)}" if extra else "")
+            )
+        conditional = {
+            c: _state_reliabilities(reliability[c], n_states, place.key(f"{place.place}.{c}"))
+            for c in contexts
+        }
+        return Algorithm(name, cost, None, conditional)
+    values = _state_reliabilities(reliability, n_states, place)
+    if contexts is not None:
+        return Algorithm(name, cost, values, {c: values for c in contexts})
+    return Algorithm(name, cost, values)
+
+
+def _state_reliabilities(reliability: Any, n_states: int, place: _Where) -> tuple[float, ...]:
     if isinstance(reliability, int | float) and not isinstance(reliability, bool):
         reliability = [reliability] * n_states if n_states == 1 else reliability
     if not isinstance(reliability, list) or len(reliability) != n_states:
@@ -306,7 +568,7 @@ def _algorithm(name: str, spec: Any, n_states: int, where: _Where) -> Algorithm:
     for state, r in enumerate(values):
         if not 0.0 <= r <= 1.0:
             raise place.error(f"reliability {r!r} for state {state} is outside [0, 1]")
-    return Algorithm(name, cost, values)
+    return values
 
 
 def _grammar(table: Mapping[str, Any], events: set[str], where: _Where) -> Grammar:
@@ -421,8 +683,8 @@ def _production(index: int, item: Any, where: _Where) -> Production:
     return Production(lhs=lhs, rhs=tuple(rhs), p=p)
 
 
-def _find_cycle(successors: Mapping[str, set[str]], start: str) -> list[str] | None:
-    """A cycle of non-terminals reachable from ``start`` (as a closed path), or None."""
+def _find_cycle(successors: Mapping[str, set[str]], start: str | None) -> list[str] | None:
+    """A cycle of nodes reachable from ``start`` (from any node when None), as a closed path."""
     on_path: list[str] = []
     done: set[str] = set()
 
@@ -440,4 +702,8 @@ def _find_cycle(successors: Mapping[str, set[str]], start: str) -> list[str] | N
         done.add(node)
         return None
 
-    return visit(start)
+    for root in [start] if start is not None else list(successors):
+        cycle = visit(root)
+        if cycle:
+            return cycle
+    return None
