@@ -1,0 +1,285 @@
+"""The batched learner of any :mod:`im_drake.schemes` scheme, with automata keyed by context.
+
+One :class:`Learner` holds ``runs`` independent machines (for every environment state when the
+state is observed, one shared set otherwise). One iteration, for every run:
+
+1. the scheme plans: it picks a task (Fu: by walking the grammar with the production
+   probabilities; Thompson: the task of least sampled J);
+2. for each position of the task in order: the automaton serving the occurrence is looked up from
+   the event and, for an event with a context, the algorithm its source occurrence ran; the scheme
+   chooses an algorithm, the environment executes it, the scheme observes the outcome;
+3. the scheme finishes the iteration (Fu: updates the conflict sets the derivation passed).
+
+Against the table environment all runs advance together, the outcomes drawn from the uniforms the
+caller passes (so that several schemes can be run on the same environment random numbers: a
+success is ``u < R``, with one uniform per (iteration, position, run)); against any other
+environment (Drake) one call per occurrence. See docs/design.md, "Learning schemes".
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from im_drake.environment import Environment, Outcome
+from im_drake.hierarchy import Hierarchy, Keying
+from im_drake.machine import Machine
+from im_drake.schemes import Fu, Prior, Scheme
+
+
+@dataclass(frozen=True)
+class PriorBelief:
+    """Model-based reliabilities to start from: ``reliability[(event, algorithm, state, context
+    value)]`` (context value ``""`` for events without a context) with ``strength[same key]``
+    pseudo-observations. Keys it leaves out get no prior."""
+
+    reliability: Mapping[tuple[str, str, int, str], float]
+    strength: Mapping[tuple[str, str, int, str], float]
+
+
+@dataclass
+class Execution:
+    """One executed algorithm, as recorded by :meth:`Learner.step_environment`."""
+
+    run: int
+    event: str
+    algorithm: str
+    outcome: Outcome
+
+
+class Learner:
+    """``runs`` independent learning machines for one machine, advanced together."""
+
+    def __init__(
+        self,
+        machine: Machine,
+        runs: int,
+        *,
+        scheme: Scheme | None = None,
+        keying: Keying = "context",
+        observed: bool = False,
+        forgetting: float = 1.0,
+        propagation: str = "best",
+        prior: PriorBelief | None = None,
+        prior_state: int = 0,
+    ) -> None:
+        if runs < 1:
+            raise ValueError(f"runs must be >= 1, got {runs}")
+        self.machine = machine
+        self.runs = runs
+        self.observed = observed
+        self.hierarchy = h = Hierarchy(machine, keying)
+        self.scheme = scheme if scheme is not None else Fu()
+        self.sets = len(machine.states) if observed else 1
+        A, S = h.valid.shape
+        self.observations = np.zeros((self.sets, A, S, runs))
+        self._columns = np.arange(runs)
+        states = range(self.sets) if observed else [prior_state]
+        self.scheme.bind(
+            h,
+            self.sets,
+            runs,
+            None if prior is None else prior_arrays(h, prior, list(states)),
+            forgetting,
+            propagation,
+        )
+
+    def state_set(self, state: int) -> int:
+        return state if self.observed else 0
+
+    # -- one iteration ---------------------------------------------------------------------------
+
+    def step_table(
+        self,
+        state: int,
+        truth: np.ndarray,
+        rng: np.random.Generator,
+        uniforms: np.ndarray,
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """One iteration against Bernoulli outcomes: ``truth[event, context, slot]`` in ``state``,
+        success where ``uniforms[position, run] < R``. ``rng`` draws the scheme's choices.
+
+        Returns the task of every run and the slot executed at each position ``[position, run]``
+        (-1 after the task's end).
+        """
+        h, scheme, q = self.hierarchy, self.scheme, self.state_set(state)
+        columns = self._columns
+        tasks = scheme.plan(q, rng)
+        slots = np.full((h.length, self.runs), -1)
+        for position in range(h.length):
+            event = h.event_of[tasks, position]
+            alive = event >= 0
+            if not alive.any():
+                break
+            source = h.source_position[tasks, position]
+            source_slot = np.where(source >= 0, slots[np.maximum(source, 0), columns], 0)
+            source_slot = np.maximum(source_slot, 0)
+            automaton = h.automaton_of[tasks, position, source_slot]
+            slot = scheme.choose(q, automaton, alive, rng)
+            context = h.context_of[tasks, position, source_slot]
+            success = uniforms[position] < truth[np.maximum(event, 0), context, slot]
+            slots[position] = np.where(alive, slot, -1)
+            self._observe(q, automaton, slot, success, alive)
+        scheme.finish(q, tasks)
+        return tasks, slots
+
+    def _observe(
+        self,
+        q: int,
+        automaton: np.ndarray,
+        slot: np.ndarray,
+        success: np.ndarray,
+        alive: np.ndarray,
+    ) -> None:
+        counts = self.observations[q]
+        counts[automaton[alive], slot[alive], self._columns[alive]] += 1.0
+        self.scheme.observe(q, automaton, slot, success.astype(float), alive, counts)
+
+    def step_environment(
+        self,
+        state: int,
+        environment: Environment,
+        rngs: Sequence[np.random.Generator],
+    ) -> tuple[np.ndarray, list[Execution]]:
+        """One iteration against any environment, event by event in task order.
+
+        ``rngs[r]`` is handed to run r's episode; the scheme's choices are drawn from ``rngs[0]``
+        (one run per learner, as the experiments run it, keeps a run's numbers independent of how
+        runs are spread over workers).
+        """
+        h, scheme, q = self.hierarchy, self.scheme, self.state_set(state)
+        rng = rngs[0]
+        tasks = scheme.plan(q, rng)
+        contexts = [
+            environment.start_episode(state, h.tasks[d], run_rng)
+            for d, run_rng in zip(tasks, rngs, strict=True)
+        ]
+        slots = np.full((h.length, self.runs), -1)
+        executions: list[Execution] = []
+        events = self.machine.events
+        for position in range(h.length):
+            event = h.event_of[tasks, position]
+            alive = event >= 0
+            if not alive.any():
+                break
+            source = h.source_position[tasks, position]
+            source_slot = np.where(source >= 0, slots[np.maximum(source, 0), self._columns], 0)
+            automaton = h.automaton_of[tasks, position, np.maximum(source_slot, 0)]
+            slot = scheme.choose(q, automaton, alive, rng)
+            success = np.zeros(self.runs, dtype=bool)
+            for run in np.flatnonzero(alive):
+                spec = events[event[run]]
+                name = spec.algorithms[slot[run]].name
+                outcome = _execute_safely(environment, state, spec.id, name, contexts[run])
+                executions.append(Execution(int(run), spec.id, name, outcome))
+                success[run] = outcome.success
+            slots[position] = np.where(alive, slot, -1)
+            self._observe(q, automaton, slot, success, alive)
+        scheme.finish(q, tasks)
+        return tasks, executions
+
+    # -- what is recorded ------------------------------------------------------------------------
+
+    def state_arrays(self) -> tuple[np.ndarray, ...]:
+        """The learned state, as :meth:`arrange` takes it."""
+        scheme = self.scheme
+        return (
+            scheme.probability(),
+            scheme.estimate(),
+            scheme.production_probability(),
+            scheme.production_cost(),
+        )
+
+    def arrange(
+        self,
+        probability: np.ndarray,
+        estimate: np.ndarray,
+        production_probability: np.ndarray,
+        production_cost: np.ndarray,
+    ) -> np.ndarray:
+        """Stack state arrays into ``[..., quantity, set, alternative, run]``: quantity 0 the
+        probability, 1 the estimated J; alternatives every automaton's algorithms in file order,
+        then every production in file order (:meth:`Hierarchy.alternatives`)."""
+        h = self.hierarchy
+        automaton, slot = h.flat_index()
+        offset = (1.0 + h.weighted_cost[automaton, slot])[:, None]
+        ps, pk = h.production_set, h.production_slot
+        p = np.concatenate(
+            [probability[..., automaton, slot, :], production_probability[..., ps, pk, :]],
+            axis=-2,
+        )
+        j = np.concatenate(
+            [offset - estimate[..., automaton, slot, :], production_cost[..., ps, pk, :]],
+            axis=-2,
+        )
+        return np.stack([p, j], axis=-4)
+
+    def snapshot(self) -> np.ndarray:
+        """Probability and estimated J of each alternative ``[quantity, set, alternative, run]``."""
+        return self.arrange(*self.state_arrays())
+
+    def moments(self) -> np.ndarray:
+        """Sums over runs of :meth:`snapshot` and of its square: ``[moment, quantity, set, alt]``."""
+        values = self.snapshot()
+        return np.stack([values.sum(axis=-1), np.square(values).sum(axis=-1)])
+
+    def learned(self) -> tuple[np.ndarray, np.ndarray]:
+        """Reliability estimates and observation counts ``[set, algorithm, run]`` (the recorded
+        algorithm alternatives, in order)."""
+        automaton, slot = self.hierarchy.flat_index()
+        return (
+            self.scheme.estimate()[:, automaton, slot],
+            self.observations[:, automaton, slot],
+        )
+
+    def recommended(self, q: int) -> tuple[np.ndarray, np.ndarray]:
+        """The design each run recommends in set ``q``: the task of least estimated J and its
+        algorithms of least estimated J through the propagation (point estimates), as ``(task
+        [run], slot [position, run])``."""
+        task_cost, chosen = self.scheme.estimated_tasks(q)
+        tasks = np.argmin(task_cost, axis=0)
+        return tasks, chosen[tasks, :, self._columns].T
+
+
+def prior_arrays(hierarchy: Hierarchy, prior: PriorBelief, states: list[int]) -> Prior:
+    """The prior of every (set, automaton, slot): the mean over the context values (and tasks)
+    the automaton pools of the belief's reliabilities, with the mean strength."""
+    machine = hierarchy.machine
+    events = machine.events
+    A, S = hierarchy.valid.shape
+    mean = np.zeros((len(states), A, S))
+    strength = np.zeros((len(states), A, S))
+    pooled: list[set[int]] = [set() for _ in range(A)]
+    T, L, _ = hierarchy.automaton_of.shape
+    for d in range(T):
+        for position in range(L):
+            if hierarchy.event_of[d, position] < 0:
+                continue
+            for slot in range(S):
+                pooled[hierarchy.automaton_of[d, position, slot]].add(
+                    int(hierarchy.context_of[d, position, slot])
+                )
+    for i, automaton in enumerate(hierarchy.automata):
+        event = events[automaton.event]
+        values = [event.context_values[c] for c in sorted(pooled[i])]
+        for j, algorithm in enumerate(event.algorithms):
+            for s, state in enumerate(states):
+                keys = [(event.id, algorithm.name, state, v) for v in values]
+                known = [k for k in keys if k in prior.reliability]
+                if known:
+                    mean[s, i, j] = np.mean([prior.reliability[k] for k in known])
+                    strength[s, i, j] = np.mean([prior.strength[k] for k in known])
+    return Prior(mean=mean, strength=strength)
+
+
+def _execute_safely(
+    environment: Environment, state: int, event: str, algorithm: str, context: object
+) -> Outcome:
+    """Run a primitive; any exception it raises is that primitive's failure, recorded as a fault."""
+    try:
+        outcome = environment.execute(state, event, algorithm, context)
+    except Exception as error:  # noqa: BLE001 - a fault inside a primitive is its failure
+        return Outcome(success=False, fault=f"{type(error).__name__}: {error}")
+    return outcome

@@ -1,0 +1,528 @@
+"""Learning schemes behind one interface: how a batch of HLSAs chooses, and learns from outcomes.
+
+One class per scheme (as SMPyBandits has one class per policy), each vectorised over independent
+runs on the dense arrays of a :class:`~im_drake.hierarchy.Hierarchy`. A scheme sees, per
+iteration: the environment state set, then for each event occurrence the automaton that serves it,
+the alternative executed and its outcome, and the observation counts (the engine,
+:class:`~im_drake.learner.Learner`, calls :meth:`Scheme.plan`, then :meth:`Scheme.choose` and
+:meth:`Scheme.observe` per occurrence, then :meth:`Scheme.finish`).
+
+- Probability schemes keep explicit action probabilities and the recursive reliability estimate:
+  :class:`Fu` (the paper's stochastic approximation, gain ``1/(N+2)``) and :class:`Pursuit`
+  (constant gain).
+- Posterior schemes keep a Beta posterior per (state set, automaton, algorithm): :class:`Thompson`
+  (sample reliabilities, take the task and algorithms of least sampled J through the same
+  propagation), :class:`KLUCB` (the same with optimistic Kullback-Leibler upper confidence
+  reliabilities), :class:`DiscountedThompson` (posteriors discounted toward the prior every
+  iteration, for a state change the machine is not told of) and :class:`ChangeDetectionThompson`
+  (a two-sided Bernoulli CUSUM per algorithm that restarts its posterior when it fires).
+
+What ``probability`` means for each (recorded in ``curves.csv``): for probability schemes the
+automaton's action probability; for posterior schemes the probability that the alternative is the
+least-J one of its automaton (or conflict set) under the draw the policy acted on at that
+iteration, i.e. 1 for the alternative the policy takes when its automaton is reached. Averaged
+over runs it estimates the posterior probability of being the least-J alternative without bias
+(docs/design.md, "Learning schemes").
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from dataclasses import dataclass, fields
+from typing import ClassVar
+
+import numpy as np
+
+from im_drake.hierarchy import Hierarchy
+
+
+@dataclass
+class Prior:
+    """Model-informed Beta priors: ``mean[set, automaton, slot]`` reliabilities with ``strength``
+    pseudo-observations each (0 where the model says nothing). Probability schemes start their
+    estimate at ``mean`` with weight ``strength``; posterior schemes add ``strength * mean``
+    successes and ``strength * (1 - mean)`` failures to their uniform Beta(1, 1)."""
+
+    mean: np.ndarray
+    strength: np.ndarray
+
+
+class Scheme(ABC):
+    """A learning scheme for a batch of runs. Subclasses are dataclasses of their parameters."""
+
+    name: ClassVar[str]
+    """The name ``--scheme`` selects it by."""
+    probabilistic: ClassVar[bool] = False
+    """True for schemes with explicit action probabilities (they honour ``propagation``)."""
+
+    def bind(
+        self,
+        hierarchy: Hierarchy,
+        sets: int,
+        runs: int,
+        prior: Prior | None,
+        forgetting: float = 1.0,
+        propagation: str = "best",
+    ) -> None:
+        """Allocate the scheme's state for ``sets`` automata sets of ``runs`` runs."""
+        self.h = hierarchy
+        self.sets = sets
+        self.runs = runs
+        self.forgetting = forgetting
+        self.propagation = propagation
+        A, S = hierarchy.valid.shape
+        N, M = hierarchy.production_valid.shape
+        self._columns = np.arange(runs)
+        self._production_probability = np.empty((sets, N, M, runs))
+        self._production_probability[...] = hierarchy.initial_production_probability[:, :, None]
+        self._production_cost = np.zeros((sets, N, M, runs))
+        self._tasks: list[tuple[np.ndarray, np.ndarray] | None] = [None] * sets
+        self._stale = np.ones(sets, dtype=bool)
+        self._allocate(prior)
+        for q in range(sets):
+            self._update_production_cost(q)
+
+    @abstractmethod
+    def _allocate(self, prior: Prior | None) -> None: ...
+
+    @abstractmethod
+    def plan(self, q: int, rng: np.random.Generator) -> np.ndarray:
+        """Start an iteration in set ``q``: the task index of every run."""
+
+    @abstractmethod
+    def choose(
+        self, q: int, automaton: np.ndarray, alive: np.ndarray, rng: np.random.Generator
+    ) -> np.ndarray:
+        """The slot each run executes for ``automaton[run]`` (read only where ``alive``)."""
+
+    @abstractmethod
+    def observe(
+        self,
+        q: int,
+        automaton: np.ndarray,
+        slot: np.ndarray,
+        success: np.ndarray,
+        alive: np.ndarray,
+        counts: np.ndarray,
+    ) -> None:
+        """Learn from executing ``slot`` of ``automaton`` with outcome ``success`` (per run, where
+        ``alive``); ``counts[automaton, slot, run]`` are set ``q``'s observation counts, this
+        observation included."""
+
+    def finish(self, q: int, tasks: np.ndarray) -> None:
+        """End of the iteration: the Organization level learns (by default, nothing: the
+        production costs are recomputed from the estimates when asked for)."""
+        self._stale[q] = True
+
+    @abstractmethod
+    def estimate(self) -> np.ndarray:
+        """Point estimate of every reliability ``[set, automaton, slot, run]``."""
+
+    @abstractmethod
+    def probability(self) -> np.ndarray:
+        """Action probability of every algorithm ``[set, automaton, slot, run]`` (module doc)."""
+
+    def production_probability(self) -> np.ndarray:
+        """``[set, conflict set, slot, run]``."""
+        return self._production_probability
+
+    def production_cost(self) -> np.ndarray:
+        """Estimated J of every production ``[set, conflict set, slot, run]``."""
+        for q in np.flatnonzero(self._stale):
+            self._update_production_cost(int(q))
+        return self._production_cost
+
+    def estimated_tasks(self, q: int) -> tuple[np.ndarray, np.ndarray]:
+        """Estimated J of every task ``[task, run]`` and the slot of each occurrence ``[task,
+        position, run]``, by the propagation of the point estimates (cached per iteration)."""
+        if self._stale[q] or self._tasks[q] is None:
+            self._update_production_cost(q)
+        return self._tasks[q]
+
+    def _update_production_cost(self, q: int) -> None:
+        weights = self.probability()[q] if self.propagation == "expected" else None
+        self._tasks[q] = self.h.propagate(self.estimate()[q], weights)
+        self._production_cost[q] = self.h.production_costs(self._tasks[q][0])
+        self._stale[q] = False
+
+    @property
+    def spec(self) -> str:
+        """The scheme as ``--scheme`` writes it, e.g. ``thompson`` or ``pursuit:gain=0.05``."""
+        values = [f"{f.name}={getattr(self, f.name)!r}" for f in fields(self)]  # type: ignore[arg-type]
+        return self.name + (":" + ",".join(values) if values else "")
+
+
+def _least(cost: np.ndarray, axis: int) -> np.ndarray:
+    """1 on every least entry along ``axis`` (ties all marked), shared equally: Fu's lambda."""
+    least = (cost <= cost.min(axis=axis, keepdims=True)).astype(float)
+    return least / least.sum(axis=axis, keepdims=True)
+
+
+# ---------------------------------------------------------------------------------------------
+# Probability schemes
+
+
+class ProbabilityScheme(Scheme):
+    """Explicit action probabilities updated toward the least estimated J (Fu's ``lambda``), and
+    the recursive mean of the successes with forgetting factor ``beta`` (paper eq. 2)."""
+
+    probabilistic = True
+
+    @abstractmethod
+    def step(self, updates: np.ndarray) -> np.ndarray:
+        """The step size of an automaton that has had ``updates`` updates so far."""
+
+    def _allocate(self, prior: Prior | None) -> None:
+        h, sets, runs = self.h, self.sets, self.runs
+        A, S = h.valid.shape
+        self._probability = np.empty((sets, A, S, runs))
+        self._probability[...] = (h.valid / h.sizes[:, None])[None, :, :, None]
+        self._updates = np.zeros((sets, A, runs))
+        self._conflict_updates = np.zeros((sets, len(h.conflict_sizes), runs))
+        self._estimate = np.zeros((sets, A, S, runs))
+        self._weight = np.zeros((sets, A, S, runs))
+        if prior is not None:
+            self._estimate[...] = prior.mean[..., None]
+            self._weight[...] = prior.strength[..., None]
+
+    def estimate(self) -> np.ndarray:
+        return self._estimate
+
+    def probability(self) -> np.ndarray:
+        return self._probability
+
+    def plan(self, q: int, rng: np.random.Generator) -> np.ndarray:
+        task_probability = self.h.task_probability(self._production_probability[q])
+        cumulative = np.cumsum(task_probability, axis=0)
+        u = rng.random(self.runs)
+        return np.minimum((u * cumulative[-1] >= cumulative).sum(axis=0), len(cumulative) - 1)
+
+    def choose(
+        self, q: int, automaton: np.ndarray, alive: np.ndarray, rng: np.random.Generator
+    ) -> np.ndarray:
+        p = self._probability[q, automaton, :, self._columns]  # [run, slot]
+        cumulative = np.cumsum(p, axis=1)
+        u = rng.random(self.runs)[:, None]
+        slot = (u >= cumulative).sum(axis=1)
+        return np.minimum(slot, self.h.sizes[automaton] - 1)
+
+    def observe(
+        self,
+        q: int,
+        automaton: np.ndarray,
+        slot: np.ndarray,
+        success: np.ndarray,
+        alive: np.ndarray,
+        counts: np.ndarray,
+    ) -> None:
+        runs = self._columns[alive]
+        k, j = automaton[alive], slot[alive]
+        weight = self._weight[q, k, j, runs] * self.forgetting + 1.0
+        self._weight[q, k, j, runs] = weight
+        estimate = self._estimate[q, k, j, runs]
+        self._estimate[q, k, j, runs] = estimate + (success[alive] - estimate) / weight
+        h = self.h
+        cost = (
+            1.0 - self._estimate[q, k, :, runs] + (h.weighted_cost + h.padding_cost)[k]
+        )  # [run, slot]
+        p = self._probability[q, k, :, runs]
+        step = self.step(self._updates[q, k, runs])[:, None]
+        self._probability[q, k, :, runs] = p + step * (_least(cost, 1) - p)
+        self._updates[q, k, runs] += 1
+
+    def finish(self, q: int, tasks: np.ndarray) -> None:
+        self._update_production_cost(q)
+        h = self.h
+        cost = self._production_cost[q] + np.where(h.production_valid, 0.0, np.inf)[:, :, None]
+        active = h.passes[tasks].T  # [conflict set, run]
+        p = self._production_probability[q]
+        step = self.step(self._conflict_updates[q]) * active
+        p += step[:, None, :] * (_least(cost, 1) - p)
+        self._conflict_updates[q] += active
+
+
+@dataclass
+class Fu(ProbabilityScheme):
+    """Fu's stochastic-approximation scheme (paper eq. 3-4) in its implicit form: ``p(N+1) = p(N)
+    + (lambda - p(N)) / (N+2)``, ``lambda`` 1 on the least estimated J (ties share it)."""
+
+    name: ClassVar[str] = "fu"
+
+    def step(self, updates: np.ndarray) -> np.ndarray:
+        return 1.0 / (updates + 2.0)
+
+
+@dataclass
+class Pursuit(ProbabilityScheme):
+    """A pursuit automaton: the probabilities move a constant fraction ``gain`` toward the
+    alternative of least estimated J every update, so they keep following the estimates."""
+
+    name: ClassVar[str] = "pursuit"
+    gain: float = 0.05
+
+    def __post_init__(self) -> None:
+        if not 0.0 < self.gain <= 1.0:
+            raise ValueError(f"pursuit: gain must be in (0, 1], got {self.gain!r}")
+
+    def step(self, updates: np.ndarray) -> np.ndarray:
+        return np.full_like(updates, self.gain)
+
+
+# ---------------------------------------------------------------------------------------------
+# Posterior schemes
+
+
+class PosteriorScheme(Scheme):
+    """Beta posteriors per (set, automaton, algorithm); each iteration an *index* reliability per
+    algorithm (a sample, or an upper confidence bound) is propagated to choose the task of least
+    J and, per automaton, its algorithm of least J."""
+
+    def _allocate(self, prior: Prior | None) -> None:
+        h, sets, runs = self.h, self.sets, self.runs
+        A, S = h.valid.shape
+        self._prior_successes = np.ones((sets, A, S, 1))
+        self._prior_failures = np.ones((sets, A, S, 1))
+        if prior is not None:
+            self._prior_successes = self._prior_successes + (prior.strength * prior.mean)[..., None]
+            self._prior_failures = (
+                self._prior_failures + (prior.strength * (1.0 - prior.mean))[..., None]
+            )
+        self._successes = np.repeat(self._prior_successes, runs, axis=-1)
+        self._failures = np.repeat(self._prior_failures, runs, axis=-1)
+        self._choice = np.zeros((sets, A, S, runs))
+        self._choice[...] = (h.valid / h.sizes[:, None])[None, :, :, None]
+        self._best = np.zeros((A, runs), dtype=int)
+        self._iterations = np.zeros(sets)
+
+    @abstractmethod
+    def index(self, q: int, rng: np.random.Generator) -> np.ndarray:
+        """The reliability each algorithm is rated with this iteration ``[automaton, slot, run]``."""
+
+    def estimate(self) -> np.ndarray:
+        return self._successes / (self._successes + self._failures)
+
+    def probability(self) -> np.ndarray:
+        return self._choice
+
+    def plan(self, q: int, rng: np.random.Generator) -> np.ndarray:
+        self._iterations[q] += 1
+        h = self.h
+        reliability = self.index(q, rng)
+        J = 1.0 - reliability + (h.weighted_cost + h.padding_cost)[:, :, None]
+        self._best = np.argmin(J, axis=1)
+        choice = self._choice[q]
+        choice[...] = 0.0
+        np.put_along_axis(choice, self._best[:, None, :], 1.0, axis=1)
+        task_cost, _ = h.propagate(reliability)
+        production_cost = h.production_costs(task_cost)
+        production_choice = self._production_probability[q]
+        production_choice[...] = 0.0
+        np.put_along_axis(
+            production_choice, np.argmin(production_cost, axis=1)[:, None, :], 1.0, axis=1
+        )
+        return np.argmin(task_cost, axis=0)
+
+    def choose(
+        self, q: int, automaton: np.ndarray, alive: np.ndarray, rng: np.random.Generator
+    ) -> np.ndarray:
+        return self._best[automaton, self._columns]
+
+    def observe(
+        self,
+        q: int,
+        automaton: np.ndarray,
+        slot: np.ndarray,
+        success: np.ndarray,
+        alive: np.ndarray,
+        counts: np.ndarray,
+    ) -> None:
+        runs = self._columns[alive]
+        k, j, z = automaton[alive], slot[alive], success[alive]
+        self._successes[q, k, j, runs] += z
+        self._failures[q, k, j, runs] += 1.0 - z
+
+
+@dataclass
+class Thompson(PosteriorScheme):
+    """Thompson sampling over the hierarchy: every iteration samples each reliability from its
+    Beta posterior and takes the task and algorithms of least sampled J through the propagation
+    (combinatorial Thompson sampling with probabilistically triggered arms)."""
+
+    name: ClassVar[str] = "thompson"
+
+    def index(self, q: int, rng: np.random.Generator) -> np.ndarray:
+        sample = np.zeros(self._successes.shape[1:])
+        valid = self.h.valid
+        sample[valid] = rng.beta(self._successes[q][valid], self._failures[q][valid])
+        return sample
+
+
+def kl_upper(mean: np.ndarray, count: np.ndarray, level: np.ndarray, steps: int = 24) -> np.ndarray:
+    """The largest ``x >= mean`` with ``count * KL(mean, x) <= level`` (Bernoulli KL), by
+    bisection to ``2^-steps``."""
+    low = mean.copy()
+    high = np.ones_like(mean)
+    p = np.clip(mean, 1e-12, 1.0 - 1e-12)
+    for _ in range(steps):
+        x = 0.5 * (low + high)
+        xc = np.clip(x, 1e-12, 1.0 - 1e-12)
+        kl = p * np.log(p / xc) + (1.0 - p) * np.log((1.0 - p) / (1.0 - xc))
+        inside = count * kl <= level
+        low = np.where(inside, x, low)
+        high = np.where(inside, high, x)
+    return low
+
+
+@dataclass
+class KLUCB(PosteriorScheme):
+    """KL-UCB (optimistic): each algorithm is rated with the upper confidence reliability
+    ``max{x : n KL(p, x) <= log t + c log log t}`` of its posterior mean ``p`` over ``n`` (prior
+    and real) observations, ``t`` the iterations in the state set so far."""
+
+    name: ClassVar[str] = "klucb"
+    c: float = 0.0
+
+    def __post_init__(self) -> None:
+        if not 0.0 <= self.c <= 10.0:
+            raise ValueError(f"klucb: c must be in [0, 10], got {self.c!r}")
+
+    def index(self, q: int, rng: np.random.Generator) -> np.ndarray:
+        t = max(self._iterations[q], 2.0)
+        level = np.log(t) + self.c * np.log(max(np.log(t), 1.0))
+        successes, failures = self._successes[q], self._failures[q]
+        count = successes + failures
+        return kl_upper(successes / count, count, np.full_like(count, level))
+
+
+@dataclass
+class DiscountedThompson(Thompson):
+    """Discounted Thompson sampling: before each iteration every posterior of the state set moves
+    a fraction ``1 - discount`` back toward its prior, so that old outcomes fade (an effective
+    memory of about ``1 / (1 - discount)`` iterations) and a change the machine is not told of is
+    tracked."""
+
+    name: ClassVar[str] = "discounted-thompson"
+    discount: float = 0.99
+
+    def __post_init__(self) -> None:
+        if not 0.0 < self.discount <= 1.0:
+            raise ValueError(
+                f"discounted-thompson: discount must be in (0, 1], got {self.discount!r}"
+            )
+
+    def plan(self, q: int, rng: np.random.Generator) -> np.ndarray:
+        gamma = self.discount
+        self._successes[q] = gamma * self._successes[q] + (1.0 - gamma) * self._prior_successes[q]
+        self._failures[q] = gamma * self._failures[q] + (1.0 - gamma) * self._prior_failures[q]
+        return super().plan(q, rng)
+
+
+@dataclass
+class ChangeDetectionThompson(Thompson):
+    """Thompson sampling with change detection: each algorithm's outcomes since its last restart
+    feed a two-sided Bernoulli CUSUM around the mean of its first ``warmup`` outcomes, with drift
+    ``drift``; when either side exceeds ``threshold`` the algorithm's posterior restarts from its
+    prior (a local restart, as in CUSUM-UCB)."""
+
+    name: ClassVar[str] = "cd-thompson"
+    warmup: int = 20
+    drift: float = 0.05
+    threshold: float = 4.0
+
+    def __post_init__(self) -> None:
+        if self.warmup < 1:
+            raise ValueError(f"cd-thompson: warmup must be >= 1, got {self.warmup!r}")
+        if not 0.0 <= self.drift < 1.0:
+            raise ValueError(f"cd-thompson: drift must be in [0, 1), got {self.drift!r}")
+        if self.threshold <= 0.0:
+            raise ValueError(f"cd-thompson: threshold must be > 0, got {self.threshold!r}")
+
+    def _allocate(self, prior: Prior | None) -> None:
+        super()._allocate(prior)
+        shape = self._successes.shape
+        self._seen = np.zeros(shape)
+        self._reference = np.zeros(shape)
+        self._upper = np.zeros(shape)
+        self._lower = np.zeros(shape)
+        self.restarts = np.zeros(shape)
+        """How many times each algorithm's posterior restarted."""
+
+    def observe(
+        self,
+        q: int,
+        automaton: np.ndarray,
+        slot: np.ndarray,
+        success: np.ndarray,
+        alive: np.ndarray,
+        counts: np.ndarray,
+    ) -> None:
+        super().observe(q, automaton, slot, success, alive, counts)
+        runs = self._columns[alive]
+        k, j, z = automaton[alive], slot[alive], success[alive].astype(float)
+        index = (q, k, j, runs)
+        seen = self._seen[index] + 1.0
+        self._seen[index] = seen
+        warming = seen <= self.warmup
+        reference = np.where(
+            warming,
+            self._reference[index] + (z - self._reference[index]) / seen,
+            self._reference[index],
+        )
+        self._reference[index] = reference
+        upper = np.where(
+            warming, 0.0, np.maximum(0.0, self._upper[index] + z - reference - self.drift)
+        )
+        lower = np.where(
+            warming, 0.0, np.maximum(0.0, self._lower[index] + reference - z - self.drift)
+        )
+        alarm = (upper > self.threshold) | (lower > self.threshold)
+        self._upper[index] = np.where(alarm, 0.0, upper)
+        self._lower[index] = np.where(alarm, 0.0, lower)
+        self._seen[index] = np.where(alarm, 0.0, seen)
+        self._reference[index] = np.where(alarm, 0.0, reference)
+        prior_s = np.broadcast_to(self._prior_successes, self._successes.shape)[index]
+        prior_f = np.broadcast_to(self._prior_failures, self._failures.shape)[index]
+        self._successes[index] = np.where(alarm, prior_s, self._successes[index])
+        self._failures[index] = np.where(alarm, prior_f, self._failures[index])
+        self.restarts[index] += alarm
+
+
+SCHEMES: dict[str, type[Scheme]] = {
+    cls.name: cls
+    for cls in (Fu, Pursuit, Thompson, KLUCB, DiscountedThompson, ChangeDetectionThompson)
+}
+"""Every scheme, by the name ``--scheme`` selects it by."""
+
+
+def parse_scheme(spec: str) -> Scheme:
+    """A scheme from ``NAME[:PARAM=VALUE,...]``, e.g. ``thompson``, ``pursuit:gain=0.1``.
+
+    Raises :class:`ValueError` naming the unknown scheme or parameter, or the bad value.
+    """
+    name, _, rest = spec.strip().partition(":")
+    if name not in SCHEMES:
+        raise ValueError(f"unknown scheme {name!r}: choose one of {', '.join(SCHEMES)}")
+    cls = SCHEMES[name]
+    known = {f.name: f for f in fields(cls)}  # type: ignore[arg-type]
+    public = {n: n for n in known}
+    values: dict[str, object] = {}
+    for item in filter(None, (part.strip() for part in rest.split(","))):
+        key, equals, text = item.partition("=")
+        key = key.strip()
+        if not equals or key not in public:
+            listed = ", ".join(public) or "none"
+            raise ValueError(
+                f"scheme {name!r}: unknown parameter {key!r} (parameters: {listed}); write "
+                f"{name}:PARAM=VALUE"
+            )
+        field_type = known[public[key]].type
+        try:
+            value: object = int(text) if field_type in ("int", int) else float(text)
+        except ValueError:
+            raise ValueError(
+                f"scheme {name!r}: parameter {key} must be a number, got {text.strip()!r}"
+            ) from None
+        if isinstance(value, float) and not np.isfinite(value):
+            raise ValueError(f"scheme {name!r}: parameter {key} must be finite, got {text!r}")
+        values[public[key]] = value
+    return cls(**values)  # type: ignore[call-arg]
