@@ -221,7 +221,7 @@ class Learner:
         return self.arrange(*self.state_arrays())
 
     def moments(self) -> np.ndarray:
-        """Sums over runs of :meth:`snapshot` and of its square: ``[moment, quantity, set, alt]``."""
+        """Sums over runs of :meth:`snapshot` and of its square ``[moment, quantity, set, alt]``."""
         values = self.snapshot()
         return np.stack([values.sum(axis=-1), np.square(values).sum(axis=-1)])
 

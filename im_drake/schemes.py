@@ -296,7 +296,7 @@ class PosteriorScheme(Scheme):
 
     @abstractmethod
     def index(self, q: int, rng: np.random.Generator) -> np.ndarray:
-        """The reliability each algorithm is rated with this iteration ``[automaton, slot, run]``."""
+        """The reliability each algorithm is rated with now ``[automaton, slot, run]``."""
 
     def estimate(self) -> np.ndarray:
         return self._successes / (self._successes + self._failures)
