@@ -9,6 +9,7 @@ so that this package never imports them.
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import shutil
 import sys
@@ -16,6 +17,8 @@ import tempfile
 from collections.abc import Callable, Sequence
 from importlib import metadata
 from pathlib import Path
+
+from tqdm import tqdm
 
 from im_drake.experiment import (
     PAPER_FORGETTING,
@@ -25,7 +28,11 @@ from im_drake.experiment import (
     Schedule,
     run_experiment,
 )
+from im_drake.hierarchy import KEYINGS
+from im_drake.learner import PriorBelief
 from im_drake.machine import Machine, MachineError, default_machine_path, load_machine
+from im_drake.priors import load_prior
+from im_drake.schemes import SCHEMES, parse_scheme
 
 """Forgetting factor of ``reproduce``: the paper used one but does not give its value."""
 
@@ -145,14 +152,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="event R and C for the task cost: the best-rated algorithm's, or the "
         "probability-weighted mean (default: best)",
     )
-    learn.add_argument(
-        "--coordination",
-        choices=("event", "task"),
-        default="event",
-        help="one Coordination automaton per event (the paper's), or per (task, event): the "
-        "algorithm choice and its reliability estimates keyed by the task being executed "
-        "(default: event)",
-    )
+    _learning_options(learn)
     learn.add_argument("--seed", type=int, default=0, help="seed of all randomness (default: 0)")
     learn.add_argument(
         "--env",
@@ -173,6 +173,74 @@ def build_parser() -> argparse.ArgumentParser:
     _progress_option(learn)
     learn.set_defaults(handler=_learn)
 
+    compare = commands.add_parser(
+        "compare",
+        help="run several learning schemes side by side against the off-line optimum",
+        description=(
+            "Run every scheme of --schemes on the same environment random numbers and record, per "
+            "iteration: the fraction of runs whose recommended design (least estimated J) is "
+            "within 0.01 of J* (with its Wilson interval), the expected J of the policy minus "
+            "J*, and the cumulative regret in J. Writes compare.csv and compare.png and prints "
+            "the measures at the end of each phase (and at --at)."
+        ),
+    )
+    compare.add_argument(
+        "machine", type=Path, metavar="MACHINE.toml", help="machine file or shipped machine"
+    )
+    compare.add_argument(
+        "--schemes",
+        default="fu,thompson",
+        help="comma-separated schemes, each NAME[:PARAM=VALUE;...][@KEYING], ';' between "
+        f"parameters, '@event'/'@task'/'@context' for a keying of its own (schemes: "
+        f"{', '.join(SCHEMES)}; default: fu,thompson)",
+    )
+    compare.add_argument(
+        "--runs", type=positive_int, default=500, help="runs per scheme (default: 500)"
+    )
+    compare.add_argument(
+        "--iterations", type=positive_int, default=400, help="iterations per run (default: 400)"
+    )
+    compare.add_argument(
+        "--state", default="0", help="initial environment state, by index or name (default: 0)"
+    )
+    compare.add_argument(
+        "--switch-at", type=positive_int, metavar="K", help="switch the state after iteration K"
+    )
+    compare.add_argument(
+        "--switch-to", default=None, help="state after the switch (default: the next state)"
+    )
+    compare.add_argument(
+        "--observed", action="store_true", help="the machine observes the environment state"
+    )
+    compare.add_argument(
+        "--truth",
+        type=Path,
+        default=None,
+        metavar="MACHINE.toml",
+        help="machine file whose reliabilities give J* and the table outcomes (default: the "
+        "machine itself); e.g. grab-strut-drake-table for grab-strut-drake --env drake",
+    )
+    compare.add_argument(
+        "--at",
+        default="",
+        metavar="T1,T2,...",
+        help="also print the measures at these iterations",
+    )
+    _learning_options(compare, schemes=False, forgetting=True)
+    compare.add_argument("--seed", type=int, default=0, help="seed of all randomness (default: 0)")
+    compare.add_argument(
+        "--env",
+        default="table",
+        help="environment: table (Bernoulli draws from the truth table) or a registered one "
+        f"({', '.join(_environment_names()) or 'none installed'})",
+    )
+    compare.add_argument(
+        "--workers", type=positive_int, default=1, help="worker processes for --env (default: 1)"
+    )
+    compare.add_argument("--out", type=Path, required=True, help="output folder")
+    _progress_option(compare)
+    compare.set_defaults(handler=_compare)
+
     for entry_point in metadata.entry_points(group=COMMAND_GROUP):
         try:
             register: Callable[[argparse._SubParsersAction], None] = entry_point.load()
@@ -180,6 +248,53 @@ def build_parser() -> argparse.ArgumentParser:
             continue
         register(commands)
     return parser
+
+
+def _learning_options(
+    parser: argparse.ArgumentParser, schemes: bool = True, forgetting: bool = False
+) -> None:
+    """The options that choose how the machine learns, shared by ``learn`` and ``compare``."""
+    parser.add_argument(
+        "--coordination",
+        choices=KEYINGS,
+        default="context",
+        help="what the Coordination automata and their reliability statistics are keyed by: "
+        "the event (the paper's), the (task, event) pair, or the event's context as the machine "
+        "file declares it (the same as 'event' for a machine without contexts; default: context)",
+    )
+    if schemes:
+        parser.add_argument(
+            "--scheme",
+            default="fu",
+            metavar="NAME[:PARAM=VALUE,...]",
+            help=f"learning scheme: {', '.join(SCHEMES)} (default: fu, the paper's; see "
+            "docs/design.md for each scheme's parameters)",
+        )
+    if forgetting:
+        parser.add_argument(
+            "--forgetting",
+            type=float,
+            default=1.0,
+            metavar="B",
+            help="forgetting factor of the fu/pursuit reliability estimate, in (0, 1]; 1 is the "
+            "plain recursive mean of eq. 2 (default: 1)",
+        )
+    parser.add_argument(
+        "--prior",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="model-based reliabilities as Beta priors: the agreement.csv of `im-drake analyze` "
+        "or a TOML prior file (docs/design.md, 'Learning schemes')",
+    )
+    parser.add_argument(
+        "--prior-strength",
+        type=float,
+        default=None,
+        metavar="N",
+        help="pseudo-observations of every prior reliability (default: from the file: its "
+        "'strength', or derived from the model's bound)",
+    )
 
 
 def _progress_option(parser: argparse.ArgumentParser) -> None:
@@ -232,18 +347,7 @@ def _reproduce(arguments: argparse.Namespace) -> int:
 
 def _learn(arguments: argparse.Namespace) -> int:
     machine = load_machine(arguments.machine)
-    initial = _state(machine, arguments.state, "--state")
-    if arguments.switch_at is not None:
-        after = (
-            _state(machine, arguments.switch_to, "--switch-to")
-            if arguments.switch_to is not None
-            else (initial + 1) % len(machine.states)
-        )
-        schedule = Schedule.switch(initial, after, at=arguments.switch_at)
-    elif arguments.switch_to is not None:
-        raise UsageError("--switch-to needs --switch-at K")
-    else:
-        schedule = Schedule.constant(initial)
+    schedule = _schedule(machine, arguments)
     if not 0.0 < arguments.forgetting <= 1.0:
         raise UsageError(f"--forgetting must be in (0, 1], got {arguments.forgetting}")
     factory = environment_factory(arguments.env)
@@ -259,7 +363,9 @@ def _learn(arguments: argparse.Namespace) -> int:
         forgetting=arguments.forgetting,
         propagation=arguments.propagation,
         coordination=arguments.coordination,
+        scheme=_scheme(arguments.scheme),
         seed=arguments.seed,
+        prior=_prior(arguments, machine),
     )
     result = run_experiment(
         machine,
@@ -272,6 +378,155 @@ def _learn(arguments: argparse.Namespace) -> int:
     written = write_outputs(result, arguments.out, str(arguments.machine))
     print_report(result, written)
     return 0
+
+
+def _scheme(spec: str, option: str = "--scheme") -> str:
+    try:
+        return parse_scheme(spec).spec if ":" in spec else parse_scheme(spec).name
+    except ValueError as error:
+        raise UsageError(f"{option}: {error}") from None
+
+
+def _prior(arguments: argparse.Namespace, machine: Machine) -> PriorBelief | None:
+    if arguments.prior is None:
+        if arguments.prior_strength is not None:
+            raise UsageError("--prior-strength needs --prior FILE")
+        return None
+    return load_prior(arguments.prior, machine, arguments.prior_strength)
+
+
+def _schedule(machine: Machine, arguments: argparse.Namespace) -> Schedule:
+    initial = _state(machine, arguments.state, "--state")
+    if arguments.switch_at is not None:
+        after = (
+            _state(machine, arguments.switch_to, "--switch-to")
+            if arguments.switch_to is not None
+            else (initial + 1) % len(machine.states)
+        )
+        return Schedule.switch(initial, after, at=arguments.switch_at)
+    if arguments.switch_to is not None:
+        raise UsageError("--switch-to needs --switch-at K")
+    return Schedule.constant(initial)
+
+
+def _compare(arguments: argparse.Namespace) -> int:
+    from im_drake.compare import CompareSettings, compare, format_table, plot, write_csv
+
+    machine = load_machine(arguments.machine)
+    truth = machine if arguments.truth is None else load_machine(arguments.truth)
+    schedule = _schedule(machine, arguments)
+    if arguments.switch_at is not None and arguments.switch_at >= arguments.iterations:
+        raise UsageError(
+            f"--switch-at {arguments.switch_at} is not before --iterations "
+            f"{arguments.iterations}: the switch would never happen"
+        )
+    specs = tuple(_compare_entry(entry) for entry in _split(arguments.schemes))
+    if not specs:
+        raise UsageError("--schemes: name at least one scheme")
+    if len(set(specs)) != len(specs):
+        raise UsageError(f"--schemes: a scheme is named twice ({arguments.schemes})")
+    try:
+        at = sorted({int(t) for t in _split(arguments.at)})
+    except ValueError:
+        raise UsageError(f"--at: give iterations as T1,T2,..., got {arguments.at!r}") from None
+    if any(not 1 <= t <= arguments.iterations for t in at):
+        raise UsageError(f"--at: iterations must be in 1..{arguments.iterations}, got {at}")
+    if not 0.0 < arguments.forgetting <= 1.0:
+        raise UsageError(f"--forgetting must be in (0, 1], got {arguments.forgetting}")
+    factory = environment_factory(arguments.env)
+    settings = CompareSettings(
+        schemes=specs,
+        runs=arguments.runs,
+        iterations=arguments.iterations,
+        schedule=schedule.changes,
+        observed=arguments.observed,
+        keying=arguments.coordination,
+        forgetting=arguments.forgetting,
+        seed=arguments.seed,
+        prior=_prior(arguments, machine),
+    )
+    from im_drake.compare import check_truth
+
+    check_truth(machine, truth)
+    total = len(specs) * arguments.runs * arguments.iterations
+    with tqdm(total=total, disable=arguments.no_progress, desc="iterations", leave=False) as bar:
+        result = compare(
+            machine, settings, truth, factory, workers=arguments.workers, progress=bar.update
+        )
+    phase_ends = [first - 1 for first, _ in schedule.changes[1:]] + [arguments.iterations]
+    print(
+        f"{machine.name}: {len(specs)} scheme(s) x {arguments.runs} runs x "
+        f"{arguments.iterations} iterations against the {result.environment} environment "
+        f"(J* from {truth.name}; Coordination keyed by {arguments.coordination})"
+    )
+    for state, design in result.optimum.items():
+        print(f"  J* {machine.states[state]}: {design.objective:.4f}  {design.label}")
+    print()
+    print(format_table(result, sorted(set(phase_ends) | set(at))))
+    print()
+    for curves in result.curves:
+        print(f"  {curves.scheme}: {curves.seconds:.2f} s")
+
+    def write(scratch: Path) -> list[Path]:
+        import matplotlib.pyplot as plt
+
+        write_csv(result, scratch / "compare.csv")
+        figure = plot(result)
+        figure.savefig(scratch / "compare.png", dpi=120)
+        plt.close(figure)
+        summary = {
+            "machine": machine.name,
+            "truth": truth.name,
+            "environment": result.environment,
+            "settings": settings.as_dict(),
+            "optimum": {
+                machine.states[s]: {"design": d.label, "J": d.objective}
+                for s, d in result.optimum.items()
+            },
+            "seconds": {c.scheme: c.seconds for c in result.curves},
+        }
+        (scratch / "compare.json").write_text(json.dumps(summary, indent=2) + "\n")
+        return [scratch / "compare.csv", scratch / "compare.png", scratch / "compare.json"]
+
+    written = _write_folder(arguments.out, write)
+    print()
+    for path in written:
+        print(f"wrote {path}")
+    return 0
+
+
+def _compare_entry(entry: str) -> str:
+    """``NAME[:P=V;...][@KEYING]`` of ``--schemes`` in its canonical form."""
+    spec, at, keying = entry.partition("@")
+    if at and keying.strip() not in KEYINGS:
+        raise UsageError(
+            f"--schemes: {entry!r}: unknown keying {keying.strip()!r} after '@' (keyings: "
+            f"{', '.join(KEYINGS)})"
+        )
+    canonical = _scheme(spec.replace(";", ","), "--schemes")
+    return canonical + (f"@{keying.strip()}" if at else "")
+
+
+def _split(text: str) -> list[str]:
+    return [part.strip() for part in text.split(",") if part.strip()]
+
+
+def _write_folder(out: Path, write: Callable[[Path], list[Path]]) -> list[Path]:
+    """Write files into a scratch folder beside ``out``, then move them in: an interrupted or
+    failed write leaves nothing half-written in ``out``."""
+    out.parent.mkdir(parents=True, exist_ok=True)
+    scratch = Path(tempfile.mkdtemp(prefix=f".{out.name}-", dir=out.parent))
+    try:
+        files = write(scratch)
+        out.mkdir(exist_ok=True)
+        written = []
+        for path in files:
+            target = out / path.name
+            os.replace(path, target)
+            written.append(target)
+    finally:
+        shutil.rmtree(scratch, ignore_errors=True)
+    return written
 
 
 def _state(machine: Machine, text: str, option: str) -> int:

@@ -15,17 +15,25 @@ import queue
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field, replace
+from typing import TYPE_CHECKING
 
 import numpy as np
 from threadpoolctl import threadpool_limits
 from tqdm import tqdm
 
+from im_drake.design import conditional_reliabilities
 from im_drake.environment import Environment, TableEnvironment
-from im_drake.hlsa import HLSA, Coordination, Execution, LearningConfig, MachineLayout, Propagation
+from im_drake.hierarchy import KEYINGS, Hierarchy, Keying
+from im_drake.hlsa import HLSA, Execution, LearningConfig, Propagation
+from im_drake.learner import Learner, PriorBelief
 from im_drake.learning import RecursiveMean
 from im_drake.machine import Machine, MachineError
+from im_drake.schemes import parse_scheme
 
 EnvironmentFactory = Callable[[Machine], Environment]
+
+if TYPE_CHECKING:
+    from im_drake.compare import CompareSettings
 
 
 @dataclass(frozen=True)
@@ -79,8 +87,14 @@ class ExperimentSettings:
     observed: bool = False
     forgetting: float = 1.0
     propagation: Propagation = "best"
-    coordination: Coordination = "event"
+    coordination: Keying = "context"
+    """What the Coordination automata are keyed by: ``"event"`` (the paper's), ``"task"``, or
+    ``"context"`` (the machine's contexts; the same as ``"event"`` for a machine without)."""
+    scheme: str = "fu"
+    """The learning scheme, ``NAME[:PARAM=VALUE,...]`` (:func:`im_drake.schemes.parse_scheme`)."""
     seed: int = 0
+    prior: PriorBelief | None = None
+    """Model-based reliabilities to start from (``learn --prior``)."""
 
     def validate(self, machine: Machine) -> None:
         if self.runs < 1 or self.iterations < 1:
@@ -89,15 +103,45 @@ class ExperimentSettings:
             )
         if not 0.0 < self.forgetting <= 1.0:
             raise MachineError(f"the forgetting factor must be in (0, 1], got {self.forgetting}")
+        if self.coordination not in KEYINGS:
+            raise MachineError(
+                f"coordination must be one of {', '.join(KEYINGS)}, got {self.coordination!r}"
+            )
+        parse_scheme(self.scheme)
         for _, state in self.schedule.changes:
             machine.state_index(state)
+
+    def uses_paper_engine(self, machine: Machine) -> bool:
+        """True when the compiled HLSA of :mod:`im_drake.hlsa` runs the experiment (Fu's scheme
+        without contexts or priors); otherwise the general :class:`~im_drake.learner.Learner`."""
+        return (
+            parse_scheme(self.scheme).name == "fu"
+            and not machine.has_contexts
+            and self.prior is None
+        )
 
     def learning_config(self) -> LearningConfig:
         return LearningConfig(
             observed=self.observed,
             propagation=self.propagation,
-            coordination=self.coordination,
+            coordination="task" if self.coordination == "task" else "event",
             estimator=RecursiveMean(self.forgetting),
+        )
+
+    def make_learner(self, machine: Machine, runs: int) -> HLSA | Learner:
+        """The engine of ``runs`` runs for this experiment (see :meth:`uses_paper_engine`)."""
+        if self.uses_paper_engine(machine):
+            return HLSA(machine, runs, self.learning_config())
+        return Learner(
+            machine,
+            runs,
+            scheme=parse_scheme(self.scheme),
+            keying=self.coordination,
+            observed=self.observed,
+            forgetting=self.forgetting,
+            propagation=self.propagation,
+            prior=self.prior,
+            prior_state=self.schedule.changes[0][1],
         )
 
     @classmethod
@@ -114,8 +158,9 @@ class ExperimentSettings:
         )
 
     def as_dict(self) -> dict:
-        settings = asdict(self)
+        settings = asdict(replace(self, prior=None))
         settings["schedule"] = [list(change) for change in self.schedule.changes]
+        settings["prior"] = None if self.prior is None else self.prior.source
         return settings
 
 
@@ -124,17 +169,21 @@ class Alternative:
     """One recorded alternative: an algorithm of an event, or a production of a conflict set."""
 
     level: str  # "coordination" or "organization"
-    decision: str  # event id, or the conflict set's left-hand side
+    decision: str  # the automaton's label (e2, e2 @ <task>, e2 [stereo]), or the conflict set's lhs
     name: str  # algorithm name, or the production written "S -> e3 A"
+    event: str = ""  # the event id of a Coordination alternative
+    key: str = ""  # the key its automaton is kept under: "", the task, or the learning key
 
 
-def alternatives(machine: Machine, coordination: Coordination = "event") -> tuple[Alternative, ...]:
-    """The alternatives in the order of :meth:`HLSA.snapshot`."""
-    layout = MachineLayout(machine, coordination)
+def alternatives(machine: Machine, coordination: Keying = "context") -> tuple[Alternative, ...]:
+    """The alternatives in the order of :meth:`HLSA.snapshot` and :meth:`Learner.snapshot`."""
+    hierarchy = Hierarchy(
+        machine, coordination if machine.has_contexts or coordination == "task" else "event"
+    )
     algorithms = [
-        Alternative("coordination", layout.decision(i), a.name)
-        for i, (_, k) in enumerate(layout.automata)
-        for a in machine.events[k].algorithms
+        Alternative("coordination", a.label, algorithm.name, machine.events[a.event].id, a.key)
+        for a in hierarchy.automata
+        for algorithm in machine.events[a.event].algorithms
     ]
     productions = [Alternative("organization", p.lhs, str(p)) for p in machine.grammar.productions]
     return tuple(algorithms + productions)
@@ -178,7 +227,7 @@ class _Recorder:
 
     RAW_LIMIT_BYTES = 256 * 2**20
 
-    def __init__(self, hlsa: HLSA, iterations: int, keep: bool) -> None:
+    def __init__(self, hlsa: HLSA | Learner, iterations: int, keep: bool) -> None:
         self.hlsa = hlsa
         arrays = hlsa.state_arrays()
         raw_bytes = iterations * sum(a.nbytes for a in arrays)
@@ -293,13 +342,13 @@ class _Output:
     executions: list[tuple[int, int, int, Execution]] = field(default_factory=list)
 
 
-def _output(hlsa: HLSA, moments: np.ndarray, trajectories: np.ndarray | None) -> _Output:
-    rows = hlsa.layout.algorithm_rows
+def _output(hlsa: HLSA | Learner, moments: np.ndarray, trajectories: np.ndarray | None) -> _Output:
+    reliability, observations = hlsa.learned()
     return _Output(
         moments=moments,
         final=hlsa.snapshot(),
-        reliability=hlsa.reliability[:, rows],
-        observations=hlsa.observations[:, rows],
+        reliability=reliability,
+        observations=observations,
         trajectories=trajectories,
     )
 
@@ -311,17 +360,38 @@ def _table_chunk(
     seed: np.random.SeedSequence,
     keep: bool,
 ) -> _Output:
-    rng = np.random.Generator(np.random.PCG64(seed))
-    hlsa = HLSA(machine, runs, settings.learning_config())
-    table = TableEnvironment(machine).reliability_table(hlsa.layout)[
-        :, hlsa.layout.events.alternative, None
-    ]
+    hlsa = settings.make_learner(machine, runs)
     states = settings.schedule.states(settings.iterations)
     recorder = _Recorder(hlsa, settings.iterations, keep)
+    if isinstance(hlsa, HLSA):
+        rng = np.random.Generator(np.random.PCG64(seed))
+        table = TableEnvironment(machine).reliability_table(hlsa.layout)[
+            :, hlsa.layout.events.alternative, None
+        ]
+
+        def step(t: int) -> None:
+            hlsa.step_table(states[t], table[states[t]], rng)
+    else:
+        learner = hlsa
+        TableEnvironment(machine)  # names what the table lacks
+        truth = np.stack(
+            [
+                learner.hierarchy.truth(conditional_reliabilities(machine, s))
+                for s in range(len(machine.states))
+            ]
+        )
+        scheme_seed, environment_seed = seed.spawn(2)
+        rng = np.random.Generator(np.random.PCG64(scheme_seed))
+        environment_rng = np.random.Generator(np.random.PCG64(environment_seed))
+        shape = (learner.hierarchy.length, runs)
+
+        def step(t: int) -> None:
+            learner.step_table(int(states[t]), truth[states[t]], rng, environment_rng.random(shape))
+
     # The engine's matrix products are tiny: BLAS threads only add wake-up latency to each.
     with threadpool_limits(limits=1, user_api="blas"):
         for t in range(settings.iterations):
-            hlsa.step_table(states[t], table[states[t]], rng)
+            step(t)
             recorder.record(t)
             _tick()
     moments, trajectories = recorder.finish()
@@ -333,12 +403,12 @@ def _episode_run(
 ) -> _Output:
     assert _worker_environment is not None
     rng = np.random.Generator(np.random.PCG64(seed))
-    hlsa = HLSA(machine, 1, settings.learning_config())
+    hlsa = settings.make_learner(machine, 1)
     states = settings.schedule.states(settings.iterations)
     recorder = _Recorder(hlsa, settings.iterations, keep=True)
     log: list[tuple[int, int, int, Execution]] = []
     for t in range(settings.iterations):
-        _, executions = hlsa.step_environment(int(states[t]), _worker_environment, [rng])
+        executions = hlsa.step_environment(int(states[t]), _worker_environment, [rng])[-1]
         log.extend((run, t + 1, int(states[t]), replace(e, run=run)) for e in executions)
         recorder.record(t)
         _tick()
@@ -346,6 +416,59 @@ def _episode_run(
     output = _output(hlsa, moments, trajectories)
     output.executions = log
     return output
+
+
+def run_compare_episodes(
+    machine: Machine,
+    truth: Machine,
+    settings: CompareSettings,
+    scheme_index: int,
+    factory: EnvironmentFactory,
+    workers: int,
+    progress: Callable[[int], None] | None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """One scheme of a comparison against an environment (Drake): each run its own sequence of
+    episodes from its own generator (the same for every scheme), spread over ``workers``."""
+    seeds = np.random.SeedSequence(settings.seed).spawn(settings.runs)
+    jobs = [
+        (_compare_run, (machine, truth, settings, scheme_index, seeds[run]))
+        for run in range(settings.runs)
+    ]
+    with tqdm(total=settings.iterations * len(jobs), disable=True) as bar:
+        if progress is not None:
+            bar.update = progress  # type: ignore[method-assign]
+        outputs = _execute(jobs, machine, factory, workers, bar)
+    within = np.stack([o[0] for o in outputs], axis=1)
+    gap = np.stack([o[1] for o in outputs], axis=1)
+    return within, gap
+
+
+def _compare_run(
+    machine: Machine,
+    truth: Machine,
+    settings: CompareSettings,
+    scheme_index: int,
+    seed: np.random.SeedSequence,
+) -> tuple[np.ndarray, np.ndarray]:
+    from im_drake.compare import make_learner, optimum_costs, truth_tables
+
+    assert _worker_environment is not None
+    rng = np.random.Generator(np.random.PCG64(seed))
+    learner = make_learner(machine, 1, settings, scheme_index)
+    h = learner.hierarchy
+    table = truth_tables(truth, h)
+    states = settings.states()
+    j_star = optimum_costs(truth, states)
+    within = np.zeros(settings.iterations, dtype=bool)
+    gap = np.zeros(settings.iterations)
+    for t in range(settings.iterations):
+        state = int(states[t])
+        tasks, slots, _ = learner.step_environment(state, _worker_environment, [rng])
+        gap[t] = h.true_cost(table[state], tasks, slots)[1][0] - j_star[t]
+        j = h.true_cost(table[state], *learner.recommended(learner.state_set(state)))[1][0]
+        within[t] = j <= j_star[t] + settings.tolerance
+        _tick()
+    return within, gap
 
 
 # -- running jobs in this process or over worker processes --------------------------------------

@@ -423,6 +423,12 @@ class HLSA:
         """Probability and estimated J of each alternative ``[quantity, set, alternative, run]``."""
         return self.arrange(*self.state_arrays())
 
+    def learned(self) -> tuple[np.ndarray, np.ndarray]:
+        """Reliability estimates and observation counts ``[set, algorithm, run]`` (algorithms
+        automaton by automaton, in file order)."""
+        rows = self.layout.algorithm_rows
+        return self.reliability[:, rows], self.observations[:, rows]
+
     def moments(self) -> np.ndarray:
         """Sums over runs of :meth:`snapshot` and of its square: ``[moment, quantity, set, alt]``.
 

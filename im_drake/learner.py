@@ -37,6 +37,8 @@ class PriorBelief:
 
     reliability: Mapping[tuple[str, str, int, str], float]
     strength: Mapping[tuple[str, str, int, str], float]
+    source: str = ""
+    """Where the belief came from (a file name), for the records."""
 
 
 @dataclass
@@ -142,12 +144,13 @@ class Learner:
         state: int,
         environment: Environment,
         rngs: Sequence[np.random.Generator],
-    ) -> tuple[np.ndarray, list[Execution]]:
+    ) -> tuple[np.ndarray, np.ndarray, list[Execution]]:
         """One iteration against any environment, event by event in task order.
 
         ``rngs[r]`` is handed to run r's episode; the scheme's choices are drawn from ``rngs[0]``
         (one run per learner, as the experiments run it, keeps a run's numbers independent of how
-        runs are spread over workers).
+        runs are spread over workers). Returns the tasks, the slot executed at each position
+        ``[position, run]`` (-1 after the end) and every executed algorithm with its outcome.
         """
         h, scheme, q = self.hierarchy, self.scheme, self.state_set(state)
         rng = rngs[0]
@@ -178,7 +181,7 @@ class Learner:
             slots[position] = np.where(alive, slot, -1)
             self._observe(q, automaton, slot, success, alive)
         scheme.finish(q, tasks)
-        return tasks, executions
+        return tasks, slots, executions
 
     # -- what is recorded ------------------------------------------------------------------------
 

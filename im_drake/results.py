@@ -91,23 +91,42 @@ def learned_probabilities(
     """Mean probabilities over runs after ``iteration`` of the automata used in ``state``.
 
     With Coordination automata keyed by task, the algorithm probabilities are those of the
-    automata of the most probable task.
+    automata of the most probable task; keyed by context, those of the automaton each occurrence of
+    the most probable task reaches, given the most probable algorithms before it (an event that
+    occurs in two contexts is read in its first).
     """
+    machine = result.machine
     state_set = state if result.settings.observed else 0
     probability = result.mean[iteration - 1, 0, state_set]
     pairs = list(zip(probability, result.alternatives, strict=True))
     productions = {a.name: float(p) for p, a in pairs if a.level == "organization"}
-    prefix = ""
-    if result.settings.coordination == "task":
-        task = most_probable_task(result.machine, LearnedProbabilities(productions, {}))
-        prefix = f" @ {task}"
-    algorithms = {
-        (a.decision.removesuffix(prefix), a.name): float(p)
-        for p, a in pairs
-        if a.level == "coordination"
-        and a.decision.endswith(prefix)
-        and (prefix or " @ " not in a.decision)
-    }
+    coordination = [(a, float(p)) for p, a in pairs if a.level == "coordination"]
+    keyed = {a.key for a, _ in coordination} != {""}
+    if not keyed:
+        algorithms = {(a.event, a.name): p for a, p in coordination}
+        return LearnedProbabilities(productions=productions, algorithms=algorithms)
+    task = most_probable_task(machine, LearnedProbabilities(productions, {}))
+    by_key = {(a.event, a.key, a.name): p for a, p in coordination}
+    algorithms: dict[tuple[str, str], float] = {}
+    chosen: list[str] = []
+    for position, event_id in enumerate(task.events):
+        event = machine.event(event_id)
+        if result.settings.coordination == "task":
+            key = str(task)
+        elif event.context is None:
+            key = ""
+        else:
+            value = machine.occurrence_contexts(
+                type(task)(task.productions, task.events[: position + 1]),
+                chosen + [event.algorithms[0].name],
+            )[-1]
+            key = event.context.learned[value]
+        weights = [by_key[(event_id, key, a.name)] for a in event.algorithms]
+        chosen.append(event.algorithms[int(np.argmax(weights))].name)
+        for a, weight in zip(event.algorithms, weights, strict=True):
+            algorithms.setdefault((event_id, a.name), weight)
+    for a, p in coordination:
+        algorithms.setdefault((a.event, a.name), p)
     return LearnedProbabilities(productions=productions, algorithms=algorithms)
 
 
@@ -186,7 +205,9 @@ def summary(result: ExperimentResult, machine_file: str | None = None) -> dict:
     reliability = {
         set_name: [
             {
-                "event": alternative.decision,
+                "event": alternative.event,
+                "key": alternative.key,
+                "decision": alternative.decision,
                 "algorithm": alternative.name,
                 "estimate": float(result.reliability[s, i].mean()),
                 "observations": float(result.observations[s, i].mean()),

@@ -277,11 +277,16 @@ class PosteriorScheme(Scheme):
     algorithm (a sample, or an upper confidence bound) is propagated to choose the task of least
     J and, per automaton, its algorithm of least J."""
 
+    base: float = 1.0
+    """Pseudo-successes and pseudo-failures of the uninformed prior, ``Beta(base, base)``."""
+
     def _allocate(self, prior: Prior | None) -> None:
         h, sets, runs = self.h, self.sets, self.runs
         A, S = h.valid.shape
-        self._prior_successes = np.ones((sets, A, S, 1))
-        self._prior_failures = np.ones((sets, A, S, 1))
+        if not 0.0 < self.base <= 100.0:
+            raise ValueError(f"{self.name}: base must be in (0, 100], got {self.base!r}")
+        self._prior_successes = np.full((sets, A, S, 1), float(self.base))
+        self._prior_failures = np.full((sets, A, S, 1), float(self.base))
         if prior is not None:
             self._prior_successes = self._prior_successes + (prior.strength * prior.mean)[..., None]
             self._prior_failures = (
@@ -349,11 +354,16 @@ class Thompson(PosteriorScheme):
     (combinatorial Thompson sampling with probabilistically triggered arms)."""
 
     name: ClassVar[str] = "thompson"
+    base: float = 1.0
+    optimistic: int = 0
 
     def index(self, q: int, rng: np.random.Generator) -> np.ndarray:
         sample = np.zeros(self._successes.shape[1:])
         valid = self.h.valid
-        sample[valid] = rng.beta(self._successes[q][valid], self._failures[q][valid])
+        successes, failures = self._successes[q][valid], self._failures[q][valid]
+        sample[valid] = rng.beta(successes, failures)
+        if self.optimistic:
+            sample[valid] = np.maximum(sample[valid], successes / (successes + failures))
         return sample
 
 
@@ -376,22 +386,29 @@ def kl_upper(mean: np.ndarray, count: np.ndarray, level: np.ndarray, steps: int 
 @dataclass
 class KLUCB(PosteriorScheme):
     """KL-UCB (optimistic): each algorithm is rated with the upper confidence reliability
-    ``max{x : n KL(p, x) <= log t + c log log t}`` of its posterior mean ``p`` over ``n`` (prior
-    and real) observations, ``t`` the iterations in the state set so far."""
+    ``max{x : n KL(p, x) <= log h + c log log h}`` of its posterior mean ``p`` over ``n`` (prior
+    and real) observations. ``plus = 1`` (default): KL-UCB+ of Garivier and Cappe, ``h = t / n``
+    with ``t`` the iterations in the state set so far (less exploration of well-known
+    algorithms); ``plus = 0``: KL-UCB, ``h = t``."""
 
     name: ClassVar[str] = "klucb"
+    base: float = 1.0
     c: float = 0.0
+    plus: int = 1
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.c <= 10.0:
             raise ValueError(f"klucb: c must be in [0, 10], got {self.c!r}")
+        if self.plus not in (0, 1):
+            raise ValueError(f"klucb: plus must be 0 or 1, got {self.plus!r}")
 
     def index(self, q: int, rng: np.random.Generator) -> np.ndarray:
         t = max(self._iterations[q], 2.0)
-        level = np.log(t) + self.c * np.log(max(np.log(t), 1.0))
         successes, failures = self._successes[q], self._failures[q]
         count = successes + failures
-        return kl_upper(successes / count, count, np.full_like(count, level))
+        horizon = np.maximum(t / count, 1.0) if self.plus else np.full_like(count, t)
+        level = np.log(horizon) + self.c * np.log(np.maximum(np.log(horizon), 1.0))
+        return kl_upper(successes / count, count, level)
 
 
 @dataclass

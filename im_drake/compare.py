@@ -1,0 +1,397 @@
+"""Schemes side by side: every scheme on the same environment random numbers, against J*.
+
+For each scheme, ``runs`` independent learners follow the same schedule; every iteration records,
+per run, three things measured against the off-line optimum ``J*`` of the state in force (from the
+*truth* table: the machine file's reliabilities, or another machine's such as the Drake Monte
+Carlo's conditional table):
+
+- whether the run's **recommended design** (the task of least estimated J and, per automaton, the
+  algorithm of least estimated J, through the same propagation the machine learns with; point
+  estimates: the recursive mean for probability schemes, the posterior mean for posterior
+  schemes) is within ``tolerance`` (0.01) of ``J*``, by its true J;
+- the true expected J of the design the policy **executed** at that iteration minus ``J*``: an
+  unbiased sample of the policy's expected J minus ``J*``;
+- the cumulative sum of the latter, the run's (pseudo-)regret in J.
+
+Against the table environment all schemes see the same uniforms: a run's outcome at (iteration,
+position) is ``u < R`` with ``u`` from one environment stream per chunk of runs, shared by the
+schemes. Against another environment (Drake) each run's episodes are drawn from its own seeded
+generator, the same for every scheme.
+"""
+
+from __future__ import annotations
+
+import csv
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from scipy import stats
+from threadpoolctl import threadpool_limits
+
+from im_drake.design import Design, conditional_reliabilities, optimal_design
+from im_drake.hierarchy import KEYINGS, Hierarchy, Keying
+from im_drake.learner import Learner, PriorBelief
+from im_drake.machine import Machine, MachineError
+from im_drake.schemes import parse_scheme
+
+TOLERANCE = 0.01
+"""A recommended design within this much of J* counts as at the optimum."""
+
+CHUNK_RUNS = 2500
+"""Table runs are advanced in chunks of at most this many, each with its own streams."""
+
+
+@dataclass(frozen=True)
+class CompareSettings:
+    """What determines a comparison's numbers, besides the machines and environment."""
+
+    schemes: tuple[str, ...]
+    """Each ``NAME[:PARAM=VALUE,...][@KEYING]``: a scheme, and optionally its own keying."""
+    runs: int = 500
+    iterations: int = 400
+    schedule: tuple[tuple[int, int], ...] = ((1, 0),)
+    """``(first iteration, state)`` of each phase, from iteration 1."""
+    observed: bool = False
+    keying: Keying = "context"
+    forgetting: float = 1.0
+    seed: int = 0
+    tolerance: float = TOLERANCE
+    prior: PriorBelief | None = field(default=None, compare=False)
+
+    def states(self) -> np.ndarray:
+        """The state at each iteration (from 1)."""
+        states = np.empty(self.iterations, dtype=int)
+        for (first, state), nxt in zip(
+            self.schedule, list(self.schedule[1:]) + [(self.iterations + 1, -1)], strict=True
+        ):
+            states[first - 1 : nxt[0] - 1] = state
+        return states
+
+    def as_dict(self) -> dict:
+        return {
+            "schemes": list(self.schemes),
+            "runs": self.runs,
+            "iterations": self.iterations,
+            "schedule": [list(c) for c in self.schedule],
+            "observed": self.observed,
+            "keying": self.keying,
+            "forgetting": self.forgetting,
+            "seed": self.seed,
+            "tolerance": self.tolerance,
+            "prior": self.prior is not None,
+        }
+
+
+@dataclass
+class SchemeCurves:
+    """One scheme's per-run records ``[iteration, run]``."""
+
+    scheme: str
+    within: np.ndarray
+    gap: np.ndarray
+    seconds: float
+
+    @property
+    def regret(self) -> np.ndarray:
+        return np.cumsum(self.gap, axis=0)
+
+
+@dataclass
+class CompareResult:
+    machine: Machine
+    truth: Machine
+    settings: CompareSettings
+    environment: str
+    optimum: dict[int, Design]
+    curves: list[SchemeCurves]
+
+    def rows(self) -> list[dict]:
+        """One row per (iteration, scheme): the three measures with their uncertainty."""
+        states = self.settings.states()
+        rows = []
+        for curves in self.curves:
+            within = curves.within.sum(axis=1)
+            n = curves.within.shape[1]
+            low, high = wilson(within, n)
+            gap_mean, gap_se = _mean_se(curves.gap)
+            regret_mean, regret_se = _mean_se(curves.regret)
+            for t in range(len(states)):
+                rows.append(
+                    {
+                        "iteration": t + 1,
+                        "scheme": curves.scheme,
+                        "state": self.truth.states[states[t]],
+                        "within": within[t] / n,
+                        "within_low": low[t],
+                        "within_high": high[t],
+                        "gap": gap_mean[t],
+                        "gap_se": gap_se[t],
+                        "regret": regret_mean[t],
+                        "regret_se": regret_se[t],
+                    }
+                )
+        return rows
+
+
+def wilson(successes: np.ndarray, n: int, confidence: float = 0.95) -> tuple[np.ndarray, ...]:
+    """Wilson score interval of ``successes`` out of ``n`` (scipy.stats), elementwise."""
+    low = np.empty(len(successes))
+    high = np.empty(len(successes))
+    for i, k in enumerate(np.asarray(successes, dtype=int)):
+        interval = stats.binomtest(int(k), n).proportion_ci(confidence, method="wilson")
+        low[i], high[i] = interval.low, interval.high
+    return low, high
+
+
+def _mean_se(values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    n = values.shape[1]
+    mean = values.mean(axis=1)
+    se = values.std(axis=1, ddof=1) / np.sqrt(n) if n > 1 else np.full_like(mean, np.nan)
+    return mean, se
+
+
+def check_truth(machine: Machine, truth: Machine) -> None:
+    """The truth machine must have the same states, events and algorithms, and reliabilities."""
+    if not truth.has_reliabilities:
+        raise MachineError(
+            f"{truth.name}: J* needs a reliability for every algorithm (and context value); "
+            f"give --truth a machine file with a table"
+        )
+    if truth.states != machine.states:
+        raise MachineError(
+            f"the truth machine {truth.name!r} has states {list(truth.states)}, the machine "
+            f"{machine.name!r} {list(machine.states)}: they must be the same"
+        )
+    mine = [(e.id, tuple(a.name for a in e.algorithms)) for e in machine.events]
+    theirs = [(e.id, tuple(a.name for a in e.algorithms)) for e in truth.events]
+    if mine != theirs or truth.grammar != machine.grammar:
+        raise MachineError(
+            f"the truth machine {truth.name!r} must have the same events, algorithms and "
+            f"grammar as {machine.name!r}"
+        )
+
+
+def truth_tables(truth: Machine, hierarchy: Hierarchy) -> np.ndarray:
+    """``[state, event, context value, slot]`` true reliabilities."""
+    return np.stack(
+        [hierarchy.truth(conditional_reliabilities(truth, s)) for s in range(len(truth.states))]
+    )
+
+
+def compare(
+    machine: Machine,
+    settings: CompareSettings,
+    truth: Machine | None = None,
+    environment: Callable | None = None,
+    *,
+    workers: int = 1,
+    progress: Callable[[int], None] | None = None,
+) -> CompareResult:
+    """Run every scheme of ``settings`` (table environment from ``truth`` when ``environment`` is
+    None, else the environment factory, e.g. Drake's) and record the three measures."""
+    truth = machine if truth is None else truth
+    check_truth(machine, truth)
+    for entry in settings.schemes:
+        scheme_and_keying(entry, settings.keying)
+    for _, state in settings.schedule:
+        machine.state_index(state)
+    states = settings.states()
+    optimum = {s: optimal_design(truth, s) for s in sorted(set(states.tolist()))}
+    curves = []
+    for index, spec in enumerate(settings.schemes):
+        start = time.perf_counter()
+        if environment is None:
+            within, gap = _table_scheme(machine, truth, settings, index, progress)
+        else:
+            from im_drake.experiment import run_compare_episodes
+
+            within, gap = run_compare_episodes(
+                machine, truth, settings, index, environment, workers, progress
+            )
+        curves.append(SchemeCurves(spec, within, gap, time.perf_counter() - start))
+    name = (
+        "table"
+        if environment is None
+        else getattr(environment, "name", getattr(environment, "__name__", "environment"))
+    )
+    return CompareResult(machine, truth, settings, name, optimum, curves)
+
+
+def _chunks(runs: int) -> list[int]:
+    chunks = -(-runs // CHUNK_RUNS)
+    return [len(part) for part in np.array_split(np.arange(runs), chunks)]
+
+
+def scheme_and_keying(entry: str, default: Keying) -> tuple[str, Keying]:
+    """Split ``SCHEME[@KEYING]``; raises :class:`ValueError` for an unknown scheme or keying."""
+    spec, _, keying = entry.partition("@")
+    keying = keying.strip() or default
+    if keying not in KEYINGS:
+        raise ValueError(
+            f"{entry!r}: unknown keying {keying!r} after '@' (keyings: {', '.join(KEYINGS)})"
+        )
+    parse_scheme(spec)
+    return spec, keying  # type: ignore[return-value]
+
+
+def make_learner(
+    machine: Machine, runs: int, settings: CompareSettings, scheme_index: int
+) -> Learner:
+    states = settings.states()
+    spec, keying = scheme_and_keying(settings.schemes[scheme_index], settings.keying)
+    return Learner(
+        machine,
+        runs,
+        scheme=parse_scheme(spec),
+        keying=keying,
+        observed=settings.observed,
+        forgetting=settings.forgetting,
+        prior=settings.prior,
+        prior_state=int(states[0]),
+    )
+
+
+def optimum_costs(truth: Machine, states: np.ndarray) -> np.ndarray:
+    """J* of the state at each iteration."""
+    values = {s: optimal_design(truth, s).objective for s in set(states.tolist())}
+    return np.array([values[s] for s in states])
+
+
+def _table_scheme(
+    machine: Machine,
+    truth: Machine,
+    settings: CompareSettings,
+    scheme_index: int,
+    progress: Callable[[int], None] | None,
+) -> tuple[np.ndarray, np.ndarray]:
+    states = settings.states()
+    j_star = optimum_costs(truth, states)
+    sizes = _chunks(settings.runs)
+    seeds = np.random.SeedSequence(settings.seed).spawn(len(sizes))
+    within_parts, gap_parts = [], []
+    for size, seed in zip(sizes, seeds, strict=True):
+        environment_seed, *scheme_seeds = seed.spawn(1 + len(settings.schemes))
+        environment_rng = np.random.Generator(np.random.PCG64(environment_seed))
+        rng = np.random.Generator(np.random.PCG64(scheme_seeds[scheme_index]))
+        learner = make_learner(machine, size, settings, scheme_index)
+        h = learner.hierarchy
+        table = truth_tables(truth, h)
+        within = np.zeros((settings.iterations, size), dtype=bool)
+        gap = np.zeros((settings.iterations, size))
+        with threadpool_limits(limits=1, user_api="blas"):
+            for t in range(settings.iterations):
+                state = int(states[t])
+                uniforms = environment_rng.random((h.length, size))
+                tasks, slots = learner.step_table(state, table[state], rng, uniforms)
+                gap[t] = h.true_cost(table[state], tasks, slots)[1] - j_star[t]
+                recommended = learner.recommended(learner.state_set(state))
+                j = h.true_cost(table[state], *recommended)[1]
+                within[t] = j <= j_star[t] + settings.tolerance
+                if progress is not None:
+                    progress(1)
+        within_parts.append(within)
+        gap_parts.append(gap)
+    return np.concatenate(within_parts, axis=1), np.concatenate(gap_parts, axis=1)
+
+
+# -- outputs --------------------------------------------------------------------------------------
+
+CSV_COLUMNS = (
+    "iteration",
+    "scheme",
+    "state",
+    "within",
+    "within_low",
+    "within_high",
+    "gap",
+    "gap_se",
+    "regret",
+    "regret_se",
+)
+
+
+def write_csv(result: CompareResult, path: Path) -> None:
+    """``compare.csv``: one row per (iteration, scheme), :data:`CSV_COLUMNS`."""
+    with path.open("w", newline="", encoding="utf-8") as handle:
+        writer = csv.writer(handle)
+        writer.writerow(CSV_COLUMNS)
+        for row in result.rows():
+            writer.writerow(
+                [row[c] if isinstance(row[c], int | str) else f"{row[c]:.6g}" for c in CSV_COLUMNS]
+            )
+
+
+def table_at(result: CompareResult, iterations: Sequence[int]) -> list[dict]:
+    """The rows at the chosen iterations, scheme by scheme."""
+    wanted = set(iterations)
+    return [row for row in result.rows() if row["iteration"] in wanted]
+
+
+def format_table(result: CompareResult, iterations: Sequence[int]) -> str:
+    """A plain-text table of the three measures at ``iterations``."""
+    tolerance = result.settings.tolerance
+    within = f"within {tolerance} of J*"
+    header = (
+        f"{'iteration':>9}  {'state':<12} {'scheme':<28} {within:>22}"
+        f"  {'E[J]-J*':>14}  {'regret':>14}"
+    )
+    lines = [header]
+    for row in sorted(table_at(result, iterations), key=lambda r: (r["iteration"], 0)):
+        interval = f"{row['within']:.3f} [{row['within_low']:.2f}, {row['within_high']:.2f}]"
+        gap = f"{row['gap']:.4f} ±{row['gap_se']:.4f}"
+        regret = f"{row['regret']:.1f} ±{row['regret_se']:.1f}"
+        lines.append(
+            f"{row['iteration']:>9}  {row['state']:<12} {row['scheme']:<28} {interval:>22}"
+            f"  {gap:>14}  {regret:>14}"
+        )
+    return "\n".join(lines)
+
+
+def plot(result: CompareResult):
+    """``compare.png``: the three measures against iterations, one line per scheme (95% bands)."""
+    import matplotlib.pyplot as plt
+
+    rows = result.rows()
+    figure, axes = plt.subplots(1, 3, figsize=(15, 4.2), sharex=True)
+    switches = [first - 1 for first, _ in result.settings.schedule[1:]]
+    for curves in result.curves:
+        mine = [r for r in rows if r["scheme"] == curves.scheme]
+        t = np.array([r["iteration"] for r in mine])
+        for ax, key, low, high in (
+            (axes[0], "within", "within_low", "within_high"),
+            (axes[1], "gap", None, None),
+            (axes[2], "regret", None, None),
+        ):
+            y = np.array([r[key] for r in mine])
+            (line,) = ax.plot(t, y, lw=1.3, label=curves.scheme)
+            if low is None:
+                se = np.nan_to_num(np.array([r[key + "_se"] for r in mine]))
+                lo, hi = y - 1.96 * se, y + 1.96 * se
+            else:
+                lo = np.array([r[low] for r in mine])
+                hi = np.array([r[high] for r in mine])
+            ax.fill_between(t, lo, hi, color=line.get_color(), alpha=0.15, lw=0)
+    titles = (
+        f"runs whose recommended design is within {result.settings.tolerance} of J*",
+        "expected J of the policy minus J*",
+        "cumulative regret in J",
+    )
+    for ax, title in zip(axes, titles, strict=True):
+        ax.set_title(title, fontsize=9)
+        ax.set_xlabel("iterations")
+        ax.grid(alpha=0.3)
+        for switch in switches:
+            ax.axvline(switch, color="0.5", ls="--", lw=0.8)
+    axes[0].set_ylim(0.0, 1.02)
+    axes[0].legend(fontsize=7, loc="best")
+    figure.suptitle(
+        f"{result.machine.name} ({result.environment}): {result.settings.runs} runs per scheme, "
+        f"Coordination keyed by {result.settings.keying}"
+        + (", state observed" if result.settings.observed else ""),
+        fontsize=10,
+    )
+    figure.tight_layout()
+    return figure
