@@ -382,7 +382,7 @@ def _learn(arguments: argparse.Namespace) -> int:
 
 def _scheme(spec: str, option: str = "--scheme") -> str:
     try:
-        return parse_scheme(spec).spec if ":" in spec else parse_scheme(spec).name
+        return parse_scheme(spec).spec
     except ValueError as error:
         raise UsageError(f"{option}: {error}") from None
 

@@ -165,12 +165,12 @@ def check_truth(machine: Machine, truth: Machine) -> None:
             f"the truth machine {truth.name!r} has states {list(truth.states)}, the machine "
             f"{machine.name!r} {list(machine.states)}: they must be the same"
         )
-    mine = [(e.id, tuple(a.name for a in e.algorithms)) for e in machine.events]
-    theirs = [(e.id, tuple(a.name for a in e.algorithms)) for e in truth.events]
+    mine = [(e.id, tuple(a.name for a in e.algorithms), e.context) for e in machine.events]
+    theirs = [(e.id, tuple(a.name for a in e.algorithms), e.context) for e in truth.events]
     if mine != theirs or truth.grammar != machine.grammar:
         raise MachineError(
-            f"the truth machine {truth.name!r} must have the same events, algorithms and "
-            f"grammar as {machine.name!r}"
+            f"the truth machine {truth.name!r} must have the same events, algorithms, contexts "
+            f"and grammar as {machine.name!r}"
         )
 
 

@@ -38,7 +38,7 @@ from im_drake.machine import Machine, MachineError
 DEFAULT_STRENGTH = 20.0
 """Pseudo-observations per reliability when neither the file nor a bound says otherwise."""
 MIN_STRENGTH = 2.0
-MAX_STRENGTH = 500.0
+MAX_STRENGTH = 100.0
 
 
 def strength_from_bound(point: float, bound: float) -> float:

@@ -32,6 +32,7 @@ from dataclasses import dataclass, fields
 from typing import ClassVar
 
 import numpy as np
+from scipy.special import betaln, expit
 
 from im_drake.hierarchy import Hierarchy
 
@@ -147,8 +148,13 @@ class Scheme(ABC):
 
     @property
     def spec(self) -> str:
-        """The scheme as ``--scheme`` writes it, e.g. ``thompson`` or ``pursuit:gain=0.05``."""
-        values = [f"{f.name}={getattr(self, f.name)!r}" for f in fields(self)]  # type: ignore[arg-type]
+        """The scheme as ``--scheme`` writes it, its parameters that differ from their defaults
+        included: ``thompson``, ``pursuit:gain=0.1``."""
+        values = [
+            f"{f.name}={getattr(self, f.name)!r}"
+            for f in fields(self)  # type: ignore[arg-type]
+            if getattr(self, f.name) != f.default
+        ]
         return self.name + (":" + ",".join(values) if values else "")
 
 
@@ -272,6 +278,7 @@ class Pursuit(ProbabilityScheme):
 # Posterior schemes
 
 
+@dataclass
 class PosteriorScheme(Scheme):
     """Beta posteriors per (set, automaton, algorithm); each iteration an *index* reliability per
     algorithm (a sample, or an upper confidence bound) is propagated to choose the task of least
@@ -279,18 +286,34 @@ class PosteriorScheme(Scheme):
 
     base: float = 1.0
     """Pseudo-successes and pseudo-failures of the uninformed prior, ``Beta(base, base)``."""
+    trust: float = 0.7
+    """With a model-informed prior: its weight in the robust prior ``trust Beta(model) + (1 -
+    trust) Beta(base, base)``; the posterior moves the weight to the uninformed part when the
+    outcomes contradict the model (1: the model prior alone)."""
 
     def _allocate(self, prior: Prior | None) -> None:
         h, sets, runs = self.h, self.sets, self.runs
         A, S = h.valid.shape
         if not 0.0 < self.base <= 100.0:
             raise ValueError(f"{self.name}: base must be in (0, 100], got {self.base!r}")
+        if not 0.0 < self.trust <= 1.0:
+            raise ValueError(f"{self.name}: trust must be in (0, 1], got {self.trust!r}")
         self._prior_successes = np.full((sets, A, S, 1), float(self.base))
         self._prior_failures = np.full((sets, A, S, 1), float(self.base))
+        self._mixed = prior is not None and self.trust < 1.0 and bool((prior.strength > 0).any())
         if prior is not None:
             self._prior_successes = self._prior_successes + (prior.strength * prior.mean)[..., None]
             self._prior_failures = (
                 self._prior_failures + (prior.strength * (1.0 - prior.mean))[..., None]
+            )
+            informed = (prior.strength > 0)[..., None]
+            self._log_odds = np.where(
+                informed,
+                np.log(self.trust / (1.0 - self.trust)) if self.trust < 1.0 else np.inf,
+                -np.inf,
+            )
+            self._prior_norm = betaln(self._prior_successes, self._prior_failures) - betaln(
+                self.base, self.base
             )
         self._successes = np.repeat(self._prior_successes, runs, axis=-1)
         self._failures = np.repeat(self._prior_failures, runs, axis=-1)
@@ -303,8 +326,37 @@ class PosteriorScheme(Scheme):
     def index(self, q: int, rng: np.random.Generator) -> np.ndarray:
         """The reliability each algorithm is rated with now ``[automaton, slot, run]``."""
 
+    def model_weight(self, q: int | slice = slice(None)) -> np.ndarray:
+        """Posterior weight of the model-informed part of the robust prior, per algorithm (0
+        where there is no model prior): the prior odds ``trust / (1 - trust)`` times the ratio of
+        the outcomes' marginal likelihoods under the two parts."""
+        successes, failures = self._successes[q], self._failures[q]
+        data_s = successes - self._prior_successes[q]
+        data_f = failures - self._prior_failures[q]
+        log_ratio = (
+            betaln(successes, failures)
+            - betaln(self.base + data_s, self.base + data_f)
+            - self._prior_norm[q]
+        )
+        return expit(self._log_odds[q] + log_ratio)
+
+    def posterior_parts(
+        self, q: int | slice = slice(None)
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """``(weight, a, b, a0, b0)``: the robust posterior ``weight Beta(a, b) + (1 - weight)
+        Beta(a0, b0)`` of every algorithm (weight 1 without a mixture)."""
+        successes, failures = self._successes[q], self._failures[q]
+        if not self._mixed:
+            one = np.ones_like(successes)
+            return one, successes, failures, successes, failures
+        data_s = successes - self._prior_successes[q]
+        data_f = failures - self._prior_failures[q]
+        weight = self.model_weight(q)
+        return weight, successes, failures, self.base + data_s, self.base + data_f
+
     def estimate(self) -> np.ndarray:
-        return self._successes / (self._successes + self._failures)
+        weight, a, b, a0, b0 = self.posterior_parts()
+        return weight * a / (a + b) + (1.0 - weight) * a0 / (a0 + b0)
 
     def probability(self) -> np.ndarray:
         return self._choice
@@ -354,16 +406,18 @@ class Thompson(PosteriorScheme):
     (combinatorial Thompson sampling with probabilistically triggered arms)."""
 
     name: ClassVar[str] = "thompson"
-    base: float = 1.0
     optimistic: int = 0
 
     def index(self, q: int, rng: np.random.Generator) -> np.ndarray:
         sample = np.zeros(self._successes.shape[1:])
         valid = self.h.valid
-        successes, failures = self._successes[q][valid], self._failures[q][valid]
-        sample[valid] = rng.beta(successes, failures)
+        weight, a, b, a0, b0 = (part[valid] for part in self.posterior_parts(q))
+        if self._mixed:
+            model = rng.random(weight.shape) < weight
+            a, b = np.where(model, a, a0), np.where(model, b, b0)
+        sample[valid] = rng.beta(a, b)
         if self.optimistic:
-            sample[valid] = np.maximum(sample[valid], successes / (successes + failures))
+            sample[valid] = np.maximum(sample[valid], a / (a + b))
         return sample
 
 
@@ -392,7 +446,6 @@ class KLUCB(PosteriorScheme):
     algorithms); ``plus = 0``: KL-UCB, ``h = t``."""
 
     name: ClassVar[str] = "klucb"
-    base: float = 1.0
     c: float = 0.0
     plus: int = 1
 
@@ -404,11 +457,12 @@ class KLUCB(PosteriorScheme):
 
     def index(self, q: int, rng: np.random.Generator) -> np.ndarray:
         t = max(self._iterations[q], 2.0)
-        successes, failures = self._successes[q], self._failures[q]
-        count = successes + failures
+        weight, a, b, a0, b0 = self.posterior_parts(q)
+        count = weight * (a + b) + (1.0 - weight) * (a0 + b0)
+        mean = weight * a / (a + b) + (1.0 - weight) * a0 / (a0 + b0)
         horizon = np.maximum(t / count, 1.0) if self.plus else np.full_like(count, t)
         level = np.log(horizon) + self.c * np.log(np.maximum(np.log(horizon), 1.0))
-        return kl_upper(successes / count, count, level)
+        return kl_upper(mean, count, level)
 
 
 @dataclass
@@ -420,18 +474,41 @@ class DiscountedThompson(Thompson):
 
     name: ClassVar[str] = "discounted-thompson"
     discount: float = 0.99
+    per_arm: int = 0
 
     def __post_init__(self) -> None:
         if not 0.0 < self.discount <= 1.0:
             raise ValueError(
                 f"discounted-thompson: discount must be in (0, 1], got {self.discount!r}"
             )
+        if self.per_arm not in (0, 1):
+            raise ValueError(f"discounted-thompson: per_arm must be 0 or 1, got {self.per_arm!r}")
 
     def plan(self, q: int, rng: np.random.Generator) -> np.ndarray:
-        gamma = self.discount
-        self._successes[q] = gamma * self._successes[q] + (1.0 - gamma) * self._prior_successes[q]
-        self._failures[q] = gamma * self._failures[q] + (1.0 - gamma) * self._prior_failures[q]
+        if not self.per_arm:
+            gamma = self.discount
+            prior_s, prior_f = self._prior_successes[q], self._prior_failures[q]
+            self._successes[q] = gamma * self._successes[q] + (1.0 - gamma) * prior_s
+            self._failures[q] = gamma * self._failures[q] + (1.0 - gamma) * prior_f
         return super().plan(q, rng)
+
+    def observe(
+        self,
+        q: int,
+        automaton: np.ndarray,
+        slot: np.ndarray,
+        success: np.ndarray,
+        alive: np.ndarray,
+        counts: np.ndarray,
+    ) -> None:
+        if self.per_arm:
+            index = (q, automaton[alive], slot[alive], self._columns[alive])
+            gamma = self.discount
+            prior_s = np.broadcast_to(self._prior_successes, self._successes.shape)[index]
+            prior_f = np.broadcast_to(self._prior_failures, self._failures.shape)[index]
+            self._successes[index] = gamma * self._successes[index] + (1.0 - gamma) * prior_s
+            self._failures[index] = gamma * self._failures[index] + (1.0 - gamma) * prior_f
+        super().observe(q, automaton, slot, success, alive, counts)
 
 
 @dataclass

@@ -202,7 +202,9 @@ def test_scheme_specs_name_their_errors() -> None:
     assert set(SCHEMES) == set(ALL)
     with pytest.raises(ValueError, match=r"unknown scheme 'ts': choose one of fu, pursuit"):
         parse_scheme("ts")
-    with pytest.raises(ValueError, match=r"unknown parameter .gamma. \(parameters: base, optimistic, discount\)"):
+    with pytest.raises(
+        ValueError, match=r"unknown parameter .gamma. \(parameters: base, optimistic, discount\)"
+    ):
         parse_scheme("discounted-thompson:gamma=0.9")
     with pytest.raises(ValueError, match=r"parameter gain must be a number, got 'fast'"):
         parse_scheme("pursuit:gain=fast")

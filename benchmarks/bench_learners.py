@@ -1,0 +1,281 @@
+"""Benchmark of the learning schemes: each figure of the learners' issue beside its target.
+
+On the shipped conditional table of the Drake machine (``grab-strut-drake-table``: the Drake Monte
+Carlo's reliabilities, grasps conditional on the pose source), every scheme with context keying
+and the paper's Fu scheme with one automaton per event, state observed, each state learned from
+its start (``im_drake.compare``: the recommended design within 0.01 of J*, the policy's expected J
+minus J*, the regret):
+
+- lights on: >= 0.65 of runs within 0.01 of J* at iteration 400, >= 0.90 by 1000; E[J] - J* <=
+  0.05 at 400; regret over the first 400 iterations <= 35;
+- lights off: >= 0.75 within 0.01 of J* at 400;
+- the lights going off at 400 without the machine being told: >= 0.65 within 0.01 of the
+  lights-off optimum 400 iterations later, while keeping >= 0.60 with the lights on at 400;
+- with model-informed priors (the project's own model-based reliabilities, ``analysis``): >= 0.95
+  at 400 in both states; with a wrong model (the MSD ordering after stereo reversed): >= 0.65 by
+  1000.
+
+On the paper's Table 1 machine (the paper's protocol, unobserved, lights off after 400): e2's
+sub-optimality (the expected J of e2's choice minus the best) <= 0.012 at 400 and <= 0.002 at 2000
+(stationary, lights on), <= 0.05 at 800 (400 after the unobserved switch).
+
+Speed: every scheme 500 runs x 800 iterations on the conditional table in <= 2 s on one core.
+
+Run: ``python3 benchmarks/bench_learners.py`` (``--runs 100`` for a shorter run; ``--prior FILE``
+to pass an ``agreement.csv`` instead of computing the model, which needs pydrake).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import os
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+from threadpoolctl import threadpool_limits
+
+from im_drake.compare import CompareSettings, compare
+from im_drake.design import conditional_reliabilities
+from im_drake.learner import Learner
+from im_drake.machine import load_machine
+from im_drake.priors import load_prior
+from im_drake.schemes import parse_scheme
+
+TABLE = load_machine("grab-strut-drake-table")
+PAPER = load_machine()
+SCHEMES = (
+    "fu@event",
+    "fu",
+    "pursuit",
+    "thompson",
+    "klucb",
+    "discounted-thompson:discount=0.996",
+    "cd-thompson",
+)
+UNOBSERVED = ("thompson", "discounted-thompson:discount=0.996", "cd-thompson")
+PRIOR_SCHEME = "thompson:trust=0.7"
+PRIOR_STRENGTH = 200.0
+
+
+def within(result, scheme: str, iteration: int) -> float:
+    curves = next(c for c in result.curves if c.scheme == scheme)
+    return float(curves.within[iteration - 1].mean())
+
+
+def gap(result, scheme: str, iteration: int) -> float:
+    curves = next(c for c in result.curves if c.scheme == scheme)
+    return float(curves.gap[iteration - 1].mean())
+
+
+def regret(result, scheme: str, iteration: int) -> float:
+    curves = next(c for c in result.curves if c.scheme == scheme)
+    return float(curves.regret[iteration - 1].mean())
+
+
+def verdict(value: float, target: float, at_least: bool) -> str:
+    met = value >= target if at_least else value <= target
+    return f"{value:7.3f}  ({'>=' if at_least else '<='} {target:g}: {'met' if met else 'MISSED'})"
+
+
+def model_prior_file(directory: Path) -> tuple[Path, Path]:
+    """The model's reliabilities as an agreement-style CSV, and the same with the MSD ordering
+    after stereo reversed (a deliberately wrong model)."""
+    from analysis.grab_strut import model_predictions
+    from systems.primitives import all_cases
+    from systems.scenario import GrabStrutScenario
+
+    predictions = model_predictions(all_cases(), GrabStrutScenario())
+    columns = ["event", "algorithm", "state", "condition", "model_point", "model_bound"]
+    right = directory / "model.csv"
+    wrong = directory / "wrong-model.csv"
+    swap = {"MSD1": "MSD4", "MSD2": "MSD3", "MSD3": "MSD2", "MSD4": "MSD1"}
+    for path, reverse in ((right, False), (wrong, True)):
+        with path.open("w", newline="") as handle:
+            writer = csv.writer(handle)
+            writer.writerow(columns)
+            for (event, algorithm, state, condition), model in predictions.items():
+                if reverse and event == "e2" and condition in ("M0", "M1"):
+                    model = predictions[(event, swap[algorithm], state, condition)]
+                writer.writerow([event, algorithm, state, condition, model.point, model.bound])
+    return right, wrong
+
+
+def e2_suboptimality(
+    scheme: str, runs: int, iterations: int, switch_at: int | None, seed: int
+) -> np.ndarray:
+    """Per iteration, the mean over runs of e2's expected J under its policy minus the best J."""
+    learner = Learner(PAPER, runs, scheme=parse_scheme(scheme), keying="event", forgetting=0.95)
+    h = learner.hierarchy
+    truth = np.stack([h.truth(conditional_reliabilities(PAPER, s)) for s in (0, 1)])
+    automaton = next(i for i, a in enumerate(h.automata) if a.label == "e2")
+    e2 = PAPER.event_index("e2")
+    cost = PAPER.rho * h.event_cost[e2, :4]
+    rng = np.random.default_rng(seed)
+    environment = np.random.default_rng(seed + 1)
+    out = np.empty(iterations)
+    for t in range(iterations):
+        state = 0 if switch_at is None or t < switch_at else 1
+        learner.step_table(state, truth[state], rng, environment.random((h.length, runs)))
+        j = 1.0 - truth[state, e2, 0, :4] + cost
+        policy = learner.scheme.probability()[0, automaton, :4]  # [slot, run]
+        out[t] = float(((policy * j[:, None]).sum(axis=0) - j.min()).mean())
+    return out
+
+
+def speed(scheme: str, runs: int, iterations: int) -> float:
+    """Seconds for ``runs`` x ``iterations`` of one scheme on the conditional table (best of 3)."""
+    times = []
+    for repeat in range(3):
+        learner = Learner(TABLE, runs, scheme=parse_scheme(scheme), observed=True)
+        h = learner.hierarchy
+        truth = h.truth(conditional_reliabilities(TABLE, 0))
+        rng = np.random.default_rng(repeat)
+        uniforms = np.random.default_rng(100 + repeat).random((iterations, h.length, runs))
+        start = time.perf_counter()
+        for t in range(iterations):
+            learner.step_table(0, truth, rng, uniforms[t])
+        times.append(time.perf_counter() - start)
+    return min(times)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--runs", type=int, default=500)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--prior", type=Path, default=None, help="model agreement.csv")
+    parser.add_argument("--wrong-prior", type=Path, default=None)
+    arguments = parser.parse_args()
+    runs, seed = arguments.runs, arguments.seed
+    print(f"load average at start: {os.getloadavg()[0]:.1f}; {runs} runs per figure, seed {seed}")
+
+    with threadpool_limits(limits=1, user_api="blas"):
+        on = compare(
+            TABLE,
+            CompareSettings(SCHEMES, runs=runs, iterations=1000, observed=True, seed=seed),
+        )
+        off = compare(
+            TABLE,
+            CompareSettings(
+                SCHEMES, runs=runs, iterations=400, schedule=((1, 1),), observed=True, seed=seed
+            ),
+        )
+    print("\nConditional Drake table, state observed, each state from its start")
+    print(
+        f"{'scheme':<36} {'on@400':>7} {'on@1000':>8} {'E[J]-J*@400':>12} {'regret@400':>11} "
+        f"{'off@400':>8}"
+    )
+    for scheme in SCHEMES:
+        print(
+            f"{scheme:<36} {within(on, scheme, 400):7.3f} {within(on, scheme, 1000):8.3f} "
+            f"{gap(on, scheme, 400):12.4f} {regret(on, scheme, 400):11.1f} "
+            f"{within(off, scheme, 400):8.3f}"
+        )
+    contexts = [s for s in SCHEMES if "@" not in s]
+    best = max(contexts, key=lambda s: within(on, s, 400) + within(off, s, 400))
+    print(f"\nbest scheme with context keying (on@400 + off@400): {best}")
+    print(f"  lights on, within 0.01 of J* at 400:   {verdict(within(on, best, 400), 0.65, True)}")
+    print(f"  lights on, within 0.01 of J* at 1000:  {verdict(within(on, best, 1000), 0.90, True)}")
+    print(f"  lights on, E[J] - J* at 400:           {verdict(gap(on, best, 400), 0.05, False)}")
+    print(f"  lights on, regret over 400:            {verdict(regret(on, best, 400), 35, False)}")
+    print(f"  lights off, within 0.01 of J* at 400:  {verdict(within(off, best, 400), 0.75, True)}")
+
+    switch = compare(
+        TABLE,
+        CompareSettings(
+            UNOBSERVED, runs=runs, iterations=800, schedule=((1, 0), (401, 1)), seed=seed
+        ),
+    )
+    print("\nLights off at 400, the machine not told (one shared set of automata)")
+    for scheme in UNOBSERVED:
+        print(
+            f"  {scheme:<36} on@400 {within(switch, scheme, 400):.3f}  "
+            f"off@800 {within(switch, scheme, 800):.3f}"
+        )
+    tracking = max(
+        UNOBSERVED,
+        key=lambda s: min(within(switch, s, 400) - 0.60, within(switch, s, 800) - 0.65),
+    )
+    print(f"  best: {tracking}")
+    print(
+        f"    lights on at 400:                    {verdict(within(switch, tracking, 400), 0.60, True)}"
+    )
+    print(
+        f"    lights-off optimum at 800:           {verdict(within(switch, tracking, 800), 0.65, True)}"
+    )
+
+    with tempfile.TemporaryDirectory() as scratch:
+        right, wrong = arguments.prior, arguments.wrong_prior
+        if right is None:
+            try:
+                right, wrong = model_prior_file(Path(scratch))
+            except ImportError as error:
+                print(f"\nmodel-informed priors skipped: the model needs pydrake ({error})")
+        if right is not None:
+            print(
+                f"\nModel-informed priors ({PRIOR_SCHEME}, strength {PRIOR_STRENGTH:g}), observed"
+            )
+            figures = {}
+            for label, path, state, iterations in (
+                ("model, lights on", right, 0, 400),
+                ("model, lights off", right, 1, 400),
+                ("wrong model, lights on", wrong, 0, 1000),
+            ):
+                if path is None:
+                    continue
+                prior = load_prior(path, TABLE, PRIOR_STRENGTH)
+                result = compare(
+                    TABLE,
+                    CompareSettings(
+                        (PRIOR_SCHEME,),
+                        runs=runs,
+                        iterations=iterations,
+                        schedule=((1, state),),
+                        observed=True,
+                        seed=seed,
+                        prior=prior,
+                    ),
+                )
+                figures[label] = within(result, PRIOR_SCHEME, iterations)
+            for label, target, at in (
+                ("model, lights on", 0.95, 400),
+                ("model, lights off", 0.95, 400),
+                ("wrong model, lights on", 0.65, 1000),
+            ):
+                if label in figures:
+                    print(f"  {label + f' at {at}:':<36} {verdict(figures[label], target, True)}")
+
+    print("\nPaper's Table 1 machine, e2 inside the hierarchy (keyed by event, forgetting 0.95)")
+    paper_figures = {}
+    for scheme in ("fu", "thompson", "klucb", "discounted-thompson:discount=0.98"):
+        stationary = e2_suboptimality(scheme, min(runs, 200), 2000, None, seed)
+        switched = e2_suboptimality(scheme, min(runs, 200), 800, 400, seed)
+        paper_figures[scheme] = (stationary[399], stationary[1999], switched[799])
+        print(
+            f"  {scheme:<36} @400 {stationary[399]:.4f}  @2000 {stationary[1999]:.4f}  "
+            f"@800 after the switch {switched[799]:.4f}"
+        )
+    stationary_best = min(paper_figures, key=lambda s: paper_figures[s][0])
+    switch_best = min(paper_figures, key=lambda s: paper_figures[s][2])
+    print(f"  best stationary: {stationary_best}")
+    print(
+        f"    e2 sub-optimality at 400:            {verdict(paper_figures[stationary_best][0], 0.012, False)}"
+    )
+    print(
+        f"    e2 sub-optimality at 2000:           {verdict(paper_figures[stationary_best][1], 0.002, False)}"
+    )
+    print(f"  best after the unobserved switch: {switch_best}")
+    print(
+        f"    e2 sub-optimality at 800:            {verdict(paper_figures[switch_best][2], 0.05, False)}"
+    )
+
+    print("\nSpeed: 500 runs x 800 iterations on the conditional table, one core (best of 3)")
+    with threadpool_limits(limits=1, user_api="blas"):
+        for scheme in (s.partition("@")[0] for s in SCHEMES[1:]):
+            print(f"  {scheme:<36} {verdict(speed(scheme, 500, 800), 2.0, False)} s")
+
+
+if __name__ == "__main__":
+    main()
