@@ -9,7 +9,8 @@ program in four phases (the text carries comments that say the same):
    runs, and kept in ``alg_<slot>``. A slot is an event (``per="event"``: every occurrence of the
    event reuses the choice, as the HLSA's per-event Coordination automata do) or an event
    occurrence (``per="occurrence"``). The costs of all occurrences are charged here, so a task
-   pays for all its events whether or not an earlier one fails, as ``J`` in DESIGN.md does;
+   pays for all its events whether or not an earlier one fails, as ``J`` does
+   (``docs/design.md``, "Bottom-up propagation");
 3. *run* -- the events execute in order; each succeeds with its algorithm's reliability; the
    first failure ends the run in the *failed* state, which pays the failure term 1 of ``J``;
 4. *done* -- absorbing; labels ``"done"`` and ``"success"`` (done without a failure).

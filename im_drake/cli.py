@@ -103,8 +103,8 @@ def build_parser() -> argparse.ArgumentParser:
         "machine",
         type=Path,
         metavar="MACHINE.toml",
-        help="machine file (see README), or a shipped machine: grab-strut (Table 1) or "
-        "grab-strut-drake (for --env drake)",
+        help="machine file (docs/machine-file.md), or a shipped machine: grab-strut (Table 1) "
+        "or grab-strut-drake (for --env drake)",
     )
     learn.add_argument(
         "--runs", type=positive_int, default=50, help="independent runs (default: 50)"

@@ -1,8 +1,8 @@
 """Off-line optimal design per environment state, by enumeration.
 
 A *design* is a task (one complete derivation of the machine's grammar) together with an algorithm
-for each of its event occurrences. It is scored like everything else in the library (DESIGN.md):
-the events run in series and fail independently, so
+for each of its event occurrences. It is scored like everything else in the library
+(``docs/design.md``, "Bottom-up propagation"): the events run in series and fail independently, so
 
     R = prod R(e, a)  over the occurrences,   C = sum C(a)  over the occurrences,
     J = 1 - R + rho * C                          (eq. 1; the cost of every event is paid, even

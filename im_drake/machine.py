@@ -1,8 +1,8 @@
 """An Intelligent Machine's description: events, their algorithms, a stochastic regular grammar.
 
-A machine file is TOML (see README "Machine file"). :func:`load_machine` parses and validates it;
-every problem is reported as a :class:`MachineError` whose message names the offending key or
-production and says how to fix it.
+A machine file is TOML (its format and every validation rule: ``docs/machine-file.md``).
+:func:`load_machine` parses and validates it; every problem is reported as a
+:class:`MachineError` whose message names the offending key or production and says how to fix it.
 """
 
 from __future__ import annotations
@@ -162,7 +162,7 @@ reliabilities, ``rho = 0.5``)."""
 
 
 def default_machine_path() -> Path:
-    """The paper's Grab-Strut machine (with DESIGN.md's a-priori pseudo-event ``e0``)."""
+    """The paper's Grab-Strut machine (with ``docs/design.md``'s a-priori pseudo-event ``e0``)."""
     return shipped_machine_path("grab-strut")
 
 
@@ -224,7 +224,7 @@ class _Where:
 def _table(document: Mapping[str, Any], key: str, where: _Where) -> Mapping[str, Any]:
     value = document.get(key)
     if not isinstance(value, Mapping):
-        raise where.error(f"missing table [{key}]: add it (see the README's machine file format)")
+        raise where.error(f"missing table [{key}]: add it (see docs/machine-file.md)")
     return value
 
 

@@ -1,4 +1,5 @@
-"""A plain, one-run-at-a-time implementation of DESIGN.md's iteration, written for reading.
+"""A plain, one-run-at-a-time implementation of the iteration of ``docs/design.md`` ("One
+iteration, precisely"), written for reading.
 
 Scalar Python over dictionaries, one environment call per event, no vectorisation: the oracle that
 the batched :class:`~im_drake.hlsa.HLSA` is tested against (same process, same distributions) and

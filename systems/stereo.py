@@ -1,7 +1,8 @@
 """Event e3, locate-object: a fixed stereo pair in the ceiling estimates the strut's pose.
 
-What is simulated (no rendering in the loop; Drake's renderer agrees with the pinhole model to
-about 2 px and costs ~70 ms a stereo pair, see ``notes/drake-facts.md``):
+What is simulated (no rendering in the loop: the pinhole projection of ideal point features is
+what a renderer would show of them, at a small fraction of its cost; see ``docs/drake-station.md``,
+"The stereo sensor"):
 
 - **Cameras.** Two pinhole cameras in Drake's convention (camera frame C: x right, y down, z
   forward along the optical axis), intrinsics from pydrake ``CameraInfo(width, height, fov_y)``
@@ -29,10 +30,10 @@ about 2 px and costs ~70 ms a stereo pair, see ``notes/drake-facts.md``):
   on the yaw error, ``|dyaw| <= 17.5 mrad`` (1 deg); the yaw error is taken modulo pi (the strut
   is symmetric end to end). With this geometry depth (world z) is the weak direction, 9 to 13
   times worse than lateral (sigma_z = Z^2 sqrt(2) sigma / (f b sqrt(N M))), and the z bound is
-  the one that binds; it is calibrated (5.0 mm) so that the reliabilities come out as
-  ``notes/analysis-facts.md`` states: 0.86 / 0.94 (lights on, M0 / M1) and 0.70 / 0.82 (lights
-  off), against Table 1's 0.85 / 0.95 and 0.70 / 0.80. The x, y and yaw bounds sit at 3.6 or
-  more standard deviations (lights off, M0) and fail in well under 0.1 % of executions.
+  the one that binds; it is calibrated (5.0 mm) so that the reliabilities come close to Table 1's
+  0.85 / 0.95 (lights on, M0 / M1) and 0.70 / 0.80 (lights off); the measured ones are in
+  ``docs/results.md``. The x, y and yaw bounds are several standard deviations wide and almost
+  never fail.
 
 No Kalman filter: the paper's M0/M1 differ only in the number of frames the matcher averages,
 and e3's spec must judge stereo alone (the rough prior is event e0's alternative). Fusing the

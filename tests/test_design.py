@@ -95,7 +95,7 @@ def grab_strut() -> Machine:
 
 
 # ---------------------------------------------------------------------------------------------
-# The paper's machine (DESIGN.md's stated optimum)
+# The paper's machine (the optimum docs/design.md states, "Decisions the paper leaves open")
 
 
 def test_lights_on_optimum_is_stereo_m0_with_msd4(grab_strut: Machine) -> None:
