@@ -20,6 +20,11 @@ and draws a copy of its visual geometry at the pose the payload really has, X_WT
 each recorded frame from a simulator monitor (chained in front of the station's own runaway
 monitor). A failed grasp carries nothing, and the lift leaves the strut on the table.
 
+The view: the two ceiling cameras of e3 are drawn (a body and a lens along the optical axis at
+their poses ``X_WC``), and Meshcat's default camera is pointed at the middle of what the episode
+involves (the arm at home, the strut's placement area, the stereo cameras) from in front of the arm
+and above, far enough that all of it fits the field of view (:func:`frame_view`).
+
 Run ``python -m systems.replay replay.html`` (``--help`` for the seed, lights and design).
 """
 
@@ -31,15 +36,17 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from pydrake.geometry import Meshcat, Rgba
+from pydrake.geometry import Box, Cylinder, Meshcat, Rgba
 from pydrake.math import RigidTransform
 from pydrake.systems.framework import Context, EventStatus
 
 from im_drake.environment import Outcome
 from im_drake.machine import Machine, Task, load_machine
 from systems.environment import DrakeEnvironment
+from systems.puma560 import link_frames_in_world
 from systems.scenario import GrabStrutScenario
-from systems.station import ArmDiagram, GrabStrutStation, build_station
+from systems.station import Q_HOME, ArmDiagram, GrabStrutStation, build_station
+from systems.stereo import StereoParams
 
 DEFAULT_DESIGN = "e3:M0 e1:PI e2:MSD4"
 """The lights-on design e3(M0) e4 e1(PI) e2(MSD4) e4 e1(PI) (e4 has one algorithm: implied)."""
@@ -49,6 +56,19 @@ CARRIED_STRUT_PATH = "replay/carried_strut"
 
 DRAKE_DEFAULT_DIFFUSE = Rgba(0.9, 0.9, 0.9, 1.0)
 """The colour Drake draws a visual geometry with when it gives none."""
+
+CAMERAS_PATH = "replay/cameras"
+"""Meshcat path of the drawings of the stereo cameras."""
+
+VIEW_DIRECTION = np.array([0.5, -1.0, 0.3])
+"""Direction (world frame W, not normalised) from the view's target to Meshcat's camera: in front
+of the arm (-y; the arm reaches along +x), a little behind the strut, and above it."""
+
+MESHCAT_FOV_Y_RAD = math.radians(75.0)
+"""Vertical field of view of Meshcat's default perspective camera."""
+
+VIEW_ASPECT = 1.25
+"""Width over height of the narrowest browser window the view is framed for."""
 
 ERROR_UNITS = {"e0": "m", "e1": "m", "e2": "N", "e3": "(normalised)", "e4": "m", "e5": "N"}
 """What each event's ``Outcome.error`` measures (see ``systems.environment``)."""
@@ -171,6 +191,9 @@ def record_episode(
     meshcat = Meshcat()
     scenario = scenario if scenario is not None else GrabStrutScenario()
     station = build_station(scenario.station, meshcat)
+    assert scenario.stereo is not None  # set by GrabStrutScenario.__post_init__
+    cameras = draw_cameras(meshcat, scenario.stereo)
+    frame_view(meshcat, np.vstack([_scene_points(scenario), cameras]))
     environment = DrakeEnvironment(machine, scenario, station)
     context = environment.start_episode(state, task, np.random.default_rng(seed))
     meshcat.StartRecording()
@@ -186,6 +209,55 @@ def record_episode(
     meshcat.PublishRecording()
     Path(out_path).write_text(meshcat.StaticHtml(), encoding="utf-8")
     return replay
+
+
+def draw_cameras(meshcat: Meshcat, stereo: StereoParams) -> np.ndarray:
+    """Draw e3's two cameras at their poses X_WC (a dark body and a lens along C z, the optical
+    axis); returns their optical centres ``(2, 3)`` in W (m)."""
+    centres = []
+    for name, X_WC in zip(("left", "right"), stereo.camera_poses(), strict=True):
+        path = f"{CAMERAS_PATH}/{name}"
+        meshcat.SetObject(f"{path}/body", Box(0.10, 0.07, 0.06), Rgba(0.18, 0.18, 0.22, 1.0))
+        meshcat.SetObject(f"{path}/lens", Cylinder(0.022, 0.05), Rgba(0.05, 0.05, 0.05, 1.0))
+        meshcat.SetTransform(f"{path}/lens", RigidTransform([0.0, 0.0, 0.055]))
+        meshcat.SetTransform(path, X_WC)
+        centres.append(X_WC.translation())
+    return np.array(centres)
+
+
+def _scene_points(scenario: GrabStrutScenario) -> np.ndarray:
+    """Points (m, W) the view must show: the arm's link frames at home and the corners of the
+    strut's placement area on the table."""
+    scene = scenario.station.scene
+    links = np.array([frame[:3, 3] for frame in link_frames_in_world(Q_HOME, scene.arm)])
+    placement, (cx, cy) = scenario.randomness.placement, scene.table.top_center
+    corners = np.array(
+        [
+            (cx + x, cy + y, scene.table.top_height + scene.strut.radius)
+            for x in placement.x_range
+            for y in placement.y_range
+        ]
+    )
+    return np.vstack([links, corners])
+
+
+def frame_view(meshcat: Meshcat, points_W: np.ndarray, margin: float = 0.9) -> None:
+    """Point Meshcat's default camera at the centre of the points' bounding box from
+    :data:`VIEW_DIRECTION`, at the least distance (m) where every point lies within ``margin``
+    of the half field of view, vertically and (for a :data:`VIEW_ASPECT` window) horizontally."""
+    target = 0.5 * (points_W.min(axis=0) + points_W.max(axis=0))
+    backward = VIEW_DIRECTION / np.linalg.norm(VIEW_DIRECTION)
+    right = np.cross([0.0, 0.0, 1.0], backward)
+    right /= np.linalg.norm(right)
+    up = np.cross(backward, right)
+    offsets = points_W - target
+    depth_beyond_target = -offsets @ backward
+    tan_y = margin * math.tan(0.5 * MESHCAT_FOV_Y_RAD)
+    distance = max(
+        float(np.max(np.abs(offsets @ up) / tan_y - depth_beyond_target)),
+        float(np.max(np.abs(offsets @ right) / (tan_y * VIEW_ASPECT) - depth_beyond_target)),
+    )
+    meshcat.SetCameraPose(target + distance * backward, target)
 
 
 class _Timeline:
