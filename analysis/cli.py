@@ -1,6 +1,7 @@
 """``im-drake`` commands of the analysis package (registered through the ``im_drake.commands``
-entry point): ``analyze`` and ``report``. Heavy imports happen inside the handlers, so that the
-core CLI starts fast and works without this package's optional dependencies."""
+entry point): ``primitive``, ``analyze`` and ``report``. Heavy imports happen inside the
+handlers, so that the core CLI starts fast and works without this package's optional
+dependencies."""
 
 from __future__ import annotations
 
@@ -18,7 +19,7 @@ def register(commands: argparse._SubParsersAction) -> None:
         description=(
             "For every (event, algorithm, lights state[, pose source]) of the Drake Grab-Strut "
             "scenario: the model-based reliability and its bound, the Drake Monte Carlo estimate "
-            "with its 95%% Wilson interval, and (with --learned) the HLSA's learned estimate and "
+            "with its 95% Wilson interval, and (with --learned) the HLSA's learned estimate and "
             "count; flags whether the bound holds and the model agrees. Also the off-line optimal "
             "design per state from the model and from the Monte Carlo, and by Storm from the "
             "Monte Carlo (grasps conditional on the pose source). Writes agreement.csv, "
@@ -48,12 +49,46 @@ def register(commands: argparse._SubParsersAction) -> None:
     analyze.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     analyze.set_defaults(handler=_analyze)
 
+    primitive = commands.add_parser(
+        "primitive",
+        help="Monte Carlo reliability of one Drake primitive",
+        description=(
+            "Run EVENT's ALGORITHM in N fresh random Grab-Strut episodes and print its "
+            "reliability with a 95% Wilson interval and the mean measured error (e1: palm "
+            "position error in m; e2/e5: force error in N; e3: error over its eps3 box, <= 1 "
+            "meets the spec; e4: path deviation in m; e0: prior's horizontal error in m). Grasps "
+            "(e2, e5) are conditional on the pose they act on: --pose-source."
+        ),
+    )
+    primitive.add_argument("event", help="event id: e0 .. e5")
+    primitive.add_argument("algorithm", help="algorithm name, e.g. PI, MSD4, M0, Paul")
+    primitive.add_argument(
+        "--state", default="0", help="lights: 0 / lights-on or 1 / lights-off (default: 0)"
+    )
+    primitive.add_argument(
+        "--episodes", type=positive_int, default=100, help="episodes (default: 100)"
+    )
+    primitive.add_argument(
+        "--pose-source",
+        default=None,
+        choices=("prior", "M0", "M1"),
+        help="for e2/e5: the localisation the grasp acts on (default: M0)",
+    )
+    primitive.add_argument("--seed", type=int, default=0, help="seed (default: 0)")
+    primitive.add_argument(
+        "--workers", type=positive_int, default=1, help="worker processes (default: 1)"
+    )
+    primitive.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    primitive.set_defaults(handler=_primitive)
+
     report = commands.add_parser(
         "report",
         help="execute the report notebooks and write them as HTML",
         description=(
             "Execute every report notebook (notebooks/NN_name.py, jupytext) at full size, or at "
-            "the small test sizes with --small, and write one HTML file per notebook into --out."
+            "the small test sizes with --small, and write into --out one HTML file per notebook "
+            "(narrative, results, tables and figures; the code stays in the notebooks) and "
+            "results.md (every table and printed result, with the date, versions and settings)."
         ),
     )
     report.add_argument(
@@ -69,14 +104,58 @@ def register(commands: argparse._SubParsersAction) -> None:
     report.set_defaults(handler=_report)
 
 
+def _primitive(arguments: argparse.Namespace) -> int:
+    from analysis.monte_carlo import monte_carlo
+    from im_drake.machine import MachineError
+    from systems.cli import lights_state
+    from systems.primitives import GRASP_EVENTS, PrimitiveCase, PrimitiveTrials
+
+    lights = lights_state(arguments.state)
+    source = arguments.pose_source
+    if arguments.event in GRASP_EVENTS:
+        source = source or "M0"
+    elif source is not None:
+        raise MachineError(f"--pose-source applies to grasps (e2, e5), not {arguments.event}")
+    case = PrimitiveCase(arguments.event, arguments.algorithm, lights, source or "")
+    result = monte_carlo(
+        PrimitiveTrials,
+        [case],
+        arguments.episodes,
+        arguments.seed,
+        workers=arguments.workers,
+        progress=not arguments.no_progress,
+    )[case]
+    low, high = result.interval()
+    condition = f", pose from {case.pose_source}" if case.pose_source else ""
+    state = "lights-on" if lights == 0 else "lights-off"
+    print(
+        f"{case.event} {case.algorithm} ({state}{condition}): R = {result.estimate:.3f}  "
+        f"95% Wilson [{low:.3f}, {high:.3f}]  ({result.successes}/{result.trials} episodes)"
+    )
+    print(f"mean measured error: {result.mean_error:.4g}; faults: {result.faults}")
+    return 0
+
+
+REPORT_SIZES = {
+    True: "The notebooks ran at the small sizes the tests use (`im-drake report --small`): the "
+    "numbers show what the report holds, they are not statistically meaningful.",
+    False: "The notebooks ran at their full sizes (`im-drake report`).",
+}
+
+
 def _report(arguments: argparse.Namespace) -> int:
-    from analysis.report import SMALL_PARAMETERS, notebook_paths, run_notebook
+    from analysis.report import SMALL_PARAMETERS, notebook_paths, results_markdown, run_notebook
 
     shared = {"cache_dir": str(arguments.out.resolve())}
+    runs = []
     for path in notebook_paths(arguments.notebooks):
         parameters = SMALL_PARAMETERS.get(path.stem, {}) if arguments.small else {}
         run = run_notebook(path, parameters, html_dir=arguments.out, shared=shared)
+        runs.append(run)
         print(f"wrote {run.html}")
+    results = arguments.out / "results.md"
+    results.write_text(results_markdown(runs, REPORT_SIZES[arguments.small]), encoding="utf-8")
+    print(f"wrote {results}")
     return 0
 
 

@@ -1,51 +1,19 @@
 """``im-drake`` commands of the Drake package (registered through ``im_drake.commands``):
-``primitive`` (Monte Carlo reliability of one primitive) and ``replay`` (one task recorded with
-Meshcat). pydrake is imported inside the handlers, so the core CLI starts without it."""
+``replay`` (one task recorded with Meshcat). pydrake is imported inside the handler, so the core
+CLI starts without it. ``primitive`` (a primitive's Monte Carlo reliability) is an analysis
+command: ``analysis.cli`` registers it (``systems`` never imports ``analysis``)."""
 
 from __future__ import annotations
 
 import argparse
 from pathlib import Path
 
-from im_drake.cli import positive_int
 from im_drake.machine import MachineError
 
 LIGHTS = {"0": 0, "1": 1, "lights-on": 0, "lights-off": 1, "on": 0, "off": 1}
 
 
 def register(commands: argparse._SubParsersAction) -> None:
-    primitive = commands.add_parser(
-        "primitive",
-        help="Monte Carlo reliability of one Drake primitive",
-        description=(
-            "Run EVENT's ALGORITHM in N fresh random Grab-Strut episodes and print its "
-            "reliability with a 95%% Wilson interval and the mean measured error (e1: palm "
-            "position error in m; e2/e5: force error in N; e3: error over its eps3 box, <= 1 "
-            "meets the spec; e4: path deviation in m; e0: prior's horizontal error in m). Grasps "
-            "(e2, e5) are conditional on the pose they act on: --pose-source."
-        ),
-    )
-    primitive.add_argument("event", help="event id: e0 .. e5")
-    primitive.add_argument("algorithm", help="algorithm name, e.g. PI, MSD4, M0, Paul")
-    primitive.add_argument(
-        "--state", default="0", help="lights: 0 / lights-on or 1 / lights-off (default: 0)"
-    )
-    primitive.add_argument(
-        "--episodes", type=positive_int, default=100, help="episodes (default: 100)"
-    )
-    primitive.add_argument(
-        "--pose-source",
-        default=None,
-        choices=("prior", "M0", "M1"),
-        help="for e2/e5: the localisation the grasp acts on (default: M0)",
-    )
-    primitive.add_argument("--seed", type=int, default=0, help="seed (default: 0)")
-    primitive.add_argument(
-        "--workers", type=positive_int, default=1, help="worker processes (default: 1)"
-    )
-    primitive.add_argument("--no-progress", action="store_true", help="hide the progress bar")
-    primitive.set_defaults(handler=_primitive)
-
     replay = commands.add_parser(
         "replay",
         help="record one Grab-Strut task with Meshcat into a self-contained HTML file",
@@ -70,40 +38,11 @@ def register(commands: argparse._SubParsersAction) -> None:
     replay.set_defaults(handler=_replay)
 
 
-def _lights(text: str) -> int:
+def lights_state(text: str) -> int:
+    """The lights state index (0 on, 1 off) of a ``--state`` value."""
     if text not in LIGHTS:
         raise MachineError(f"--state: unknown lights state {text!r} (0, 1, lights-on, lights-off)")
     return LIGHTS[text]
-
-
-def _primitive(arguments: argparse.Namespace) -> int:
-    from analysis.monte_carlo import monte_carlo
-    from systems.primitives import GRASP_EVENTS, PrimitiveCase, PrimitiveTrials
-
-    lights = _lights(arguments.state)
-    source = arguments.pose_source
-    if arguments.event in GRASP_EVENTS:
-        source = source or "M0"
-    elif source is not None:
-        raise MachineError(f"--pose-source applies to grasps (e2, e5), not {arguments.event}")
-    case = PrimitiveCase(arguments.event, arguments.algorithm, lights, source or "")
-    result = monte_carlo(
-        PrimitiveTrials,
-        [case],
-        arguments.episodes,
-        arguments.seed,
-        workers=arguments.workers,
-        progress=not arguments.no_progress,
-    )[case]
-    low, high = result.interval()
-    condition = f", pose from {case.pose_source}" if case.pose_source else ""
-    state = "lights-on" if lights == 0 else "lights-off"
-    print(
-        f"{case.event} {case.algorithm} ({state}{condition}): R = {result.estimate:.3f}  "
-        f"95% Wilson [{low:.3f}, {high:.3f}]  ({result.successes}/{result.trials} episodes)"
-    )
-    print(f"mean measured error: {result.mean_error:.4g}; faults: {result.faults}")
-    return 0
 
 
 def _replay(arguments: argparse.Namespace) -> int:
@@ -117,7 +56,7 @@ def _replay(arguments: argparse.Namespace) -> int:
         resolve_design,
     )
 
-    lights = _lights(arguments.state)
+    lights = lights_state(arguments.state)
     machine = load_machine()
     design = parse_design(arguments.design or DEFAULT_DESIGN, machine)
     task, algorithms = resolve_design(machine, design)
