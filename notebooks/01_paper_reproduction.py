@@ -13,7 +13,7 @@
 # %% [markdown]
 # # 01 — The paper's experiment on Table 1
 #
-# Lima & Saridis' Grab-Strut machine (with the a priori pseudo-event `e0` of the design notes):
+# Lima & Saridis' Grab-Strut machine (with the a priori pseudo-event `e0` of `docs/design.md`):
 # independent runs of the two-level HLSA, the lights going off half way without the machine being
 # told, reliability estimates with a forgetting factor. The curves are the paper's Figures 1–2:
 # probability and `1 - R + rho C` of every alternative against iterations, averaged over runs.
