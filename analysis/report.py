@@ -55,7 +55,8 @@ class NotebookRun:
     notebook: nbformat.NotebookNode
     html: Path | None
     settings: str = ""
-    """The source of the notebook's ``parameters`` cell as executed (its sizes and seed)."""
+    """The source of the notebook's ``parameters`` cell as executed (its sizes and seed), without
+    the ``shared`` values (where the run kept its files)."""
     finished: datetime | None = None
     """When the execution ended (UTC)."""
 
@@ -148,7 +149,11 @@ def run_notebook(
         path.stem,
         notebook,
         None,
-        settings=_parameters_cell(notebook).source,
+        settings="\n".join(
+            line
+            for line in _parameters_cell(notebook).source.splitlines()
+            if line.split("=")[0].strip() not in (shared or {})
+        ),
         finished=datetime.now(UTC),
     )
     if html_dir is None:
