@@ -1,4 +1,9 @@
-"""Shared fixtures: a headless system Chromium driven by Playwright, offline.
+"""What every test folder shares: Drake tests left out once when pydrake is absent, and a headless
+system Chromium driven by Playwright, offline.
+
+A test file that needs Drake says so with a module-level ``pytestmark = pytest.mark.drake`` (all of
+``tests/systems``, and the analysis tests of the Drake scenario). Without pydrake those files are
+not collected (they import Drake code at module level) and the report header says so once.
 
 The browser is Debian's ``chromium`` (``.ci/run`` installs it); Playwright is pointed at it with
 ``executable_path`` (``playwright install`` would download browsers). Tests that need it are
@@ -7,6 +12,8 @@ skipped when either is missing.
 
 from __future__ import annotations
 
+import ast
+import importlib.util
 import io
 import shutil
 from collections.abc import Callable, Iterator
@@ -18,6 +25,50 @@ import pytest
 CHROMIUM = Path("/usr/bin/chromium")
 CHROMIUM_ARGUMENTS = ["--no-sandbox", "--use-gl=swiftshader", "--enable-unsafe-swiftshader"]
 """Root in a container needs no sandbox; WebGL runs on the software rasteriser (no GPU)."""
+
+
+HAVE_DRAKE = importlib.util.find_spec("pydrake") is not None
+_left_out: list[Path] = []
+
+
+def marked_drake(path: Path) -> bool:
+    """True when the test file assigns ``pytestmark`` a ``drake`` mark at module level."""
+    for node in ast.parse(path.read_text(encoding="utf-8")).body:
+        if isinstance(node, ast.Assign) and any(
+            isinstance(target, ast.Name) and target.id == "pytestmark" for target in node.targets
+        ):
+            return any(
+                isinstance(part, ast.Attribute) and part.attr == "drake"
+                for part in ast.walk(node.value)
+            )
+    return False
+
+
+def pytest_ignore_collect(collection_path: Path, config: pytest.Config) -> bool | None:
+    if (
+        HAVE_DRAKE
+        or collection_path.suffix != ".py"
+        or not collection_path.name.startswith("test_")
+    ):
+        return None
+    if marked_drake(collection_path):
+        _left_out.append(collection_path)
+        return True
+    return None
+
+
+def pytest_report_header(config: pytest.Config) -> str | None:
+    if HAVE_DRAKE:
+        return None
+    return "pydrake is not installed: the Drake test files (marked drake) are skipped"
+
+
+def pytest_terminal_summary(terminalreporter) -> None:
+    if _left_out:
+        names = ", ".join(sorted(path.name for path in _left_out))
+        terminalreporter.write_line(
+            f"SKIPPED {len(_left_out)} Drake test files (no pydrake): {names}"
+        )
 
 
 @pytest.fixture(scope="session")

@@ -8,10 +8,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-pytest.importorskip("pydrake")
+from analysis import drake_learning, grab_strut
+from systems.primitives import PrimitiveCase
 
-from analysis import drake_learning, grab_strut  # noqa: E402
-from systems.primitives import PrimitiveCase  # noqa: E402
+pytestmark = pytest.mark.drake
 
 CASES = [PrimitiveCase("e3", "M0", 0, ""), PrimitiveCase("e4", "Paul", 1, "")]
 

@@ -7,14 +7,11 @@ import math
 
 import numpy as np
 import pytest
+from scipy import integrate, stats
 
-pytest.importorskip("pydrake")
-
-from scipy import integrate, stats  # noqa: E402
-
-from analysis.agreement import AGREEMENT_TOLERANCE  # noqa: E402
-from analysis.monte_carlo import Proportion, monte_carlo  # noqa: E402
-from analysis.path_feasibility import (  # noqa: E402
+from analysis.agreement import AGREEMENT_TOLERANCE
+from analysis.monte_carlo import Proportion, monte_carlo
+from analysis.path_feasibility import (
     PathFeasibility,
     believed_pose_cdf,
     check_pose,
@@ -22,11 +19,11 @@ from analysis.path_feasibility import (  # noqa: E402
     path_feasibility,
     reach_margin,
 )
-from systems.primitives import PrimitiveCase, PrimitiveTrials  # noqa: E402
-from systems.puma560 import palm_pose  # noqa: E402
-from systems.scenario import GrabStrutScenario  # noqa: E402
-from systems.scene import StrutPlacement, sample_prior_pose, sample_strut_pose  # noqa: E402
-from systems.station import EpisodeRandomness  # noqa: E402
+from systems.primitives import PrimitiveCase, PrimitiveTrials
+from systems.puma560 import palm_pose
+from systems.scenario import GrabStrutScenario
+from systems.scene import StrutPlacement, sample_prior_pose, sample_strut_pose
+from systems.station import EpisodeRandomness
 
 pytestmark = pytest.mark.drake
 

@@ -6,12 +6,10 @@ import re
 
 import pytest
 
-pytest.importorskip("pydrake")
-
-from im_drake.cli import main  # noqa: E402
-from im_drake.environment import Outcome  # noqa: E402
-from im_drake.machine import load_machine  # noqa: E402
-from systems.replay import (  # noqa: E402
+from im_drake.cli import main
+from im_drake.environment import Outcome
+from im_drake.machine import load_machine
+from systems.replay import (
     CARRIED_STRUT_PATH,
     DEFAULT_DESIGN,
     parse_design,

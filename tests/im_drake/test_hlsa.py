@@ -6,7 +6,6 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-from test_design import machines
 
 from im_drake.design import optimal_design
 from im_drake.environment import Outcome, TableEnvironment
@@ -15,6 +14,7 @@ from im_drake.hlsa import HLSA, LearningConfig
 from im_drake.learning import FuScheme, RecursiveMean
 from im_drake.machine import load_machine
 from im_drake.reference import ReferenceHLSA
+from tests.im_drake.test_design import machines
 
 MACHINE = load_machine()
 ALTERNATIVES = alternatives(MACHINE)

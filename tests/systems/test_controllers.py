@@ -4,12 +4,9 @@ import math
 
 import numpy as np
 import pytest
+from pydrake.systems.analysis import Simulator
 
-pytest.importorskip("pydrake")
-
-from pydrake.systems.analysis import Simulator  # noqa: E402
-
-from systems.controllers import (  # noqa: E402
+from systems.controllers import (
     Admittance,
     JointPD,
     JointPDGains,
@@ -18,14 +15,14 @@ from systems.controllers import (  # noqa: E402
     JointTrajectory,
     PositionAccommodationController,
 )
-from systems.puma560 import (  # noqa: E402
+from systems.puma560 import (
     ArmDynamicsSample,
     GripperParameters,
     Puma560Parameters,
     palm_pose,
 )
-from systems.scene import StrutPose  # noqa: E402
-from systems.station import (  # noqa: E402
+from systems.scene import StrutPose
+from systems.station import (
     Episode,
     MoveParameters,
     StationParameters,

@@ -7,11 +7,9 @@ import pickle
 import numpy as np
 import pytest
 
-pytest.importorskip("pydrake")
-
-import analysis.drake_learning as drake_learning_module  # noqa: E402
-from analysis.drake_learning import MACHINE_NAME, drake_learning, learning_settings  # noqa: E402
-from systems.environment import DrakeEnvironment  # noqa: E402
+import analysis.drake_learning as drake_learning_module
+from analysis.drake_learning import MACHINE_NAME, drake_learning, learning_settings
+from systems.environment import DrakeEnvironment
 
 pytestmark = pytest.mark.drake
 

@@ -7,7 +7,6 @@ import math
 import numpy as np
 import pytest
 
-pytest.importorskip("pydrake")
 pytest.importorskip("cvxpy")
 
 from scipy import optimize  # noqa: E402

@@ -2,13 +2,10 @@
 
 import numpy as np
 import pytest
+from pydrake.multibody.plant import MultibodyPlant
+from pydrake.multibody.tree import RotationalInertia, SpatialInertia
 
-pytest.importorskip("pydrake")
-
-from pydrake.multibody.plant import MultibodyPlant  # noqa: E402
-from pydrake.multibody.tree import RotationalInertia, SpatialInertia  # noqa: E402
-
-from systems.puma560 import (  # noqa: E402
+from systems.puma560 import (
     PUMA560_LINKS,
     QN,
     GripperParameters,
@@ -21,7 +18,7 @@ from systems.puma560 import (  # noqa: E402
     palm_pose,
     sample_arm_dynamics,
 )
-from systems.scene import (  # noqa: E402
+from systems.scene import (
     PriorPoseError,
     SceneParameters,
     StrutPlacement,

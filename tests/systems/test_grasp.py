@@ -6,13 +6,11 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-pytest.importorskip("pydrake")
-
-from systems.contact import ContactStiffnessRange, sample_contact_stiffness  # noqa: E402
-from systems.controllers import MSD_ADMITTANCES  # noqa: E402
-from systems.puma560 import ArmDynamicsSample, palm_jacobian  # noqa: E402
-from systems.scene import StrutPose  # noqa: E402
-from systems.station import (  # noqa: E402
+from systems.contact import ContactStiffnessRange, sample_contact_stiffness
+from systems.controllers import MSD_ADMITTANCES
+from systems.puma560 import ArmDynamicsSample, palm_jacobian
+from systems.scene import StrutPose
+from systems.station import (
     GRASP_ALGORITHMS,
     Episode,
     EpisodeRandomness,

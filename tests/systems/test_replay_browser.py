@@ -5,9 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-pytest.importorskip("pydrake")
-
-from systems.replay import (  # noqa: E402
+from systems.replay import (
     DEFAULT_DESIGN,
     MESHCAT_FOV_Y_RAD,
     VIEW_ASPECT,

@@ -7,11 +7,8 @@ import dataclasses
 
 import numpy as np
 import pytest
-
-pytest.importorskip("pydrake")
-
-from pydrake.common.value import AbstractValue  # noqa: E402
-from pydrake.geometry import (  # noqa: E402
+from pydrake.common.value import AbstractValue
+from pydrake.geometry import (
     ClippingRange,
     ColorRenderCamera,
     DepthRange,
@@ -25,14 +22,14 @@ from pydrake.geometry import (  # noqa: E402
     SceneGraph,
     Sphere,
 )
-from pydrake.math import RigidTransform, RollPitchYaw  # noqa: E402
-from pydrake.systems.analysis import Simulator  # noqa: E402
-from pydrake.systems.framework import DiagramBuilder  # noqa: E402
-from pydrake.systems.primitives import ConstantValueSource, ConstantVectorSource  # noqa: E402
-from pydrake.systems.sensors import RgbdSensor  # noqa: E402
-from scipy import stats  # noqa: E402
+from pydrake.math import RigidTransform, RollPitchYaw
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import DiagramBuilder
+from pydrake.systems.primitives import ConstantValueSource, ConstantVectorSource
+from pydrake.systems.sensors import RgbdSensor
+from scipy import stats
 
-from systems.stereo import (  # noqa: E402
+from systems.stereo import (
     LIGHTS_OFF,
     LIGHTS_ON,
     StereoParams,

@@ -12,7 +12,6 @@ import stormpy
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from matplotlib.figure import Figure
-from test_design import machines, unit
 
 from analysis.drake_design import (
     GRASP_EVENTS,
@@ -44,6 +43,9 @@ from im_drake.design import (
 from im_drake.machine import Machine, load_machine
 from systems.primitives import all_cases
 from systems.scenario import GrabStrutScenario
+from tests.im_drake.test_design import machines, unit
+
+pytestmark = pytest.mark.drake
 
 LIGHTS_ON, LIGHTS_OFF = 0, 1
 RANDOM = settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])

@@ -2,14 +2,11 @@
 
 import numpy as np
 import pytest
+from scipy.spatial.transform import Rotation
 
-pytest.importorskip("pydrake")
-
-from scipy.spatial.transform import Rotation  # noqa: E402
-
-from systems.planner import PlannerParameters, plan_straight_line  # noqa: E402
-from systems.puma560 import GripperParameters, Puma560Parameters, palm_pose  # noqa: E402
-from systems.station import Q_HOME  # noqa: E402
+from systems.planner import PlannerParameters, plan_straight_line
+from systems.puma560 import GripperParameters, Puma560Parameters, palm_pose
+from systems.station import Q_HOME
 
 pytestmark = pytest.mark.drake
 

@@ -29,6 +29,8 @@ from systems.scenario import GrabStrutScenario
 from systems.scene import PriorPoseError
 from systems.station import GraspParameters
 
+pytestmark = pytest.mark.drake
+
 SCENARIO = GrabStrutScenario()
 F_DES = SCENARIO.grasp.desired_force
 K_NOM = SCENARIO.station.contact.nominal_stiffness

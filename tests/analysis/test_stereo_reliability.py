@@ -4,13 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from pydrake.math import RigidTransform, RollPitchYaw
+from scipy import stats
 
-pytest.importorskip("pydrake")
-
-from pydrake.math import RigidTransform, RollPitchYaw  # noqa: E402
-from scipy import stats  # noqa: E402
-
-from analysis.stereo_reliability import (  # noqa: E402
+from analysis.stereo_reliability import (
     model_reliability,
     pose_error_covariance,
     reliability_curve,
@@ -18,7 +15,7 @@ from analysis.stereo_reliability import (  # noqa: E402
     reliability_table,
     smallest_frames,
 )
-from systems.stereo import LIGHTS_OFF, LIGHTS_ON, StereoParams, stereo_rig  # noqa: E402
+from systems.stereo import LIGHTS_OFF, LIGHTS_ON, StereoParams, stereo_rig
 
 pytestmark = pytest.mark.drake
 

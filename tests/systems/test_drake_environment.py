@@ -10,12 +10,10 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-pytest.importorskip("pydrake")
-
-from im_drake.cli import main  # noqa: E402
-from im_drake.machine import MachineError, load_machine, parse_machine  # noqa: E402
-from systems.environment import DrakeEnvironment  # noqa: E402
-from systems.scene import StrutPose  # noqa: E402
+from im_drake.cli import main
+from im_drake.machine import MachineError, load_machine, parse_machine
+from systems.environment import DrakeEnvironment
+from systems.scene import StrutPose
 
 pytestmark = pytest.mark.drake
 
