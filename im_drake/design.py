@@ -2,7 +2,8 @@
 
 A *design* is a task (one complete derivation of the machine's grammar) together with an algorithm
 for each of its event occurrences. It is scored like everything else in the library
-(docs/design.md): the events run in series and fail independently given their contexts, so
+(``docs/design.md``, "Bottom-up propagation" and "Contexts"): the events run in series and fail
+independently given their contexts, so
 
     R = prod R(e, a | c)  over the occurrences,   C = sum C(a)  over the occurrences,
     J = 1 - R + rho * C                          (eq. 1; the cost of every event is paid, even

@@ -4,7 +4,7 @@ One :class:`HLSA` holds ``runs`` independent machines (sample functions). Each h
 per conflict set of the grammar (Organization level) and one per event (Coordination level), for
 every environment state when the state is observed, one shared set when it is not, plus a
 reliability estimate and an observation count per (state set, algorithm). One iteration follows
-DESIGN.md exactly:
+docs/design.md ("One iteration, precisely") exactly:
 
 1. sample a task by walking the grammar with the current production probabilities;
 2. for each event occurrence in order: sample an algorithm, execute it, update its reliability
@@ -54,7 +54,7 @@ class LearningConfig:
 
     ``observed``: the machine knows the environment state (one automata set per state) or not (one
     shared set). ``propagation``: an event's R and C are those of the algorithm currently rated best
-    (``"best"``, DESIGN.md's rule; ties to the first in file order) or the probability-weighted
+    (``"best"``, docs/design.md's rule; ties to the first in file order) or the probability-weighted
     means (``"expected"``). ``coordination``: one Coordination automaton per event, or per
     (task, event) (see :class:`MachineLayout`). ``compiled``: run :meth:`HLSA.step_table` as the
     numba kernel of :mod:`im_drake.accelerated` when it can (same numbers, faster); False keeps
@@ -217,7 +217,7 @@ class HLSA:
         return self._cost_offset - self.reliability[state_set]
 
     def task_costs(self, state_set: int) -> np.ndarray:
-        """Estimated J of every task ``[task, run]`` by DESIGN.md's propagation rules.
+        """Estimated J of every task ``[task, run]`` by the propagation rules of docs/design.md ("Bottom-up propagation").
 
         Event: R and C of its best-rated algorithm (or the probability-weighted means). Task (its
         events in series, independent): ``R = prod R_e``, ``C = sum C_e``.

@@ -1,0 +1,55 @@
+"""The plug-in commands: every help page, and ``primitive`` end to end."""
+
+from __future__ import annotations
+
+import argparse
+
+import pytest
+
+from im_drake.cli import build_parser, main
+
+
+def _subcommands() -> dict[str, argparse.ArgumentParser]:
+    parser = build_parser()
+    (commands,) = [a for a in parser._actions if isinstance(a, argparse._SubParsersAction)]
+    return dict(commands.choices)
+
+
+def test_every_command_is_registered() -> None:
+    assert set(_subcommands()) == {"reproduce", "learn", "analyze", "primitive", "report", "replay"}
+
+
+@pytest.mark.parametrize("command", sorted(_subcommands()))
+def test_help_pages_print_percent_signs_as_written(command: str, capsys) -> None:
+    with pytest.raises(SystemExit):
+        main([command, "--help"])
+    text = capsys.readouterr().out
+    assert "%%" not in text
+    if command in ("primitive", "analyze"):
+        assert "95% Wilson interval" in " ".join(text.split())
+
+
+@pytest.mark.drake
+def test_primitive_prints_the_reliability_with_its_interval(capsys) -> None:
+    pytest.importorskip("pydrake")
+    code = main(["primitive", "e4", "Paul", "--episodes", "3", "--no-progress"])
+    out = capsys.readouterr().out
+    assert code == 0
+    first = out.splitlines()[0]
+    assert first.startswith("e4 Paul (lights-on): R = ")
+    assert "95% Wilson [" in first and "/3 episodes)" in first
+
+
+@pytest.mark.parametrize(
+    ("arguments", "message"),
+    [
+        (["e1", "PI", "--pose-source", "M0"], "--pose-source applies to grasps (e2, e5), not e1"),
+        (["e1", "PI", "--state", "dusk"], "--state: unknown lights state 'dusk'"),
+    ],
+)
+def test_primitive_rejects_bad_input_in_one_line(arguments: list[str], message: str, capsys):
+    pytest.importorskip("pydrake")
+    code = main(["primitive", *arguments, "--episodes", "1", "--no-progress"])
+    err = capsys.readouterr().err
+    assert code == 2
+    assert message in err and err.startswith("im-drake: error:") and err.count("\n") == 1
