@@ -199,12 +199,8 @@ def main() -> None:
         key=lambda s: min(within(switch, s, 400) - 0.60, within(switch, s, 800) - 0.65),
     )
     print(f"  best: {tracking}")
-    print(
-        f"    lights on at 400:                    {verdict(within(switch, tracking, 400), 0.60, True)}"
-    )
-    print(
-        f"    lights-off optimum at 800:           {verdict(within(switch, tracking, 800), 0.65, True)}"
-    )
+    print(f"    lights on at 400: {verdict(within(switch, tracking, 400), 0.60, True)}")
+    print(f"    lights-off optimum at 800: {verdict(within(switch, tracking, 800), 0.65, True)}")
 
     with tempfile.TemporaryDirectory() as scratch:
         right, wrong = arguments.prior, arguments.wrong_prior
@@ -261,15 +257,13 @@ def main() -> None:
     switch_best = min(paper_figures, key=lambda s: paper_figures[s][2])
     print(f"  best stationary: {stationary_best}")
     print(
-        f"    e2 sub-optimality at 400:            {verdict(paper_figures[stationary_best][0], 0.012, False)}"
+        f"    e2 sub-optimality at 400: {verdict(paper_figures[stationary_best][0], 0.012, False)}"
     )
     print(
-        f"    e2 sub-optimality at 2000:           {verdict(paper_figures[stationary_best][1], 0.002, False)}"
+        f"    e2 sub-optimality at 2000: {verdict(paper_figures[stationary_best][1], 0.002, False)}"
     )
     print(f"  best after the unobserved switch: {switch_best}")
-    print(
-        f"    e2 sub-optimality at 800:            {verdict(paper_figures[switch_best][2], 0.05, False)}"
-    )
+    print(f"    e2 sub-optimality at 800: {verdict(paper_figures[switch_best][2], 0.05, False)}")
 
     print("\nSpeed: 500 runs x 800 iterations on the conditional table, one core (best of 3)")
     with threadpool_limits(limits=1, user_api="blas"):

@@ -217,7 +217,8 @@ class HLSA:
         return self._cost_offset - self.reliability[state_set]
 
     def task_costs(self, state_set: int) -> np.ndarray:
-        """Estimated J of every task ``[task, run]`` by the propagation rules of docs/design.md ("Bottom-up propagation").
+        """Estimated J of every task ``[task, run]`` by the propagation rules of docs/design.md
+        ("Bottom-up propagation").
 
         Event: R and C of its best-rated algorithm (or the probability-weighted means). Task (its
         events in series, independent): ``R = prod R_e``, ``C = sum C_e``.
