@@ -52,10 +52,16 @@ SCHEMES = (
     "pursuit",
     "thompson",
     "klucb",
+    "klucb:base=0.5",
     "discounted-thompson:discount=0.996",
     "cd-thompson",
 )
-UNOBSERVED = ("thompson", "discounted-thompson:discount=0.996", "cd-thompson")
+UNOBSERVED = (
+    "thompson",
+    "discounted-thompson:discount=0.996",
+    "discounted-thompson:discount=0.996,optimistic=1",
+    "cd-thompson",
+)
 PRIOR_SCHEME = "thompson:trust=0.7"
 PRIOR_STRENGTH = 200.0
 
