@@ -7,6 +7,7 @@ production and says how to fix it.
 
 from __future__ import annotations
 
+import difflib
 import math
 import tomllib
 from collections.abc import Mapping
@@ -16,6 +17,33 @@ from pathlib import Path
 from typing import Any
 
 PROBABILITY_TOLERANCE = 1e-9
+
+MAX_RHO = 1e6
+"""Largest ``rho`` a machine file may give: with costs up to :data:`MAX_COST` every ``J`` stays a
+finite float (``rho * C`` at most 1e12 per event)."""
+
+MAX_COST = 1e6
+"""Largest cost of an algorithm a machine file may give (see :data:`MAX_RHO`)."""
+
+KNOWN_KEYS: dict[str, tuple[str, ...]] = {
+    "top level": ("machine", "events", "grammar"),
+    "machine": ("name", "rho", "states"),
+    "event": ("description", "algorithms", "context"),
+    "algorithm": ("cost", "reliability"),
+    "grammar": ("start", "productions"),
+    "production": ("lhs", "rhs", "p"),
+}
+"""The keys each table of a machine file may hold; any other key is an error (a typo)."""
+
+RESERVED_IN_NAMES: dict[str, str] = {
+    "@": "'e2 @ <task>' (a Coordination automaton keyed by task)",
+    "(": "'e2(MSD4)' (a design)",
+    ")": "'e2(MSD4)' (a design)",
+    ":": "'e3:M0' (a design given to replay)",
+    "->": "'S -> e3 A' (a production)",
+}
+"""Separators the labels of outputs are built with, so forbidden in event ids, algorithm names and
+non-terminals (as is white space, which separates the words of a task, ``e3 e4 e1``)."""
 
 
 class MachineError(ValueError):
@@ -95,21 +123,27 @@ class Grammar:
         return tuple(i for i, p in enumerate(self.productions) if p.lhs == lhs)
 
     def tasks(self) -> tuple[Task, ...]:
-        """Every complete derivation from the start symbol, depth first in production order."""
+        """Every complete derivation from the start symbol, depth first in production order.
+
+        Iterative (an explicit stack), so that a grammar of any depth derives without recursion.
+        """
         nonterminals = set(self.nonterminals)
+        members: dict[str, list[int]] = {}
+        for index, production in enumerate(self.productions):
+            members.setdefault(production.lhs, []).append(index)
         found: list[Task] = []
-
-        def expand(symbol: str, used: tuple[int, ...], emitted: tuple[str, ...]) -> None:
-            for index in self.conflict_set(symbol):
-                rhs = self.productions[index].rhs
-                tail = rhs[-1] if rhs[-1] in nonterminals else None
-                words = rhs[:-1] if tail is not None else rhs
-                if tail is None:
-                    found.append(Task(used + (index,), emitted + words))
-                else:
-                    expand(tail, used + (index,), emitted + words)
-
-        expand(self.start, (), ())
+        # Pending productions with the derivation before them; the last pushed is expanded first.
+        stack = [(index, (), ()) for index in reversed(members.get(self.start, []))]
+        while stack:
+            index, used, emitted = stack.pop()
+            rhs = self.productions[index].rhs
+            tail = rhs[-1] if rhs[-1] in nonterminals else None
+            words = rhs[:-1] if tail is not None else rhs
+            if tail is None:
+                found.append(Task(used + (index,), emitted + words))
+            else:
+                prefix = (used + (index,), emitted + words)
+                stack.extend((nxt, *prefix) for nxt in reversed(members[tail]))
         return tuple(found)
 
 
@@ -184,6 +218,11 @@ def load_machine(path: str | Path | None = None) -> Machine:
         text = path.read_text(encoding="utf-8")
     except OSError as error:
         raise MachineError(f"{path}: cannot read the machine file ({error.strerror})") from None
+    except UnicodeDecodeError as error:
+        raise MachineError(
+            f"{path}: not a UTF-8 text file (byte {error.object[error.start]:#04x} at offset "
+            f"{error.start}): a machine file is TOML, saved as UTF-8"
+        ) from None
     return parse_machine(text, source=str(path))
 
 
@@ -199,13 +238,84 @@ def parse_machine(text: str, source: str = "<machine>") -> Machine:
 def machine_from_dict(document: Mapping[str, Any], source: str = "<machine>") -> Machine:
     """Build a validated :class:`Machine` from the parsed TOML document."""
     where = _Where(source)
+    _check_known_keys(document, where)
     header = _table(document, "machine", where)
     name = _string(header, "name", where.key("machine"))
-    rho = _non_negative(header.get("rho"), where.key("machine.rho"))
+    rho_place = where.key("machine.rho")
+    rho = _at_most(_non_negative(header.get("rho"), rho_place), MAX_RHO, rho_place)
     states = _states(header.get("states"), where.key("machine.states"))
     events = _events(_table(document, "events", where), len(states), where)
     grammar = _grammar(_table(document, "grammar", where), {e.id for e in events}, where)
-    return Machine(name=name, rho=rho, states=states, events=events, grammar=grammar)
+    machine = Machine(name=name, rho=rho, states=states, events=events, grammar=grammar)
+    _check_names(machine, where)
+    return machine
+
+
+def _check_known_keys(document: Mapping[str, Any], where: _Where) -> None:
+    """Raise naming the first key that no table of a machine file has (see :data:`KNOWN_KEYS`).
+
+    Only tables are looked into; a value of the wrong type is left to the validators after.
+    """
+    _known(document, "top level", where)
+    for table in ("machine", "grammar"):
+        if isinstance(document.get(table), Mapping):
+            _known(document[table], table, where.key(table))
+    events = document.get("events")
+    for event_id, body in events.items() if isinstance(events, Mapping) else ():
+        if not isinstance(body, Mapping):
+            continue
+        _known(body, "event", where.key(f"events.{event_id}"))
+        algorithms = body.get("algorithms")
+        for name, spec in algorithms.items() if isinstance(algorithms, Mapping) else ():
+            if isinstance(spec, Mapping):
+                _known(spec, "algorithm", where.key(f"events.{event_id}.algorithms.{name}"))
+    grammar = document.get("grammar")
+    productions = grammar.get("productions") if isinstance(grammar, Mapping) else None
+    for index, item in enumerate(productions if isinstance(productions, list) else ()):
+        if isinstance(item, Mapping):
+            _known(item, "production", where.key("grammar"), f"production {index}: ")
+
+
+def _known(table: Mapping[str, Any], kind: str, where: _Where, prefix: str = "") -> None:
+    allowed = KNOWN_KEYS[kind]
+    for key in table:
+        if key not in allowed:
+            close = difflib.get_close_matches(key, allowed, n=1)
+            hint = f"did you mean {close[0]!r}? " if close else ""
+            raise where.error(f"{prefix}unknown key {key!r}: {hint}(known: {', '.join(allowed)})")
+
+
+def _check_names(machine: Machine, where: _Where) -> None:
+    """Raise naming a state, event, algorithm or non-terminal whose name cannot be written in the
+    labels and files of the outputs (see :data:`RESERVED_IN_NAMES`)."""
+    for state in machine.states:
+        if not state.isprintable():
+            raise where.key("machine.states").error(
+                f"state name {state!r} holds a control character (e.g. a NUL or a line break): "
+                f"give printable names"
+            )
+    for event in machine.events:
+        _symbol(event.id, "event id", where.key(f"events.{event.id}"))
+        for algorithm in event.algorithms:
+            place = where.key(f"events.{event.id}.algorithms.{algorithm.name}")
+            _symbol(algorithm.name, "algorithm name", place)
+    for lhs in machine.grammar.nonterminals:
+        _symbol(lhs, "non-terminal", where.key("grammar"))
+
+
+def _symbol(name: str, what: str, where: _Where) -> None:
+    rule = "names are one word of printable characters without '@', '(', ')', ':' or '->'"
+    for separator, usage in RESERVED_IN_NAMES.items():
+        if separator in name:
+            raise where.error(
+                f"{what} {name!r} contains {separator!r}, the separator of labels such as "
+                f"{usage}: rename it ({rule})"
+            )
+    if not name.isprintable() or any(c.isspace() for c in name):
+        raise where.error(
+            f"{what} {name!r} holds white space or a control character, which separates the words "
+            f"of a task ('e3 e4 e1'): rename it ({rule})"
+        )
 
 
 @dataclass(frozen=True)
@@ -239,6 +349,15 @@ def _number(value: Any, where: _Where, what: str) -> float:
     if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
         raise where.error(f"{what} must be a finite number, got {value!r}")
     return float(value)
+
+
+def _at_most(value: float, limit: float, where: _Where) -> float:
+    """``value`` unless it exceeds ``limit`` (an error naming the limit)."""
+    if value > limit:
+        raise where.error(
+            f"must be <= {limit:g} (the limit that keeps J = 1 - R + rho C finite), got {value!r}"
+        )
+    return value
 
 
 def _non_negative(value: Any, where: _Where) -> float:
@@ -291,7 +410,8 @@ def _algorithm(name: str, spec: Any, n_states: int, where: _Where) -> Algorithm:
         raise where.error("must be a table with 'cost' (and 'reliability' for the table env)")
     if "cost" not in spec:
         raise where.error("missing 'cost': add cost = <number >= 0>")
-    cost = _non_negative(spec["cost"], where.key(f"{where.place}.cost"))
+    cost_place = where.key(f"{where.place}.cost")
+    cost = _at_most(_non_negative(spec["cost"], cost_place), MAX_COST, cost_place)
     reliability = spec.get("reliability")
     if reliability is None:
         return Algorithm(name, cost, None)
@@ -422,22 +542,25 @@ def _production(index: int, item: Any, where: _Where) -> Production:
 
 
 def _find_cycle(successors: Mapping[str, set[str]], start: str) -> list[str] | None:
-    """A cycle of non-terminals reachable from ``start`` (as a closed path), or None."""
-    on_path: list[str] = []
+    """A cycle of non-terminals reachable from ``start`` (as a closed path), or None.
+
+    Depth first with an explicit stack (successors in sorted order), so any depth is fine.
+    """
+    on_path: list[str] = [start]
+    position = {start: 0}
+    pending = [iter(sorted(successors[start]))]
     done: set[str] = set()
-
-    def visit(node: str) -> list[str] | None:
-        if node in on_path:
-            return on_path[on_path.index(node) :] + [node]
-        if node in done:
-            return None
-        on_path.append(node)
-        for nxt in sorted(successors[node]):
-            cycle = visit(nxt)
-            if cycle:
-                return cycle
-        on_path.pop()
-        done.add(node)
-        return None
-
-    return visit(start)
+    while pending:
+        node = next(pending[-1], None)
+        if node is None:
+            pending.pop()
+            finished = on_path.pop()
+            del position[finished]
+            done.add(finished)
+        elif node in position:
+            return on_path[position[node] :] + [node]
+        elif node not in done:
+            position[node] = len(on_path)
+            on_path.append(node)
+            pending.append(iter(sorted(successors[node])))
+    return None
