@@ -5,10 +5,9 @@ core CLI starts fast and works without this package's optional dependencies."""
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 
-from im_drake.cli import positive_int
+from im_drake.cli import positive_int, seed_int
 
 
 def register(commands: argparse._SubParsersAction) -> None:
@@ -41,7 +40,7 @@ def register(commands: argparse._SubParsersAction) -> None:
         default=None,
         help="a learning run's output folder (its summary.json)",
     )
-    analyze.add_argument("--seed", type=int, default=0, help="seed (default: 0)")
+    analyze.add_argument("--seed", type=seed_int, default=0, help="seed, >= 0 (default: 0)")
     analyze.add_argument(
         "--workers", type=positive_int, default=1, help="worker processes (default: 1)"
     )
@@ -91,6 +90,7 @@ def _analyze(arguments: argparse.Namespace) -> int:
     )
     from analysis.model_checking import storm_optimum, write_prism
     from im_drake.machine import load_machine
+    from im_drake.results import strict_json
     from systems.primitives import all_cases
     from systems.scenario import GrabStrutScenario
 
@@ -134,7 +134,7 @@ def _analyze(arguments: argparse.Namespace) -> int:
             "J": storm.value,
             "R": storm.design.reliability,
         }
-    (arguments.out / "optimum.json").write_text(json.dumps(optimum, indent=2) + "\n")
+    (arguments.out / "optimum.json").write_text(strict_json(optimum) + "\n", encoding="utf-8")
     print(table)
     agreeing = sum(r.agrees for r in rows)
     holding = sum(r.bound_holds for r in rows)

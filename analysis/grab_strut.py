@@ -10,6 +10,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import json
+import math
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 
@@ -24,6 +25,7 @@ from analysis.monte_carlo import Proportion, monte_carlo
 from analysis.stereo_reliability import model_reliability
 from im_drake.design import Design
 from im_drake.machine import Machine
+from im_drake.results import strict_json
 from systems.primitives import PrimitiveCase, PrimitiveTrials
 from systems.scenario import GrabStrutScenario
 from systems.scene import sample_strut_pose
@@ -147,12 +149,15 @@ def measured_reliabilities(
         "scenario": repr(GrabStrutScenario()),
     }
     if cache is not None and cache.is_file():
-        stored = json.loads(cache.read_text(encoding="utf-8"))
+        stored = _read_monte_carlo_cache(cache)
         if stored["fingerprint"] == fingerprint:
-            return {
-                case_key(case): Proportion(**fields)
-                for case, fields in zip(cases, stored["proportions"], strict=True)
-            }
+            try:
+                return {
+                    case_key(case): _proportion(fields)
+                    for case, fields in zip(cases, stored["proportions"], strict=True)
+                }
+            except (TypeError, ValueError, AttributeError):
+                raise _foreign_cache(cache, "malformed proportions") from None
     results = monte_carlo(PrimitiveTrials, cases, trials, seed, workers=workers, progress=progress)
     measured = {case_key(case): results[case] for case in cases}
     if cache is not None:
@@ -160,23 +165,88 @@ def measured_reliabilities(
             "fingerprint": fingerprint,
             "proportions": [dataclasses.asdict(results[case]) for case in cases],
         }
-        write_atomically(cache, (json.dumps(stored, indent=1) + "\n").encode("utf-8"))
+        write_atomically(cache, (strict_json(stored, indent=1) + "\n").encode("utf-8"))
     return measured
+
+
+def _read_monte_carlo_cache(cache: Path) -> dict:
+    try:
+        stored = json.loads(cache.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as error:
+        raise _foreign_cache(cache, str(error)) from None
+    if not isinstance(stored, dict) or not {"fingerprint", "proportions"} <= stored.keys():
+        raise _foreign_cache(cache, "no 'fingerprint' and 'proportions'")
+    return stored
+
+
+def _proportion(fields: Mapping) -> Proportion:
+    """A cached proportion (strict JSON writes an unknown mean error, NaN, as null)."""
+    values = dict(fields)
+    if values.get("mean_error") is None:
+        values["mean_error"] = math.nan
+    return Proportion(**values)
+
+
+def _foreign_cache(cache: Path, why: str) -> ValueError:
+    return ValueError(
+        f"{cache}: not a Monte Carlo cache of im-drake ({why}): delete it to measure again"
+    )
 
 
 def learned_reliabilities(summary_path: Path) -> dict[tuple[str, str, str], Learned]:
     """The HLSA's learned estimates and counts from a learning run's ``summary.json`` (an observed
-    run has one set per state; an unobserved one, a shared set, is reported for both states)."""
-    summary = json.loads(summary_path.read_text())
+    run has one set per state; an unobserved one, a shared set, is reported for both states).
+
+    Raises :class:`ValueError` naming the file and what is wrong with it (not JSON, not the
+    summary of a learning run of the Drake Grab-Strut machine, a malformed row)."""
+    where = f"--learned: {summary_path}"
+    try:
+        summary = json.loads(summary_path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as error:
+        raise ValueError(f"{where}: not a readable JSON file ({error})") from None
+    sets = summary.get("learned_reliability") if isinstance(summary, dict) else None
+    if not isinstance(sets, dict) or not sets:
+        raise ValueError(
+            f"{where}: no 'learned_reliability' table: not the summary.json of an im-drake learn "
+            f"run; pass the output folder of 'im-drake learn grab-strut-drake --env drake'"
+        )
     learned = {}
-    for set_name, rows in summary["learned_reliability"].items():
+    for set_name, rows in sets.items():
+        if set_name != "shared" and set_name not in STATE_NAMES:
+            raise ValueError(
+                f"{where}: automata set {set_name!r} is neither 'shared' nor a state of the Drake "
+                f"machine ({', '.join(STATE_NAMES)}): a run of another machine"
+            )
+        if not isinstance(rows, list):
+            raise ValueError(f"{where}: learned_reliability[{set_name!r}] must be a list of rows")
         states = STATE_NAMES if set_name == "shared" else (set_name,)
-        for row in rows:
-            for state in states:
-                learned[(row["event"], row["algorithm"], state)] = Learned(
-                    row["estimate"], row["observations"]
+        for index, row in enumerate(rows):
+            fields = _learned_row(row)
+            if fields is None:
+                raise ValueError(
+                    f"{where}: learned_reliability[{set_name!r}][{index}] must hold 'event', "
+                    f"'algorithm' (strings), 'estimate' and 'observations' (numbers), got {row!r}"
                 )
+            event, algorithm, value = fields
+            for state in states:
+                learned[(event, algorithm, state)] = value
     return learned
+
+
+def _learned_row(row: object) -> tuple[str, str, Learned] | None:
+    """One row of ``learned_reliability`` (``null`` numbers read as NaN), None if malformed."""
+    if not isinstance(row, dict):
+        return None
+    event, algorithm = row.get("event"), row.get("algorithm")
+    numbers = [row.get("estimate", "missing"), row.get("observations", "missing")]
+    if not (isinstance(event, str) and isinstance(algorithm, str)):
+        return None
+    if not all(
+        v is None or (isinstance(v, int | float) and not isinstance(v, bool)) for v in numbers
+    ):
+        return None
+    estimate, observations = (math.nan if v is None else float(v) for v in numbers)
+    return event, algorithm, Learned(estimate, observations)
 
 
 def conditional_table(values: Mapping[Key, float], machine: Machine) -> ConditionalReliability:

@@ -9,6 +9,7 @@ so that this package never imports them.
 from __future__ import annotations
 
 import argparse
+import functools
 import os
 import shutil
 import sys
@@ -16,6 +17,7 @@ import tempfile
 from collections.abc import Callable, Sequence
 from importlib import metadata
 from pathlib import Path
+from typing import NoReturn
 
 from im_drake.experiment import (
     PAPER_FORGETTING,
@@ -37,21 +39,34 @@ class UsageError(Exception):
     """A command-line input problem, reported as one line without a traceback."""
 
 
+class Parser(argparse.ArgumentParser):
+    """An argument parser whose errors are one line, ``im-drake: error: ...`` (exit status 2 from
+    :func:`main`), for the main command and every subcommand (the subparsers, also those that
+    installed packages register, are made of this class)."""
+
+    def error(self, message: str) -> NoReturn:
+        raise UsageError(f"{message} (see '{self.prog} --help')")
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = build_parser()
-    arguments = parser.parse_args(argv)
     try:
+        arguments = build_parser().parse_args(argv)
         return arguments.handler(arguments)
     except (MachineError, UsageError, ValueError) as error:
-        print(f"im-drake: error: {error}", file=sys.stderr)
+        print(f"im-drake: error: {one_line(str(error))}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("im-drake: interrupted; nothing was written", file=sys.stderr)
         return 130
 
 
+def one_line(message: str) -> str:
+    """``message`` with its line breaks (and runs of white space) made single spaces."""
+    return " ".join(message.split())
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = Parser(
         prog="im-drake",
         description=(
             "Hierarchical reinforcement learning for Intelligent Machines (Lima & Saridis): a "
@@ -83,10 +98,13 @@ def build_parser() -> argparse.ArgumentParser:
         "--runs", type=positive_int, default=50, help="independent runs (default: 50)"
     )
     reproduce.add_argument(
-        "--iterations", type=positive_int, default=800, help="iterations per run (default: 800)"
+        "--iterations",
+        type=_reproduce_iterations,
+        default=800,
+        help="iterations per run, >= 2: the lights switch off after half of them (default: 800)",
     )
     reproduce.add_argument(
-        "--seed", type=int, default=0, help="seed of all randomness (default: 0)"
+        "--seed", type=seed_int, default=0, help="seed of all randomness (default: 0)"
     )
     _progress_option(reproduce)
     reproduce.set_defaults(handler=_reproduce)
@@ -113,13 +131,16 @@ def build_parser() -> argparse.ArgumentParser:
         "--iterations", type=positive_int, default=800, help="iterations per run (default: 800)"
     )
     learn.add_argument(
-        "--state", default="0", help="initial environment state, by index or name (default: 0)"
+        "--state",
+        default="0",
+        help="initial environment state, by name or index; a name wins over an index (a state "
+        'named "1" is that state, not state 1) (default: 0)',
     )
     learn.add_argument(
         "--switch-at",
         type=positive_int,
         metavar="K",
-        help="switch the environment state after iteration K",
+        help="switch the environment state after iteration K (K < --iterations)",
     )
     learn.add_argument(
         "--switch-to", default=None, help="state after the switch (default: the next state)"
@@ -153,12 +174,23 @@ def build_parser() -> argparse.ArgumentParser:
         "algorithm choice and its reliability estimates keyed by the task being executed "
         "(default: event)",
     )
-    learn.add_argument("--seed", type=int, default=0, help="seed of all randomness (default: 0)")
+    learn.add_argument(
+        "--seed", type=seed_int, default=0, help="seed of all randomness, >= 0 (default: 0)"
+    )
     learn.add_argument(
         "--env",
         default="table",
         help="environment: table (Bernoulli draws from the machine file) or one registered "
         f"by an installed package ({', '.join(_environment_names()) or 'none installed'})",
+    )
+    learn.add_argument(
+        "--scenario",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="TOML file of overrides of the simulated environment's scenario (--env drake: "
+        "fields of systems.scenario.GrabStrutScenario, e.g. [station.contact] "
+        "stiffness_range = [1e9, 1e9]; see the README)",
     )
     learn.add_argument(
         "--workers",
@@ -184,6 +216,27 @@ def build_parser() -> argparse.ArgumentParser:
 
 def _progress_option(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-progress", action="store_true", help="do not show a progress bar")
+
+
+def seed_int(text: str) -> int:
+    """argparse type: a seed, a whole number >= 0."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"a seed must be >= 0, got {value}")
+    return value
+
+
+def _reproduce_iterations(text: str) -> int:
+    value = positive_int(text)
+    if value < 2:
+        raise argparse.ArgumentTypeError(
+            f"reproduce switches the lights off after half of the iterations, so it needs >= 2, "
+            f"got {value}"
+        )
+    return value
 
 
 def positive_int(text: str) -> int:
@@ -233,6 +286,11 @@ def _reproduce(arguments: argparse.Namespace) -> int:
 def _learn(arguments: argparse.Namespace) -> int:
     machine = load_machine(arguments.machine)
     initial = _state(machine, arguments.state, "--state")
+    if arguments.switch_at is not None and arguments.switch_at >= arguments.iterations:
+        raise UsageError(
+            f"--switch-at {arguments.switch_at} must be below --iterations "
+            f"{arguments.iterations}: the state switches after iteration K"
+        )
     if arguments.switch_at is not None:
         after = (
             _state(machine, arguments.switch_to, "--switch-to")
@@ -246,7 +304,7 @@ def _learn(arguments: argparse.Namespace) -> int:
         schedule = Schedule.constant(initial)
     if not 0.0 < arguments.forgetting <= 1.0:
         raise UsageError(f"--forgetting must be in (0, 1], got {arguments.forgetting}")
-    factory = environment_factory(arguments.env)
+    factory = with_scenario(environment_factory(arguments.env), arguments.scenario, arguments.env)
     if factory is None and not machine.has_reliabilities:
         raise UsageError(
             f"{arguments.machine}: the table environment needs a 'reliability' for every algorithm"
@@ -274,8 +332,26 @@ def _learn(arguments: argparse.Namespace) -> int:
     return 0
 
 
+def with_scenario(
+    factory: EnvironmentFactory | None, scenario: Path | None, env: str
+) -> EnvironmentFactory | None:
+    """``factory`` bound to the scenario read from ``scenario`` (when given), read here, before
+    any work, by the environment's ``load_scenario`` (which raises naming the file and field)."""
+    if scenario is None:
+        return factory
+    load = getattr(factory, "load_scenario", None)
+    if load is None:
+        raise UsageError(f"--scenario: the {env} environment takes no scenario (use --env drake)")
+    bound = functools.partial(factory, scenario=load(scenario))
+    bound.name = getattr(factory, "name", env)  # type: ignore[attr-defined]
+    return bound
+
+
 def _state(machine: Machine, text: str, option: str) -> int:
+    """A state by name, else by index: a name wins (a state named "1" is that state)."""
     try:
+        if text in machine.states:
+            return machine.states.index(text)
         return machine.state_index(int(text) if text.lstrip("-").isdigit() else text)
     except MachineError as error:
         raise UsageError(f"{option}: {error}") from None

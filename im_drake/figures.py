@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -12,6 +13,26 @@ from matplotlib.figure import Figure
 from im_drake.experiment import ExperimentResult
 
 LINE_STYLES = ("-", "--", ":", "-.")
+
+SAFE_FILE_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]{0,63}")
+"""Names that can be put in a file name as they are, on every file system."""
+
+
+def figure_file_names(set_names: Sequence[str]) -> list[str]:
+    """One PNG name per automata set: ``curves-<set>.png`` when every set name is safe in a
+    file name (:data:`SAFE_FILE_NAME`, and distinct without regard to case), else
+    ``curves-<index>-<slug>.png`` for all of them (the slug keeps letters, digits, ``.``, ``_``
+    and ``-`` and replaces the rest by ``_``), so that names such as ``a/b`` or ``A`` beside
+    ``a`` give distinct files inside the output folder."""
+    distinct = len({name.lower() for name in set_names}) == len(set_names)
+    if distinct and all(SAFE_FILE_NAME.fullmatch(name) for name in set_names):
+        return [f"curves-{name}.png" for name in set_names]
+    return [f"curves-{index}-{_slug(name)}.png" for index, name in enumerate(set_names)]
+
+
+def _slug(name: str) -> str:
+    slug = re.sub(r"[^A-Za-z0-9._-]+", "_", name).strip("._-")[:40]
+    return slug or "state"
 
 
 def learned_decisions(result: ExperimentResult) -> list[str]:
@@ -69,11 +90,11 @@ def plot_curves(
 def save_figures(
     result: ExperimentResult, out: Path, decisions: Sequence[str] | None = None
 ) -> list[Path]:
-    """One PNG per automata set: ``curves-<set>.png``."""
+    """One PNG per automata set, named by :func:`figure_file_names`."""
     paths = []
-    for state_set, set_name in enumerate(result.set_names):
+    for state_set, name in enumerate(figure_file_names(result.set_names)):
         figure = plot_curves(result, state_set, decisions)
-        path = out / f"curves-{set_name}.png"
+        path = out / name
         figure.savefig(path, dpi=120)
         plt.close(figure)
         paths.append(path)

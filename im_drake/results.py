@@ -13,9 +13,11 @@ from __future__ import annotations
 import csv
 import json
 import platform
+from collections.abc import Mapping
 from dataclasses import dataclass
 from importlib import metadata
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -235,12 +237,32 @@ def _finite(value: float) -> float | None:
     return float(value) if np.isfinite(value) else None
 
 
+def strict_json(document: Any, indent: int | None = 2) -> str:
+    """``document`` as strict JSON text (RFC 8259: no ``NaN`` or ``Infinity``): every non-finite
+    number is written as ``null``; numpy scalars as Python numbers."""
+    return json.dumps(_json_ready(document), indent=indent, allow_nan=False)
+
+
+def _json_ready(value: Any) -> Any:
+    if isinstance(value, Mapping):
+        return {key: _json_ready(item) for key, item in value.items()}
+    if isinstance(value, list | tuple):
+        return [_json_ready(item) for item in value]
+    if isinstance(value, bool | np.bool_):
+        return bool(value)
+    if isinstance(value, int | np.integer):
+        return int(value)
+    if isinstance(value, float | np.floating):
+        return _finite(value)
+    return value
+
+
 def save(result: ExperimentResult, out: Path, machine_file: str | None = None) -> list[Path]:
     """Write ``curves.csv``, ``summary.json`` (and ``runs.npz`` when trajectories were kept)."""
     out.mkdir(parents=True, exist_ok=True)
     written = [out / "curves.csv", out / "summary.json"]
     write_curves(result, written[0])
-    written[1].write_text(json.dumps(summary(result, machine_file), indent=2) + "\n")
+    written[1].write_text(strict_json(summary(result, machine_file)) + "\n", encoding="utf-8")
     if result.trajectories is not None:
         written.append(out / "runs.npz")
         np.savez_compressed(

@@ -99,7 +99,7 @@ for coordination in ("event", "task"):
         iterations,
         seed,
         workers,
-        cache=cached(f"drake-learning-{coordination}.pkl"),
+        cache=cached(f"drake-learning-{coordination}.npz"),
     )
     print(
         f"{coordination}-keyed Coordination: {runs} runs x {iterations} iterations, "

@@ -6,9 +6,13 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-from im_drake.cli import positive_int
+from im_drake.cli import positive_int, seed_int
 from im_drake.machine import MachineError
+
+if TYPE_CHECKING:
+    from systems.scenario import GrabStrutScenario
 
 LIGHTS = {"0": 0, "1": 1, "lights-on": 0, "lights-off": 1, "on": 0, "off": 1}
 
@@ -39,7 +43,8 @@ def register(commands: argparse._SubParsersAction) -> None:
         choices=("prior", "M0", "M1"),
         help="for e2/e5: the localisation the grasp acts on (default: M0)",
     )
-    primitive.add_argument("--seed", type=int, default=0, help="seed (default: 0)")
+    primitive.add_argument("--seed", type=seed_int, default=0, help="seed, >= 0 (default: 0)")
+    _scenario_option(primitive)
     primitive.add_argument(
         "--workers", type=positive_int, default=1, help="worker processes (default: 1)"
     )
@@ -57,7 +62,8 @@ def register(commands: argparse._SubParsersAction) -> None:
     replay.add_argument(
         "--out", type=Path, default=Path("episode.html"), help="HTML file (default: episode.html)"
     )
-    replay.add_argument("--seed", type=int, default=0, help="episode seed (default: 0)")
+    replay.add_argument("--seed", type=seed_int, default=0, help="episode seed, >= 0 (default: 0)")
+    _scenario_option(replay)
     replay.add_argument(
         "--state", default="0", help="lights: 0 / lights-on or 1 / lights-off (default: 0)"
     )
@@ -70,6 +76,25 @@ def register(commands: argparse._SubParsersAction) -> None:
     replay.set_defaults(handler=_replay)
 
 
+def _scenario_option(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--scenario",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="TOML file of overrides of the Grab-Strut scenario (fields of "
+        "systems.scenario.GrabStrutScenario, e.g. [station.contact] stiffness_range = "
+        "[1e9, 1e9]; see the README) (default: the shipped scenario)",
+    )
+
+
+def _scenario(arguments: argparse.Namespace) -> GrabStrutScenario | None:
+    """The scenario of ``--scenario FILE`` (None: the default), read before any simulation."""
+    from systems.scenario import load_scenario
+
+    return None if arguments.scenario is None else load_scenario(arguments.scenario)
+
+
 def _lights(text: str) -> int:
     if text not in LIGHTS:
         raise MachineError(f"--state: unknown lights state {text!r} (0, 1, lights-on, lights-off)")
@@ -77,6 +102,8 @@ def _lights(text: str) -> int:
 
 
 def _primitive(arguments: argparse.Namespace) -> int:
+    import functools
+
     from analysis.monte_carlo import monte_carlo
     from systems.primitives import GRASP_EVENTS, PrimitiveCase, PrimitiveTrials
 
@@ -87,8 +114,9 @@ def _primitive(arguments: argparse.Namespace) -> int:
     elif source is not None:
         raise MachineError(f"--pose-source applies to grasps (e2, e5), not {arguments.event}")
     case = PrimitiveCase(arguments.event, arguments.algorithm, lights, source or "")
+    scenario = _scenario(arguments)
     result = monte_carlo(
-        PrimitiveTrials,
+        functools.partial(PrimitiveTrials, scenario),
         [case],
         arguments.episodes,
         arguments.seed,
@@ -118,11 +146,15 @@ def _replay(arguments: argparse.Namespace) -> int:
     )
 
     lights = _lights(arguments.state)
+    scenario = _scenario(arguments)
     machine = load_machine()
-    design = parse_design(arguments.design or DEFAULT_DESIGN, machine)
+    design = parse_design(DEFAULT_DESIGN if arguments.design is None else arguments.design, machine)
     task, algorithms = resolve_design(machine, design)
     print(design_label(machine, task, algorithms))
-    for entry in record_episode(arguments.out, arguments.seed, lights, design, machine=machine):
+    episode = record_episode(
+        arguments.out, arguments.seed, lights, design, machine=machine, scenario=scenario
+    )
+    for entry in episode:
         outcome = entry.outcome
         verdict = "success" if outcome.success else f"failure {outcome.fault or ''}".rstrip()
         error = (

@@ -29,7 +29,7 @@ from pydrake.math import RigidTransform, RotationMatrix
 from im_drake.environment import Outcome
 from im_drake.machine import Machine, MachineError, Task
 from systems.planner import PlanResult
-from systems.scenario import GrabStrutScenario
+from systems.scenario import GrabStrutScenario, load_scenario
 from systems.scene import StrutPose, sample_prior_pose
 from systems.station import (
     Episode,
@@ -201,9 +201,13 @@ class DrakeEnvironment:
     _e5 = _grasp
 
 
-def make_drake_environment(machine: Machine) -> DrakeEnvironment:
-    """The entry point of ``--env drake``: the default scenario."""
-    return DrakeEnvironment(machine)
+def make_drake_environment(
+    machine: Machine, scenario: GrabStrutScenario | None = None
+) -> DrakeEnvironment:
+    """The entry point of ``--env drake``: the default scenario, or the one ``--scenario FILE``
+    gave (read by :func:`systems.scenario.load_scenario`, the factory's ``load_scenario``)."""
+    return DrakeEnvironment(machine, scenario)
 
 
 make_drake_environment.name = "drake"  # type: ignore[attr-defined]
+make_drake_environment.load_scenario = load_scenario  # type: ignore[attr-defined]

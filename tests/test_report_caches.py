@@ -43,7 +43,7 @@ def test_cache_is_reused_only_for_the_same_measurement(
 def test_learning_run_is_reused_only_for_the_same_experiment(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    cache = tmp_path / "drake-learning-event.pkl"
+    cache = tmp_path / "drake-learning-event.npz"
     first = drake_learning.drake_learning("event", 1, 2, seed=5, cache=cache)
     assert first.trajectories is not None and cache.is_file()
 
