@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import functools
 import os
+import re
 import shutil
 import sys
 import tempfile
@@ -61,8 +62,8 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 def one_line(message: str) -> str:
-    """``message`` with its line breaks (and runs of white space) made single spaces."""
-    return " ".join(message.split())
+    """``message`` with each line break (and the white space around it) made one space."""
+    return re.sub(r"\s*[\r\n]+\s*", " ", message.strip())
 
 
 def build_parser() -> argparse.ArgumentParser:

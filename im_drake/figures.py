@@ -14,6 +14,9 @@ from im_drake.experiment import ExperimentResult
 
 LINE_STYLES = ("-", "--", ":", "-.")
 
+MAX_COLUMNS = 12
+"""Most decisions one figure draws (one column each); a larger machine's are all in the CSV."""
+
 SAFE_FILE_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]{0,63}")
 """Names that can be put in a file name as they are, on every file system."""
 
@@ -49,8 +52,12 @@ def plot_curves(
     decisions: Sequence[str] | None = None,
 ) -> Figure:
     """Probability (top) and estimated J (bottom) of each alternative, mean over runs with a 95%
-    band, one column per decision; dashed verticals where the environment state switches."""
-    decisions = list(decisions or learned_decisions(result))
+    band, one column per decision (the first decision when none has a choice), at most
+    :data:`MAX_COLUMNS` (the title says how many were left out); dashed verticals where the
+    environment state switches."""
+    first = [result.alternatives[0].decision]
+    chosen = list(decisions or learned_decisions(result) or first)
+    decisions = chosen[:MAX_COLUMNS]
     figure, axes = plt.subplots(
         2, len(decisions), figsize=(3.4 * len(decisions), 5.6), sharex=True, squeeze=False
     )
@@ -79,8 +86,14 @@ def plot_curves(
             else:
                 ax.set_xlabel("iterations")
     set_name = result.set_names[state_set]
+    left_out = len(chosen) - len(decisions)
     figure.suptitle(
-        f"{result.machine.name}: {result.settings.runs} runs, automata set '{set_name}'",
+        f"{result.machine.name}: {result.settings.runs} runs, automata set '{set_name}'"
+        + (
+            f" (the first {len(decisions)} decisions; {left_out} more in curves.csv)"
+            if left_out
+            else ""
+        ),
         fontsize=10,
     )
     figure.tight_layout()

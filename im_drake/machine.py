@@ -8,6 +8,7 @@ production and says how to fix it.
 from __future__ import annotations
 
 import difflib
+import functools
 import math
 import tomllib
 from collections.abc import Mapping
@@ -120,7 +121,15 @@ class Grammar:
 
     def conflict_set(self, lhs: str) -> tuple[int, ...]:
         """Indices of the productions whose left-hand side is ``lhs``, in file order."""
-        return tuple(i for i, p in enumerate(self.productions) if p.lhs == lhs)
+        return self._conflict_sets.get(lhs, ())
+
+    @functools.cached_property
+    def _conflict_sets(self) -> dict[str, tuple[int, ...]]:
+        """Every conflict set, computed once (a large grammar asks for them many times)."""
+        members: dict[str, list[int]] = {}
+        for index, production in enumerate(self.productions):
+            members.setdefault(production.lhs, []).append(index)
+        return {lhs: tuple(indices) for lhs, indices in members.items()}
 
     def tasks(self) -> tuple[Task, ...]:
         """Every complete derivation from the start symbol, depth first in production order.
@@ -128,9 +137,7 @@ class Grammar:
         Iterative (an explicit stack), so that a grammar of any depth derives without recursion.
         """
         nonterminals = set(self.nonterminals)
-        members: dict[str, list[int]] = {}
-        for index, production in enumerate(self.productions):
-            members.setdefault(production.lhs, []).append(index)
+        members = self._conflict_sets
         found: list[Task] = []
         # Pending productions with the derivation before them; the last pushed is expanded first.
         stack = [(index, (), ()) for index in reversed(members.get(self.start, []))]
@@ -288,6 +295,10 @@ def _known(table: Mapping[str, Any], kind: str, where: _Where, prefix: str = "")
 def _check_names(machine: Machine, where: _Where) -> None:
     """Raise naming a state, event, algorithm or non-terminal whose name cannot be written in the
     labels and files of the outputs (see :data:`RESERVED_IN_NAMES`)."""
+    if not machine.name.isprintable():
+        raise where.key("machine").error(
+            f"name {machine.name!r} holds a control character: give a printable name"
+        )
     for state in machine.states:
         if not state.isprintable():
             raise where.key("machine.states").error(

@@ -1,0 +1,357 @@
+"""Fuzzing the command line with hypothesis: machine files (valid and broken) and ``learn``
+argument vectors. Whatever the input: no traceback, exit 0 or 2, one ``im-drake: error:`` line and
+nothing written on error, and a run's outputs parse (strict JSON, the CSV's columns). Sizes are
+tiny (a few runs and iterations of the table environment) so that the suite stays quick; a few
+subprocess checks bound the time of whole commands with ``timeout``."""
+
+from __future__ import annotations
+
+import contextlib
+import csv
+import io
+import json
+import math
+import os
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from im_drake.cli import main
+from im_drake.machine import MachineError, parse_machine
+from im_drake.results import CSV_COLUMNS
+
+
+def fuzz(examples: int) -> settings:
+    """Derandomized: the same examples on every run (a failure is reproducible)."""
+    return settings(
+        max_examples=examples,
+        deadline=None,
+        suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture],
+        derandomize=True,
+    )
+
+
+SUBPROCESS_TIMEOUT = 120
+"""Seconds a whole command may take in the subprocess checks before it counts as a hang."""
+
+
+# -- a TOML writer for generated documents (tomllib only reads) --------------------------------
+
+
+def toml_value(value: Any) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, int):
+        return str(value)
+    if isinstance(value, float):
+        if math.isnan(value):
+            return "nan"
+        if math.isinf(value):
+            return "inf" if value > 0 else "-inf"
+        return repr(value)
+    if isinstance(value, str):
+        return json.dumps(value)  # JSON string escapes are TOML basic-string escapes
+    if isinstance(value, list):  # None: left out (TOML has no null)
+        return "[" + ", ".join(toml_value(item) for item in value if item is not None) + "]"
+    if isinstance(value, dict):
+        items = [f"{json.dumps(k)} = {toml_value(v)}" for k, v in value.items() if v is not None]
+        return "{" + ", ".join(items) + "}"
+    raise TypeError(type(value))
+
+
+def toml_document(document: dict[str, Any]) -> str:
+    return "".join(f"{json.dumps(key)} = {toml_value(value)}\n" for key, value in document.items())
+
+
+# -- strategies ---------------------------------------------------------------------------------
+
+RESERVED = [" @ ", "@", "(", ")", ":", "->", "/", "\\", "\x00", "\n", "\t", " ", ".", ".."]
+names = st.one_of(
+    st.sampled_from(["e1", "e2", "S", "A", "x", "lights-on", "1", "0", "shared"]),
+    st.text(st.characters(codec="utf-8", exclude_categories=["Cs"]), min_size=1, max_size=6),
+    st.builds(
+        lambda a, sep, b: a + sep + b,
+        st.sampled_from(["e", "M", "S"]),
+        st.sampled_from(RESERVED),
+        st.sampled_from(["1", "x", ""]),
+    ),
+)
+extreme_numbers = st.one_of(
+    st.floats(min_value=0.0, max_value=1.0),
+    st.sampled_from([0, 1, -1, 1e6, 1e6 + 1, 1e308, -0.0, 5e-324, math.nan, math.inf, -math.inf]),
+    st.integers(min_value=-(2**64), max_value=2**64),
+    st.booleans(),
+    st.sampled_from(["0.5", "", None]),
+)
+
+
+@st.composite
+def machines(draw: st.DrawFn, broken: bool) -> dict[str, Any]:
+    """A machine document: a random right-linear grammar over a few events; with ``broken``,
+    random names, numbers and keys that may make it invalid in any way."""
+    name = draw(names) if broken else "fuzz"
+    states = (
+        draw(st.lists(names, min_size=1, max_size=3))
+        if broken
+        else ["s0", "s1"][: draw(st.integers(1, 2))]
+    )
+    number = extreme_numbers if broken else st.floats(0.0, 1.0)
+    n_events = draw(st.integers(1, 3))
+    event_ids = (
+        draw(st.lists(names, min_size=n_events, max_size=n_events))
+        if broken
+        else [f"e{i}" for i in range(n_events)]
+    )
+    events: dict[str, Any] = {}
+    for event_id in event_ids:
+        n_algorithms = draw(st.integers(1, 3))
+        algorithm_names = (
+            draw(st.lists(names, min_size=n_algorithms, max_size=n_algorithms))
+            if broken
+            else [f"a{i}" for i in range(n_algorithms)]
+        )
+        algorithms = {}
+        for algorithm in algorithm_names:
+            length = draw(st.integers(0, 3)) if broken else len(states)
+            algorithms[algorithm] = {
+                "cost": draw(number),
+                "reliability": [draw(number) for _ in range(length)],
+            }
+            if broken and draw(st.booleans()):
+                algorithms[algorithm][draw(st.sampled_from(["relability", "costs", "p"]))] = 1
+        events[event_id] = {"description": "fuzzed", "algorithms": algorithms}
+    # non-terminals N0..Nk; a production of Ni may end in a later one (no cycle) or, broken, any
+    n_symbols = draw(st.integers(1, 4))
+    symbols = (
+        draw(st.lists(names, min_size=n_symbols, max_size=n_symbols))
+        if broken
+        else [f"N{i}" for i in range(n_symbols)]
+    )
+    productions = []
+    for i, lhs in enumerate(symbols):
+        later = symbols[i + 1 :] if not broken else symbols
+        alternatives: list[tuple[str, ...]] = []
+        for alternative in range(draw(st.integers(1, 3))):
+            words = draw(st.lists(st.sampled_from(event_ids), min_size=1, max_size=3))
+            tail = draw(st.sampled_from([None, *later])) if later else None
+            if not broken and alternative == 0 and later:
+                tail = later[0]  # every non-terminal reachable
+            rhs = tuple(words + ([tail] if tail else []))
+            if broken or rhs not in alternatives:
+                alternatives.append(rhs)
+        for rhs in alternatives:
+            p = draw(number) if broken else 1.0 / len(alternatives)
+            productions.append({"lhs": lhs, "rhs": list(rhs), "p": p})
+    document: dict[str, Any] = {
+        "machine": {"name": name, "rho": draw(number) if broken else 1.0, "states": states},
+        "events": events,
+        "grammar": {"start": symbols[0], "productions": productions},
+    }
+    if broken and draw(st.booleans()):
+        document[draw(st.sampled_from(["machin", "grammer", "extra"]))] = {"x": 1}
+    return document
+
+
+option_values = {
+    "--runs": ["1", "2", "0", "-1", "x", "1.5", ""],
+    "--iterations": ["1", "3", "0", "-2", "y"],
+    "--state": ["0", "1", "2", "-1", "s0", "s1", "moon", ""],
+    "--switch-at": ["1", "2", "3", "9", "0", "z"],
+    "--switch-to": ["0", "1", "s1", "moon"],
+    "--forgetting": ["1", "0.5", "0", "1.5", "nan", "inf", "-inf", "x"],
+    "--propagation": ["best", "expected", "worst"],
+    "--coordination": ["event", "task", "both"],
+    "--seed": ["0", "7", "-1", str(2**70), "x"],
+    "--env": ["table", "moon", ""],
+    "--workers": ["1", "0"],
+}
+flags = ["--observed", "--keep-runs", "--no-progress"]
+
+
+@st.composite
+def learn_arguments(draw: st.DrawFn) -> list[str]:
+    """``learn`` options: small sizes, each option present or not, its value valid or not."""
+    argv = []
+    for option, values in option_values.items():
+        if draw(st.booleans()):
+            argv += [option, draw(st.sampled_from(values))]
+    argv += [flag for flag in flags if draw(st.booleans())]
+    if draw(st.integers(0, 9)) == 0:
+        argv.append(draw(st.sampled_from(["--bogus", "extra-positional", "--runs"])))
+    return argv
+
+
+# -- the checks ---------------------------------------------------------------------------------
+
+
+def strict_json(text: str) -> Any:
+    def refuse(constant: str) -> None:
+        raise AssertionError(f"not strict JSON: {constant}")
+
+    return json.loads(text, parse_constant=refuse)
+
+
+def run_in_process(argv: list[str]) -> tuple[int, str, str]:
+    stdout, stderr = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(stdout), contextlib.redirect_stderr(stderr):
+        code = main(argv)
+    return code, stdout.getvalue(), stderr.getvalue()
+
+
+def check_outcome(code: int, stderr: str, out: Path, root: Path) -> None:
+    """Exit 0 with parseable outputs inside ``out``, or exit 2 with one line and nothing
+    written anywhere under ``root``."""
+    assert "Traceback" not in stderr
+    assert code in (0, 2), (code, stderr)
+    if code == 2:
+        assert stderr.startswith("im-drake: error: ") and stderr.count("\n") == 1, stderr
+        assert not list(root.iterdir()), sorted(root.iterdir())
+        return
+    assert sorted(p.name for p in root.iterdir()) == [out.name]  # nothing beside the folder
+    summary = strict_json((out / "summary.json").read_text(encoding="utf-8"))
+    assert summary["settings"]["runs"] >= 1
+    with (out / "curves.csv").open(encoding="utf-8", newline="") as handle:
+        rows = list(csv.reader(handle))
+    assert tuple(rows[0]) == CSV_COLUMNS and len(rows) > 1
+    assert all(len(row) == len(CSV_COLUMNS) for row in rows)
+    assert list(out.glob("curves-*.png"))
+
+
+def fresh(tmp_path: Path, label: str) -> Path:
+    root = tmp_path / f"{label}-{len(list(tmp_path.iterdir()))}"
+    root.mkdir()
+    return root
+
+
+@fuzz(12)
+@given(document=machines(broken=False))
+def test_fuzz_valid_machines_learn_and_write_parseable_outputs(
+    tmp_path: Path, document: dict[str, Any]
+) -> None:
+    text = toml_document(document)
+    parse_machine(text)  # valid by construction
+    path = tmp_path / "machine.toml"
+    path.write_text(text, encoding="utf-8")
+    root = fresh(tmp_path, "valid")
+    out = root / "out"
+    argv = ["learn", str(path), "--runs", "2", "--iterations", "3", "--out", str(out)]
+    code, _, stderr = run_in_process([*argv, "--no-progress", "--observed"])
+    assert code == 0, stderr
+    check_outcome(code, stderr, out, root)
+
+
+@fuzz(40)
+@given(document=machines(broken=True), coordination=st.sampled_from(["event", "task"]))
+def test_fuzz_broken_machines_are_one_line_or_run(
+    tmp_path: Path, document: dict[str, Any], coordination: str
+) -> None:
+    text = toml_document(document)
+    path = tmp_path / "machine.toml"
+    path.write_text(text, encoding="utf-8")
+    root = fresh(tmp_path, "broken")
+    out = root / "nested" / "out"
+    argv = ["learn", str(path), "--runs", "2", "--iterations", "2", "--out", str(out)]
+    code, _, stderr = run_in_process([*argv, "--no-progress", "--coordination", coordination])
+    try:
+        parse_machine(text)
+        loads = True
+    except MachineError:
+        loads = False
+    if not loads:
+        assert code == 2
+    check_outcome(code, stderr, out, root)
+
+
+@fuzz(30)
+@given(data=st.binary(min_size=0, max_size=200))
+def test_fuzz_arbitrary_bytes_as_a_machine_file(tmp_path: Path, data: bytes) -> None:
+    path = tmp_path / "machine.toml"
+    path.write_bytes(data)
+    root = fresh(tmp_path, "bytes")
+    code, _, stderr = run_in_process(["learn", str(path), "--out", str(root / "out")])
+    assert code == 2
+    check_outcome(code, stderr, root / "out", root)
+
+
+@fuzz(30)
+@given(argv=learn_arguments())
+def test_fuzz_learn_argument_vectors(tmp_path: Path, argv: list[str]) -> None:
+    machine = tmp_path / "machine.toml"
+    if not machine.exists():
+        document = {
+            "machine": {"name": "fuzz", "rho": 0.5, "states": ["s0", "s1"]},
+            "events": {
+                "e1": {
+                    "algorithms": {
+                        "a": {"cost": 0.1, "reliability": [0.9, 0.2]},
+                        "b": {"cost": 0.2, "reliability": [0.3, 0.8]},
+                    }
+                },
+            },  # fmt: skip
+            "grammar": {"start": "S", "productions": [{"lhs": "S", "rhs": ["e1"], "p": 1.0}]},
+        }
+        machine.write_text(toml_document(document), encoding="utf-8")
+    root = fresh(tmp_path, "argv")
+    out = root / "out"
+    small = ["--runs", "2", "--iterations", "3"]
+    code, _, stderr = run_in_process(["learn", str(machine), *small, *argv, "--out", str(out)])
+    check_outcome(code, stderr, out, root)
+
+
+# -- whole commands in a subprocess: bounded time, the same one-line errors ---------------------
+
+
+def run_command(argv: list[str], cwd: Path) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", "im_drake.cli", *argv],
+        capture_output=True,
+        text=True,
+        cwd=cwd,
+        env={**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)},
+        timeout=SUBPROCESS_TIMEOUT,
+    )
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["learn", "grab-strut", "--runs", "0", "--out", "out"],
+        ["learn", "grab-strut", "--out", "out", "--seed", "-1"],
+        ["learn", "missing.toml", "--out", "out"],
+        ["learn"],
+        ["reproduce", "--iterations", "1", "--out", "out"],
+        ["nonsense"],
+    ],
+)
+def test_commands_in_a_subprocess_fail_in_one_line_with_status_2(
+    tmp_path: Path, argv: list[str]
+) -> None:
+    completed = run_command(argv, tmp_path)
+    assert completed.returncode == 2, completed.stderr
+    assert completed.stderr.startswith("im-drake: error: ")
+    assert completed.stderr.count("\n") == 1 and completed.stdout == ""
+    assert not list(tmp_path.iterdir())
+
+
+def test_a_deep_grammar_and_a_valid_run_finish_in_a_subprocess(tmp_path: Path) -> None:
+    levels = 1500
+    productions = ", ".join(
+        f'{{ lhs = "N{i}", rhs = ["e1", "N{i + 1}"], p = 1.0 }}' for i in range(levels)
+    )
+    (tmp_path / "deep.toml").write_text(
+        '[machine]\nname = "deep"\nrho = 1.0\n'
+        "[events.e1.algorithms.A]\ncost = 0.1\nreliability = [0.9]\n"
+        f'[grammar]\nstart = "N0"\nproductions = [{productions}, '
+        f'{{ lhs = "N{levels}", rhs = ["e1"], p = 1.0 }}]\n'
+    )
+    completed = run_command(
+        ["learn", "deep.toml", "--runs", "2", "--iterations", "3", "--out", "o", "--no-progress"],
+        tmp_path,
+    )
+    assert completed.returncode == 0, completed.stderr
+    strict_json((tmp_path / "o" / "summary.json").read_text())
