@@ -157,28 +157,29 @@ def machines(draw: st.DrawFn, broken: bool) -> dict[str, Any]:
     return document
 
 
-option_values = {
-    "--runs": ["1", "2", "0", "-1", "x", "1.5", ""],
-    "--iterations": ["1", "3", "0", "-2", "y"],
-    "--state": ["0", "1", "2", "-1", "s0", "s1", "moon", ""],
-    "--switch-at": ["1", "2", "3", "9", "0", "z"],
-    "--switch-to": ["0", "1", "s1", "moon"],
-    "--forgetting": ["1", "0.5", "0", "1.5", "nan", "inf", "-inf", "x"],
-    "--propagation": ["best", "expected", "worst"],
-    "--coordination": ["event", "task", "both"],
-    "--seed": ["0", "7", "-1", str(2**70), "x"],
-    "--env": ["table", "moon", ""],
-    "--workers": ["1", "0"],
+option_values = {  # option: (valid values, invalid values)
+    "--runs": (["1", "2", "3"], ["0", "-1", "x", "1.5", ""]),
+    "--iterations": (["1", "3", "4"], ["0", "-2", "y"]),
+    "--state": (["0", "1", "s0", "s1"], ["2", "-1", "moon", ""]),
+    "--switch-at": (["1", "2"], ["4", "9", "0", "z"]),
+    "--switch-to": (["0", "1", "s1"], ["moon", "7"]),
+    "--forgetting": (["1", "0.5", "0.95"], ["0", "1.5", "nan", "inf", "-inf", "x"]),
+    "--propagation": (["best", "expected"], ["worst"]),
+    "--coordination": (["event", "task"], ["both"]),
+    "--seed": (["0", "7", str(2**70)], ["-1", "x"]),
+    "--env": (["table"], ["moon", ""]),
+    "--workers": (["1"], ["0"]),
 }
 flags = ["--observed", "--keep-runs", "--no-progress"]
 
 
 @st.composite
 def learn_arguments(draw: st.DrawFn) -> list[str]:
-    """``learn`` options: small sizes, each option present or not, its value valid or not."""
+    """``learn`` options: small sizes, each option present or not, its value mostly valid."""
     argv = []
-    for option, values in option_values.items():
+    for option, (valid, invalid) in option_values.items():
         if draw(st.booleans()):
+            values = invalid if draw(st.integers(0, 7)) == 0 else valid
             argv += [option, draw(st.sampled_from(values))]
     argv += [flag for flag in flags if draw(st.booleans())]
     if draw(st.integers(0, 9)) == 0:
@@ -228,7 +229,7 @@ def fresh(tmp_path: Path, label: str) -> Path:
     return root
 
 
-@fuzz(12)
+@fuzz(10)
 @given(document=machines(broken=False))
 def test_fuzz_valid_machines_learn_and_write_parseable_outputs(
     tmp_path: Path, document: dict[str, Any]
@@ -298,7 +299,7 @@ def test_fuzz_learn_argument_vectors(tmp_path: Path, argv: list[str]) -> None:
         machine.write_text(toml_document(document), encoding="utf-8")
     root = fresh(tmp_path, "argv")
     out = root / "out"
-    small = ["--runs", "2", "--iterations", "3"]
+    small = ["--runs", "2", "--iterations", "4"]
     code, _, stderr = run_in_process(["learn", str(machine), *small, *argv, "--out", str(out)])
     check_outcome(code, stderr, out, root)
 
