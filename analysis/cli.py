@@ -6,10 +6,10 @@ dependencies."""
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 
-from im_drake.cli import positive_int
+from im_drake.cli import positive_int, seed_int
+from systems.cli import scenario_option
 
 
 def register(commands: argparse._SubParsersAction) -> None:
@@ -42,7 +42,7 @@ def register(commands: argparse._SubParsersAction) -> None:
         default=None,
         help="a learning run's output folder (its summary.json)",
     )
-    analyze.add_argument("--seed", type=int, default=0, help="seed (default: 0)")
+    analyze.add_argument("--seed", type=seed_int, default=0, help="seed, >= 0 (default: 0)")
     analyze.add_argument(
         "--workers", type=positive_int, default=1, help="worker processes (default: 1)"
     )
@@ -74,7 +74,8 @@ def register(commands: argparse._SubParsersAction) -> None:
         choices=("prior", "M0", "M1"),
         help="for e2/e5: the localisation the grasp acts on (default: M0)",
     )
-    primitive.add_argument("--seed", type=int, default=0, help="seed (default: 0)")
+    primitive.add_argument("--seed", type=seed_int, default=0, help="seed, >= 0 (default: 0)")
+    scenario_option(primitive)
     primitive.add_argument(
         "--workers", type=positive_int, default=1, help="worker processes (default: 1)"
     )
@@ -105,9 +106,11 @@ def register(commands: argparse._SubParsersAction) -> None:
 
 
 def _primitive(arguments: argparse.Namespace) -> int:
+    import functools
+
     from analysis.monte_carlo import monte_carlo
     from im_drake.machine import MachineError
-    from systems.cli import lights_state
+    from systems.cli import lights_state, scenario_from
     from systems.primitives import GRASP_EVENTS, PrimitiveCase, PrimitiveTrials
 
     lights = lights_state(arguments.state)
@@ -117,8 +120,9 @@ def _primitive(arguments: argparse.Namespace) -> int:
     elif source is not None:
         raise MachineError(f"--pose-source applies to grasps (e2, e5), not {arguments.event}")
     case = PrimitiveCase(arguments.event, arguments.algorithm, lights, source or "")
+    scenario = scenario_from(arguments)
     result = monte_carlo(
-        PrimitiveTrials,
+        functools.partial(PrimitiveTrials, scenario),
         [case],
         arguments.episodes,
         arguments.seed,
@@ -170,6 +174,7 @@ def _analyze(arguments: argparse.Namespace) -> int:
     )
     from analysis.model_checking import storm_optimum, write_prism
     from im_drake.machine import load_machine
+    from im_drake.results import strict_json
     from systems.primitives import all_cases
     from systems.scenario import GrabStrutScenario
 
@@ -213,7 +218,7 @@ def _analyze(arguments: argparse.Namespace) -> int:
             "J": storm.value,
             "R": storm.design.reliability,
         }
-    (arguments.out / "optimum.json").write_text(json.dumps(optimum, indent=2) + "\n")
+    (arguments.out / "optimum.json").write_text(strict_json(optimum) + "\n", encoding="utf-8")
     print(table)
     agreeing = sum(r.agrees for r in rows)
     holding = sum(r.bound_holds for r in rows)

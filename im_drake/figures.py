@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -12,6 +13,29 @@ from matplotlib.figure import Figure
 from im_drake.experiment import ExperimentResult
 
 LINE_STYLES = ("-", "--", ":", "-.")
+
+MAX_COLUMNS = 12
+"""Most decisions one figure draws (one column each); a larger machine's are all in the CSV."""
+
+SAFE_FILE_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]{0,63}")
+"""Names that can be put in a file name as they are, on every file system."""
+
+
+def figure_file_names(set_names: Sequence[str]) -> list[str]:
+    """One PNG name per automata set: ``curves-<set>.png`` when every set name is safe in a
+    file name (:data:`SAFE_FILE_NAME`, and distinct without regard to case), else
+    ``curves-<index>-<slug>.png`` for all of them (the slug keeps letters, digits, ``.``, ``_``
+    and ``-`` and replaces the rest by ``_``), so that names such as ``a/b`` or ``A`` beside
+    ``a`` give distinct files inside the output folder."""
+    distinct = len({name.lower() for name in set_names}) == len(set_names)
+    if distinct and all(SAFE_FILE_NAME.fullmatch(name) for name in set_names):
+        return [f"curves-{name}.png" for name in set_names]
+    return [f"curves-{index}-{_slug(name)}.png" for index, name in enumerate(set_names)]
+
+
+def _slug(name: str) -> str:
+    slug = re.sub(r"[^A-Za-z0-9._-]+", "_", name).strip("._-")[:40]
+    return slug or "state"
 
 
 def learned_decisions(result: ExperimentResult) -> list[str]:
@@ -28,8 +52,12 @@ def plot_curves(
     decisions: Sequence[str] | None = None,
 ) -> Figure:
     """Probability (top) and estimated J (bottom) of each alternative, mean over runs with a 95%
-    band, one column per decision; dashed verticals where the environment state switches."""
-    decisions = list(decisions or learned_decisions(result))
+    band, one column per decision (the first decision when none has a choice), at most
+    :data:`MAX_COLUMNS` (the title says how many were left out); dashed verticals where the
+    environment state switches."""
+    first = [result.alternatives[0].decision]
+    chosen = list(decisions or learned_decisions(result) or first)
+    decisions = chosen[:MAX_COLUMNS]
     figure, axes = plt.subplots(
         2, len(decisions), figsize=(3.4 * len(decisions), 5.6), sharex=True, squeeze=False
     )
@@ -58,8 +86,14 @@ def plot_curves(
             else:
                 ax.set_xlabel("iterations")
     set_name = result.set_names[state_set]
+    left_out = len(chosen) - len(decisions)
     figure.suptitle(
-        f"{result.machine.name}: {result.settings.runs} runs, automata set '{set_name}'",
+        f"{result.machine.name}: {result.settings.runs} runs, automata set '{set_name}'"
+        + (
+            f" (the first {len(decisions)} decisions; {left_out} more in curves.csv)"
+            if left_out
+            else ""
+        ),
         fontsize=10,
     )
     figure.tight_layout()
@@ -69,11 +103,11 @@ def plot_curves(
 def save_figures(
     result: ExperimentResult, out: Path, decisions: Sequence[str] | None = None
 ) -> list[Path]:
-    """One PNG per automata set: ``curves-<set>.png``."""
+    """One PNG per automata set, named by :func:`figure_file_names`."""
     paths = []
-    for state_set, set_name in enumerate(result.set_names):
+    for state_set, name in enumerate(figure_file_names(result.set_names)):
         figure = plot_curves(result, state_set, decisions)
-        path = out / f"curves-{set_name}.png"
+        path = out / name
         figure.savefig(path, dpi=120)
         plt.close(figure)
         paths.append(path)

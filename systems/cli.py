@@ -7,8 +7,13 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
+from typing import TYPE_CHECKING
 
+from im_drake.cli import seed_int
 from im_drake.machine import MachineError
+
+if TYPE_CHECKING:
+    from systems.scenario import GrabStrutScenario
 
 LIGHTS = {"0": 0, "1": 1, "lights-on": 0, "lights-off": 1, "on": 0, "off": 1}
 
@@ -25,7 +30,8 @@ def register(commands: argparse._SubParsersAction) -> None:
     replay.add_argument(
         "--out", type=Path, default=Path("episode.html"), help="HTML file (default: episode.html)"
     )
-    replay.add_argument("--seed", type=int, default=0, help="episode seed (default: 0)")
+    replay.add_argument("--seed", type=seed_int, default=0, help="episode seed, >= 0 (default: 0)")
+    scenario_option(replay)
     replay.add_argument(
         "--state", default="0", help="lights: 0 / lights-on or 1 / lights-off (default: 0)"
     )
@@ -36,6 +42,25 @@ def register(commands: argparse._SubParsersAction) -> None:
         "written bare, e4 left out); default: the lights-on optimum of the paper",
     )
     replay.set_defaults(handler=_replay)
+
+
+def scenario_option(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--scenario",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="TOML file of overrides of the Grab-Strut scenario (fields of "
+        "systems.scenario.GrabStrutScenario, e.g. [station.contact] stiffness_range = "
+        "[1e9, 1e9]; see the README) (default: the shipped scenario)",
+    )
+
+
+def scenario_from(arguments: argparse.Namespace) -> GrabStrutScenario | None:
+    """The scenario of ``--scenario FILE`` (None: the default), read before any simulation."""
+    from systems.scenario import load_scenario
+
+    return None if arguments.scenario is None else load_scenario(arguments.scenario)
 
 
 def lights_state(text: str) -> int:
@@ -57,11 +82,15 @@ def _replay(arguments: argparse.Namespace) -> int:
     )
 
     lights = lights_state(arguments.state)
+    scenario = scenario_from(arguments)
     machine = load_machine()
-    design = parse_design(arguments.design or DEFAULT_DESIGN, machine)
+    design = parse_design(DEFAULT_DESIGN if arguments.design is None else arguments.design, machine)
     task, algorithms = resolve_design(machine, design)
     print(design_label(machine, task, algorithms))
-    for entry in record_episode(arguments.out, arguments.seed, lights, design, machine=machine):
+    episode = record_episode(
+        arguments.out, arguments.seed, lights, design, machine=machine, scenario=scenario
+    )
+    for entry in episode:
         outcome = entry.outcome
         verdict = "success" if outcome.success else f"failure {outcome.fault or ''}".rstrip()
         error = (

@@ -69,7 +69,7 @@ def test_every_scheme_sees_the_same_environment_numbers() -> None:
         (["--schemes", "thompson:speed=2"], "unknown parameter 'speed'"),
         (["--schemes", "thompson@tasks"], "unknown keying 'tasks'"),
         (["--schemes", "thompson,thompson"], "a scheme is named twice"),
-        (["--switch-at", "50"], "--switch-at 50 is not before --iterations 50"),
+        (["--switch-at", "50"], "--switch-at 50 must be below --iterations 50"),
         (["--truth", "grab-strut"], "must have the same events, algorithms, contexts and grammar"),
         (["--prior-strength", "5"], "--prior-strength needs --prior FILE"),
         (["--at", "x"], "--at: give iterations as T1,T2,..."),
