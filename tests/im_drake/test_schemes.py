@@ -203,7 +203,8 @@ def test_scheme_specs_name_their_errors() -> None:
     with pytest.raises(ValueError, match=r"unknown scheme 'ts': choose one of fu, pursuit"):
         parse_scheme("ts")
     with pytest.raises(
-        ValueError, match=r"unknown parameter .gamma. \(parameters: base, optimistic, discount\)"
+        ValueError,
+        match=r"unknown parameter .gamma. \(parameters: base, trust, optimistic, discount, per_a",
     ):
         parse_scheme("discounted-thompson:gamma=0.9")
     with pytest.raises(ValueError, match=r"parameter gain must be a number, got 'fast'"):

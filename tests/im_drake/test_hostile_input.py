@@ -328,9 +328,9 @@ def test_row_16_unknown_keys_are_errors_with_a_suggestion(
 
 
 def test_row_16_every_known_key_is_accepted() -> None:
-    text = machine_text(extra='[events.e1.context]\nsource = "x"')
-    assert parse_machine(text).event("e1").algorithms[0].name == "A"
+    assert parse_machine(machine_text()).event("e1").algorithms[0].name == "A"
     assert load_machine().name == "grab-strut" and load_machine("grab-strut-drake").rho == 0.5
+    assert load_machine("grab-strut-drake-table").event("e2").context is not None
 
 
 @pytest.mark.drake
