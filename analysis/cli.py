@@ -126,9 +126,9 @@ def _analyze(arguments: argparse.Namespace) -> int:
     written = ["agreement.csv", "agreement.md", "optimum.json"]
     for index, state in enumerate(machine.states):
         name = f"{machine.name}-{state}.prism"
-        write_prism(arguments.out / name, machine, index, conditional=table_mc)
+        write_prism(arguments.out / name, machine, index, table_mc)
         written.append(name)
-        storm = storm_optimum(machine, index, conditional=table_mc)
+        storm = storm_optimum(machine, index, table_mc)
         optimum["storm_monte_carlo"][state] = {
             "design": storm.design.label,
             "J": storm.value,

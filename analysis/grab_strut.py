@@ -18,11 +18,10 @@ from pydrake.math import RigidTransform, RotationMatrix
 
 from analysis import arm_reliability, grasp_reliability, path_feasibility
 from analysis.agreement import Key, Learned, ModelPrediction
-from analysis.drake_design import ConditionalReliability, conditional_optimum
 from analysis.files import write_atomically
 from analysis.monte_carlo import Proportion, monte_carlo
 from analysis.stereo_reliability import model_reliability
-from im_drake.design import Design
+from im_drake.design import Design, optimal_designs
 from im_drake.machine import Machine
 from systems.primitives import PrimitiveCase, PrimitiveTrials
 from systems.scenario import GrabStrutScenario
@@ -179,8 +178,12 @@ def learned_reliabilities(summary_path: Path) -> dict[tuple[str, str, str], Lear
     return learned
 
 
-def conditional_table(values: Mapping[Key, float], machine: Machine) -> ConditionalReliability:
-    """Reliabilities keyed for :mod:`analysis.drake_design` (state index instead of name)."""
+def conditional_table(
+    values: Mapping[Key, float], machine: Machine
+) -> dict[tuple[str, str, int, str], float]:
+    """A reliability source for :mod:`im_drake.design` and :mod:`analysis.model_checking`, keyed
+    ``(event, algorithm, state index, pose source)``: the pose source is the context value of the
+    grasps (e2, e5) of ``grab-strut-drake`` and ``""`` for the other events."""
     return {
         (event, algorithm, STATE_NAMES.index(state), condition): value
         for (event, algorithm, state, condition), value in values.items()
@@ -201,10 +204,10 @@ def optima(
     measured: Mapping[Key, Proportion],
 ) -> Optima:
     return Optima(
-        model=conditional_optimum(
+        model=optimal_designs(
             machine, conditional_table({k: m.point for k, m in models.items()}, machine)
         ),
-        monte_carlo=conditional_optimum(
+        monte_carlo=optimal_designs(
             machine, conditional_table({k: p.estimate for k, p in measured.items()}, machine)
         ),
     )

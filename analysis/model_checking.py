@@ -1,37 +1,40 @@
 """Probabilistic model checking of a machine's decision structure with Storm (stormpy).
 
 The machine, in one environment state and with one reliability source, is written as a PRISM
-program in four phases (the text carries comments that say the same):
+program in phases (the text carries comments that say the same):
 
 1. *derive* -- a production is chosen at each conflict set the derivation reaches (the grammar is
    acyclic, so each conflict set is reached at most once and its choice is kept in ``p_<X>``);
-2. *choose* -- an algorithm is chosen for each *slot* that the task contains, before anything
-   runs, and kept in ``alg_<slot>``. A slot is an event (``per="event"``: every occurrence of the
-   event reuses the choice, as the HLSA's per-event Coordination automata do) or an event
-   occurrence (``per="occurrence"``). The costs of all occurrences are charged here, so a task
-   pays for all its events whether or not an earlier one fails, as ``J`` in DESIGN.md does;
-3. *run* -- the events execute in order; each succeeds with its algorithm's reliability; the
-   first failure ends the run in the *failed* state, which pays the failure term 1 of ``J``;
-4. *done* -- absorbing; labels ``"done"`` and ``"success"`` (done without a failure).
+2. *choose* (MDP only) -- an algorithm is chosen for each *slot* that the task contains, before
+   anything runs, and kept in ``alg_<slot>``. A slot is an event (``per="event"``: every
+   occurrence of the event reuses the choice, as the HLSA's per-event Coordination automata do)
+   or an event occurrence (``per="occurrence"``). The costs of all occurrences are charged here;
+3. *run* -- the events execute in task order, each succeeding with its algorithm's reliability
+   *in its context*; a failure clears ``ok`` and the task goes on, as the learner runs it (every
+   event runs and is paid, as ``J`` charges);
+4. *failed* -- the task ended with a failure: pays the failure term 1 of ``J``;
+5. *done* -- absorbing; labels ``"done"`` and ``"success"`` (done without a failure).
 
 Reward ``"J"`` is ``rho * cost + [failure]`` and reward ``"cost"`` the cost, so for any policy
 ``E[J] = 1 - R + rho * C`` and ``P(F "success") = R``. As an MDP (:func:`prism_mdp`) every choice
 is nondeterministic and made before any outcome is known, so the deterministic schedulers are
 exactly the designs of :mod:`im_drake.design` (under the same ``per`` reading): Storm's
-``R{"J"}min=? [F "done"]`` is the enumeration's optimum. As a DTMC (:func:`prism_dtmc`) the choices
-are drawn with a learned machine's probabilities, one algorithm per occurrence, as the HLSA draws
-them.
+``R{"J"}min=? [F "done"]`` is :func:`im_drake.design.optimal_design`'s optimum. As a DTMC
+(:func:`prism_dtmc`) the learned machine draws: the productions with their probabilities, then
+each occurrence, when it runs, its algorithm from the automaton that serves it (:class:`Learned`:
+one per event, per (event, task) or per (event, context learning key)), as the learner does.
 
-*Conditional reliabilities.* Every function takes its reliabilities from an unconditional
-``source`` (event, algorithm, state) -> R, or, with ``conditional=``, from a
-:data:`analysis.drake_design.ConditionalReliability`: the Drake machine's grasps (e2, e5) then
-succeed with ``R(grasp | pose source)``, the pose source being the algorithm chosen for the
-localisation event e3, or ``prior`` when the task has no e3 (it goes through e0). The PRISM text
-declares one constant ``R_<grasp>_<algorithm>_<source>`` per pose source and makes
-``R_<grasp>_<algorithm>`` a formula that selects among them by the e3 choice variable, which is
-set in the choose phase, before the grasp runs; nothing else of the model changes. Designs are
-then scored with their own pose source's table, as :func:`analysis.drake_design.conditional_designs`
-does, so Storm's optimum is :func:`analysis.drake_design.conditional_optimum`'s.
+*Contexts* (:class:`im_drake.machine.Context`). An event with a context succeeds with a
+reliability per context value. The PRISM text declares one constant
+``R_<event>_<algorithm>_<value>`` per (event, algorithm, context value), and a formula
+``R_<event>_<algorithm>`` that selects among them by a state variable ``ctx_<event>``: the run
+phase sets it whenever a source event of the context executes (to the value that execution
+gives), so it holds the value of the last source event the task ran before the occurrence, as
+:meth:`~im_drake.machine.Machine.occurrence_contexts` defines it. Events with equal contexts (e.g.
+both grasps of the Drake machine, keyed by the pose source) share one variable. Events without a
+context have one constant ``R_<event>_<algorithm>``. Reliabilities come from any
+:data:`~im_drake.design.ReliabilitySource` (keyed per context value where an event has one), the
+machine file's table by default.
 
 All checks use Storm's exact (rational) engine: the models are small and acyclic, and the results
 are then exact up to the decimal constants written in the PRISM text.
@@ -44,33 +47,27 @@ import math
 import re
 import tempfile
 import time
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 import stormpy
 
-from analysis.drake_design import (
-    GRASP_EVENTS,
-    LOCALISATION_EVENT,
-    ConditionalReliability,
-    source_table,
-)
 from im_drake.design import (
+    PROBABILITY_SUM_TOLERANCE,
     TIE_TOLERANCE,
     Design,
     LearnedProbabilities,
     Per,
     ReliabilitySource,
-    enumerate_designs,
+    conditional_reliabilities,
     evaluate_design,
-    most_probable_design,
-    rank_designs,
-    reliabilities_in_state,
+    optimal_design,
 )
-from im_drake.machine import Event, Machine, Task
+from im_drake.hierarchy import KEYINGS, Hierarchy, Keying
+from im_drake.machine import Context, Event, Machine, Task
 
 if TYPE_CHECKING:
     from matplotlib.axes import Axes
@@ -86,82 +83,216 @@ PARETO_QUERY = 'multi(Pmax=? [F "success"], R{"cost"}min=? [F "done"])'
 
 
 # ---------------------------------------------------------------------------------------------
-# Reliabilities, unconditional or conditional on the pose source
+# Learned machines, keyed by event, task or context
 
 
-class _Reliabilities:
-    """The validated reliabilities of one check in one state, and how designs are scored with them.
+@dataclass(frozen=True)
+class Learned:
+    """A learned machine's probabilities for one environment state.
 
-    Unconditional (``conditional`` is None): one table, from ``source``. Conditional: one table per
-    pose source (``prior``, then the localisation event's algorithms), each the table seen by a
-    design whose grasps act on that pose (:func:`analysis.drake_design.source_table`, which names
-    a missing key); ``conditions`` lists them, ``("",)`` when unconditional.
+    ``productions`` maps a production's string (``"S -> e3 A"``) to its probability in its
+    conflict set. ``algorithms`` maps (event id, key, algorithm name) to the probability of the
+    algorithm in the Coordination automaton ``(event, key)``; the key is ``""`` (``keying="event"``,
+    the paper's one automaton per event, and events without a context under ``"context"``), the
+    task's events (``"task"``: ``"e3 e4 e1 e2 e4 e1"``) or the context's learning key
+    (``"context"``: ``"stereo"``), as :class:`im_drake.hierarchy.Hierarchy` keys its automata.
+    Conflict sets with one production and events with one algorithm may be left out.
     """
 
-    def __init__(
-        self,
-        machine: Machine,
-        state: str | int,
-        source: ReliabilitySource | None,
-        conditional: ConditionalReliability | None,
-    ) -> None:
-        self.machine = machine
-        self.state_index = machine.state_index(state)
-        self.sources: dict[str, ReliabilitySource | None]
-        if conditional is None:
-            self.conditions: tuple[str, ...] = ("",)
-            self.sources = {"": source}
-        else:
-            if source is not None:
-                raise ValueError(
-                    "pass either an unconditional reliability source or conditional "
-                    "reliabilities (conditional=...), not both"
-                )
-            if LOCALISATION_EVENT not in {event.id for event in machine.events}:
-                raise ValueError(
-                    f"conditional reliabilities condition the grasps on the localisation event "
-                    f"{LOCALISATION_EVENT!r}, which machine {machine.name!r} does not have"
-                )
-            localisation = machine.event(LOCALISATION_EVENT)
-            self.conditions = ("prior",) + tuple(a.name for a in localisation.algorithms)
-            self.sources = {c: source_table(machine, conditional, c) for c in self.conditions}
-        self.values = {
-            condition: reliabilities_in_state(machine, self.state_index, table)
-            for condition, table in self.sources.items()
+    productions: Mapping[str, float]
+    algorithms: Mapping[tuple[str, str, str], float]
+    keying: Keying = "event"
+
+    @classmethod
+    def per_event(cls, learned: LearnedProbabilities) -> Learned:
+        """The same probabilities with one automaton per event."""
+        return cls(
+            learned.productions,
+            {(e, "", a): p for (e, a), p in learned.algorithms.items()},
+            "event",
+        )
+
+    def production_probabilities(self, machine: Machine) -> tuple[float, ...]:
+        """Validated probability of every production, by production index."""
+        return LearnedProbabilities(self.productions, {}).production_probabilities(machine)
+
+    def automata(self, machine: Machine) -> dict[tuple[str, str], str]:
+        """Every automaton ``(event, key)`` of the machine under this keying, with its label
+        (``e2``, ``e2 @ <task>``, ``e2 [<key>]``)."""
+        if self.keying not in KEYINGS:
+            raise ValueError(f"keying must be one of {', '.join(KEYINGS)}, got {self.keying!r}")
+        hierarchy = Hierarchy(machine, self.keying)
+        return {(machine.events[a.event].id, a.key): a.label for a in hierarchy.automata}
+
+    def algorithm_probabilities(self, machine: Machine) -> dict[tuple[str, str], tuple[float, ...]]:
+        """Validated probabilities of each automaton's algorithms (file order), by (event, key)."""
+        automata = self.automata(machine)
+        known = {(e, key, a.name) for (e, key) in automata for a in machine.event(e).algorithms}
+        unknown = sorted(set(self.algorithms) - known)
+        if unknown:
+            raise ValueError(
+                f"unknown (event, key, algorithm) triple(s) {unknown} for {self.keying}-keyed "
+                f"automata (known automata: {', '.join(automata.values())})"
+            )
+        result: dict[tuple[str, str], tuple[float, ...]] = {}
+        for (event_id, key), label in automata.items():
+            event = machine.event(event_id)
+            given = [self.algorithms.get((event_id, key, a.name)) for a in event.algorithms]
+            if len(given) == 1 and given[0] is None:
+                given = [1.0]
+            missing = [a.name for a, p in zip(event.algorithms, given, strict=True) if p is None]
+            if missing:
+                raise ValueError(f"automaton {label!r}: no probability for algorithm(s) {missing}")
+            result[(event_id, key)] = _normalise([float(p) for p in given], f"automaton {label!r}")
+        return result
+
+    def occurrence_keys(
+        self, machine: Machine, task: Task, algorithms: Sequence[str]
+    ) -> tuple[str, ...]:
+        """The key of the automaton serving each occurrence of ``task`` run with ``algorithms``
+        (an occurrence's key depends on the algorithms of earlier occurrences only)."""
+        if self.keying == "event":
+            return ("",) * len(task.events)
+        if self.keying == "task":
+            return (str(task),) * len(task.events)
+        contexts = machine.occurrence_contexts(task, algorithms)
+        keys = []
+        for event_id, value in zip(task.events, contexts, strict=True):
+            context = machine.event(event_id).context
+            keys.append("" if context is None else context.learned[value])
+        return tuple(keys)
+
+
+def _normalise(probabilities: list[float], where: str) -> tuple[float, ...]:
+    if any(not 0.0 <= p <= 1.0 for p in probabilities):
+        raise ValueError(f"{where}: probabilities {probabilities} must lie in [0, 1]")
+    total = math.fsum(probabilities)
+    if abs(total - 1.0) > PROBABILITY_SUM_TOLERANCE:
+        raise ValueError(f"{where}: probabilities {probabilities} sum to {total!r}, not 1")
+    return tuple(p / total for p in probabilities)
+
+
+def _as_learned(learned: Learned | LearnedProbabilities) -> Learned:
+    return learned if isinstance(learned, Learned) else Learned.per_event(learned)
+
+
+def most_probable_design(
+    machine: Machine,
+    state: str | int,
+    learned: Learned | LearnedProbabilities,
+    source: ReliabilitySource | None = None,
+    *,
+    rho: float | None = None,
+) -> Design:
+    """The design a learned machine runs most often along its most probable choices: the most
+    probable production at each conflict set it passes, then, occurrence by occurrence, the most
+    probable algorithm of the automaton that serves it (ties: first in file order). A design with
+    an algorithm per occurrence (two occurrences of an event may be served by two automata)."""
+    keyed = _as_learned(learned)
+    production_p = keyed.production_probabilities(machine)
+    algorithm_p = keyed.algorithm_probabilities(machine)
+    grammar = machine.grammar
+    used: list[int] = []
+    symbol: str | None = grammar.start
+    while symbol is not None:
+        chosen = max(grammar.conflict_set(symbol), key=lambda i: (production_p[i], -i))
+        used.append(chosen)
+        tail = grammar.productions[chosen].rhs[-1]
+        symbol = tail if tail in grammar.nonterminals else None
+    task = next(t for t in grammar.tasks() if t.productions == tuple(used))
+    algorithms: list[str] = []
+    for position, event_id in enumerate(task.events):
+        event = machine.event(event_id)
+        padded = algorithms + [event.algorithms[0].name] * (len(task.events) - position)
+        key = keyed.occurrence_keys(machine, task, padded)[position]
+        probabilities = algorithm_p[(event_id, key)]
+        best = max(range(len(event.algorithms)), key=lambda j: (probabilities[j], -j))
+        algorithms.append(event.algorithms[best].name)
+    return evaluate_design(machine, state, task, algorithms, source, rho=rho)
+
+
+def read_learned(summary_path: str | Path, machine: Machine) -> dict[int, Learned]:
+    """The final probabilities of a ``learn`` output folder's ``summary.json``, per state index.
+
+    Each state takes the set of automata named after it (the state was observed), else the one
+    ``shared`` set. The keying is read off the Coordination decisions' labels (``e2``,
+    ``e2 @ <task>``, ``e2 [<key>]``). Raises :class:`ValueError` naming the file and what is
+    wrong: unreadable JSON, another machine, an unknown decision, a missing state.
+    """
+    path = Path(summary_path)
+    where = f"{path}"
+    try:
+        summary = json.loads(path.read_text(encoding="utf-8"))
+    except OSError as error:
+        raise ValueError(f"{where}: cannot read it ({error.strerror})") from None
+    except json.JSONDecodeError as error:
+        raise ValueError(f"{where}: not valid JSON ({error.msg}, line {error.lineno})") from None
+    try:
+        learned_on = summary["machine"]["name"]
+        final = summary["final"]
+        if not isinstance(final, Mapping):
+            raise TypeError
+    except (KeyError, TypeError):
+        raise ValueError(
+            f"{where}: no 'machine' name and 'final' probabilities: not a learn output's "
+            "summary.json"
+        ) from None
+    if learned_on != machine.name:
+        raise ValueError(
+            f"{where}: learned on machine {learned_on!r}, not {machine.name!r}: verify it with "
+            "the machine it was learned on"
+        )
+    labels = {
+        keying: {label: key for key, label in Learned({}, {}, keying).automata(machine).items()}
+        for keying in ("event", "context", "task")
+    }
+    result: dict[int, Learned] = {}
+    for index, state in enumerate(machine.states):
+        set_name = state if state in final else "shared"
+        if set_name not in final:
+            raise ValueError(
+                f"{where}: 'final' has no probabilities for state {state!r} (sets: "
+                f"{', '.join(final)})"
+            )
+        productions: dict[str, float] = {}
+        decisions: dict[str, dict[str, float]] = {}
+        try:
+            for row in final[set_name]:
+                level, decision, name = row["level"], row["decision"], row["alternative"]
+                probability = row["probability"]
+                if isinstance(probability, bool) or not isinstance(probability, int | float):
+                    raise TypeError
+                if level == "organization":
+                    productions[name] = float(probability)
+                elif level == "coordination":
+                    decisions.setdefault(decision, {})[name] = float(probability)
+                else:
+                    raise TypeError
+        except (KeyError, TypeError):
+            raise ValueError(
+                f"{where}: final.{set_name} must list rows with 'level' (organization or "
+                "coordination), 'decision', 'alternative' and a numeric 'probability'"
+            ) from None
+        keying = next((k for k, known in labels.items() if set(decisions) <= set(known)), None)
+        if keying is None:
+            unknown = sorted(set(decisions) - set(labels["event"]) - set(labels["context"]))
+            raise ValueError(
+                f"{where}: Coordination decision(s) {unknown[:3]} are no automata of machine "
+                f"{machine.name!r} (keyed by event, task or context)"
+            )
+        algorithms = {
+            (*labels[keying][decision], name): p
+            for decision, row in decisions.items()
+            for name, p in row.items()
         }
-
-    @property
-    def conditional(self) -> bool:
-        return self.conditions != ("",)
-
-    def condition_of(self, task: Task, algorithms: Sequence[str]) -> str:
-        """The pose source of a design: its localisation algorithm, or ``prior`` (``""`` when
-        unconditional)."""
-        if not self.conditional:
-            return ""
-        return next(
-            (a for e, a in zip(task.events, algorithms, strict=True) if e == LOCALISATION_EVENT),
-            "prior",
-        )
-
-    def evaluate(self, task: Task, algorithms: Sequence[str], rho: float) -> Design:
-        """One design (an algorithm per occurrence), scored given its own pose source."""
-        table = self.sources[self.condition_of(task, algorithms)]
-        return evaluate_design(self.machine, self.state_index, task, algorithms, table, rho=rho)
-
-    def designs(self, per: Per, rho: float) -> tuple[Design, ...]:
-        """All designs, each scored given its own pose source, least J first (ties: pose sources
-        in :attr:`conditions` order, then file order)."""
-        return rank_designs(
-            [
-                design
-                for condition, table in self.sources.items()
-                for design in enumerate_designs(
-                    self.machine, self.state_index, table, per=per, rho=rho
-                )
-                if self.condition_of(design.task, design.algorithms) == condition
-            ]
-        )
+        learned = Learned(productions, algorithms, keying)  # type: ignore[arg-type]
+        try:
+            learned.production_probabilities(machine)
+            learned.algorithm_probabilities(machine)
+        except ValueError as error:
+            raise ValueError(f"{where}: final.{set_name}: {error}") from None
+        result[index] = learned
+    return result
 
 
 # ---------------------------------------------------------------------------------------------
@@ -187,6 +318,14 @@ def _comment(text: str) -> str:
     return " ".join(text.split())
 
 
+def _select(cases: Sequence[tuple[str, str]], otherwise: str) -> str:
+    """``(c1 ? v1 : (c2 ? v2 : otherwise))``: the value of the first true condition."""
+    expression = otherwise
+    for condition, value in reversed(cases):
+        expression = f"({condition} ? {value} : {expression})"
+    return expression
+
+
 @dataclass(frozen=True)
 class _Slot:
     """One algorithm choice: an event or one occurrence; ``occurrences``: (production, position)."""
@@ -199,13 +338,42 @@ class _Slot:
     description: str
 
 
-class _Encoding:
-    """The identifiers and structure shared by the MDP and the DTMC of one machine."""
+@dataclass(frozen=True)
+class _ContextVariable:
+    """The state variable holding the context value of the events that share ``context``."""
 
-    def __init__(self, machine: Machine, per: Per, conditions: Sequence[str] = ("",)) -> None:
+    variable: str
+    events: tuple[str, ...]
+    context: Context
+
+    @property
+    def values(self) -> tuple[str, ...]:
+        return tuple(self.context.values)
+
+    @property
+    def initial(self) -> int:
+        """The value before any source ran (the value with an empty list, else the first: the
+        machine file guarantees that a source runs before every occurrence then)."""
+        otherwise = self.context.otherwise
+        return 0 if otherwise is None else self.values.index(otherwise)
+
+    def is_value(self, names: Sequence[str]) -> str:
+        """The condition that the variable holds one of the values ``names``."""
+        return " | ".join(f"{self.variable}={self.values.index(n)}" for n in names)
+
+
+Kind = Literal["MDP", "DTMC"]
+
+
+class _Encoding:
+    """The identifiers and structure of one machine's MDP or DTMC."""
+
+    def __init__(self, machine: Machine, kind: Kind, per: Per, keying: Keying = "event") -> None:
         if per not in ("event", "occurrence"):
             raise ValueError(f"per must be 'event' or 'occurrence', got {per!r}")
         self.machine = machine
+        self.kind = kind
+        self.keying = keying
         grammar = machine.grammar
         fixed = {"phase", "nt", "pos", "slot", "ok", "rho"}
         namer = _Namer(fixed | {f"prod_{k}" for k in range(len(grammar.productions))})
@@ -219,20 +387,51 @@ class _Encoding:
             has_tail = last in self.nonterminals
             self.tail.append(last if has_tail else None)
             self.words.append(production.rhs[:-1] if has_tail else production.rhs)
+        # Contexts: one variable per distinct context, shared by the events that declare it.
+        self.context_variables: list[_ContextVariable] = []
+        self.context_of: dict[str, _ContextVariable] = {}
+        for event in machine.events:
+            if event.context is None:
+                continue
+            same = next(
+                (v for v in self.context_variables if v.context.values == event.context.values),
+                None,
+            )
+            if same is None:
+                same = _ContextVariable(namer.take(f"ctx_{event.id}"), (), event.context)
+                self.context_variables.append(same)
+            index = self.context_variables.index(same)
+            same = _ContextVariable(same.variable, same.events + (event.id,), same.context)
+            self.context_variables[index] = same
+            for e in same.events:
+                self.context_of[e] = same
+        # Reliability and cost identifiers: R_<e>_<a> is a constant, or for an event with a
+        # context a formula selecting among the constants R_<e>_<a>_<value>.
         self.reliability: dict[tuple[str, str], str] = {}
+        self.context_reliability: dict[tuple[str, str, str], str] = {}
         self.cost: dict[tuple[str, str], str] = {}
         for event in machine.events:
             for algorithm in event.algorithms:
                 stem = f"{event.id}_{algorithm.name}"
                 self.reliability[(event.id, algorithm.name)] = namer.take(f"R_{stem}")
+                for value in event.context_values if event.context is not None else ():
+                    self.context_reliability[(event.id, algorithm.name, value)] = namer.take(
+                        f"R_{stem}_{value}"
+                    )
                 self.cost[(event.id, algorithm.name)] = namer.take(f"C_{stem}")
         occurrences = [
             (k, j, event_id)
             for k, words in enumerate(self.words)
             for j, event_id in enumerate(words)
         ]
+        self.occurrences = occurrences
+        in_some_task = {e for _, _, e in occurrences}
+        self.run_events = tuple(e for e in machine.events if e.id in in_some_task)
+        """The events some task runs (the DTMC draws and charges only these)."""
         slots: list[_Slot] = []
-        if per == "event":
+        if kind == "DTMC":
+            pass  # the DTMC draws each occurrence's algorithm when it runs: no slots
+        elif per == "event":
             for event in machine.events:
                 where = tuple((k, j) for k, j, e in occurrences if e == event.id)
                 if where:
@@ -268,47 +467,78 @@ class _Encoding:
             for slot in self.slots
             for algorithm in slot.event.algorithms
         }
-        self.learned_action = {
-            slot.variable: namer.take(f"pick_{slot.stem}") for slot in self.slots
-        }
+        # DTMC: learned probabilities. P_<k> per production; Q_<e>_<a> per algorithm, a constant
+        # (one automaton for the event) or a formula selecting by the automaton's key among the
+        # constants Q_<e>_<a>_<key>.
         self.production_constant = [namer.take(f"P_{k}") for k in range(len(grammar.productions))]
-        self.algorithm_constant = {
-            key: namer.take(f"Q_{key[0]}_{key[1]}") for key in self.reliability
-        }
-        # Conditional reliabilities: R_<grasp>_<algorithm> becomes a formula selecting, by the
-        # localisation slot's choice, among the constants R_<grasp>_<algorithm>_<pose source>.
-        self.conditional = tuple(conditions) != ("",)
-        self.conditions = tuple(conditions)
-        self.conditional_reliability: dict[tuple[str, str, str], str] = {}
-        self.pose_slot: _Slot | None = None
-        if self.conditional:
-            for event_id, algorithm_name in self.reliability:
-                if event_id in GRASP_EVENTS:
-                    for condition in self.conditions:
-                        self.conditional_reliability[(event_id, algorithm_name, condition)] = (
-                            namer.take(f"R_{event_id}_{algorithm_name}_{condition}")
+        self.draw_action = {e.id: namer.take(f"run_{e.id}") for e in machine.events}
+        self.keys: dict[str, tuple[str, ...]] = {}
+        self.task_formula: dict[str, str] = {}
+        self.draw: dict[tuple[str, str], str] = {}
+        self.draw_constant: dict[tuple[str, str, str], str] = {}
+        if kind == "DTMC":
+            run_ids = {e.id for e in self.run_events}
+            for event_id, key in Learned({}, {}, keying).automata(machine):
+                if event_id not in run_ids:
+                    continue
+                self.keys.setdefault(event_id, ())
+                self.keys[event_id] += (key,)
+            if keying == "task":
+                for index, task in enumerate(dict.fromkeys(str(t) for t in grammar.tasks())):
+                    self.task_formula[task] = namer.take(f"task_{index + 1}")
+            for event in self.run_events:
+                keys = self.keys[event.id]
+                for algorithm in event.algorithms:
+                    stem = f"Q_{event.id}_{algorithm.name}"
+                    self.draw[(event.id, algorithm.name)] = namer.take(stem)
+                    if len(keys) == 1:
+                        self.draw_constant[(event.id, keys[0], algorithm.name)] = self.draw[
+                            (event.id, algorithm.name)
+                        ]
+                        continue
+                    for n, key in enumerate(keys):
+                        suffix = f"t{n + 1}" if keying == "task" else key
+                        self.draw_constant[(event.id, key, algorithm.name)] = namer.take(
+                            f"{stem}_{suffix}"
                         )
-            pose_slots = [s for s in self.slots if s.event.id == LOCALISATION_EVENT]
-            if len(pose_slots) > 1:
-                listed = "; ".join(s.description for s in pose_slots)
-                raise ValueError(
-                    f"the grasps' pose source must be one algorithm choice per task, but event "
-                    f"{LOCALISATION_EVENT!r} has {len(pose_slots)} ({listed}); the MDP with "
-                    "per='event' has one"
-                )
-            self.pose_slot = pose_slots[0] if pose_slots else None
 
-    def pose_selection(self, event_id: str, algorithm_name: str) -> str:
-        """The expression of a grasp's reliability given the pose source: the localisation slot's
-        choice selects the constant (0, the task has no localisation: the prior)."""
-        expression = self.conditional_reliability[(event_id, algorithm_name, "prior")]
-        if self.pose_slot is None:
-            return expression
-        names = [a.name for a in self.pose_slot.event.algorithms]
-        for a in reversed(range(len(names))):
-            chosen = self.conditional_reliability[(event_id, algorithm_name, names[a])]
-            expression = f"({self.pose_slot.variable}={a + 1} ? {chosen} : {expression})"
-        return expression
+    def reliability_selection(self, event_id: str, algorithm_name: str) -> str:
+        """The expression of ``R_<e>_<a>`` for an event with a context: its context variable
+        selects the constant of the value it holds."""
+        variable = self.context_of[event_id]
+        constants = [
+            self.context_reliability[(event_id, algorithm_name, value)] for value in variable.values
+        ]
+        cases = [
+            (variable.is_value([v]), c) for v, c in zip(variable.values, constants, strict=True)
+        ][1:]
+        return _select(cases, constants[0])
+
+    def draw_selection(self, event_id: str, algorithm_name: str) -> str:
+        """The expression of ``Q_<e>_<a>`` when several automata serve the event: the context
+        variable (context keying) or the task (task keying) selects the automaton."""
+        keys = self.keys[event_id]
+        constants = [self.draw_constant[(event_id, key, algorithm_name)] for key in keys]
+        if self.keying == "task":
+            conditions = [self.task_formula[key] for key in keys]
+        else:
+            variable = self.context_of[event_id]
+            learned = variable.context.learned
+            conditions = [
+                variable.is_value([v for v in variable.values if learned[v] == key]) for key in keys
+            ]
+            conditions = [f"({c})" if "|" in c else c for c in conditions]
+        return _select(list(zip(conditions, constants, strict=True))[1:], constants[0])
+
+    def context_updates(self, event_id: str, algorithm_name: str) -> str:
+        """`` & (ctx'=v)`` for every context of which the execution is a source."""
+        updates = [
+            f" & ({variable.variable}'="
+            f"{variable.values.index(variable.context.value_of(event_id, algorithm_name))})"
+            for variable in self.context_variables
+            if event_id in variable.context.sources
+        ]
+        return "".join(updates)
 
     # -- pieces of commands -------------------------------------------------------------------
 
@@ -324,91 +554,114 @@ class _Encoding:
         position = self.machine.grammar.conflict_set(lhs).index(k) + 1
         return f"({self.choice_variable[lhs]}'={position})"
 
+    def start_run(self) -> str:
+        start = self.nonterminals.index(self.machine.grammar.start)
+        return f"(phase'={RUN}) & (nt'={start}) & (pos'=0)"
+
     def after_derivation(self, k: int) -> str:
         tail = self.tail[k]
         if tail is not None:
             return f"(nt'={self.nonterminals.index(tail)})"
-        return f"(phase'={CHOOSE}) & (slot'=0)"
+        return f"(phase'={CHOOSE}) & (slot'=0)" if self.kind == "MDP" else self.start_run()
 
     def after_slot(self, index: int) -> str:
         if index + 1 < len(self.slots):
             return f"(slot'={index + 1})"
-        start = self.nonterminals.index(self.machine.grammar.start)
-        return f"(phase'={RUN}) & (nt'={start}) & (pos'=0)"
+        return self.start_run()
 
-    def after_occurrence(self, k: int, j: int) -> str:
-        """Where the run goes when position ``j`` of production ``k`` succeeds (``j = -1``: the
-        production has no events)."""
+    def after_occurrence(self, k: int, j: int, failed: bool) -> str:
+        """Where the run goes after position ``j`` of production ``k`` (``j = -1``: the
+        production has no events); ``failed``: that event has just failed."""
         if j + 1 < len(self.words[k]):
-            return f"(pos'={j + 1})"
-        tail = self.tail[k]
-        if tail is not None:
-            return f"(nt'={self.nonterminals.index(tail)}) & (pos'=0)"
-        return f"(phase'={DONE})"
+            step = f"(pos'={j + 1})"
+        elif self.tail[k] is not None:
+            step = f"(nt'={self.nonterminals.index(self.tail[k])}) & (pos'=0)"
+        elif failed:
+            step = f"(phase'={FAILED})"
+        else:
+            step = f"(phase'=(ok ? {DONE} : {FAILED}))"
+        return step + (" & (ok'=false)" if failed else "")
+
+    def outcome_branches(self, k: int, j: int, event_id: str, algorithm: str, weight: str) -> str:
+        """``w*R : success + w*(1-R) : failure`` of one execution (``weight`` ``w`` may be "")."""
+        r = self.reliability[(event_id, algorithm)]
+        updates = self.context_updates(event_id, algorithm)
+        return (
+            f"{weight}{r} : {self.after_occurrence(k, j, False)}{updates} + "
+            f"{weight}(1-{r}) : {self.after_occurrence(k, j, True)}{updates}"
+        )
 
 
-def _header(
-    encoding: _Encoding, state_index: int, per: str, rho: float, kind: str, what: str
-) -> list[str]:
+def _header(encoding: _Encoding, state_index: int, per: str, rho: float, what: str) -> list[str]:
     machine = encoding.machine
     lines = [
-        f"// {kind} of machine {machine.name!r} in environment state {state_index} "
+        f"// {encoding.kind} of machine {machine.name!r} in environment state {state_index} "
         f"({machine.states[state_index]}), rho = {rho!r}; written by analysis.model_checking.",
         f"// {what}",
-    ]
-    if encoding.conditional:
-        grasps = ", ".join(e.id for e in machine.events if e.id in GRASP_EVENTS)
-        lines += [
-            f"// Conditional reliabilities: the grasps ({grasps}) succeed with R given the pose "
-            f"source, the algorithm chosen for {LOCALISATION_EVENT}",
-            f"// or the prior when the task has no {LOCALISATION_EVENT} "
-            "(formulas R_<grasp>_<algorithm> below).",
-        ]
-    return lines + [
         "// phase 0 derive: one production per conflict set reached (p_<X> = its rank in the set);",
-        "// phase 1 choose: one algorithm per "
-        + ("event" if per == "event" else "event occurrence")
-        + " of the task, before anything runs (alg_<slot>, 0 = not in the task);",
-        "//                 the costs of all its occurrences are charged here (reward n * C);",
-        "// phase 2 run:    the events execute in order; the first failure goes to phase 3;",
-        "// phase 3 failed: pays the failure term 1 of J;",
-        '// phase 4 done:   absorbing. E[reward "J"] = 1 - R + rho*C, P[F "success"] = R.',
-        "",
     ]
+    if encoding.kind == "MDP":
+        lines += [
+            "// phase 1 choose: one algorithm per "
+            + ("event" if per == "event" else "event occurrence")
+            + " of the task, before anything runs (alg_<slot>, 0 = not in the task);",
+            "//                 the costs of all its occurrences are charged here (reward n * C);",
+        ]
+    lines += [
+        "// phase 2 run:    the events execute in task order, each drawing its algorithm from its "
+        "automaton (its cost charged then);"
+        if encoding.kind == "DTMC"
+        else "// phase 2 run:    the events execute in task order;",
+        "//                 a failure clears ok and the task goes on (every event runs, is paid);",
+        "// phase 3 failed: the task ended with a failure: pays the failure term 1 of J;",
+        '// phase 4 done:   absorbing. E[reward "J"] = 1 - R + rho*C, P[F "success"] = R.',
+    ]
+    for variable in encoding.context_variables:
+        lines.append(
+            f"// Context of {', '.join(variable.events)}: {variable.variable} holds the value "
+            f"given by the last of {', '.join(variable.context.sources)} to run; "
+            "R_<event>_<algorithm> selects R_<event>_<algorithm>_<value> by it."
+        )
+    return lines + [""]
 
 
-def _pose_source_comment(condition: str) -> str:
-    if condition == "prior":
-        return f"after the prior pose (no {LOCALISATION_EVENT} in the task)"
-    return f"after {LOCALISATION_EVENT}({condition})"
+def _context_description(context: Context) -> str:
+    """``prior = after e0, M0 = after e3(M0), none = before any source``."""
+    parts = []
+    for name, patterns in context.values.items():
+        if not patterns:
+            parts.append(f"{name} = before any of them")
+        else:
+            sources = " or ".join(e if a is None else f"{e}({a})" for e, a in patterns)
+            parts.append(f"{name} = after {sources}")
+    return ", ".join(parts)
 
 
-def _constants(encoding: _Encoding, reliabilities: _Reliabilities, rho: float) -> list[str]:
+def _constants(
+    encoding: _Encoding, reliabilities: Mapping[tuple[str, str, str], float], rho: float
+) -> list[str]:
     lines = [f"const double rho = {rho!r};  // weight of the cost in J = 1 - R + rho*C", ""]
     lines.append("// reliability R and cost C of every algorithm")
-    unconditional = reliabilities.values[reliabilities.conditions[0]]
     for event in encoding.machine.events:
         lines.append(f"// event {event.id}: {_comment(event.description)}")
-        conditioned = encoding.conditional and event.id in GRASP_EVENTS
-        if conditioned:
+        if event.context is not None:
             lines.append(
-                f"// R_{event.id}_<algorithm>_<source>: its reliability given the pose source "
-                f"the grasp acts on"
+                f"// R_{event.id}_<algorithm>_<value>: its reliability in each context value "
+                f"({_context_description(event.context)})"
             )
         for algorithm in event.algorithms:
             key = (event.id, algorithm.name)
-            if conditioned:
-                for condition in encoding.conditions:
-                    name = encoding.conditional_reliability[(*key, condition)]
-                    value = reliabilities.values[condition][key]
+            if event.context is not None:
+                for value in event.context_values:
                     lines.append(
-                        f"const double {name} = {value!r};  // {_comment(algorithm.name)} "
-                        f"{_pose_source_comment(condition)}"
+                        f"const double {encoding.context_reliability[(*key, value)]} = "
+                        f"{reliabilities[(*key, value)]!r};  // {_comment(algorithm.name)} "
+                        f"in context {value}"
                     )
             else:
                 lines.append(
-                    f"const double {encoding.reliability[key]} = {unconditional[key]!r};  "
-                    f"// {_comment(algorithm.name)}"
+                    f"const double {encoding.reliability[key]} = {reliabilities[(*key, '')]!r};"
+                    f"  // {_comment(algorithm.name)}"
                 )
             lines.append(f"const double {encoding.cost[key]} = {algorithm.cost!r};")
     lines.append("")
@@ -417,32 +670,41 @@ def _constants(encoding: _Encoding, reliabilities: _Reliabilities, rho: float) -
 
 def _formulas(encoding: _Encoding) -> list[str]:
     grammar = encoding.machine.grammar
-    lines = ["// which productions the derivation used, and how often each slot occurs in the task"]
+    lines = ["// which productions the derivation used"]
     for k, production in enumerate(grammar.productions):
         lines.append(
             f"formula {encoding.used[k]} = {encoding.production_guard(k)};  // {production}"
         )
+    if encoding.slots:
+        lines.append("// how often each slot occurs in the task")
     for slot in encoding.slots:
         terms = " + ".join(f"({encoding.used[k]} ? 1 : 0)" for k, _ in slot.occurrences)
         lines.append(f"formula {slot.count} = {terms};  // {slot.description}")
     lines.append("")
-    if encoding.conditional:
-        if encoding.pose_slot is None:
-            chosen = f"the grammar has no {LOCALISATION_EVENT}: always the prior"
-        else:
-            listed = ", ".join(
-                f"{a + 1} = {algorithm.name}"
-                for a, algorithm in enumerate(encoding.pose_slot.event.algorithms)
+    for event in encoding.machine.events:
+        if event.context is None:
+            continue
+        variable = encoding.context_of[event.id]
+        lines.append(
+            f"// reliability of {event.id} in the context value held by {variable.variable}"
+        )
+        for algorithm in event.algorithms:
+            lines.append(
+                f"formula {encoding.reliability[(event.id, algorithm.name)]} = "
+                f"{encoding.reliability_selection(event.id, algorithm.name)};"
             )
-            chosen = f"{encoding.pose_slot.variable} = 0 (not in the task): the prior, {listed}"
-        lines.append(f"// each grasp's reliability given the pose source, chosen by {chosen}")
-        for event_id, algorithm_name in encoding.reliability:
-            if event_id in GRASP_EVENTS:
-                lines.append(
-                    f"formula {encoding.reliability[(event_id, algorithm_name)]} = "
-                    f"{encoding.pose_selection(event_id, algorithm_name)};"
-                )
         lines.append("")
+    return lines
+
+
+def _context_variables(encoding: _Encoding) -> list[str]:
+    lines = []
+    for variable in encoding.context_variables:
+        listed = ", ".join(f"{i} = {v}" for i, v in enumerate(variable.values))
+        lines.append(
+            f"  {variable.variable} : [0..{len(variable.values) - 1}] init {variable.initial};  "
+            f"// context value of {', '.join(variable.events)}: {listed}"
+        )
     return lines
 
 
@@ -455,9 +717,10 @@ def _variables(encoding: _Encoding) -> list[str]:
         f"  phase : [0..{DONE}] init {DERIVE};",
         f"  nt : [0..{len(encoding.nonterminals) - 1}] init {start};  // non-terminal: {names}",
         f"  pos : [0..{max(longest - 1, 0)}] init 0;  // position in the production's events",
-        f"  slot : [0..{len(encoding.slots) - 1}] init 0;  // next algorithm choice",
-        "  ok : bool init true;  // no event has failed",
     ]
+    if encoding.slots:
+        lines.append(f"  slot : [0..{len(encoding.slots) - 1}] init 0;  // next algorithm choice")
+    lines.append("  ok : bool init true;  // no event has failed")
     for x in encoding.nonterminals:
         members = grammar.conflict_set(x)
         listed = ", ".join(f"{m + 1} = {grammar.productions[k]}" for m, k in enumerate(members))
@@ -468,6 +731,7 @@ def _variables(encoding: _Encoding) -> list[str]:
             f"  {slot.variable} : [0..{len(slot.event.algorithms)}] init 0;  "
             f"// {slot.description}: {listed}"
         )
+    lines += _context_variables(encoding)
     lines.append("")
     return lines
 
@@ -480,17 +744,28 @@ def _run_commands(encoding: _Encoding) -> list[str]:
         at = f"phase={RUN} & nt={lhs} & {encoding.production_guard(k)}"
         if not encoding.words[k]:
             lines.append(
-                f"  [] {at} & pos=0 -> {encoding.after_occurrence(k, -1)};  // {production}"
+                f"  [] {at} & pos=0 -> {encoding.after_occurrence(k, -1, False)};  // {production}"
             )
             continue
         for j, event_id in enumerate(encoding.words[k]):
+            event = encoding.machine.event(event_id)
+            if encoding.kind == "DTMC":
+                branches = " + ".join(
+                    encoding.outcome_branches(
+                        k, j, event_id, a.name, f"{encoding.draw[(event_id, a.name)]} * "
+                    )
+                    for a in event.algorithms
+                )
+                lines.append(
+                    f"  [{encoding.draw_action[event_id]}] {at} & pos={j} -> {branches};"
+                    f"  // {production}: {event_id}"
+                )
+                continue
             slot = encoding.slot_of[(k, j)]
-            for a, algorithm in enumerate(slot.event.algorithms):
-                r = encoding.reliability[(event_id, algorithm.name)]
+            for a, algorithm in enumerate(event.algorithms):
                 lines.append(
                     f"  [] {at} & pos={j} & {slot.variable}={a + 1} -> "
-                    f"{r} : {encoding.after_occurrence(k, j)} + "
-                    f"1-{r} : (phase'={FAILED}) & (ok'=false);"
+                    f"{encoding.outcome_branches(k, j, event_id, algorithm.name, '')};"
                     f"  // {production}: {event_id}({algorithm.name})"
                 )
     lines += [
@@ -517,29 +792,35 @@ def prism_mdp(
     state: str | int,
     source: ReliabilitySource | None = None,
     *,
-    conditional: ConditionalReliability | None = None,
     per: Per = "event",
     rho: float | None = None,
 ) -> str:
     """PRISM MDP text whose deterministic schedulers are the designs of ``state`` (``per``).
 
-    Reliabilities come from ``source`` or, for grasps conditional on the pose source, from
-    ``conditional`` (not both; a missing key raises :class:`ValueError` naming it).
+    Reliabilities come from ``source`` (the machine file's by default), per context value for an
+    event with a context; a missing or invalid value raises :class:`ValueError` naming it.
     """
     weight = _check_rho(machine, rho)
-    reliabilities = _Reliabilities(machine, state, source, conditional)
-    return _mdp_text(_Encoding(machine, per, reliabilities.conditions), reliabilities, per, weight)
+    state_index = machine.state_index(state)
+    reliabilities = conditional_reliabilities(machine, state_index, source)
+    encoding = _Encoding(machine, "MDP", per)
+    return _mdp_text(encoding, state_index, reliabilities, per, weight)
 
 
-def _mdp_text(encoding: _Encoding, reliabilities: _Reliabilities, per: Per, weight: float) -> str:
-    """The text of :func:`prism_mdp`, for a validated ``weight`` (rho)."""
+def _mdp_text(
+    encoding: _Encoding,
+    state_index: int,
+    reliabilities: Mapping[tuple[str, str, str], float],
+    per: Per,
+    weight: float,
+) -> str:
+    """The text of :func:`prism_mdp`, for validated reliabilities and ``weight`` (rho)."""
     grammar = encoding.machine.grammar
     lines = _header(
         encoding,
-        reliabilities.state_index,
+        state_index,
         per,
         weight,
-        "MDP",
         "Every choice is nondeterministic; deterministic schedulers = designs (task + algorithms).",
     )
     lines += ["mdp", ""] + _constants(encoding, reliabilities, weight) + _formulas(encoding)
@@ -591,38 +872,49 @@ def _distribution(names: Sequence[str], probabilities: Sequence[float]) -> list[
 def prism_dtmc(
     machine: Machine,
     state: str | int,
-    learned: LearnedProbabilities,
+    learned: Learned | LearnedProbabilities,
     source: ReliabilitySource | None = None,
     *,
-    conditional: ConditionalReliability | None = None,
     rho: float | None = None,
 ) -> str:
     """PRISM DTMC text of the machine run with frozen learned probabilities in ``state``.
 
-    Productions are drawn with their probabilities; each event *occurrence* draws its algorithm
-    from its event's probabilities, independently, as the HLSA does at every step. With
-    ``conditional``, a grasp succeeds with its reliability given the localisation algorithm drawn
-    for the task (the prior for a task without localisation).
+    Productions are drawn with their probabilities; each event *occurrence*, when it runs, draws
+    its algorithm from the automaton that serves it (by event, by task, or by the context value
+    the task has given it so far), independently of the other draws, as the learner does at every
+    step; every occurrence runs, also after a failure. Reliabilities as in :func:`prism_mdp`.
     """
     weight = _check_rho(machine, rho)
-    reliabilities = _Reliabilities(machine, state, source, conditional)
-    return _dtmc_text(reliabilities, learned, weight)
+    state_index = machine.state_index(state)
+    reliabilities = conditional_reliabilities(machine, state_index, source)
+    return _dtmc_text(machine, state_index, reliabilities, _as_learned(learned), weight)
 
 
-def _dtmc_text(reliabilities: _Reliabilities, learned: LearnedProbabilities, weight: float) -> str:
-    """The text of :func:`prism_dtmc`, for a validated ``weight`` (rho)."""
-    machine = reliabilities.machine
+def _dtmc_text(
+    machine: Machine,
+    state_index: int,
+    reliabilities: Mapping[tuple[str, str, str], float],
+    learned: Learned,
+    weight: float,
+) -> str:
+    """The text of :func:`prism_dtmc`, for validated reliabilities and ``weight`` (rho)."""
     production_p = learned.production_probabilities(machine)
     algorithm_p = learned.algorithm_probabilities(machine)
-    encoding = _Encoding(machine, "occurrence", reliabilities.conditions)
+    encoding = _Encoding(machine, "DTMC", "occurrence", learned.keying)
     grammar = machine.grammar
+    automata = learned.automata(machine)
     lines = _header(
         encoding,
-        reliabilities.state_index,
+        state_index,
         "occurrence",
         weight,
-        "DTMC",
-        "Choices are drawn with the learned probabilities P_<production>, Q_<event>_<algorithm>.",
+        "Choices are drawn with the learned probabilities P_<production>, Q_<event>_<algorithm>"
+        + {
+            "event": " (one automaton per event).",
+            "task": " (one automaton per (event, task): Q_<event>_<algorithm>_t<n> in task n).",
+            "context": " (one automaton per (event, context learning key): "
+            "Q_<event>_<algorithm>_<key>).",
+        }[learned.keying],
     )
     lines += ["dtmc", ""] + _constants(encoding, reliabilities, weight)
     lines.append("// learned production probabilities, per conflict set")
@@ -633,15 +925,42 @@ def _dtmc_text(reliabilities: _Reliabilities, learned: LearnedProbabilities, wei
             lines.append(
                 f"const double {names[i]} = {value};  // {grammar.productions[members[i]]}"
             )
-    lines.append("// learned algorithm probabilities, per event")
-    for event in machine.events:
-        names = [encoding.algorithm_constant[(event.id, a.name)] for a in event.algorithms]
-        for i, value in _distribution(names, algorithm_p[event.id]):
+    lines.append("// learned algorithm probabilities, per Coordination automaton")
+    for (event_id, key), label in automata.items():
+        event = machine.event(event_id)
+        if event not in encoding.run_events:
+            continue  # in no task: never drawn
+        names = [encoding.draw_constant[(event_id, key, a.name)] for a in event.algorithms]
+        for i, value in _distribution(names, algorithm_p[(event_id, key)]):
             lines.append(
-                f"const double {names[i]} = {value};  // {event.id}({event.algorithms[i].name})"
+                f"const double {names[i]} = {value};  // {label}: {event.algorithms[i].name}"
             )
     lines.append("")
-    lines += _formulas(encoding) + ["module machine"] + _variables(encoding)
+    lines += _formulas(encoding)
+    if encoding.task_formula:
+        lines.append("// the task derived (its automata serve the task-keyed draws)")
+        tasks = grammar.tasks()
+        for task_string, name in encoding.task_formula.items():
+            derivations = [
+                " & ".join(encoding.used[k] for k in t.productions)
+                for t in tasks
+                if str(t) == task_string
+            ]
+            lines.append(
+                f"formula {name} = {' | '.join(f'({d})' for d in derivations)};  // {task_string}"
+            )
+        lines.append("")
+    selected = [e for e in encoding.run_events if len(encoding.keys[e.id]) > 1]
+    for event in selected:
+        by = "the task" if learned.keying == "task" else encoding.context_of[event.id].variable
+        lines.append(f"// probabilities of {event.id}'s automaton, selected by {by}")
+        for algorithm in event.algorithms:
+            lines.append(
+                f"formula {encoding.draw[(event.id, algorithm.name)]} = "
+                f"{encoding.draw_selection(event.id, algorithm.name)};"
+            )
+        lines.append("")
+    lines += ["module machine"] + _variables(encoding)
     lines.append("  // phase 0: derive the task with the learned production probabilities")
     for x in encoding.nonterminals:
         branches = " + ".join(
@@ -650,32 +969,16 @@ def _dtmc_text(reliabilities: _Reliabilities, learned: LearnedProbabilities, wei
             for k in grammar.conflict_set(x)
         )
         lines.append(f"  [] phase={DERIVE} & nt={encoding.nonterminals.index(x)} -> {branches};")
-    lines.append("  // phase 1: draw an algorithm for every event occurrence of the task")
-    for index, slot in enumerate(encoding.slots):
-        at = f"phase={CHOOSE} & slot={index}"
-        branches = " + ".join(
-            f"{encoding.algorithm_constant[(slot.event.id, algorithm.name)]} : "
-            f"({slot.variable}'={a + 1}) & {encoding.after_slot(index)}"
-            for a, algorithm in enumerate(slot.event.algorithms)
-        )
-        lines.append(
-            f"  [{encoding.learned_action[slot.variable]}] {at} & {slot.count}>0 -> {branches};"
-        )
-        lines.append(f"  [] {at} & {slot.count}=0 -> {encoding.after_slot(index)};")
     lines += _run_commands(encoding)
     for name, weight_text in (("J", "rho * "), ("cost", "")):
         what = "rho * expected cost + 1 on failure" if name == "J" else "expected cost of the task"
         lines.append(f'rewards "{name}"  // {what}')
-        for slot in encoding.slots:
+        for event in encoding.run_events:
             expected = " + ".join(
-                f"{encoding.algorithm_constant[(slot.event.id, a.name)]} * "
-                f"{encoding.cost[(slot.event.id, a.name)]}"
-                for a in slot.event.algorithms
+                f"{encoding.draw[(event.id, a.name)]} * {encoding.cost[(event.id, a.name)]}"
+                for a in event.algorithms
             )
-            lines.append(
-                f"  [{encoding.learned_action[slot.variable]}] true : "
-                f"{weight_text}({expected}) * {slot.count};"
-            )
+            lines.append(f"  [{encoding.draw_action[event.id]}] true : {weight_text}({expected});")
         if name == "J":
             lines.append(f"  phase={FAILED} : 1;")
         lines += ["endrewards", ""]
@@ -688,16 +991,15 @@ def write_prism(
     state: str | int,
     source: ReliabilitySource | None = None,
     *,
-    conditional: ConditionalReliability | None = None,
     per: Per = "event",
-    learned: LearnedProbabilities | None = None,
+    learned: Learned | LearnedProbabilities | None = None,
     rho: float | None = None,
 ) -> Path:
     """Write the MDP of ``state`` (given ``learned``: the learned machine's DTMC) to ``path``."""
     if learned is None:
-        text = prism_mdp(machine, state, source, conditional=conditional, per=per, rho=rho)
+        text = prism_mdp(machine, state, source, per=per, rho=rho)
     else:
-        text = prism_dtmc(machine, state, learned, source, conditional=conditional, rho=rho)
+        text = prism_dtmc(machine, state, learned, source, rho=rho)
     target = Path(path)
     target.write_text(text, encoding="utf-8")
     return target
@@ -749,14 +1051,16 @@ class StormOptimum:
 
 
 def _decode_scheduler(
-    reliabilities: _Reliabilities,
+    machine: Machine,
+    state_index: int,
+    source: ReliabilitySource | None,
     rho: float,
     encoding: _Encoding,
     model: Any,
     scheduler: Any,
 ) -> Design:
     """Follow the scheduler through the derive and choose phases, read the design off the state
-    and score it (given its own pose source when the reliabilities are conditional)."""
+    and score it (each occurrence in its own context)."""
     current = model.initial_states[0]
     matrix = model.transition_matrix
     while _valuation(model, current)["phase"] < RUN:
@@ -767,7 +1071,7 @@ def _decode_scheduler(
             raise RuntimeError(f"the derive/choose phases must be deterministic, got {successors}")
         current = successors[0]
     valuation = _valuation(model, current)
-    grammar = encoding.machine.grammar
+    grammar = machine.grammar
     used = []
     symbol: str | None = grammar.start
     while symbol is not None:
@@ -780,7 +1084,7 @@ def _decode_scheduler(
         for j, _ in enumerate(encoding.words[k]):
             slot = encoding.slot_of[(k, j)]
             algorithms.append(slot.event.algorithms[valuation[slot.variable] - 1].name)
-    return reliabilities.evaluate(task, algorithms, rho)
+    return evaluate_design(machine, state_index, task, algorithms, source, rho=rho)
 
 
 def storm_optimum(
@@ -788,24 +1092,24 @@ def storm_optimum(
     state: str | int,
     source: ReliabilitySource | None = None,
     *,
-    conditional: ConditionalReliability | None = None,
     per: Per = "event",
     rho: float | None = None,
 ) -> StormOptimum:
-    """Storm's ``R{"J"}min=? [F "done"]`` on the MDP, with its scheduler decoded into a design.
-
-    With ``conditional`` (grasps conditional on the pose source) and ``per="event"``, this is
-    :func:`analysis.drake_design.conditional_optimum`'s design of ``state``.
-    """
+    """Storm's ``R{"J"}min=? [F "done"]`` on the MDP, with its scheduler decoded into a design:
+    :func:`im_drake.design.optimal_design`'s design (up to ties), each occurrence scored in its
+    context."""
     weight = _check_rho(machine, rho)
     started = time.perf_counter()
-    reliabilities = _Reliabilities(machine, state, source, conditional)
-    encoding = _Encoding(machine, per, reliabilities.conditions)
-    program, model = _build(_mdp_text(encoding, reliabilities, per, weight))
+    state_index = machine.state_index(state)
+    reliabilities = conditional_reliabilities(machine, state_index, source)
+    encoding = _Encoding(machine, "MDP", per)
+    program, model = _build(_mdp_text(encoding, state_index, reliabilities, per, weight))
     result = _check(program, model, MINIMAL_J, scheduler=True)
     value = float(result.get_value(model.initial_states[0]))
     seconds = time.perf_counter() - started
-    design = _decode_scheduler(reliabilities, weight, encoding, model, result.get_scheduler())
+    design = _decode_scheduler(
+        machine, state_index, source, weight, encoding, model, result.get_scheduler()
+    )
     return StormOptimum(value, design, model.nr_states, model.nr_transitions, seconds)
 
 
@@ -823,6 +1127,8 @@ class LearnedVerification:
     most_probable: Design
     optimum: Design
     properties: dict[str, bool | float]
+    states: int
+    transitions: int
 
     @property
     def converged_to_optimum(self) -> bool:
@@ -838,28 +1144,22 @@ class LearnedVerification:
 def verify_learned(
     machine: Machine,
     state: str | int,
-    learned: LearnedProbabilities,
+    learned: Learned | LearnedProbabilities,
     source: ReliabilitySource | None = None,
     *,
-    conditional: ConditionalReliability | None = None,
     properties: Sequence[str] = (),
     rho: float | None = None,
 ) -> LearnedVerification:
     """Check the learned machine's DTMC with Storm: success probability, expected cost and J, and
-    the given PCTL properties, next to the learned machine's most probable design and the
-    enumeration's optimum per event (what the HLSA can reach).
-
-    With ``conditional``, the grasps' reliability is the one given the pose source drawn in each
-    task, and both designs are scored given their own pose source.
-    """
+    the given PCTL properties, next to the learned machine's most probable design
+    (:func:`most_probable_design`) and the enumeration's optimum per event (what the HLSA can
+    reach); every occurrence is scored in its own context."""
     weight = _check_rho(machine, rho)
-    reliabilities = _Reliabilities(machine, state, source, conditional)
-    program, model = _build(_dtmc_text(reliabilities, learned, weight))
+    state_index = machine.state_index(state)
+    reliabilities = conditional_reliabilities(machine, state_index, source)
+    keyed = _as_learned(learned)
+    program, model = _build(_dtmc_text(machine, state_index, reliabilities, keyed, weight))
     initial = model.initial_states[0]
-    # Which design is most probable depends on the probabilities only; score it afterwards.
-    most_probable = most_probable_design(
-        machine, state, learned, reliabilities.sources[reliabilities.conditions[0]], rho=weight
-    )
 
     def value(formula: str) -> bool | float:
         result = _check(program, model, formula)
@@ -871,9 +1171,11 @@ def verify_learned(
         success_probability=float(value(SUCCESS_PROBABILITY)),
         expected_cost=float(value(EXPECTED_COST)),
         expected_objective=float(value(EXPECTED_J)),
-        most_probable=reliabilities.evaluate(most_probable.task, most_probable.algorithms, weight),
-        optimum=reliabilities.designs("event", weight)[0],
+        most_probable=most_probable_design(machine, state_index, keyed, source, rho=weight),
+        optimum=optimal_design(machine, state_index, source, rho=weight),
         properties={formula: value(formula) for formula in properties},
+        states=model.nr_states,
+        transitions=model.nr_transitions,
     )
 
 
@@ -909,14 +1211,13 @@ def pareto_front(
     state: str | int,
     source: ReliabilitySource | None = None,
     *,
-    conditional: ConditionalReliability | None = None,
     per: Per = "event",
     precision: float = 1e-9,
 ) -> ParetoFront:
     """Storm's ``multi(Pmax=? [F "success"], R{"cost"}min=? [F "done"])`` front of ``state``
-    (with ``conditional``: of the designs scored given their own pose source)."""
+    (designs scored with each occurrence in its context)."""
     started = time.perf_counter()
-    program, model = _build(prism_mdp(machine, state, source, conditional=conditional, per=per))
+    program, model = _build(prism_mdp(machine, state, source, per=per))
     environment = stormpy.environments.default(model)
     environment.modelchecker().multi().precision = stormpy.Rational(repr(precision))
     prop = stormpy.parse_properties(PARETO_QUERY, program)[0]

@@ -9,10 +9,9 @@ from __future__ import annotations
 import os
 import time
 
-from analysis.drake_design import conditional_optimum
 from analysis.grab_strut import conditional_table, model_predictions
 from analysis.model_checking import pareto_front, storm_optimum, verify_learned
-from im_drake.design import LearnedProbabilities, optimal_design
+from im_drake.design import LearnedProbabilities, optimal_design, optimal_designs
 from im_drake.machine import load_machine
 from systems.primitives import all_cases
 from systems.scenario import GrabStrutScenario
@@ -44,7 +43,7 @@ def main() -> None:
     table = conditional_table({k: m.point for k, m in models.items()}, drake_machine)
     optimum = timed(
         "conditional optimal design, Drake machine, both states",
-        lambda: conditional_optimum(drake_machine, table),
+        lambda: optimal_designs(drake_machine, table),
     )
     enumerated = timed(
         "enumerated optimum, paper machine, both states",
@@ -65,16 +64,16 @@ def main() -> None:
     )
     drake_storm = timed(
         "Storm conditional optimum + scheduler, Drake machine, both states",
-        lambda: [storm_optimum(drake_machine, s, conditional=table) for s in (0, 1)],
+        lambda: [storm_optimum(drake_machine, s, table) for s in (0, 1)],
     )
     drake_learned = LearnedProbabilities.converged_on(drake_machine, optimum["lights-on"])
     timed(
         "Storm conditional DTMC of a learned Drake machine",
-        lambda: verify_learned(drake_machine, 0, drake_learned, conditional=table),
+        lambda: verify_learned(drake_machine, 0, drake_learned, table),
     )
     timed(
         "Storm conditional Pareto front, Drake machine, both states",
-        lambda: [pareto_front(drake_machine, s, conditional=table) for s in (0, 1)],
+        lambda: [pareto_front(drake_machine, s, table) for s in (0, 1)],
     )
     total = sum(TIMES)
     print(f"  {'total':<66s} {total:7.2f} s  (target < 30 s: {'met' if total < 30 else 'MISSED'})")

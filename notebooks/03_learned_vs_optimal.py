@@ -40,7 +40,6 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from analysis.convergence import convergence, near_optimal
-from analysis.drake_design import conditional_designs, conditional_optimum
 from analysis.drake_learning import drake_learning
 from analysis.grab_strut import (
     STATE_NAMES,
@@ -55,7 +54,7 @@ from analysis.model_checking import (
     verify_learned,
 )
 from im_drake import ExperimentSettings, Schedule, load_machine, run_experiment
-from im_drake.design import enumerate_designs
+from im_drake.design import enumerate_designs, optimal_designs
 from im_drake.results import learned_probabilities, phases
 from systems.primitives import all_cases
 from systems.scenario import GrabStrutScenario
@@ -69,7 +68,7 @@ drake_machine = load_machine("grab-strut-drake")
 cases = all_cases()
 measured = measured_reliabilities(cases, episodes, seed, workers, cache=cached("monte-carlo.json"))
 measured_table = conditional_table({k: p.estimate for k, p in measured.items()}, drake_machine)
-optimum = conditional_optimum(drake_machine, measured_table)
+optimum = optimal_designs(drake_machine, measured_table)
 for state, design in optimum.items():
     print(f"{state}: {design.label}  J={design.objective:.3f}  R={design.reliability:.3f}")
 
@@ -80,7 +79,7 @@ for state, design in optimum.items():
 
 # %%
 for state, name in enumerate(STATE_NAMES):
-    storm = storm_optimum(drake_machine, state, conditional=measured_table)
+    storm = storm_optimum(drake_machine, state, measured_table)
     print(
         f"{name}: Storm {storm.design.label}  J={storm.value:.6f} ({storm.seconds:.2f} s, "
         f"{storm.states} states); enumeration {optimum[name].label}  "
@@ -159,7 +158,7 @@ plt.show()
 # %%
 tolerance = 0.01
 near = {
-    name: near_optimal(conditional_designs(drake_machine, state, measured_table), tolerance)
+    name: near_optimal(enumerate_designs(drake_machine, state, measured_table), tolerance)
     for state, name in enumerate(STATE_NAMES)
 }
 for name, designs in near.items():
@@ -206,7 +205,7 @@ for state, name in enumerate(STATE_NAMES):
         drake_machine,
         state,
         learned_probabilities(results["event"], end_of_phase, state),
-        conditional=measured_table,
+        measured_table,
     )
     print(
         f"{name} (iteration {end_of_phase}): P(success) {drake_check.success_probability:.3f}, "
@@ -255,8 +254,8 @@ plt.show()
 fig, axes = plt.subplots(1, 2, figsize=(11, 3.8), sharey=True)
 for state, ax in enumerate(axes):
     plot_pareto_front(
-        pareto_front(drake_machine, state, conditional=measured_table),
-        conditional_designs(drake_machine, state, measured_table),
+        pareto_front(drake_machine, state, measured_table),
+        enumerate_designs(drake_machine, state, measured_table),
         drake_machine.rho,
         ax=ax,
     )

@@ -1,4 +1,5 @@
-"""Optimal design with grasp reliabilities conditional on the pose source."""
+"""Optimal design of the Drake machine, whose grasps' reliability depends on the pose source (the
+grasps' context): im_drake.design scores each design with its grasp in its own context."""
 
 from __future__ import annotations
 
@@ -6,7 +7,7 @@ import math
 
 import pytest
 
-from analysis.drake_design import conditional_designs, conditional_optimum, pose_source
+from im_drake.design import Design, enumerate_designs, optimal_designs
 from im_drake.machine import load_machine
 
 MACHINE = load_machine("grab-strut-drake")
@@ -51,8 +52,14 @@ def table() -> dict:
     return reliability
 
 
+def pose_source(design: Design) -> str:
+    """The context value of the design's grasp (e2 or e5)."""
+    contexts = MACHINE.occurrence_contexts(design.task, design.algorithms)
+    return next(c for e, c in zip(design.task.events, contexts, strict=True) if e in ("e2", "e5"))
+
+
 def test_each_design_is_scored_given_its_own_pose_source() -> None:
-    designs = conditional_designs(MACHINE, 0, table())
+    designs = enumerate_designs(MACHINE, 0, table())
     stereo = next(d for d in designs if d.label == "e3(M0) e4 e1(PI) e2(MSD4) e4 e1(PI)")
     assert pose_source(stereo) == "M0"
     assert stereo.reliability == pytest.approx(0.86 * 0.90)
@@ -64,7 +71,7 @@ def test_each_design_is_scored_given_its_own_pose_source() -> None:
 
 
 def test_stereo_with_the_lights_on_the_prior_with_the_lights_off() -> None:
-    optimum = conditional_optimum(MACHINE, table())
+    optimum = optimal_designs(MACHINE, table())
     assert optimum["lights-on"].label == "e3(M0) e4 e1(PI) e2(MSD4) e4 e1(PI)"
     assert optimum["lights-off"].label == "e0 e4 e1(PI) e2(MSD1) e4 e1(PI)"
     assert math.isclose(optimum["lights-off"].objective, 1 - 0.60 + 0.5 * 0.4)
@@ -73,5 +80,7 @@ def test_stereo_with_the_lights_on_the_prior_with_the_lights_off() -> None:
 def test_a_missing_conditional_value_is_named() -> None:
     reliability = table()
     del reliability[("e2", "MSD3", 1, "M1")]
-    with pytest.raises(ValueError, match=r"\('e2', 'MSD3', 1, 'M1'\)"):
-        conditional_optimum(MACHINE, reliability)
+    with pytest.raises(
+        ValueError, match=r"event 'e2', algorithm 'MSD3', context 'M1' in state 1 \(lights-off\)"
+    ):
+        optimal_designs(MACHINE, reliability)
