@@ -1,6 +1,6 @@
 """``im-drake`` commands of the analysis package (registered through the ``im_drake.commands``
-entry point): ``analyze`` and ``report``. Heavy imports happen inside the handlers, so that the
-core CLI starts fast and works without this package's optional dependencies."""
+entry point): ``analyze``, ``report`` and ``verify``. Heavy imports happen inside the handlers, so
+that the core CLI starts fast and works without this package's optional dependencies."""
 
 from __future__ import annotations
 
@@ -67,6 +67,37 @@ def register(commands: argparse._SubParsersAction) -> None:
         help="folder of the notebooks (default: ./notebooks, else the source checkout's)",
     )
     report.set_defaults(handler=_report)
+
+    verify = commands.add_parser(
+        "verify",
+        help="Storm's optimum beside the enumeration, a learned machine as a DTMC, Pareto front",
+        description=(
+            "For a machine file (or a shipped machine) with reliabilities (per context value where "
+            "an event declares a context), in every environment state (or --state): Storm's "
+            "minimal expected J and its scheduler's design beside the enumerated optimum; with "
+            "--learned, the learned machine's final probabilities checked as a DTMC (P(success), "
+            "expected cost and J against the optimum); and the reliability-cost Pareto front. "
+            "Prints a short table and writes verify.json, the PRISM model of each state "
+            "(<machine>-<state>.prism, and <machine>-<state>-learned.prism with --learned) and "
+            "pareto.png into --out."
+        ),
+    )
+    verify.add_argument(
+        "machine", metavar="MACHINE", help="machine file, or a shipped machine's name"
+    )
+    verify.add_argument(
+        "--learned",
+        type=Path,
+        default=None,
+        help="an `im-drake learn` output folder: its summary.json's final probabilities",
+    )
+    verify.add_argument(
+        "--state", default=None, help="only this environment state, by index or name"
+    )
+    verify.add_argument(
+        "--out", type=Path, default=Path("out/verify"), help="output folder (default: out/verify)"
+    )
+    verify.set_defaults(handler=_verify)
 
 
 def _report(arguments: argparse.Namespace) -> int:
@@ -149,4 +180,201 @@ def _analyze(arguments: argparse.Namespace) -> int:
         )
     for name in written:
         print(f"wrote {arguments.out / name}")
+    return 0
+
+
+def _verify(arguments: argparse.Namespace) -> int:
+    import os
+    import re
+    import shutil
+    import tempfile
+
+    from matplotlib.figure import Figure
+
+    from analysis.model_checking import (
+        pareto_front,
+        plot_pareto_front,
+        prism_dtmc,
+        prism_mdp,
+        read_learned,
+        storm_optimum,
+        verify_learned,
+    )
+    from im_drake.design import TIE_TOLERANCE, enumerate_designs
+    from im_drake.machine import MachineError, load_machine
+
+    machine = load_machine(arguments.machine)
+    missing = [
+        f"events.{event.id}.algorithms.{algorithm.name}"
+        for event in machine.events
+        for algorithm in event.algorithms
+        if algorithm.reliability is None and algorithm.conditional is None
+    ]
+    if missing:
+        raise ValueError(
+            f"{arguments.machine}: machine {machine.name!r} has no reliability for {missing[0]}"
+            + (f" and {len(missing) - 1} more" if len(missing) > 1 else "")
+            + ": verify needs 'reliability = [...]' for every algorithm (per context value where "
+            "the event has a context), e.g. the shipped grab-strut-drake-table"
+        )
+    if arguments.state is None:
+        states = list(range(len(machine.states)))
+    else:
+        text = arguments.state
+        try:
+            states = [machine.state_index(int(text) if text.isdigit() else text)]
+        except MachineError as error:
+            raise ValueError(f"--state: {error}") from None
+    learned = None
+    if arguments.learned is not None:
+        summary = arguments.learned / "summary.json"
+        if not summary.is_file():
+            raise ValueError(
+                f"--learned: no summary.json in {arguments.learned} (give an `im-drake learn` "
+                "output folder)"
+            )
+        learned = read_learned(summary, machine, states)
+
+    def design_record(design) -> dict:
+        return {
+            "design": design.label,
+            "task": design.task_string,
+            "algorithms": list(design.algorithms),
+            "reliability": design.reliability,
+            "cost": design.cost,
+            "J": design.objective,
+        }
+
+    def file_name(state: str, suffix: str) -> str:
+        return re.sub(r"[^A-Za-z0-9._-]", "_", f"{machine.name}-{state}{suffix}")
+
+    texts: dict[str, str] = {}
+    records: dict[str, dict] = {}
+    figure = Figure(figsize=(5.5 * len(states), 4.2), layout="constrained")
+    axes = figure.subplots(1, len(states), squeeze=False)[0]
+    for ax, index in zip(axes, states, strict=True):
+        state = machine.states[index]
+        designs = enumerate_designs(machine, index)
+        optimum = designs[0]
+        storm = storm_optimum(machine, index)
+        tied = abs(storm.design.objective - optimum.objective) <= TIE_TOLERANCE
+        texts[file_name(state, ".prism")] = prism_mdp(machine, index)
+        front = pareto_front(machine, index)
+        record: dict = {
+            "enumeration": design_record(optimum),
+            "storm": {
+                "J": storm.value,
+                "design": design_record(storm.design),
+                "same_design": storm.design.choice == optimum.choice,
+                "agrees": abs(storm.value - optimum.objective) <= 1e-9 and tied,
+                "states": storm.states,
+                "transitions": storm.transitions,
+                "seconds": storm.seconds,
+            },
+            "pareto": {
+                "cost": front.cost.tolist(),
+                "reliability": front.reliability.tolist(),
+                "optimum_on_front": bool(
+                    abs(front.max_reliability(optimum.cost) - optimum.reliability) <= 1e-9
+                ),
+            },
+            "prism": file_name(state, ".prism"),
+        }
+        if learned is not None:
+            check = verify_learned(machine, index, learned[index])
+            texts[file_name(state, "-learned.prism")] = prism_dtmc(machine, index, learned[index])
+            record["learned"] = {
+                "keying": learned[index].keying,
+                "success_probability": check.success_probability,
+                "expected_cost": check.expected_cost,
+                "expected_J": check.expected_objective,
+                "J_gap": check.objective_gap,
+                "most_probable": design_record(check.most_probable),
+                "converged_to_optimum": check.converged_to_optimum,
+                "states": check.states,
+            }
+            record["prism_learned"] = file_name(state, "-learned.prism")
+        records[state] = record
+        plot_pareto_front(front, designs, machine.rho, ax)
+        ax.set_title(f"{machine.name}, {state}")
+    contexts = {e.id: list(e.context_values) for e in machine.events if e.context is not None}
+    report = {
+        "machine": {
+            "name": machine.name,
+            "file": str(arguments.machine),
+            "rho": machine.rho,
+            "states": list(machine.states),
+            "contexts": contexts,
+        },
+        "learned": None if arguments.learned is None else str(arguments.learned / "summary.json"),
+        "states": records,
+    }
+
+    # Everything is computed: write into a scratch folder beside --out, then move the files in.
+    out = arguments.out
+    out.parent.mkdir(parents=True, exist_ok=True)
+    scratch = Path(tempfile.mkdtemp(prefix=f".{out.name}-", dir=out.parent))
+    try:
+        for name, text in texts.items():
+            (scratch / name).write_text(text, encoding="utf-8")
+        figure.savefig(scratch / "pareto.png", dpi=120)
+        (scratch / "verify.json").write_text(json.dumps(report, indent=2) + "\n", encoding="utf-8")
+        names = [*texts, "pareto.png", "verify.json"]
+        out.mkdir(exist_ok=True)
+        for name in names:
+            os.replace(scratch / name, out / name)
+    finally:
+        shutil.rmtree(scratch, ignore_errors=True)
+
+    width = max(len(machine.states[i]) for i in states) + 2
+    where = f", per context value for {', '.join(contexts)}" if contexts else ""
+    print(f"{machine.name} (rho = {machine.rho:g}): reliabilities from the machine file{where}")
+    print()
+    print('optimum per state: the enumeration against Storm\'s R{"J"}min=? [F "done"]')
+    print(f"  {'state':<{width}}{'J enum':>10}{'J Storm':>10}  {'Storm':<11}{'states':>7}  design")
+    for state, record in records.items():
+        storm_record = record["storm"]
+        verdict = (
+            "same"
+            if storm_record["same_design"]
+            else "tied"
+            if storm_record["agrees"]
+            else "DIFFERS"
+        )
+        print(
+            f"  {state:<{width}}{record['enumeration']['J']:>10.6f}{storm_record['J']:>10.6f}  "
+            f"{verdict:<11}{storm_record['states']:>7}  {record['enumeration']['design']}"
+        )
+    if learned is not None:
+        keying = {learned[i].keying for i in states}
+        print()
+        print(
+            f"learned machine ({arguments.learned / 'summary.json'}, automata keyed by "
+            f"{', '.join(sorted(keying))}) as a DTMC"
+        )
+        print(
+            f"  {'state':<{width}}{'P(success)':>11}{'E[cost]':>9}{'E[J]':>8}{'J*':>8}"
+            f"{'E[J]-J*':>9}  most probable design"
+        )
+        for state, record in records.items():
+            row = record["learned"]
+            print(
+                f"  {state:<{width}}{row['success_probability']:>11.4f}"
+                f"{row['expected_cost']:>9.4f}{row['expected_J']:>8.4f}"
+                f"{record['enumeration']['J']:>8.4f}{row['J_gap']:>9.4f}  "
+                f"{row['most_probable']['design']}"
+            )
+    print()
+    print("reliability-cost Pareto front (Storm): vertices C -> R; the J-optimal design on it?")
+    for state, record in records.items():
+        pareto = record["pareto"]
+        vertices = ", ".join(
+            f"{c:.3g} -> {r:.3f}"
+            for c, r in zip(pareto["cost"], pareto["reliability"], strict=True)
+        )
+        on_front = "yes" if pareto["optimum_on_front"] else "NO"
+        print(f"  {state:<{width}}{vertices}; optimum on the front: {on_front}")
+    print()
+    for name in names:
+        print(f"wrote {out / name}")
     return 0

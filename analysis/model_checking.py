@@ -211,8 +211,11 @@ def most_probable_design(
     return evaluate_design(machine, state, task, algorithms, source, rho=rho)
 
 
-def read_learned(summary_path: str | Path, machine: Machine) -> dict[int, Learned]:
-    """The final probabilities of a ``learn`` output folder's ``summary.json``, per state index.
+def read_learned(
+    summary_path: str | Path, machine: Machine, states: Sequence[int] | None = None
+) -> dict[int, Learned]:
+    """The final probabilities of a ``learn`` output folder's ``summary.json``, per state index
+    (of ``states``, every state by default).
 
     Each state takes the set of automata named after it (the state was observed), else the one
     ``shared`` set. The keying is read off the Coordination decisions' labels (``e2``,
@@ -247,7 +250,8 @@ def read_learned(summary_path: str | Path, machine: Machine) -> dict[int, Learne
         for keying in ("event", "context", "task")
     }
     result: dict[int, Learned] = {}
-    for index, state in enumerate(machine.states):
+    for index in range(len(machine.states)) if states is None else states:
+        state = machine.states[index]
         set_name = state if state in final else "shared"
         if set_name not in final:
             raise ValueError(
