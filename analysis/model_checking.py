@@ -428,7 +428,6 @@ class _Encoding:
             for k, words in enumerate(self.words)
             for j, event_id in enumerate(words)
         ]
-        self.occurrences = occurrences
         in_some_task = {e for _, _, e in occurrences}
         self.run_events = tuple(e for e in machine.events if e.id in in_some_task)
         """The events some task runs (the DTMC draws and charges only these)."""
