@@ -275,8 +275,6 @@ def _verify(arguments: argparse.Namespace) -> int:
 
     from matplotlib.figure import Figure
 
-    from im_drake.results import strict_json
-
     from analysis.model_checking import (
         pareto_front,
         plot_pareto_front,
@@ -288,6 +286,7 @@ def _verify(arguments: argparse.Namespace) -> int:
     )
     from im_drake.design import TIE_TOLERANCE, enumerate_designs
     from im_drake.machine import MachineError, load_machine
+    from im_drake.results import strict_json
 
     machine = load_machine(arguments.machine)
     missing = [

@@ -16,7 +16,9 @@ def _subcommands() -> dict[str, argparse.ArgumentParser]:
 
 
 def test_every_command_is_registered() -> None:
-    assert set(_subcommands()) == {"reproduce", "learn", "analyze", "primitive", "report", "replay"}
+    assert set(_subcommands()) == {
+        "reproduce", "learn", "compare", "analyze", "primitive", "report", "replay", "verify"
+    }  # fmt: skip
 
 
 @pytest.mark.parametrize("command", sorted(_subcommands()))

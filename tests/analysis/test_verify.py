@@ -10,12 +10,16 @@ from pathlib import Path
 
 import pytest
 import stormpy
-from test_model_checking import _context_learned, _learned_by_enumeration, _summary
 
 from analysis.model_checking import Learned
 from im_drake.cli import main
 from im_drake.design import optimal_design
 from im_drake.machine import load_machine
+from tests.analysis.test_model_checking import (
+    _context_learned,
+    _learned_by_enumeration,
+    _summary,
+)
 
 REPO = Path(__file__).resolve().parents[1]
 
