@@ -37,7 +37,14 @@ NOTEBOOKS = Path(__file__).resolve().parent.parent / "notebooks"
 SMALL_PARAMETERS: dict[str, dict[str, Any]] = {
     "01_paper_reproduction": {"runs": 6, "iterations": 60},
     "02_primitive_reliability": {"episodes": 4, "workers": 2},
-    "03_learned_vs_optimal": {"runs": 2, "iterations": 6, "episodes": 3, "workers": 2},
+    "03_learned_vs_optimal": {
+        "runs": 2,
+        "iterations": 6,
+        "episodes": 3,
+        "workers": 2,
+        "compare_runs": 2,
+        "prediction_runs": 20,
+    },
 }
 """Sizes for a quick end-to-end run (the tests, ``im-drake report --small``); the notebooks'
 own parameter cells hold the full sizes."""

@@ -20,7 +20,9 @@
 #    runs the learned argmin is the optimum, and from which iteration — with the paper's
 #    Coordination automata (one per event) and with automata keyed by the task (context), side by
 #    side.
-# 3. Storm: the optimum of the Drake machine with the grasps conditional on the pose source, and
+# 3. Learning schemes side by side in Drake: the paper's Fu scheme with one automaton per event
+#    against KL-UCB with context keying, against the table prediction of the same comparison.
+# 4. Storm: the optimum of the Drake machine with the grasps conditional on the pose source, and
 #    the Drake-learned machine verified as a DTMC against it; the learned machine on the paper's
 #    Table 1 verified as a DTMC against the optimum, and the reliability–cost Pareto front with the
 #    J-optimal design marked.
@@ -31,6 +33,8 @@ iterations = 800
 episodes = 300
 workers = 2
 seed = 0
+compare_runs = 16  # Drake runs per scheme in the side-by-side comparison
+prediction_runs = 500  # table runs per scheme for its prediction
 cache_dir = None  # a folder: Drake runs are kept there and re-used when asked for again
 
 # %%
@@ -260,4 +264,100 @@ for state, ax in enumerate(axes):
         ax=ax,
     )
     ax.set_title(f"Drake machine, {STATE_NAMES[state]}")
+plt.show()
+
+
+# %% [markdown]
+# ## Learning schemes side by side in Drake
+#
+# The paper's Fu scheme with one Coordination automaton per event (`fu@event`) against KL-UCB+
+# with the machine's contexts (`klucb`: the grasps keyed by the pose source, prior or stereo), both
+# with Drake in the loop: state observed, lights on for the first half, off for the second. J* and
+# the true J of each recommended design come from the Drake Monte Carlo's conditional table
+# (`grab-strut-drake-table`). Beside it, the table prediction: the same comparison on that table
+# with many runs; the Drake fraction at the optimum at the end of each phase must lie in the
+# prediction's binomial 95% interval for that many runs.
+
+# %%
+import json
+
+from scipy import stats
+
+from im_drake.compare import CompareSettings, compare, format_table
+from systems.environment import make_drake_environment
+
+drake_table = load_machine("grab-strut-drake-table")
+compare_schemes = ("fu@event", "klucb")
+switch = iterations // 2
+compare_settings = CompareSettings(
+    compare_schemes,
+    runs=compare_runs,
+    iterations=iterations,
+    schedule=((1, 0), (switch + 1, 1)),
+    observed=True,
+    seed=seed,
+)
+compare_cache = cached("drake-compare.npz")
+fingerprint = json.dumps(compare_settings.as_dict(), sort_keys=True)
+if compare_cache is not None and compare_cache.exists():
+    stored = np.load(compare_cache, allow_pickle=False)
+    if str(stored["fingerprint"]) != fingerprint:
+        raise ValueError(f"{compare_cache} holds another comparison: delete it to measure again")
+    drake_within = {s: stored[f"within-{i}"] for i, s in enumerate(compare_schemes)}
+else:
+    drake_result = compare(
+        drake_machine, compare_settings, drake_table, make_drake_environment, workers=workers
+    )
+    print(format_table(drake_result, [switch, iterations]))
+    drake_within = {c.scheme: c.within for c in drake_result.curves}
+    if compare_cache is not None:
+        np.savez(
+            compare_cache,
+            fingerprint=np.array(fingerprint),
+            **{f"within-{i}": drake_within[s] for i, s in enumerate(compare_schemes)},
+        )
+prediction = compare(
+    drake_table,
+    CompareSettings(
+        compare_schemes,
+        runs=prediction_runs,
+        iterations=iterations,
+        schedule=((1, 0), (switch + 1, 1)),
+        observed=True,
+        seed=seed,
+    ),
+)
+predicted = {c.scheme: c.within for c in prediction.curves}
+rows = []
+for scheme in compare_schemes:
+    for at in (switch, iterations):
+        k = int(drake_within[scheme][at - 1].sum())
+        p = float(predicted[scheme][at - 1].mean())
+        low, high = stats.binom.interval(0.95, compare_runs, p)
+        agrees = low <= k <= high
+        rows.append((scheme, at, k, p, low, high, agrees))
+print(
+    "| scheme | iteration | Drake: runs within 0.01 of J* | table prediction | 95% range | agrees |"
+)
+print("|---|---|---|---|---|---|")
+for scheme, at, k, p, low, high, agrees in rows:
+    print(
+        f"| {scheme} | {at} | {k}/{compare_runs} | {p:.2f} | {low:.0f}-{high:.0f} of "
+        f"{compare_runs} | {'yes' if agrees else 'no'} |"
+    )
+
+# %%
+fig, ax = plt.subplots(figsize=(8, 3.6))
+t = np.arange(1, iterations + 1)
+for scheme in compare_schemes:
+    (line,) = ax.plot(t, drake_within[scheme].mean(axis=1), lw=1.3, label=f"{scheme}, Drake")
+    ax.plot(
+        t, predicted[scheme].mean(axis=1), ls=":", color=line.get_color(), label=f"{scheme}, table"
+    )
+ax.axvline(switch, color="0.5", ls="--", lw=0.8)
+ax.set_xlabel("iterations")
+ax.set_ylabel("runs within 0.01 of J*")
+ax.set_ylim(0, 1.02)
+ax.legend(fontsize=8)
+ax.grid(alpha=0.3)
 plt.show()
