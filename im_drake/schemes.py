@@ -421,20 +421,23 @@ class Thompson(PosteriorScheme):
         return sample
 
 
-def kl_upper(mean: np.ndarray, count: np.ndarray, level: np.ndarray, steps: int = 24) -> np.ndarray:
-    """The largest ``x >= mean`` with ``count * KL(mean, x) <= level`` (Bernoulli KL), by
-    bisection to ``2^-steps``."""
-    low = mean.copy()
-    high = np.ones_like(mean)
-    p = np.clip(mean, 1e-12, 1.0 - 1e-12)
+def kl_upper(mean: np.ndarray, count: np.ndarray, level: np.ndarray, steps: int = 5) -> np.ndarray:
+    """The largest ``x >= mean`` with ``count * KL(mean, x) <= level`` (Bernoulli KL).
+
+    Newton's method in ``u = -log(1 - x)``, where ``count * KL(mean, x(u))`` is convex and nearly
+    linear, from Pinsker's bound ``mean + sqrt(level / (2 count))`` (at or beyond the root), so the
+    iterates decrease monotonically to the root within a few steps.
+    """
+    eps = 1e-12
+    p = np.clip(mean, eps, 1.0 - eps)
+    floor = -np.log1p(-p)
+    u = -np.log1p(-np.minimum(p + np.sqrt(level / (2.0 * count)), 1.0 - eps))
     for _ in range(steps):
-        x = 0.5 * (low + high)
-        xc = np.clip(x, 1e-12, 1.0 - 1e-12)
-        kl = p * np.log(p / xc) + (1.0 - p) * np.log((1.0 - p) / (1.0 - xc))
-        inside = count * kl <= level
-        low = np.where(inside, x, low)
-        high = np.where(inside, high, x)
-    return low
+        x = -np.expm1(-u)
+        f = count * (p * np.log(p / x) + (1.0 - p) * (np.log1p(-p) + u)) - level
+        slope = count * ((1.0 - p) - p * (1.0 - x) / x)
+        u = np.where(f > 0.0, np.maximum(u - f / np.maximum(slope, eps), floor), u)
+    return np.maximum(-np.expm1(-u), mean)
 
 
 @dataclass
@@ -462,7 +465,10 @@ class KLUCB(PosteriorScheme):
         mean = weight * a / (a + b) + (1.0 - weight) * a0 / (a0 + b0)
         horizon = np.maximum(t / count, 1.0) if self.plus else np.full_like(count, t)
         level = np.log(horizon) + self.c * np.log(np.maximum(np.log(horizon), 1.0))
-        return kl_upper(mean, count, level)
+        valid = self.h.valid
+        index = np.zeros_like(mean)
+        index[valid] = kl_upper(mean[valid], count[valid], level[valid])
+        return index
 
 
 @dataclass

@@ -229,8 +229,8 @@ def test_kl_upper_confidence_bound_solves_its_equation() -> None:
     inside = upper[:3]
     p = mean[:3]
     kl = p * np.log(p / inside) + (1 - p) * np.log((1 - p) / (1 - inside))
-    np.testing.assert_allclose(count[:3] * kl, level[:3], rtol=1e-3)
-    assert upper[3] == 1.0
+    np.testing.assert_allclose(count[:3] * kl, level[:3], rtol=1e-4)
+    assert upper[3] >= 1.0 - 1e-9
 
 
 def test_change_detection_restarts_an_algorithm_whose_reliability_falls() -> None:
