@@ -18,6 +18,7 @@ fixture, so no force is applied to it.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -53,11 +54,16 @@ def sample_contact_stiffness(rng: np.random.Generator, contact: ContactStiffness
     return float(rng.uniform(*contact.stiffness_range))
 
 
-def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """a × b for 3-vectors (numpy's cross costs tens of µs per call)."""
-    return np.array(
-        [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
-    )
+@dataclass(frozen=True, eq=False)
+class _ContactSample:
+    """The contact at one state: the force f·n of the strut on the tool (N, world) and its
+    application point C - R·n in the tool frame (m); zero force, at the pad's tip, when apart."""
+
+    force_W: np.ndarray
+    point_T: tuple[float, float, float]
+
+
+_ZERO_TORQUE = np.zeros(3)
 
 
 class PadStrutContact(LeafSystem):
@@ -79,7 +85,8 @@ class PadStrutContact(LeafSystem):
         self._strut_index = scene.strut.index()
         gripper = scene.arm.gripper
         self._pad_radius = gripper.pad_radius
-        self._pad_center_T = np.array([0.0, 0.0, gripper.tool_length - gripper.pad_radius])
+        self._pad_center_z = gripper.tool_length - gripper.pad_radius
+        """The pad's centre C on the tool's z axis (m, tool frame)."""
         self._contact_distance = scene.parameters.strut.radius + gripper.pad_radius
         self._half_length = scene.parameters.strut.length / 2.0
         self._poses = self.DeclareAbstractInputPort(
@@ -90,9 +97,9 @@ class PadStrutContact(LeafSystem):
         )
         self._parameter_index = self.DeclareNumericParameter(BasicVector([stiffness, damping]))
         self._contact_cache = self.DeclareCacheEntry(
-            "pad-strut contact (f, n, point)",
+            "pad-strut contact (force, application point)",
             ValueProducer(
-                allocate=lambda: AbstractValue.Make((0.0, np.zeros(3), np.zeros(3))),
+                allocate=lambda: AbstractValue.Make(_ContactSample(np.zeros(3), (0.0, 0.0, 0.0))),
                 calc=self._calc_contact,
             ),
             {self._poses.ticket(), self._velocities.ticket(), self.all_parameters_ticket()},
@@ -119,55 +126,77 @@ class PadStrutContact(LeafSystem):
         """∫ f·n dt (N·s, world) since the state was last zeroed."""
         return context.get_continuous_state_vector().CopyToVector()
 
-    def _contact(self, context) -> tuple[float, np.ndarray, np.ndarray]:
-        """(f, unit normal n in W, application point in W); f = 0 when not touching."""
+    def _contact(self, context) -> _ContactSample:
+        """The contact force and where it acts, from the cache (computed once per state)."""
         return self._contact_cache.Eval(context)
 
     def _calc_contact(self, context, value) -> None:
         value.set_value(self._compute_contact(context))
 
-    def _compute_contact(self, context) -> tuple[float, np.ndarray, np.ndarray]:
+    def _compute_contact(self, context) -> _ContactSample:
+        """The module docstring's geometry in scalar arithmetic (the per-call cost of numpy's
+        3-vector operations exceeds the arithmetic itself; this runs at every derivative)."""
         poses = self._poses.Eval(context)
-        X_WT = poses[self._tool_index]
-        X_WS = poses[self._strut_index]
-        pad_center = X_WT.multiply(self._pad_center_T)
-        axis = X_WS.rotation().matrix()[:, 2]
-        along = np.clip(
-            float((pad_center - X_WS.translation()) @ axis), -self._half_length, self._half_length
+        (r00, r01, r02, t0), (r10, r11, r12, t1), (r20, r21, r22, t2) = (
+            poses[self._tool_index].GetAsMatrix34().tolist()
         )
-        axis_point = X_WS.translation() + along * axis
-        offset = pad_center - axis_point
-        distance = float(np.sqrt(offset @ offset))
+        (_, _, a0, s0), (_, _, a1, s1), (_, _, a2, s2) = (
+            poses[self._strut_index].GetAsMatrix34().tolist()
+        )
+        reach = self._pad_center_z
+        c0, c1, c2 = r02 * reach + t0, r12 * reach + t1, r22 * reach + t2
+        half = self._half_length
+        along = min(max((c0 - s0) * a0 + (c1 - s1) * a1 + (c2 - s2) * a2, -half), half)
+        o0, o1, o2 = c0 - (s0 + along * a0), c1 - (s1 + along * a1), c2 - (s2 + along * a2)
+        distance = math.sqrt(o0 * o0 + o1 * o1 + o2 * o2)
         depth = self._contact_distance - distance
         if depth <= 0.0 or distance == 0.0:
-            return 0.0, np.array([0.0, 0.0, 1.0]), pad_center
-        normal = offset / distance
-        point = pad_center - self._pad_radius * normal
+            d0, d1, d2 = c0 - t0, c1 - t1, c2 - t2
+            return _ContactSample(
+                force_W=np.zeros(3),
+                point_T=(
+                    r00 * d0 + r10 * d1 + r20 * d2,
+                    r01 * d0 + r11 * d1 + r21 * d2,
+                    r02 * d0 + r12 * d1 + r22 * d2,
+                ),
+            )
+        n0, n1, n2 = o0 / distance, o1 / distance, o2 / distance
+        radius = self._pad_radius
+        x0, x1, x2 = c0 - radius * n0, c1 - radius * n1, c2 - radius * n2
         velocities = self._velocities.Eval(context)
-        V_WT = velocities[self._tool_index]
-        V_WS = velocities[self._strut_index]
-        v_tool = V_WT.translational() + _cross(V_WT.rotational(), point - X_WT.translation())
-        v_strut = V_WS.translational() + _cross(V_WS.rotational(), point - X_WS.translation())
-        depth_rate = -float((v_tool - v_strut) @ normal)
-        stiffness, damping = context.get_numeric_parameter(self._parameter_index).value()
-        return max(0.0, stiffness * depth + damping * depth_rate), normal, point
+        wt0, wt1, wt2, vt0, vt1, vt2 = velocities[self._tool_index].get_coeffs().tolist()
+        ws0, ws1, ws2, vs0, vs1, vs2 = velocities[self._strut_index].get_coeffs().tolist()
+        d0, d1, d2 = x0 - t0, x1 - t1, x2 - t2
+        e0, e1, e2 = x0 - s0, x1 - s1, x2 - s2
+        # v_tool - v_strut at the contact point, each v + ω × (point - body origin).
+        u0 = (vt0 + wt1 * d2 - wt2 * d1) - (vs0 + ws1 * e2 - ws2 * e1)
+        u1 = (vt1 + wt2 * d0 - wt0 * d2) - (vs1 + ws2 * e0 - ws0 * e2)
+        u2 = (vt2 + wt0 * d1 - wt1 * d0) - (vs2 + ws0 * e1 - ws1 * e0)
+        depth_rate = -(u0 * n0 + u1 * n1 + u2 * n2)
+        stiffness, damping = context.get_numeric_parameter(self._parameter_index).value().tolist()
+        force = max(0.0, stiffness * depth + damping * depth_rate)
+        return _ContactSample(
+            force_W=np.array([force * n0, force * n1, force * n2]),
+            point_T=(
+                r00 * d0 + r10 * d1 + r20 * d2,
+                r01 * d0 + r11 * d1 + r21 * d2,
+                r02 * d0 + r12 * d1 + r22 * d2,
+            ),
+        )
 
     def _calc_spatial_forces(self, context, output) -> None:
-        force, n, point = self._contact(context)
-        X_WT = self._poses.Eval(context)[self._tool_index]
+        sample = self._contact(context)
         applied = ExternallyAppliedSpatialForce()
         applied.body_index = self._tool_index
-        applied.p_BoBq_B = X_WT.inverse().multiply(point)
-        applied.F_Bq_W = SpatialForce(np.zeros(3), force * n)
+        applied.p_BoBq_B = sample.point_T
+        applied.F_Bq_W = SpatialForce(_ZERO_TORQUE, sample.force_W)
         output.set_value([applied])
 
     def _calc_contact_force(self, context, output) -> None:
-        force, n, _ = self._contact(context)
-        output.SetFromVector(force * n)
+        output.SetFromVector(self._contact(context).force_W)
 
     def DoCalcTimeDerivatives(self, context, derivatives) -> None:
-        force, n, _ = self._contact(context)
-        derivatives.get_mutable_vector().SetFromVector(force * n)
+        derivatives.get_mutable_vector().SetFromVector(self._contact(context).force_W)
 
 
 class WristForceSensor(LeafSystem):
@@ -202,6 +231,7 @@ class WristForceSensor(LeafSystem):
 
     def _calc_wrist_force(self, context, output) -> None:
         reaction = self._reactions.Eval(context)[self._weld_index]
-        R_WT = self._poses.Eval(context)[self._tool_index].rotation().matrix()
-        R_WJc = R_WT @ self._R_TJc
-        output.SetFromVector(-R_WJc @ reaction.translational() - self._nominal_weight)
+        R_WT = self._poses.Eval(context)[self._tool_index].GetAsMatrix34()[:, :3]
+        output.SetFromVector(
+            -R_WT @ (self._R_TJc @ reaction.translational()) - self._nominal_weight
+        )

@@ -235,6 +235,7 @@ class PositionAccommodationController(LeafSystem):
         self._arm = arm
         self._gripper = gripper
         self._n = num_joints
+        self._last_retreat: tuple[tuple[bytes, bytes], np.ndarray] | None = None
         self._nominal = self.DeclareVectorInputPort("nominal_state", 2 * num_joints)
         self._wrist_force = self.DeclareVectorInputPort("wrist_force", 3)
         first = MSD_ADMITTANCES["MSD1"]
@@ -277,17 +278,28 @@ class PositionAccommodationController(LeafSystem):
         axis = context.get_numeric_parameter(self._parameter_index).value()[4:]
         return float(-self._wrist_force.Eval(context) @ axis)
 
+    def _retreat_direction(self, q_nominal: np.ndarray, axis: np.ndarray) -> np.ndarray:
+        """J⁻¹[0; -u] at ``q_nominal``: the arm joints' motion (rad) per metre of retreat x.
+
+        The correction is linear in x, so one solve per nominal configuration serves both x and
+        x'; the last one is kept, which spares the solve while the nominal reference holds (the
+        whole of a grasp's hold phase). It depends on its arguments only, never on the context.
+        """
+        key = (q_nominal.tobytes(), axis.tobytes())
+        if self._last_retreat is None or self._last_retreat[0] != key:
+            jacobian = palm_jacobian(q_nominal, self._arm, self._gripper)
+            twist = np.zeros(6)
+            twist[3:] = -axis
+            self._last_retreat = (key, np.linalg.solve(jacobian, twist))
+        return self._last_retreat[1]
+
     def _calc_desired_state(self, context, output) -> None:
-        nominal = self._nominal.Eval(context).copy()
+        nominal = self._nominal.Eval(context)
         axis = context.get_numeric_parameter(self._parameter_index).value()[4:]
-        x, x_dot = context.get_continuous_state_vector().CopyToVector()
-        jacobian = palm_jacobian(nominal[:6], self._arm, self._gripper)
-        twists = np.zeros((6, 2))
-        twists[3:, 0] = -x * axis
-        twists[3:, 1] = -x_dot * axis
-        corrections = np.linalg.solve(jacobian, twists)
-        nominal[:6] += corrections[:, 0]
-        nominal[self._n : self._n + 6] += corrections[:, 1]
+        x, x_dot = context.get_continuous_state_vector().CopyToVector().tolist()
+        direction = self._retreat_direction(nominal[:6], axis)
+        nominal[:6] += x * direction
+        nominal[self._n : self._n + 6] += x_dot * direction
         output.SetFromVector(nominal)
 
     def DoCalcTimeDerivatives(self, context, derivatives) -> None:

@@ -42,6 +42,7 @@ P: the tool centre point of every end-effector pose below; +z_T is the approach 
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from math import pi
 
@@ -265,8 +266,8 @@ def sample_arm_dynamics(
 
 def dh_transform(a: float, d: float, alpha: float, theta: float) -> np.ndarray:
     """Standard DH link transform Rz(theta)·Tz(d)·Tx(a)·Rx(alpha) as a 4×4 matrix."""
-    ct, st = np.cos(theta), np.sin(theta)
-    ca, sa = np.cos(alpha), np.sin(alpha)
+    ct, st = math.cos(theta), math.sin(theta)
+    ca, sa = math.cos(alpha), math.sin(alpha)
     return np.array(
         [
             [ct, -st * ca, st * sa, a * ct],
@@ -277,36 +278,75 @@ def dh_transform(a: float, d: float, alpha: float, theta: float) -> np.ndarray:
     )
 
 
+_Vector3 = tuple[float, float, float]
+
+
+def _dh_chain(q: np.ndarray, arm: Puma560Parameters) -> list[tuple[_Vector3, ...]]:
+    """Frames 0..6 of the DH product at ``q`` (rad), each as its axes and origin in W,
+    (x, y, z, p) (m).
+
+    Scalar arithmetic: for 3-vectors it is several times faster than numpy's per-call cost,
+    and the controllers evaluate the palm Jacobian at every derivative. With the axes of frame
+    i-1 as columns, Rz(θ)·Rx(α) gives x_i = cθ x + sθ y, w = -sθ x + cθ y, y_i = cα w + sα z,
+    z_i = -sα w + cα z, and Tz(d)·Tx(a) the origin p_i = p + d z + a x_i.
+    """
+    x, y, z = (1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0)
+    p = tuple(float(c) for c in arm.base_position)
+    frames = [(x, y, z, p)]
+    for link, theta in zip(arm.links, np.asarray(q, dtype=float).tolist(), strict=True):
+        ct, st = math.cos(theta), math.sin(theta)
+        ca, sa = math.cos(link.alpha), math.sin(link.alpha)
+        a, d = link.a, link.d
+        x_new = (ct * x[0] + st * y[0], ct * x[1] + st * y[1], ct * x[2] + st * y[2])
+        w = (ct * y[0] - st * x[0], ct * y[1] - st * x[1], ct * y[2] - st * x[2])
+        y_new = (ca * w[0] + sa * z[0], ca * w[1] + sa * z[1], ca * w[2] + sa * z[2])
+        z_new = (ca * z[0] - sa * w[0], ca * z[1] - sa * w[1], ca * z[2] - sa * w[2])
+        p = (
+            p[0] + d * z[0] + a * x_new[0],
+            p[1] + d * z[1] + a * x_new[1],
+            p[2] + d * z[2] + a * x_new[2],
+        )
+        x, y, z = x_new, y_new, z_new
+        frames.append((x, y, z, p))
+    return frames
+
+
 def link_frames_in_world(q: np.ndarray, arm: Puma560Parameters) -> list[np.ndarray]:
     """X_W,link_i (4×4) for i = 0..6 at joint angles ``q`` (rad): the DH product from the base."""
-    frame = np.eye(4)
-    frame[:3, 3] = arm.base_position
-    frames = [frame]
-    for link, theta in zip(arm.links, q, strict=True):
-        frame = frame @ dh_transform(link.a, link.d, link.alpha, theta)
-        frames.append(frame)
-    return frames
+    frames = np.zeros((7, 4, 4))
+    frames[:, :3, :] = np.array(_dh_chain(q, arm)).transpose(0, 2, 1)
+    frames[:, 3, 3] = 1.0
+    return list(frames)
 
 
 def palm_pose(q: np.ndarray, arm: Puma560Parameters, gripper: GripperParameters) -> np.ndarray:
     """X_WP (4×4): the palm centre P, axes parallel to the tool frame (z = approach axis)."""
-    frame = link_frames_in_world(q, arm)[-1].copy()
-    frame[:3, 3] += gripper.tool_length * frame[:3, 2]
+    x, y, z, p = _dh_chain(q, arm)[-1]
+    length = gripper.tool_length
+    frame = np.eye(4)
+    frame[:3, :4] = np.array(
+        [x, y, z, (p[0] + length * z[0], p[1] + length * z[1], p[2] + length * z[2])]
+    ).T
     return frame
 
 
 def palm_jacobian(q: np.ndarray, arm: Puma560Parameters, gripper: GripperParameters) -> np.ndarray:
-    """Geometric Jacobian (6×6) of the palm: [angular; translational] velocity in W per q̇."""
-    frames = link_frames_in_world(q, arm)
-    p_palm = frames[-1][:3, 3] + gripper.tool_length * frames[-1][:3, 2]
-    axes = np.array([frame[:3, 2] for frame in frames[:-1]])
-    lever = p_palm - np.array([frame[:3, 3] for frame in frames[:-1]])
-    jacobian = np.empty((6, 6))
-    jacobian[:3] = axes.T
-    jacobian[3] = axes[:, 1] * lever[:, 2] - axes[:, 2] * lever[:, 1]
-    jacobian[4] = axes[:, 2] * lever[:, 0] - axes[:, 0] * lever[:, 2]
-    jacobian[5] = axes[:, 0] * lever[:, 1] - axes[:, 1] * lever[:, 0]
-    return jacobian
+    """Geometric Jacobian (6×6) of the palm: [angular; translational] velocity in W per q̇.
+
+    Column i is [z_i; z_i × (p_palm - p_i)] with z_i, p_i the axis and origin of DH frame i
+    (joint i + 1 turns about z_i).
+    """
+    frames = _dh_chain(q, arm)
+    _, _, z6, p6 = frames[-1]
+    length = gripper.tool_length
+    palm = (p6[0] + length * z6[0], p6[1] + length * z6[1], p6[2] + length * z6[2])
+    columns = []
+    for _, _, z, p in frames[:-1]:
+        r0, r1, r2 = palm[0] - p[0], palm[1] - p[1], palm[2] - p[2]
+        columns.append(
+            (z[0], z[1], z[2], z[1] * r2 - z[2] * r1, z[2] * r0 - z[0] * r2, z[0] * r1 - z[1] * r0)
+        )
+    return np.array(columns).T
 
 
 # --------------------------------------------------------------------------- SDF

@@ -345,7 +345,8 @@ def _runaway_monitor(diagram: Diagram, plant: MultibodyPlant, speed_limit: float
 
     def monitor(root_context) -> EventStatus:
         velocities = plant.GetVelocities(plant.GetMyContextFromRoot(root_context))
-        if not np.all(np.isfinite(velocities)) or np.max(np.abs(velocities)) > speed_limit:
+        # Written so that a NaN speed fails too (every comparison with NaN is false).
+        if not np.abs(velocities).max() <= speed_limit:
             return EventStatus.Failed(diagram, f"runaway: a joint speed exceeds {speed_limit}")
         return EventStatus.DidNothing()
 

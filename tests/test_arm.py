@@ -56,7 +56,7 @@ def _set_arm(plant, context, handles, q):
 
 def _elementary_dh_product(q):
     """The DH product built from elementary rotations and translations (independent of
-    ``dh_transform``'s closed form)."""
+    the scalar recursion of ``systems.puma560``)."""
 
     def rot_z(t):
         c, s = np.cos(t), np.sin(t)
