@@ -20,6 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from pydrake.common.value import AbstractValue
+from pydrake.systems.controllers import PidController
 from pydrake.systems.framework import BasicVector, LeafSystem
 from pydrake.trajectories import PiecewisePolynomial
 
@@ -87,48 +88,51 @@ the lowest, still carries about 0.1 N of the PI's residual deficit then.
 """
 
 
-class _StateTracker(LeafSystem):
-    """Joint trackers' ports: ``estimated_state``, ``desired_state`` in; ``actuation`` out."""
+class JointPD(LeafSystem):
+    """e1 PD tracker: actuation = Kp (q_d - q) + Kd (v_d - v). No gravity compensation.
 
-    def __init__(self, kp: tuple[float, ...], kd: tuple[float, ...]) -> None:
-        super().__init__()
-        self._kp = np.asarray(kp, dtype=float)
-        self._kd = np.asarray(kd, dtype=float)
-        self._n = len(kp)
-        self._estimated = self.DeclareVectorInputPort("estimated_state", 2 * self._n)
-        self._desired = self.DeclareVectorInputPort("desired_state", 2 * self._n)
-
-    def _errors(self, context) -> tuple[np.ndarray, np.ndarray]:
-        """(q_d - q, v_d - v)."""
-        error = self._desired.Eval(context) - self._estimated.Eval(context)
-        return error[: self._n], error[self._n :]
-
-
-class JointPD(_StateTracker):
-    """e1 PD tracker: actuation = Kp (q_d - q) + Kd (v_d - v). No gravity compensation."""
+    Ports: ``estimated_state``, ``desired_state`` in; ``actuation`` out.
+    """
 
     def __init__(self, gains: JointPDGains) -> None:
-        super().__init__(gains.kp, gains.kd)
-        self.DeclareVectorOutputPort("actuation", self._n, self._calc_actuation)
+        super().__init__()
+        self._kp = np.asarray(gains.kp, dtype=float)
+        self._kd = np.asarray(gains.kd, dtype=float)
+        self._n = len(gains.kp)
+        self._estimated = self.DeclareVectorInputPort("estimated_state", 2 * self._n)
+        self._desired = self.DeclareVectorInputPort("desired_state", 2 * self._n)
+        self._actuation = self.DeclareVectorOutputPort("actuation", self._n, self._calc_actuation)
+
+    def get_actuation_output_port(self):
+        """The ``actuation`` output (N·m, N)."""
+        return self._actuation
 
     def _calc_actuation(self, context, output) -> None:
-        position_error, velocity_error = self._errors(context)
-        output.SetFromVector(self._kp * position_error + self._kd * velocity_error)
+        error = self._desired.Eval(context) - self._estimated.Eval(context)
+        output.SetFromVector(self._kp * error[: self._n] + self._kd * error[self._n :])
 
 
-class JointPI(_StateTracker):
+class JointPI(PidController):
     """PI tracker with damping (e1 PI; also e5's position grasp and PAC's inner loop):
     actuation = Kp e + Ki z + Kd (v_d - v), ż = e = q_d - q. No gravity compensation.
 
-    Continuous state z (the integral of the position error, rad·s or m·s); each primitive starts
-    it with :meth:`start_bumpless`.
+    Exactly Drake's :class:`~pydrake.systems.controllers.PidController` (its integral state z,
+    rad·s or m·s, and this law), which runs the law in C++ at every derivative evaluation.
+    Ports: ``estimated_state``, ``desired_state`` in; PidController's ``control`` out, the
+    actuation (:meth:`get_actuation_output_port`). Each primitive starts z with
+    :meth:`start_bumpless`.
     """
 
     def __init__(self, gains: JointPIGains) -> None:
-        super().__init__(gains.kp, gains.kd)
+        self._kp = np.asarray(gains.kp, dtype=float)
         self._ki = np.asarray(gains.ki, dtype=float)
-        self.DeclareContinuousState(self._n)
-        self.DeclareVectorOutputPort("actuation", self._n, self._calc_actuation)
+        self._kd = np.asarray(gains.kd, dtype=float)
+        super().__init__(self._kp, self._ki, self._kd)
+        self._n = len(gains.kp)
+
+    def get_actuation_output_port(self):
+        """The actuation output (N·m, N): PidController's ``control`` port."""
+        return self.get_output_port_control()
 
     def start_bumpless(self, context, actuation: np.ndarray) -> None:
         """Initialise z so that the output continues ``actuation`` (the last applied one).
@@ -137,7 +141,10 @@ class JointPI(_StateTracker):
         elsewhere), evaluated with the inputs already in ``context``. It uses no model of the arm,
         only the actuation that was being applied when this tracker takes over.
         """
-        position_error, velocity_error = self._errors(context)
+        error = self.get_input_port_desired_state().Eval(
+            context
+        ) - self.get_input_port_estimated_state().Eval(context)
+        position_error, velocity_error = error[: self._n], error[self._n :]
         integral = np.zeros(self._n)
         has_integral = self._ki > 0.0
         integral[has_integral] = (
@@ -146,16 +153,6 @@ class JointPI(_StateTracker):
             - self._kd[has_integral] * velocity_error[has_integral]
         ) / self._ki[has_integral]
         context.get_mutable_continuous_state_vector().SetFromVector(integral)
-
-    def _calc_actuation(self, context, output) -> None:
-        position_error, velocity_error = self._errors(context)
-        integral = context.get_continuous_state_vector().CopyToVector()
-        output.SetFromVector(
-            self._kp * position_error + self._ki * integral + self._kd * velocity_error
-        )
-
-    def DoCalcTimeDerivatives(self, context, derivatives) -> None:
-        derivatives.get_mutable_vector().SetFromVector(self._errors(context)[0])
 
 
 @dataclass(frozen=True, eq=False)

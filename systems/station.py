@@ -301,7 +301,7 @@ def make_arm_diagram(
     builder.Connect(plant.get_reaction_forces_output_port(), sensor.GetInputPort("reaction_forces"))
     builder.Connect(plant.get_body_poses_output_port(), sensor.GetInputPort("body_poses"))
     builder.Connect(selector.get_output_port(), controller.GetInputPort("estimated_state"))
-    builder.Connect(controller.GetOutputPort("actuation"), plant.get_actuation_input_port())
+    builder.Connect(controller.get_actuation_output_port(), plant.get_actuation_input_port())
     pac = None
     if with_pac:
         pac = builder.AddSystem(
@@ -617,7 +617,7 @@ class GrabStrutStation:
         positions = plant.GetPositions(plant_context)
         velocities = plant.GetVelocities(plant_context)
         joints = arm_diagram.scene.arm.actuated_joints
-        actuation = arm_diagram.tracker.GetOutputPort("actuation").Eval(
+        actuation = arm_diagram.tracker.get_actuation_output_port().Eval(
             arm_diagram.subsystem_context(arm_diagram.tracker)
         )
         return WorldState(

@@ -126,7 +126,7 @@ def test_pi_tracker_takes_over_without_a_bump():
     no_integral = np.array(gains.ki) == 0.0
     expected[no_integral] = (np.array(gains.kp) * 1e-3)[no_integral]
     np.testing.assert_allclose(
-        tracker.GetOutputPort("actuation").Eval(context), expected, atol=1e-12
+        tracker.get_actuation_output_port().Eval(context), expected, atol=1e-12
     )
 
 
