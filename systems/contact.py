@@ -54,24 +54,19 @@ def sample_contact_stiffness(rng: np.random.Generator, contact: ContactStiffness
     return float(rng.uniform(*contact.stiffness_range))
 
 
-@dataclass(frozen=True, eq=False)
-class _ContactSample:
-    """The contact at one state: the force f·n of the strut on the tool (N, world) and its
-    application point C - R·n in the tool frame (m); zero force, at the pad's tip, when apart."""
+_ContactSample = tuple[np.ndarray, list[ExternallyAppliedSpatialForce]]
+"""The contact at one state: the force f·n of the strut on the tool (N, world) and the spatial
+forces that apply it to the tool at the pad's point C - R·n (none when apart)."""
 
-    force_W: np.ndarray
-    point_T: tuple[float, float, float]
-
-
-_ZERO_TORQUE = np.zeros(3)
+_APART: _ContactSample = (np.zeros(3), [])
 
 
 class PadStrutContact(LeafSystem):
     """Unilateral spring–damper between the gripper's pad and the strut (module docstring).
 
     Input ports: ``body_poses`` and ``body_spatial_velocities`` (the plant's outputs).
-    Output ports: ``spatial_forces`` (to the plant's applied spatial force input) and
-    ``contact_force`` (3, N: the force f·n of the strut on the tool, world frame).
+    Output ports: ``spatial_forces`` (to the plant's applied spatial force input; empty while
+    apart) and ``contact_force`` (3, N: the force f·n of the strut on the tool, world frame).
     Numeric parameter: [stiffness k (N/m), damping d (N·s/m)].
     Continuous state (3, N·s): the impulse ∫ f·n dt of the contact force, so that a window's
     mean force is the difference of two readings divided by the window length.
@@ -81,8 +76,9 @@ class PadStrutContact(LeafSystem):
         self, plant: MultibodyPlant, scene: SceneHandles, stiffness: float, damping: float
     ) -> None:
         super().__init__()
-        self._tool_index = scene.arm.tool.index()
-        self._strut_index = scene.strut.index()
+        self._tool_body_index = scene.arm.tool.index()
+        self._tool_index = int(self._tool_body_index)
+        self._strut_index = int(scene.strut.index())
         gripper = scene.arm.gripper
         self._pad_radius = gripper.pad_radius
         self._pad_center_z = gripper.tool_length - gripper.pad_radius
@@ -99,7 +95,7 @@ class PadStrutContact(LeafSystem):
         self._contact_cache = self.DeclareCacheEntry(
             "pad-strut contact (force, application point)",
             ValueProducer(
-                allocate=lambda: AbstractValue.Make(_ContactSample(np.zeros(3), (0.0, 0.0, 0.0))),
+                allocate=lambda: AbstractValue.Make(_APART),
                 calc=self._calc_contact,
             ),
             {self._poses.ticket(), self._velocities.ticket(), self.all_parameters_ticket()},
@@ -151,15 +147,7 @@ class PadStrutContact(LeafSystem):
         distance = math.sqrt(o0 * o0 + o1 * o1 + o2 * o2)
         depth = self._contact_distance - distance
         if depth <= 0.0 or distance == 0.0:
-            d0, d1, d2 = c0 - t0, c1 - t1, c2 - t2
-            return _ContactSample(
-                force_W=np.zeros(3),
-                point_T=(
-                    r00 * d0 + r10 * d1 + r20 * d2,
-                    r01 * d0 + r11 * d1 + r21 * d2,
-                    r02 * d0 + r12 * d1 + r22 * d2,
-                ),
-            )
+            return _APART
         n0, n1, n2 = o0 / distance, o1 / distance, o2 / distance
         radius = self._pad_radius
         x0, x1, x2 = c0 - radius * n0, c1 - radius * n1, c2 - radius * n2
@@ -175,28 +163,25 @@ class PadStrutContact(LeafSystem):
         depth_rate = -(u0 * n0 + u1 * n1 + u2 * n2)
         stiffness, damping = context.get_numeric_parameter(self._parameter_index).value().tolist()
         force = max(0.0, stiffness * depth + damping * depth_rate)
-        return _ContactSample(
-            force_W=np.array([force * n0, force * n1, force * n2]),
-            point_T=(
-                r00 * d0 + r10 * d1 + r20 * d2,
-                r01 * d0 + r11 * d1 + r21 * d2,
-                r02 * d0 + r12 * d1 + r22 * d2,
-            ),
+        applied = ExternallyAppliedSpatialForce()
+        applied.body_index = self._tool_body_index
+        applied.p_BoBq_B = (
+            r00 * d0 + r10 * d1 + r20 * d2,
+            r01 * d0 + r11 * d1 + r21 * d2,
+            r02 * d0 + r12 * d1 + r22 * d2,
         )
+        spatial = np.array([0.0, 0.0, 0.0, force * n0, force * n1, force * n2])
+        applied.F_Bq_W = SpatialForce(spatial)
+        return spatial[3:], [applied]
 
     def _calc_spatial_forces(self, context, output) -> None:
-        sample = self._contact(context)
-        applied = ExternallyAppliedSpatialForce()
-        applied.body_index = self._tool_index
-        applied.p_BoBq_B = sample.point_T
-        applied.F_Bq_W = SpatialForce(_ZERO_TORQUE, sample.force_W)
-        output.set_value([applied])
+        output.set_value(self._contact(context)[1])
 
     def _calc_contact_force(self, context, output) -> None:
-        output.SetFromVector(self._contact(context).force_W)
+        output.SetFromVector(self._contact(context)[0])
 
     def DoCalcTimeDerivatives(self, context, derivatives) -> None:
-        derivatives.get_mutable_vector().SetFromVector(self._contact(context).force_W)
+        derivatives.get_mutable_vector().SetFromVector(self._contact(context)[0])
 
 
 class WristForceSensor(LeafSystem):
@@ -217,7 +202,7 @@ class WristForceSensor(LeafSystem):
         super().__init__()
         weld = scene.arm.wrist_weld
         self._weld_index = int(weld.index())
-        self._tool_index = scene.arm.tool.index()
+        self._tool_index = int(scene.arm.tool.index())
         self._R_TJc = weld.frame_on_child().GetFixedPoseInBodyFrame().rotation().matrix()
         gravity = plant.gravity_field().gravity_vector()
         self._nominal_weight = scene.arm.gripper.subtree_mass * gravity
