@@ -16,7 +16,9 @@ joints (rad, N·m) then the two finger slides (m, N). A state vector is [positio
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 from pydrake.common.value import AbstractValue
@@ -168,18 +170,39 @@ class JointTrajectory:
         """Hold ``q`` forever."""
         return JointTrajectory((PiecewisePolynomial(np.asarray(q, float)[:, None]),))
 
-    def desired_state(self, t: float) -> np.ndarray:
-        """[q_d; v_d] at time ``t`` (s)."""
-        positions, velocities = [], []
+    @cached_property
+    def _spans(
+        self,
+    ) -> tuple[tuple[PiecewisePolynomial, float, float, slice, np.ndarray, np.ndarray, bool], ...]:
+        """Per block: the trajectory, its start and end (s), its rows in q_d, its values held
+        before the start and after the end, and whether it is constant (no motion inside)."""
+        spans, row = [], 0
         for block in self.blocks:
             start, end = block.start_time(), block.end_time()
-            if start < t < end:
-                positions.append(block.value(t)[:, 0])
-                velocities.append(block.EvalDerivative(t, 1)[:, 0])
+            rows = slice(row, row + block.rows())
+            constant = (
+                block.get_number_of_segments() == 1 and block.getSegmentPolynomialDegree(0) == 0
+            )
+            before = block.value(start)[:, 0] if math.isfinite(start) else block.value(0.0)[:, 0]
+            after = block.value(end)[:, 0] if math.isfinite(end) else before
+            spans.append((block, start, end, rows, before, after, constant))
+            row += block.rows()
+        return tuple(spans)
+
+    def desired_state(self, t: float) -> np.ndarray:
+        """[q_d; v_d] at time ``t`` (s)."""
+        spans = self._spans
+        size = spans[-1][3].stop
+        state = np.zeros(2 * size)
+        for block, start, end, rows, before, after, constant in spans:
+            if constant:
+                state[rows] = before
+            elif start < t < end:
+                state[rows] = block.value(t)[:, 0]
+                state[rows.start + size : rows.stop + size] = block.EvalDerivative(t, 1)[:, 0]
             else:
-                positions.append(block.value(min(max(t, start), end))[:, 0])
-                velocities.append(np.zeros(block.rows()))
-        return np.concatenate(positions + velocities)
+                state[rows] = before if t <= start else after
+        return state
 
 
 class JointTrajectorySource(LeafSystem):
@@ -300,11 +323,11 @@ class PositionAccommodationController(LeafSystem):
         output.SetFromVector(nominal)
 
     def DoCalcTimeDerivatives(self, context, derivatives) -> None:
-        mass, damping, stiffness, desired_force = context.get_numeric_parameter(
-            self._parameter_index
-        ).value()[:4]
-        x, x_dot = context.get_continuous_state_vector().CopyToVector()
-        x_ddot = (
-            self.measured_force(context) - desired_force - damping * x_dot - stiffness * x
-        ) / mass
+        mass, damping, stiffness, desired_force, u0, u1, u2 = (
+            context.get_numeric_parameter(self._parameter_index).value().tolist()
+        )
+        x, x_dot = context.get_continuous_state_vector().CopyToVector().tolist()
+        f0, f1, f2 = self._wrist_force.Eval(context).tolist()
+        measured_force = -(f0 * u0 + f1 * u1 + f2 * u2)
+        x_ddot = (measured_force - desired_force - damping * x_dot - stiffness * x) / mass
         derivatives.get_mutable_vector().SetFromVector([x_dot, x_ddot])
