@@ -7,11 +7,15 @@ time, the simulated time being the station's ``MoveResult.simulated_time`` and
 against ``systems.environment.DrakeEnvironment`` with 1 and 2 workers, and the time a
 Drake-in-the-loop learning run of 8 runs x 400 iterations would take on 2 workers.
 
-Targets: a full episode at least 10x faster than real time on one core; 8 x 400 on 2 cores in at
-most 15 minutes. The projection uses the measured 2-worker rate; ``--full`` runs 8 x 400 itself.
+Targets: a full episode at least 40x faster than real time on one core; Drake-in-the-loop
+learning at least 11 episodes per second per worker; 8 x 400 on 2 cores in at most 15 minutes. The
+projection uses the measured 2-worker rate; ``--full`` runs 8 x 400 itself.
 
 The machine's cores may be shared with other jobs: the load average is printed, and the 1- and
 2-worker learning rates are measured alternately (best of each) so that both see the same load.
+Every one-core figure is given twice, from the wall time and from the process's CPU time (what one
+core spent on it, which waiting for a shared core does not inflate); the targets are judged on
+both.
 
 Run: ``python3 benchmarks/bench_drake.py`` (about 1-2 minutes; ``--full`` adds the 8 x 400 run).
 """
@@ -67,8 +71,10 @@ EPISODE_DESIGN = {"e3": "M0", "e1": "PI", "e2": "MSD4"}
 EPISODE_TASK, EPISODE_ALGORITHMS = resolve_design(MACHINE, EPISODE_DESIGN)
 LEARNING_RUNS, LEARNING_ITERATIONS = 4, 10
 FULL_RUNS, FULL_ITERATIONS = 8, 400
-RTF_TARGET = 10.0
+RTF_TARGET = 40.0
 """A full episode at least this many times faster than real time, on one core."""
+RATE_TARGET = 11.0
+"""Drake-in-the-loop learning: at least this many episodes per second per worker."""
 FULL_TARGET_SECONDS = 15 * 60.0
 """8 x 400 Drake-in-the-loop learning on 2 cores within this wall time (s)."""
 
@@ -109,9 +115,10 @@ class TimedStation(GrabStrutStation):
 
 @dataclass
 class Timing:
-    """Wall times (s) of repeated executions and the simulated time (s) they added up to."""
+    """Wall and CPU times (s) of repeated executions and the simulated time (s) they added up to."""
 
     walls: list[float]
+    cpus: list[float]
     simulated: float
 
     @property
@@ -119,9 +126,18 @@ class Timing:
         return statistics.fmean(self.walls)
 
     @property
+    def cpu_mean(self) -> float:
+        return statistics.fmean(self.cpus)
+
+    @property
     def real_time_factor(self) -> float:
         """Simulated time / wall time (nan when nothing was simulated)."""
         return self.simulated / sum(self.walls) if self.simulated > 0 else float("nan")
+
+    @property
+    def cpu_real_time_factor(self) -> float:
+        """Simulated time / CPU time (nan when nothing was simulated)."""
+        return self.simulated / sum(self.cpus) if self.simulated > 0 else float("nan")
 
 
 def make_environment() -> tuple[DrakeEnvironment, TimedStation]:
@@ -145,32 +161,34 @@ def time_primitive(
     environment: DrakeEnvironment, station: TimedStation, event: str, algorithm: str, trials: int
 ) -> Timing:
     """Wall time of ``trials`` executions of one primitive, each in a fresh episode (seed i)."""
-    walls, simulated = [], 0.0
+    walls, cpus, simulated = [], [], 0.0
     for seed in range(trials):
         context = environment.start_episode(LIGHTS_ON, EPISODE_TASK, np.random.default_rng(seed))
         for setup_event, setup_algorithm in SETUP[event]:
             environment.execute(LIGHTS_ON, setup_event, setup_algorithm, context)
         before = station.simulated
-        started = time.perf_counter()
+        started, cpu_started = time.perf_counter(), time.process_time()
         environment.execute(LIGHTS_ON, event, algorithm, context)
         walls.append(time.perf_counter() - started)
+        cpus.append(time.process_time() - cpu_started)
         simulated += station.simulated - before
-    return Timing(walls, simulated)
+    return Timing(walls, cpus, simulated)
 
 
 def time_episodes(environment: DrakeEnvironment, station: TimedStation, episodes: int) -> Timing:
     """Wall time of ``episodes`` full tasks of ``EPISODE_DESIGN``, episode set-up included."""
     task = EPISODE_TASK
-    walls, simulated = [], 0.0
+    walls, cpus, simulated = [], [], 0.0
     for seed in range(episodes):
         before = station.simulated
-        started = time.perf_counter()
+        started, cpu_started = time.perf_counter(), time.process_time()
         context = environment.start_episode(LIGHTS_ON, task, np.random.default_rng(seed))
         for event, algorithm in zip(task.events, EPISODE_ALGORITHMS, strict=True):
             environment.execute(LIGHTS_ON, event, algorithm, context)
         walls.append(time.perf_counter() - started)
+        cpus.append(time.process_time() - cpu_started)
         simulated += station.simulated - before
-    return Timing(walls, simulated)
+    return Timing(walls, cpus, simulated)
 
 
 def learning_settings(runs: int, iterations: int) -> ExperimentSettings:
@@ -181,6 +199,15 @@ def learning_settings(runs: int, iterations: int) -> ExperimentSettings:
 def learning_seconds(runs: int, iterations: int, workers: int, progress: bool = False) -> float:
     """Wall time (s) of ``run_experiment`` against the Drake environment (worker start-up and
     each worker's station build included)."""
+    return learning_times(runs, iterations, workers, progress)[0]
+
+
+def learning_times(
+    runs: int, iterations: int, workers: int, progress: bool = False
+) -> tuple[float, float]:
+    """(wall, CPU) time (s) of ``run_experiment`` against the Drake environment; the CPU time is
+    this process's, the whole work's with one worker (which runs in this process)."""
+    cpu_started = time.process_time()
     result = run_experiment(
         MACHINE,
         learning_settings(runs, iterations),
@@ -188,7 +215,7 @@ def learning_seconds(runs: int, iterations: int, workers: int, progress: bool = 
         workers=workers,
         progress=progress,
     )
-    return result.learning_seconds
+    return result.learning_seconds, time.process_time() - cpu_started
 
 
 def best_of_alternating(measures: dict[int, Callable[[], float]], repeats: int) -> dict[int, float]:
@@ -223,42 +250,65 @@ def main() -> None:
 
     print(f"primitives, lights on, {arguments.trials} episodes each (one core):")
     print(
-        f"  {'primitive':<16s} {'wall mean':>10s} {'wall min':>10s} {'simulated':>10s} {'RTF':>7s}"
+        f"  {'primitive':<16s} {'wall mean':>10s} {'wall min':>10s} {'cpu mean':>10s} "
+        f"{'simulated':>10s} {'RTF wall':>9s} {'RTF cpu':>8s}"
     )
     for event, algorithm in PRIMITIVE_CASES:
         timing = time_primitive(environment, station, event, algorithm, arguments.trials)
         simulated = timing.simulated / arguments.trials
-        rtf = f"{timing.real_time_factor:6.1f}x" if simulated > 0 else "      -"
+        rtf = (
+            f"{timing.real_time_factor:8.1f}x {timing.cpu_real_time_factor:7.1f}x"
+            if simulated > 0
+            else "        -        -"
+        )
         print(
             f"  {event + ' ' + algorithm:<16s} {1e3 * timing.mean:8.1f} ms "
-            f"{1e3 * min(timing.walls):7.1f} ms {simulated:8.3f} s {rtf}"
+            f"{1e3 * min(timing.walls):7.1f} ms {1e3 * timing.cpu_mean:7.1f} ms "
+            f"{simulated:8.3f} s {rtf}"
         )
 
     episodes = time_episodes(environment, station, arguments.episodes)
-    rtf = episodes.real_time_factor
+    rtf, cpu_rtf = episodes.real_time_factor, episodes.cpu_real_time_factor
     label = design_label(MACHINE, EPISODE_TASK, EPISODE_ALGORITHMS)
     print(f"full episode {label} ({arguments.episodes} episodes, one core):")
     print(
-        f"  wall {1e3 * episodes.mean:.0f} ms mean, {1e3 * min(episodes.walls):.0f} ms min; "
-        f"simulated {episodes.simulated / arguments.episodes:.3f} s; real-time factor {rtf:.1f}x "
-        f"(target >= {RTF_TARGET:.0f}x: {verdict(rtf >= RTF_TARGET)})"
+        f"  wall {1e3 * episodes.mean:.0f} ms mean, {1e3 * min(episodes.walls):.0f} ms min, "
+        f"CPU {1e3 * episodes.cpu_mean:.0f} ms mean; simulated "
+        f"{episodes.simulated / arguments.episodes:.3f} s"
+    )
+    print(
+        f"  real-time factor {rtf:.1f}x on the wall time, {cpu_rtf:.1f}x on the CPU time "
+        f"(target >= {RTF_TARGET:.0f}x: wall {verdict(rtf >= RTF_TARGET)}, "
+        f"CPU {verdict(cpu_rtf >= RTF_TARGET)})"
     )
 
     count = LEARNING_RUNS * LEARNING_ITERATIONS
-    seconds = best_of_alternating(
-        {w: lambda w=w: learning_seconds(LEARNING_RUNS, LEARNING_ITERATIONS, w) for w in (1, 2)},
-        repeats=2,
-    )
+    one_worker_cpu: list[float] = []
+
+    def measure(workers: int) -> float:
+        wall, cpu = learning_times(LEARNING_RUNS, LEARNING_ITERATIONS, workers)
+        if workers == 1:
+            one_worker_cpu.append(cpu)
+        return wall
+
+    seconds = best_of_alternating({w: lambda w=w: measure(w) for w in (1, 2)}, repeats=2)
     rates = {workers: count / value for workers, value in seconds.items()}
     print(
         f"learning, run_experiment vs DrakeEnvironment, {LEARNING_RUNS} runs x "
         f"{LEARNING_ITERATIONS} iterations = {count} episodes (best of 2, alternating):"
     )
     for workers, rate in rates.items():
+        per_worker = rate / workers
         print(
             f"  {workers} worker{'s' if workers > 1 else ' '}: {seconds[workers]:6.2f} s, "
-            f"{rate:5.2f} episodes/s ({1e3 / rate:.0f} ms per episode)"
+            f"{rate:5.2f} episodes/s ({1e3 / rate:.0f} ms per episode), {per_worker:5.2f} per "
+            f"worker (target >= {RATE_TARGET:.0f}: {verdict(per_worker >= RATE_TARGET)})"
         )
+    cpu_rate = count / min(one_worker_cpu)
+    print(
+        f"  1 worker on its CPU time: {cpu_rate:5.2f} episodes/s ({1e3 / cpu_rate:.0f} ms per "
+        f"episode; target >= {RATE_TARGET:.0f}: {verdict(cpu_rate >= RATE_TARGET)})"
+    )
     print(f"  speed-up with 2 workers: {rates[2] / rates[1]:.2f}x")
     full_episodes = FULL_RUNS * FULL_ITERATIONS
     projected = full_episodes / rates[2]
