@@ -343,12 +343,14 @@ def make_arm_diagram(
 def _runaway_monitor(diagram: Diagram, plant: MultibodyPlant, speed_limit: float):
     """A simulator monitor that fails the simulation when the plant's speeds blow up."""
 
+    nothing = EventStatus.DidNothing()
+
     def monitor(root_context) -> EventStatus:
         velocities = plant.GetVelocities(plant.GetMyContextFromRoot(root_context))
         # Written so that a NaN speed fails too (every comparison with NaN is false).
         if not np.abs(velocities).max() <= speed_limit:
             return EventStatus.Failed(diagram, f"runaway: a joint speed exceeds {speed_limit}")
-        return EventStatus.DidNothing()
+        return nothing
 
     return monitor
 
