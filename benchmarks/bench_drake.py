@@ -5,9 +5,7 @@ full task episode (all six events, with contact), the real-time factor (simulate
 time, the simulated time being the station's ``MoveResult.simulated_time`` and
 ``GraspResult.simulated_time``), the learning rate in episodes per second of ``run_experiment``
 against ``systems.environment.DrakeEnvironment`` with 1 and 2 workers, and the time a
-Drake-in-the-loop learning run of 8 runs x 400 iterations would take on 2 workers. It also
-compares the station's default integrator settings with ``systems.station.REFERENCE_INTEGRATOR``
-on paired primitive trials: the CPU time of each and how far the measured errors and outcomes move.
+Drake-in-the-loop learning run of 8 runs x 400 iterations would take on 2 workers.
 
 Targets: a full episode at least 40x faster than real time on one core; Drake-in-the-loop
 learning at least 11 episodes per second per worker; 8 x 400 on 2 cores in at most 15 minutes. The
@@ -25,13 +23,12 @@ Run: ``python3 benchmarks/bench_drake.py`` (about 1-2 minutes; ``--full`` adds t
 from __future__ import annotations
 
 import argparse
-import math
 import os
 import platform
 import statistics
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from importlib.metadata import version
 
 import numpy as np
@@ -41,12 +38,10 @@ from im_drake.experiment import ExperimentSettings, run_experiment
 from im_drake.machine import load_machine
 from systems.environment import DrakeEnvironment
 from systems.planner import PlanResult
-from systems.primitives import PrimitiveCase, PrimitiveTrials
 from systems.replay import resolve_design
 from systems.scenario import GrabStrutScenario
 from systems.scene import StrutPose
 from systems.station import (
-    REFERENCE_INTEGRATOR,
     GrabStrutStation,
     GraspParameters,
     GraspResult,
@@ -83,15 +78,6 @@ RATE_TARGET = 11.0
 FULL_TARGET_SECONDS = 15 * 60.0
 """8 x 400 Drake-in-the-loop learning on 2 cores within this wall time (s)."""
 
-
-INTEGRATOR_CASES = (
-    PrimitiveCase("e1", "PD", LIGHTS_ON),
-    PrimitiveCase("e1", "PI", LIGHTS_ON),
-    PrimitiveCase("e2", "MSD1", LIGHTS_ON, "prior"),
-    PrimitiveCase("e2", "MSD4", LIGHTS_ON, "M1"),
-    PrimitiveCase("e5", "PI", LIGHTS_ON, "M1"),
-)
-"""The primitive trials on which the default integrator is compared with the reference one."""
 
 DEFAULT_MOVE, DEFAULT_GRASP = MoveParameters(), GraspParameters()
 """The station's defaults (frozen)."""
@@ -205,42 +191,6 @@ def time_episodes(environment: DrakeEnvironment, station: TimedStation, episodes
     return Timing(walls, cpus, simulated)
 
 
-def integrator_check(trials: int) -> None:
-    """Print, per :data:`INTEGRATOR_CASES` case, the CPU time per trial with the default and the
-    reference integrator settings and the largest change of the measured error and of the
-    outcome over ``trials`` paired trials (the same seeds, hence the same episodes)."""
-    default = GrabStrutScenario()
-    reference = replace(default, station=replace(default.station, integrator=REFERENCE_INTEGRATOR))
-    runners = {"default": PrimitiveTrials(default), "reference": PrimitiveTrials(reference)}
-    integrator = default.station.integrator
-    print(
-        f"integrator: accuracy {integrator.accuracy:g}, steps <= {integrator.max_step:g} s "
-        f"(default) vs {REFERENCE_INTEGRATOR.accuracy:g}, <= {REFERENCE_INTEGRATOR.max_step:g} s "
-        f"(reference), {trials} paired trials per case (one core):"
-    )
-    print(
-        f"  {'case':<20s} {'cpu default':>12s} {'cpu reference':>14s} {'speed-up':>9s} "
-        f"{'max |d error|':>14s} {'outcomes changed':>17s}"
-    )
-    for case in INTEGRATOR_CASES:
-        cpu, errors, successes = {}, {}, {}
-        for name, runner in runners.items():
-            started = time.process_time()
-            outcomes = [runner(case, np.random.default_rng([7, seed])) for seed in range(trials)]
-            cpu[name] = (time.process_time() - started) / trials
-            errors[name] = np.array([math.inf if o.error is None else o.error for o in outcomes])
-            successes[name] = np.array([o.success for o in outcomes])
-        label = f"{case.event} {case.algorithm}" + (
-            f" ({case.pose_source})" if case.pose_source else ""
-        )
-        change = float(np.max(np.abs(errors["default"] - errors["reference"])))
-        changed = int(np.sum(successes["default"] != successes["reference"]))
-        print(
-            f"  {label:<20s} {1e3 * cpu['default']:9.1f} ms {1e3 * cpu['reference']:11.1f} ms "
-            f"{cpu['reference'] / cpu['default']:8.2f}x {change:14.2e} {changed:10d} of {trials}"
-        )
-
-
 def learning_settings(runs: int, iterations: int) -> ExperimentSettings:
     """The paper's protocol: lights on, then off after half the iterations."""
     return ExperimentSettings.paper(runs, iterations, seed=1)
@@ -288,12 +238,6 @@ def main() -> None:
     )
     parser.add_argument("--trials", type=int, default=8, help="episodes per primitive (8)")
     parser.add_argument("--episodes", type=int, default=20, help="full-task episodes (20)")
-    parser.add_argument(
-        "--integrator-trials",
-        type=int,
-        default=6,
-        help="paired trials per case comparing the integrator settings (6; 0 skips)",
-    )
     arguments = parser.parse_args()
 
     load = os.getloadavg()[0]
@@ -337,9 +281,6 @@ def main() -> None:
         f"(target >= {RTF_TARGET:.0f}x: wall {verdict(rtf >= RTF_TARGET)}, "
         f"CPU {verdict(cpu_rtf >= RTF_TARGET)})"
     )
-
-    if arguments.integrator_trials > 0:
-        integrator_check(arguments.integrator_trials)
 
     count = LEARNING_RUNS * LEARNING_ITERATIONS
     one_worker_cpu: list[float] = []

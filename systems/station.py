@@ -82,23 +82,12 @@ GRASP_ALGORITHMS = (*MSD_ADMITTANCES, "PI")
 class IntegratorParameters:
     """Error-controlled RK3: target accuracy, largest and smallest step (s), and the speed
     (rad/s or m/s) of any joint beyond which the simulation is a runaway, stopped as a fault
-    (the PUMA's joints reach a few rad/s).
+    (the PUMA's joints reach a few rad/s)."""
 
-    Against the earlier accuracy 1e-3 with steps of at most 0.02 s (:data:`REFERENCE_INTEGRATOR`)
-    these defaults let the moves take longer steps (a grasp's steps stay bounded by the
-    stiffness of the PAC's admittance and of the contact) and move the primitives' measured
-    errors by orders of magnitude less than eps1 and eps2; ``benchmarks/bench_drake.py``
-    measures both, episode by episode.
-    """
-
-    accuracy: float = 1e-2
-    max_step: float = 0.05
+    accuracy: float = 1e-3
+    max_step: float = 0.02
     min_step: float = 1e-6
     runaway_speed: float = 20.0
-
-
-REFERENCE_INTEGRATOR = IntegratorParameters(accuracy=1e-3, max_step=0.02)
-"""Tighter settings, against which the defaults' effect on the physics is measured."""
 
 
 @dataclass(frozen=True)
