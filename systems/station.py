@@ -82,7 +82,14 @@ GRASP_ALGORITHMS = (*MSD_ADMITTANCES, "PI")
 class IntegratorParameters:
     """Error-controlled RK3: target accuracy, largest and smallest step (s), and the speed
     (rad/s or m/s) of any joint beyond which the simulation is a runaway, stopped as a fault
-    (the PUMA's joints reach a few rad/s)."""
+    (the PUMA's joints reach a few rad/s).
+
+    The accuracy is what the instantaneous wrist-sensor reading needs (the PAC feeds it back):
+    from 2e-3 on, the reading at rest leaves the contact force by more than the 0.01 N that
+    ``tests/test_grasp.py`` allows, although the mean forces hardly move. Longer steps than
+    ``max_step`` save almost nothing: a grasp's steps are bounded by the stiffness of the PAC's
+    admittance and of the contact, and at this accuracy a move's steps are as well.
+    """
 
     accuracy: float = 1e-3
     max_step: float = 0.02
