@@ -161,7 +161,9 @@ class PadStrutContact(LeafSystem):
         u1 = (vt1 + wt2 * d0 - wt0 * d2) - (vs1 + ws2 * e0 - ws0 * e2)
         u2 = (vt2 + wt0 * d1 - wt1 * d0) - (vs2 + ws0 * e1 - ws1 * e0)
         depth_rate = -(u0 * n0 + u1 * n1 + u2 * n2)
-        stiffness, damping = context.get_numeric_parameter(self._parameter_index).value().tolist()
+        stiffness, damping = (
+            context.get_numeric_parameter(self._parameter_index).get_value().tolist()
+        )
         force = max(0.0, stiffness * depth + damping * depth_rate)
         applied = ExternallyAppliedSpatialForce()
         applied.body_index = self._tool_body_index
@@ -181,7 +183,7 @@ class PadStrutContact(LeafSystem):
         output.SetFromVector(self._contact(context)[0])
 
     def DoCalcTimeDerivatives(self, context, derivatives) -> None:
-        derivatives.get_mutable_vector().SetFromVector(self._contact(context)[0])
+        derivatives.SetFromVector(self._contact(context)[0])
 
 
 class WristForceSensor(LeafSystem):

@@ -295,7 +295,7 @@ class PositionAccommodationController(LeafSystem):
 
     def measured_force(self, context) -> float:
         """F_meas = -wrist_force·u (N)."""
-        axis = context.get_numeric_parameter(self._parameter_index).value()[4:]
+        axis = context.get_numeric_parameter(self._parameter_index).get_value()[4:]
         return float(-self._wrist_force.Eval(context) @ axis)
 
     def _retreat_direction(self, q_nominal: np.ndarray, axis: np.ndarray) -> np.ndarray:
@@ -315,8 +315,8 @@ class PositionAccommodationController(LeafSystem):
 
     def _calc_desired_state(self, context, output) -> None:
         nominal = self._nominal.Eval(context)
-        axis = context.get_numeric_parameter(self._parameter_index).value()[4:]
-        x, x_dot = context.get_continuous_state_vector().CopyToVector().tolist()
+        axis = context.get_numeric_parameter(self._parameter_index).get_value()[4:]
+        x, x_dot = context.get_continuous_state().CopyToVector().tolist()
         direction = self._retreat_direction(nominal[:6], axis)
         nominal[:6] += x * direction
         nominal[self._n : self._n + 6] += x_dot * direction
@@ -324,10 +324,10 @@ class PositionAccommodationController(LeafSystem):
 
     def DoCalcTimeDerivatives(self, context, derivatives) -> None:
         mass, damping, stiffness, desired_force, u0, u1, u2 = (
-            context.get_numeric_parameter(self._parameter_index).value().tolist()
+            context.get_numeric_parameter(self._parameter_index).get_value().tolist()
         )
-        x, x_dot = context.get_continuous_state_vector().CopyToVector().tolist()
+        x, x_dot = context.get_continuous_state().CopyToVector().tolist()
         f0, f1, f2 = self._wrist_force.Eval(context).tolist()
         measured_force = -(f0 * u0 + f1 * u1 + f2 * u2)
         x_ddot = (measured_force - desired_force - damping * x_dot - stiffness * x) / mass
-        derivatives.get_mutable_vector().SetFromVector([x_dot, x_ddot])
+        derivatives.SetFromVector([x_dot, x_ddot])
