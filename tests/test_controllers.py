@@ -10,6 +10,7 @@ pytest.importorskip("pydrake")
 from pydrake.systems.analysis import Simulator  # noqa: E402
 
 from systems.controllers import (  # noqa: E402
+    MSD_ADMITTANCES,
     Admittance,
     JointPD,
     JointPDGains,
@@ -186,6 +187,39 @@ def test_pac_offset_settles_at_force_error_over_stiffness_and_moves_the_palm_alo
     np.testing.assert_allclose(shifted_palm[:3, 3], nominal_palm[:3, 3] - x * axis, atol=6e-5)
     np.testing.assert_allclose(shifted_palm[:3, :3], nominal_palm[:3, :3], atol=1e-4)
     np.testing.assert_allclose(desired[6:8], q_nominal[6:8])
+
+
+def test_pac_correction_follows_each_new_nominal_configuration_and_axis():
+    """The PAC keeps its last J⁻¹ solve: a new nominal configuration or approach axis must give
+    what a fresh controller gives, not the previous correction."""
+    arm, gripper = Puma560Parameters(), GripperParameters()
+
+    def desired(pac, context, q_nominal, axis):
+        pac.configure(context, MSD_ADMITTANCES["MSD2"], desired_force=10.0, approach_axis=axis)
+        pac.GetInputPort("nominal_state").FixValue(
+            context, np.concatenate([q_nominal, np.full(8, 0.1)])
+        )
+        pac.GetInputPort("wrist_force").FixValue(context, np.zeros(3))
+        context.get_mutable_continuous_state_vector().SetFromVector([0.004, 0.02])
+        return pac.GetOutputPort("desired_state").Eval(context)
+
+    first_q = np.array([0.0, 0.6, -3.2, 0.0, -0.5, np.pi, 0.03, 0.03])
+    cases = [
+        (first_q, np.array([0.0, 0.0, -1.0])),
+        (first_q + np.array([0.1, -0.05, 0.1, 0.2, 0.1, -0.1, 0.0, 0.0]), np.array([0, 0, -1.0])),
+        (first_q, np.array([0.6, 0.0, -0.8])),
+    ]
+    kept = PositionAccommodationController(arm, gripper, num_joints=8)
+    kept_context = kept.CreateDefaultContext()
+    outputs = []
+    for q_nominal, axis in cases:
+        fresh = PositionAccommodationController(arm, gripper, num_joints=8)
+        expected = desired(fresh, fresh.CreateDefaultContext(), q_nominal, axis)
+        outputs.append(desired(kept, kept_context, q_nominal, axis))
+        np.testing.assert_array_equal(outputs[-1], expected)
+    corrections = [output[:6] - q[:6] for output, (q, _) in zip(outputs, cases, strict=True)]
+    assert not np.allclose(corrections[0], corrections[1])
+    assert not np.allclose(corrections[0], corrections[2])
 
 
 def test_a_diverging_simulation_is_a_reported_fault_not_an_exception():
