@@ -204,10 +204,11 @@ def test_pac_correction_follows_each_new_nominal_configuration_and_axis():
         return pac.GetOutputPort("desired_state").Eval(context)
 
     first_q = np.array([0.0, 0.6, -3.2, 0.0, -0.5, np.pi, 0.03, 0.03])
-    cases = [
+    moved_q = first_q + np.array([0.1, -0.05, 0.1, 0.2, 0.1, -0.1, 0.0, 0.0])
+    cases = [  # each differs from the previous in the axis or in the configuration only
         (first_q, np.array([0.0, 0.0, -1.0])),
-        (first_q + np.array([0.1, -0.05, 0.1, 0.2, 0.1, -0.1, 0.0, 0.0]), np.array([0, 0, -1.0])),
         (first_q, np.array([0.6, 0.0, -0.8])),
+        (moved_q, np.array([0.6, 0.0, -0.8])),
     ]
     kept = PositionAccommodationController(arm, gripper, num_joints=8)
     kept_context = kept.CreateDefaultContext()
@@ -219,7 +220,7 @@ def test_pac_correction_follows_each_new_nominal_configuration_and_axis():
         np.testing.assert_array_equal(outputs[-1], expected)
     corrections = [output[:6] - q[:6] for output, (q, _) in zip(outputs, cases, strict=True)]
     assert not np.allclose(corrections[0], corrections[1])
-    assert not np.allclose(corrections[0], corrections[2])
+    assert not np.allclose(corrections[1], corrections[2])
 
 
 def test_a_diverging_simulation_is_a_reported_fault_not_an_exception():
