@@ -16,10 +16,13 @@ joints (rad, N·m) then the two finger slides (m, N). A state vector is [positio
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 from pydrake.common.value import AbstractValue
+from pydrake.systems.controllers import PidController
 from pydrake.systems.framework import BasicVector, LeafSystem
 from pydrake.trajectories import PiecewisePolynomial
 
@@ -87,48 +90,51 @@ the lowest, still carries about 0.1 N of the PI's residual deficit then.
 """
 
 
-class _StateTracker(LeafSystem):
-    """Joint trackers' ports: ``estimated_state``, ``desired_state`` in; ``actuation`` out."""
+class JointPD(LeafSystem):
+    """e1 PD tracker: actuation = Kp (q_d - q) + Kd (v_d - v). No gravity compensation.
 
-    def __init__(self, kp: tuple[float, ...], kd: tuple[float, ...]) -> None:
-        super().__init__()
-        self._kp = np.asarray(kp, dtype=float)
-        self._kd = np.asarray(kd, dtype=float)
-        self._n = len(kp)
-        self._estimated = self.DeclareVectorInputPort("estimated_state", 2 * self._n)
-        self._desired = self.DeclareVectorInputPort("desired_state", 2 * self._n)
-
-    def _errors(self, context) -> tuple[np.ndarray, np.ndarray]:
-        """(q_d - q, v_d - v)."""
-        error = self._desired.Eval(context) - self._estimated.Eval(context)
-        return error[: self._n], error[self._n :]
-
-
-class JointPD(_StateTracker):
-    """e1 PD tracker: actuation = Kp (q_d - q) + Kd (v_d - v). No gravity compensation."""
+    Ports: ``estimated_state``, ``desired_state`` in; ``actuation`` out.
+    """
 
     def __init__(self, gains: JointPDGains) -> None:
-        super().__init__(gains.kp, gains.kd)
-        self.DeclareVectorOutputPort("actuation", self._n, self._calc_actuation)
+        super().__init__()
+        self._kp = np.asarray(gains.kp, dtype=float)
+        self._kd = np.asarray(gains.kd, dtype=float)
+        self._n = len(gains.kp)
+        self._estimated = self.DeclareVectorInputPort("estimated_state", 2 * self._n)
+        self._desired = self.DeclareVectorInputPort("desired_state", 2 * self._n)
+        self._actuation = self.DeclareVectorOutputPort("actuation", self._n, self._calc_actuation)
+
+    def get_actuation_output_port(self):
+        """The ``actuation`` output (N·m, N)."""
+        return self._actuation
 
     def _calc_actuation(self, context, output) -> None:
-        position_error, velocity_error = self._errors(context)
-        output.SetFromVector(self._kp * position_error + self._kd * velocity_error)
+        error = self._desired.Eval(context) - self._estimated.Eval(context)
+        output.SetFromVector(self._kp * error[: self._n] + self._kd * error[self._n :])
 
 
-class JointPI(_StateTracker):
+class JointPI(PidController):
     """PI tracker with damping (e1 PI; also e5's position grasp and PAC's inner loop):
     actuation = Kp e + Ki z + Kd (v_d - v), ż = e = q_d - q. No gravity compensation.
 
-    Continuous state z (the integral of the position error, rad·s or m·s); each primitive starts
-    it with :meth:`start_bumpless`.
+    Exactly Drake's :class:`~pydrake.systems.controllers.PidController` (its integral state z,
+    rad·s or m·s, and this law), which runs the law in C++ at every derivative evaluation.
+    Ports: ``estimated_state``, ``desired_state`` in; PidController's ``control`` out, the
+    actuation (:meth:`get_actuation_output_port`). Each primitive starts z with
+    :meth:`start_bumpless`.
     """
 
     def __init__(self, gains: JointPIGains) -> None:
-        super().__init__(gains.kp, gains.kd)
+        self._kp = np.asarray(gains.kp, dtype=float)
         self._ki = np.asarray(gains.ki, dtype=float)
-        self.DeclareContinuousState(self._n)
-        self.DeclareVectorOutputPort("actuation", self._n, self._calc_actuation)
+        self._kd = np.asarray(gains.kd, dtype=float)
+        super().__init__(self._kp, self._ki, self._kd)
+        self._n = len(gains.kp)
+
+    def get_actuation_output_port(self):
+        """The actuation output (N·m, N): PidController's ``control`` port."""
+        return self.get_output_port_control()
 
     def start_bumpless(self, context, actuation: np.ndarray) -> None:
         """Initialise z so that the output continues ``actuation`` (the last applied one).
@@ -137,7 +143,10 @@ class JointPI(_StateTracker):
         elsewhere), evaluated with the inputs already in ``context``. It uses no model of the arm,
         only the actuation that was being applied when this tracker takes over.
         """
-        position_error, velocity_error = self._errors(context)
+        error = self.get_input_port_desired_state().Eval(
+            context
+        ) - self.get_input_port_estimated_state().Eval(context)
+        position_error, velocity_error = error[: self._n], error[self._n :]
         integral = np.zeros(self._n)
         has_integral = self._ki > 0.0
         integral[has_integral] = (
@@ -146,16 +155,6 @@ class JointPI(_StateTracker):
             - self._kd[has_integral] * velocity_error[has_integral]
         ) / self._ki[has_integral]
         context.get_mutable_continuous_state_vector().SetFromVector(integral)
-
-    def _calc_actuation(self, context, output) -> None:
-        position_error, velocity_error = self._errors(context)
-        integral = context.get_continuous_state_vector().CopyToVector()
-        output.SetFromVector(
-            self._kp * position_error + self._ki * integral + self._kd * velocity_error
-        )
-
-    def DoCalcTimeDerivatives(self, context, derivatives) -> None:
-        derivatives.get_mutable_vector().SetFromVector(self._errors(context)[0])
 
 
 @dataclass(frozen=True, eq=False)
@@ -171,18 +170,39 @@ class JointTrajectory:
         """Hold ``q`` forever."""
         return JointTrajectory((PiecewisePolynomial(np.asarray(q, float)[:, None]),))
 
-    def desired_state(self, t: float) -> np.ndarray:
-        """[q_d; v_d] at time ``t`` (s)."""
-        positions, velocities = [], []
+    @cached_property
+    def _spans(
+        self,
+    ) -> tuple[tuple[PiecewisePolynomial, float, float, slice, np.ndarray, np.ndarray, bool], ...]:
+        """Per block: the trajectory, its start and end (s), its rows in q_d, its values held
+        before the start and after the end, and whether it is constant (no motion inside)."""
+        spans, row = [], 0
         for block in self.blocks:
             start, end = block.start_time(), block.end_time()
-            if start < t < end:
-                positions.append(block.value(t)[:, 0])
-                velocities.append(block.EvalDerivative(t, 1)[:, 0])
+            rows = slice(row, row + block.rows())
+            constant = (
+                block.get_number_of_segments() == 1 and block.getSegmentPolynomialDegree(0) == 0
+            )
+            before = block.value(start)[:, 0] if math.isfinite(start) else block.value(0.0)[:, 0]
+            after = block.value(end)[:, 0] if math.isfinite(end) else before
+            spans.append((block, start, end, rows, before, after, constant))
+            row += block.rows()
+        return tuple(spans)
+
+    def desired_state(self, t: float) -> np.ndarray:
+        """[q_d; v_d] at time ``t`` (s)."""
+        spans = self._spans
+        size = spans[-1][3].stop
+        state = np.zeros(2 * size)
+        for block, start, end, rows, before, after, constant in spans:
+            if constant:
+                state[rows] = before
+            elif start < t < end:
+                state[rows] = block.value(t)[:, 0]
+                state[rows.start + size : rows.stop + size] = block.EvalDerivative(t, 1)[:, 0]
             else:
-                positions.append(block.value(min(max(t, start), end))[:, 0])
-                velocities.append(np.zeros(block.rows()))
-        return np.concatenate(positions + velocities)
+                state[rows] = before if t <= start else after
+        return state
 
 
 class JointTrajectorySource(LeafSystem):
@@ -235,6 +255,7 @@ class PositionAccommodationController(LeafSystem):
         self._arm = arm
         self._gripper = gripper
         self._n = num_joints
+        self._last_retreat: tuple[tuple[bytes, bytes], np.ndarray] | None = None
         self._nominal = self.DeclareVectorInputPort("nominal_state", 2 * num_joints)
         self._wrist_force = self.DeclareVectorInputPort("wrist_force", 3)
         first = MSD_ADMITTANCES["MSD1"]
@@ -274,28 +295,39 @@ class PositionAccommodationController(LeafSystem):
 
     def measured_force(self, context) -> float:
         """F_meas = -wrist_force·u (N)."""
-        axis = context.get_numeric_parameter(self._parameter_index).value()[4:]
+        axis = context.get_numeric_parameter(self._parameter_index).get_value()[4:]
         return float(-self._wrist_force.Eval(context) @ axis)
 
+    def _retreat_direction(self, q_nominal: np.ndarray, axis: np.ndarray) -> np.ndarray:
+        """J⁻¹[0; -u] at ``q_nominal``: the arm joints' motion (rad) per metre of retreat x.
+
+        The correction is linear in x, so one solve per nominal configuration serves both x and
+        x'; the last one is kept, which spares the solve while the nominal reference holds (the
+        whole of a grasp's hold phase). It depends on its arguments only, never on the context.
+        """
+        key = (q_nominal.tobytes(), axis.tobytes())
+        if self._last_retreat is None or self._last_retreat[0] != key:
+            jacobian = palm_jacobian(q_nominal, self._arm, self._gripper)
+            twist = np.zeros(6)
+            twist[3:] = -axis
+            self._last_retreat = (key, np.linalg.solve(jacobian, twist))
+        return self._last_retreat[1]
+
     def _calc_desired_state(self, context, output) -> None:
-        nominal = self._nominal.Eval(context).copy()
-        axis = context.get_numeric_parameter(self._parameter_index).value()[4:]
-        x, x_dot = context.get_continuous_state_vector().CopyToVector()
-        jacobian = palm_jacobian(nominal[:6], self._arm, self._gripper)
-        twists = np.zeros((6, 2))
-        twists[3:, 0] = -x * axis
-        twists[3:, 1] = -x_dot * axis
-        corrections = np.linalg.solve(jacobian, twists)
-        nominal[:6] += corrections[:, 0]
-        nominal[self._n : self._n + 6] += corrections[:, 1]
+        nominal = self._nominal.Eval(context)
+        axis = context.get_numeric_parameter(self._parameter_index).get_value()[4:]
+        x, x_dot = context.get_continuous_state().CopyToVector().tolist()
+        direction = self._retreat_direction(nominal[:6], axis)
+        nominal[:6] += x * direction
+        nominal[self._n : self._n + 6] += x_dot * direction
         output.SetFromVector(nominal)
 
     def DoCalcTimeDerivatives(self, context, derivatives) -> None:
-        mass, damping, stiffness, desired_force = context.get_numeric_parameter(
-            self._parameter_index
-        ).value()[:4]
-        x, x_dot = context.get_continuous_state_vector().CopyToVector()
-        x_ddot = (
-            self.measured_force(context) - desired_force - damping * x_dot - stiffness * x
-        ) / mass
-        derivatives.get_mutable_vector().SetFromVector([x_dot, x_ddot])
+        mass, damping, stiffness, desired_force, u0, u1, u2 = (
+            context.get_numeric_parameter(self._parameter_index).get_value().tolist()
+        )
+        x, x_dot = context.get_continuous_state().CopyToVector().tolist()
+        f0, f1, f2 = self._wrist_force.Eval(context).tolist()
+        measured_force = -(f0 * u0 + f1 * u1 + f2 * u2)
+        x_ddot = (measured_force - desired_force - damping * x_dot - stiffness * x) / mass
+        derivatives.SetFromVector([x_dot, x_ddot])

@@ -82,7 +82,14 @@ GRASP_ALGORITHMS = (*MSD_ADMITTANCES, "PI")
 class IntegratorParameters:
     """Error-controlled RK3: target accuracy, largest and smallest step (s), and the speed
     (rad/s or m/s) of any joint beyond which the simulation is a runaway, stopped as a fault
-    (the PUMA's joints reach a few rad/s)."""
+    (the PUMA's joints reach a few rad/s).
+
+    The accuracy is what the instantaneous wrist-sensor reading needs (the PAC feeds it back):
+    from 2e-3 on, the reading at rest leaves the contact force by more than the 0.01 N that
+    ``tests/test_grasp.py`` allows, although the mean forces hardly move. Longer steps than
+    ``max_step`` save almost nothing: a grasp's steps are bounded by the stiffness of the PAC's
+    admittance and of the contact, and at this accuracy a move's steps are as well.
+    """
 
     accuracy: float = 1e-3
     max_step: float = 0.02
@@ -301,7 +308,7 @@ def make_arm_diagram(
     builder.Connect(plant.get_reaction_forces_output_port(), sensor.GetInputPort("reaction_forces"))
     builder.Connect(plant.get_body_poses_output_port(), sensor.GetInputPort("body_poses"))
     builder.Connect(selector.get_output_port(), controller.GetInputPort("estimated_state"))
-    builder.Connect(controller.GetOutputPort("actuation"), plant.get_actuation_input_port())
+    builder.Connect(controller.get_actuation_output_port(), plant.get_actuation_input_port())
     pac = None
     if with_pac:
         pac = builder.AddSystem(
@@ -343,11 +350,14 @@ def make_arm_diagram(
 def _runaway_monitor(diagram: Diagram, plant: MultibodyPlant, speed_limit: float):
     """A simulator monitor that fails the simulation when the plant's speeds blow up."""
 
+    nothing = EventStatus.DidNothing()
+
     def monitor(root_context) -> EventStatus:
         velocities = plant.GetVelocities(plant.GetMyContextFromRoot(root_context))
-        if not np.all(np.isfinite(velocities)) or np.max(np.abs(velocities)) > speed_limit:
+        # Written so that a NaN speed fails too (every comparison with NaN is false).
+        if not np.abs(velocities).max() <= speed_limit:
             return EventStatus.Failed(diagram, f"runaway: a joint speed exceeds {speed_limit}")
-        return EventStatus.DidNothing()
+        return nothing
 
     return monitor
 
@@ -616,7 +626,7 @@ class GrabStrutStation:
         positions = plant.GetPositions(plant_context)
         velocities = plant.GetVelocities(plant_context)
         joints = arm_diagram.scene.arm.actuated_joints
-        actuation = arm_diagram.tracker.GetOutputPort("actuation").Eval(
+        actuation = arm_diagram.tracker.get_actuation_output_port().Eval(
             arm_diagram.subsystem_context(arm_diagram.tracker)
         )
         return WorldState(
