@@ -131,8 +131,9 @@ def e2_suboptimality(
     return out
 
 
-def speed(scheme: str, runs: int, iterations: int) -> float:
-    """Seconds for ``runs`` x ``iterations`` of one scheme on the conditional table (best of 3)."""
+def speed(scheme: str, runs: int, iterations: int) -> tuple[float, float]:
+    """Wall and CPU seconds of this process for ``runs`` x ``iterations`` of one scheme on the
+    conditional table, best of 3 (the CPU time is not inflated by waiting for a shared core)."""
     times = []
     for repeat in range(3):
         learner = Learner(TABLE, runs, scheme=parse_scheme(scheme), observed=True)
@@ -140,11 +141,11 @@ def speed(scheme: str, runs: int, iterations: int) -> float:
         truth = h.truth(conditional_reliabilities(TABLE, 0))
         rng = np.random.default_rng(repeat)
         uniforms = np.random.default_rng(100 + repeat).random((iterations, h.length, runs))
-        start = time.perf_counter()
+        start, cpu = time.perf_counter(), time.process_time()
         for t in range(iterations):
             learner.step_table(0, truth, rng, uniforms[t])
-        times.append(time.perf_counter() - start)
-    return min(times)
+        times.append((time.perf_counter() - start, time.process_time() - cpu))
+    return min(t[0] for t in times), min(t[1] for t in times)
 
 
 def main() -> None:
@@ -271,10 +272,14 @@ def main() -> None:
     print(f"  best after the unobserved switch: {switch_best}")
     print(f"    e2 sub-optimality at 800: {verdict(paper_figures[switch_best][2], 0.05, False)}")
 
-    print("\nSpeed: 500 runs x 800 iterations on the conditional table, one core (best of 3)")
+    print(
+        "\nSpeed: 500 runs x 800 iterations on the conditional table, one core, best of 3 "
+        f"(load average {os.getloadavg()[0]:.1f}); CPU seconds against the target, wall beside"
+    )
     with threadpool_limits(limits=1, user_api="blas"):
-        for scheme in (s.partition("@")[0] for s in SCHEMES[1:]):
-            print(f"  {scheme:<36} {verdict(speed(scheme, 500, 800), 2.0, False)} s")
+        for scheme in dict.fromkeys(s.partition("@")[0] for s in SCHEMES):
+            wall, cpu = speed(scheme, 500, 800)
+            print(f"  {scheme:<36} CPU {verdict(cpu, 2.0, False)} s, wall {wall:.2f} s")
 
 
 if __name__ == "__main__":

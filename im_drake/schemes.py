@@ -557,34 +557,32 @@ class ChangeDetectionThompson(Thompson):
         counts: np.ndarray,
     ) -> None:
         super().observe(q, automaton, slot, success, alive, counts)
-        runs = self._columns[alive]
-        k, j, z = automaton[alive], slot[alive], success[alive].astype(float)
-        index = (q, k, j, runs)
-        seen = self._seen[index] + 1.0
-        self._seen[index] = seen
+        shape = self._seen.shape
+        flat = np.ravel_multi_index((q, automaton[alive], slot[alive], self._columns[alive]), shape)
+        z = success[alive].astype(float)
+        seen_all, reference_all = self._seen.reshape(-1), self._reference.reshape(-1)
+        upper_all, lower_all = self._upper.reshape(-1), self._lower.reshape(-1)
+        seen = seen_all[flat] + 1.0
         warming = seen <= self.warmup
-        reference = np.where(
-            warming,
-            self._reference[index] + (z - self._reference[index]) / seen,
-            self._reference[index],
-        )
-        self._reference[index] = reference
+        reference = reference_all[flat]
+        reference = np.where(warming, reference + (z - reference) / seen, reference)
         upper = np.where(
-            warming, 0.0, np.maximum(0.0, self._upper[index] + z - reference - self.drift)
+            warming, 0.0, np.maximum(0.0, upper_all[flat] + z - reference - self.drift)
         )
         lower = np.where(
-            warming, 0.0, np.maximum(0.0, self._lower[index] + reference - z - self.drift)
+            warming, 0.0, np.maximum(0.0, lower_all[flat] + reference - z - self.drift)
         )
         alarm = (upper > self.threshold) | (lower > self.threshold)
-        self._upper[index] = np.where(alarm, 0.0, upper)
-        self._lower[index] = np.where(alarm, 0.0, lower)
-        self._seen[index] = np.where(alarm, 0.0, seen)
-        self._reference[index] = np.where(alarm, 0.0, reference)
-        prior_s = np.broadcast_to(self._prior_successes, self._successes.shape)[index]
-        prior_f = np.broadcast_to(self._prior_failures, self._failures.shape)[index]
-        self._successes[index] = np.where(alarm, prior_s, self._successes[index])
-        self._failures[index] = np.where(alarm, prior_f, self._failures[index])
-        self.restarts[index] += alarm
+        upper_all[flat] = np.where(alarm, 0.0, upper)
+        lower_all[flat] = np.where(alarm, 0.0, lower)
+        seen_all[flat] = np.where(alarm, 0.0, seen)
+        reference_all[flat] = np.where(alarm, 0.0, reference)
+        if alarm.any():
+            fired = flat[alarm]
+            successes, failures = self._successes.reshape(-1), self._failures.reshape(-1)
+            successes[fired] = np.broadcast_to(self._prior_successes, shape).reshape(-1)[fired]
+            failures[fired] = np.broadcast_to(self._prior_failures, shape).reshape(-1)[fired]
+            self.restarts.reshape(-1)[fired] += 1.0
 
 
 SCHEMES: dict[str, type[Scheme]] = {
