@@ -260,6 +260,24 @@ def optimum_costs(truth: Machine, states: np.ndarray) -> np.ndarray:
     return np.array([values[s] for s in states])
 
 
+def measure(
+    learner: Learner,
+    table: np.ndarray,
+    state: int,
+    tasks: np.ndarray,
+    slots: np.ndarray,
+    j_star: float,
+    tolerance: float,
+) -> tuple[np.ndarray, np.ndarray]:
+    """After an iteration in ``state``: per run, whether the recommended design is within
+    ``tolerance`` of ``j_star``, and the executed design's true J minus ``j_star``."""
+    h = learner.hierarchy
+    gap = h.true_cost(table[state], tasks, slots)[1] - j_star
+    recommended = learner.recommended(learner.state_set(state))
+    within = h.true_cost(table[state], *recommended)[1] <= j_star + tolerance
+    return within, gap
+
+
 def _table_scheme(
     machine: Machine,
     truth: Machine,
@@ -286,10 +304,9 @@ def _table_scheme(
                 state = int(states[t])
                 uniforms = environment_rng.random((h.length, size))
                 tasks, slots = learner.step_table(state, table[state], rng, uniforms)
-                gap[t] = h.true_cost(table[state], tasks, slots)[1] - j_star[t]
-                recommended = learner.recommended(learner.state_set(state))
-                j = h.true_cost(table[state], *recommended)[1]
-                within[t] = j <= j_star[t] + settings.tolerance
+                within[t], gap[t] = measure(
+                    learner, table, state, tasks, slots, j_star[t], settings.tolerance
+                )
                 if progress is not None:
                     progress(1)
         within_parts.append(within)

@@ -81,3 +81,14 @@ class TableEnvironment:
         """Reliabilities ``[state, alternative]`` of the layout's algorithms (automaton by
         automaton), for the vectorised path."""
         return np.array([a.reliability for a in layout.algorithms], dtype=float).T
+
+
+def execute_safely(
+    environment: Environment, state: int, event: str, algorithm: str, context: Any
+) -> Outcome:
+    """Run a primitive; any exception it raises is that primitive's failure, recorded as a fault."""
+    try:
+        outcome = environment.execute(state, event, algorithm, context)
+    except Exception as error:  # noqa: BLE001 - a fault inside a primitive is its failure
+        return Outcome(success=False, fault=f"{type(error).__name__}: {error}")
+    return outcome

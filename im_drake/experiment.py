@@ -450,13 +450,12 @@ def _compare_run(
     scheme_index: int,
     seed: np.random.SeedSequence,
 ) -> tuple[np.ndarray, np.ndarray]:
-    from im_drake.compare import make_learner, optimum_costs, truth_tables
+    from im_drake.compare import make_learner, measure, optimum_costs, truth_tables
 
     assert _worker_environment is not None
     rng = np.random.Generator(np.random.PCG64(seed))
     learner = make_learner(machine, 1, settings, scheme_index)
-    h = learner.hierarchy
-    table = truth_tables(truth, h)
+    table = truth_tables(truth, learner.hierarchy)
     states = settings.states()
     j_star = optimum_costs(truth, states)
     within = np.zeros(settings.iterations, dtype=bool)
@@ -464,9 +463,10 @@ def _compare_run(
     for t in range(settings.iterations):
         state = int(states[t])
         tasks, slots, _ = learner.step_environment(state, _worker_environment, [rng])
-        gap[t] = h.true_cost(table[state], tasks, slots)[1][0] - j_star[t]
-        j = h.true_cost(table[state], *learner.recommended(learner.state_set(state)))[1][0]
-        within[t] = j <= j_star[t] + settings.tolerance
+        within[t], gap[t] = (
+            value[0]
+            for value in measure(learner, table, state, tasks, slots, j_star[t], settings.tolerance)
+        )
         _tick()
     return within, gap
 

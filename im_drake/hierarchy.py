@@ -282,6 +282,23 @@ class Hierarchy:
         padded = np.concatenate([flat, np.ones((1, runs))])
         return padded[self.task_productions].prod(axis=1)
 
+    def occurrence(
+        self, tasks: np.ndarray, position: int, slots: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """What serves ``position`` of each run's task, given the slots executed before it
+        (``slots[position, run]``, -1 where not executed): ``(event, alive, automaton, context)``
+        per run (event -1 and alive False after the task's end)."""
+        columns = np.arange(tasks.shape[0])
+        event = self.event_of[tasks, position]
+        source = self.source_position[tasks, position]
+        source_slot = np.maximum(np.where(source >= 0, slots[np.maximum(source, 0), columns], 0), 0)
+        return (
+            event,
+            event >= 0,
+            self.automaton_of[tasks, position, source_slot],
+            self.context_of[tasks, position, source_slot],
+        )
+
     def true_cost(
         self, truth: np.ndarray, tasks: np.ndarray, slots: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray]:

@@ -34,7 +34,7 @@ from typing import Literal
 import numpy as np
 
 from im_drake.accelerated import table_kernel
-from im_drake.environment import Environment, Outcome
+from im_drake.environment import Environment, Outcome, execute_safely
 from im_drake.learning import (
     FuScheme,
     Groups,
@@ -370,7 +370,7 @@ class HLSA:
                 cumulative = np.cumsum(self.algorithm_probability[state_set, rows, run])
                 slot = min(int((rngs[run].random() >= cumulative).sum()), len(rows) - 1)
                 name = event.algorithms[slot].name
-                outcome = _execute_safely(environment, state, event.id, name, contexts[run])
+                outcome = execute_safely(environment, state, event.id, name, contexts[run])
                 executions.append(Execution(int(run), event.id, name, outcome))
                 active[k, run] = True
                 executed[rows[slot], run] = True
@@ -461,14 +461,3 @@ class HLSA:
                 [joined(p_square, q_square), joined(j_square, c_square)],
             ]
         )
-
-
-def _execute_safely(
-    environment: Environment, state: int, event: str, algorithm: str, context: object
-) -> Outcome:
-    """Run a primitive; any exception it raises is that primitive's failure, recorded as a fault."""
-    try:
-        outcome = environment.execute(state, event, algorithm, context)
-    except Exception as error:  # noqa: BLE001 - a fault inside a primitive is its failure
-        return Outcome(success=False, fault=f"{type(error).__name__}: {error}")
-    return outcome

@@ -23,7 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from im_drake.environment import Environment, Outcome
+from im_drake.environment import Environment, Outcome, execute_safely
 from im_drake.hierarchy import Hierarchy, Keying
 from im_drake.machine import Machine
 from im_drake.schemes import Fu, Prior, Scheme
@@ -107,20 +107,13 @@ class Learner:
         (-1 after the task's end).
         """
         h, scheme, q = self.hierarchy, self.scheme, self.state_set(state)
-        columns = self._columns
         tasks = scheme.plan(q, rng)
         slots = np.full((h.length, self.runs), -1)
         for position in range(h.length):
-            event = h.event_of[tasks, position]
-            alive = event >= 0
+            event, alive, automaton, context = h.occurrence(tasks, position, slots)
             if not alive.any():
                 break
-            source = h.source_position[tasks, position]
-            source_slot = np.where(source >= 0, slots[np.maximum(source, 0), columns], 0)
-            source_slot = np.maximum(source_slot, 0)
-            automaton = h.automaton_of[tasks, position, source_slot]
             slot = scheme.choose(q, automaton, alive, rng)
-            context = h.context_of[tasks, position, source_slot]
             success = uniforms[position] < truth[np.maximum(event, 0), context, slot]
             slots[position] = np.where(alive, slot, -1)
             self._observe(q, automaton, slot, success, alive)
@@ -163,19 +156,15 @@ class Learner:
         executions: list[Execution] = []
         events = self.machine.events
         for position in range(h.length):
-            event = h.event_of[tasks, position]
-            alive = event >= 0
+            event, alive, automaton, _ = h.occurrence(tasks, position, slots)
             if not alive.any():
                 break
-            source = h.source_position[tasks, position]
-            source_slot = np.where(source >= 0, slots[np.maximum(source, 0), self._columns], 0)
-            automaton = h.automaton_of[tasks, position, np.maximum(source_slot, 0)]
             slot = scheme.choose(q, automaton, alive, rng)
             success = np.zeros(self.runs, dtype=bool)
             for run in np.flatnonzero(alive):
                 spec = events[event[run]]
                 name = spec.algorithms[slot[run]].name
-                outcome = _execute_safely(environment, state, spec.id, name, contexts[run])
+                outcome = execute_safely(environment, state, spec.id, name, contexts[run])
                 executions.append(Execution(int(run), spec.id, name, outcome))
                 success[run] = outcome.success
             slots[position] = np.where(alive, slot, -1)
@@ -275,14 +264,3 @@ def prior_arrays(hierarchy: Hierarchy, prior: PriorBelief, states: list[int]) ->
                     mean[s, i, j] = np.mean([prior.reliability[k] for k in known])
                     strength[s, i, j] = np.mean([prior.strength[k] for k in known])
     return Prior(mean=mean, strength=strength)
-
-
-def _execute_safely(
-    environment: Environment, state: int, event: str, algorithm: str, context: object
-) -> Outcome:
-    """Run a primitive; any exception it raises is that primitive's failure, recorded as a fault."""
-    try:
-        outcome = environment.execute(state, event, algorithm, context)
-    except Exception as error:  # noqa: BLE001 - a fault inside a primitive is its failure
-        return Outcome(success=False, fault=f"{type(error).__name__}: {error}")
-    return outcome
