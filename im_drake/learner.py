@@ -26,7 +26,7 @@ import numpy as np
 from im_drake.environment import Environment, Outcome, execute_safely
 from im_drake.hierarchy import Hierarchy, Keying
 from im_drake.machine import Machine
-from im_drake.schemes import Fu, Prior, Scheme
+from im_drake.schemes import Fu, Observation, Prior, Scheme
 
 
 @dataclass(frozen=True)
@@ -130,7 +130,7 @@ class Learner:
     ) -> None:
         counts = self.observations[q]
         counts[automaton[alive], slot[alive], self._columns[alive]] += 1.0
-        self.scheme.observe(q, automaton, slot, success.astype(float), alive, counts)
+        self.scheme.observe(Observation(q, automaton, slot, success.astype(float), alive, counts))
 
     def step_environment(
         self,

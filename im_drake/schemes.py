@@ -37,6 +37,20 @@ from scipy.special import betaln, expit
 from im_drake.hierarchy import Hierarchy
 
 
+@dataclass(frozen=True)
+class Observation:
+    """One position of an iteration, per run: the automaton that served the occurrence, the slot
+    executed, its outcome (1.0 success, 0.0 failure), whether the run had an occurrence there, and
+    the state set's observation counts ``[automaton, slot, run]`` (this observation included)."""
+
+    q: int
+    automaton: np.ndarray
+    slot: np.ndarray
+    success: np.ndarray
+    alive: np.ndarray
+    counts: np.ndarray
+
+
 @dataclass
 class Prior:
     """Model-informed Beta priors: ``mean[set, automaton, slot]`` reliabilities with ``strength``
@@ -97,18 +111,8 @@ class Scheme(ABC):
         """The slot each run executes for ``automaton[run]`` (read only where ``alive``)."""
 
     @abstractmethod
-    def observe(
-        self,
-        q: int,
-        automaton: np.ndarray,
-        slot: np.ndarray,
-        success: np.ndarray,
-        alive: np.ndarray,
-        counts: np.ndarray,
-    ) -> None:
-        """Learn from executing ``slot`` of ``automaton`` with outcome ``success`` (per run, where
-        ``alive``); ``counts[automaton, slot, run]`` are set ``q``'s observation counts, this
-        observation included."""
+    def observe(self, seen: Observation) -> None:
+        """Learn from one position of the iteration: the executed alternatives and outcomes."""
 
     def finish(self, q: int, tasks: np.ndarray) -> None:
         """End of the iteration: the Organization level learns (by default, nothing: the
@@ -212,15 +216,14 @@ class ProbabilityScheme(Scheme):
         slot = (u >= cumulative).sum(axis=1)
         return np.minimum(slot, self.h.sizes[automaton] - 1)
 
-    def observe(
-        self,
-        q: int,
-        automaton: np.ndarray,
-        slot: np.ndarray,
-        success: np.ndarray,
-        alive: np.ndarray,
-        counts: np.ndarray,
-    ) -> None:
+    def observe(self, seen: Observation) -> None:
+        q, automaton, slot, success, alive = (
+            seen.q,
+            seen.automaton,
+            seen.slot,
+            seen.success,
+            seen.alive,
+        )
         runs = self._columns[alive]
         k, j = automaton[alive], slot[alive]
         weight = self._weight[q, k, j, runs] * self.forgetting + 1.0
@@ -384,15 +387,14 @@ class PosteriorScheme(Scheme):
     ) -> np.ndarray:
         return self._best[automaton, self._columns]
 
-    def observe(
-        self,
-        q: int,
-        automaton: np.ndarray,
-        slot: np.ndarray,
-        success: np.ndarray,
-        alive: np.ndarray,
-        counts: np.ndarray,
-    ) -> None:
+    def observe(self, seen: Observation) -> None:
+        q, automaton, slot, success, alive = (
+            seen.q,
+            seen.automaton,
+            seen.slot,
+            seen.success,
+            seen.alive,
+        )
         runs = self._columns[alive]
         k, j, z = automaton[alive], slot[alive], success[alive]
         self._successes[q, k, j, runs] += z
@@ -498,23 +500,16 @@ class DiscountedThompson(Thompson):
             self._failures[q] = gamma * self._failures[q] + (1.0 - gamma) * prior_f
         return super().plan(q, rng)
 
-    def observe(
-        self,
-        q: int,
-        automaton: np.ndarray,
-        slot: np.ndarray,
-        success: np.ndarray,
-        alive: np.ndarray,
-        counts: np.ndarray,
-    ) -> None:
+    def observe(self, seen: Observation) -> None:
         if self.per_arm:
+            q, automaton, slot, alive = seen.q, seen.automaton, seen.slot, seen.alive
             index = (q, automaton[alive], slot[alive], self._columns[alive])
             gamma = self.discount
             prior_s = np.broadcast_to(self._prior_successes, self._successes.shape)[index]
             prior_f = np.broadcast_to(self._prior_failures, self._failures.shape)[index]
             self._successes[index] = gamma * self._successes[index] + (1.0 - gamma) * prior_s
             self._failures[index] = gamma * self._failures[index] + (1.0 - gamma) * prior_f
-        super().observe(q, automaton, slot, success, alive, counts)
+        super().observe(seen)
 
 
 @dataclass
@@ -547,16 +542,15 @@ class ChangeDetectionThompson(Thompson):
         self.restarts = np.zeros(shape)
         """How many times each algorithm's posterior restarted."""
 
-    def observe(
-        self,
-        q: int,
-        automaton: np.ndarray,
-        slot: np.ndarray,
-        success: np.ndarray,
-        alive: np.ndarray,
-        counts: np.ndarray,
-    ) -> None:
-        super().observe(q, automaton, slot, success, alive, counts)
+    def observe(self, seen: Observation) -> None:
+        super().observe(seen)
+        q, automaton, slot, success, alive = (
+            seen.q,
+            seen.automaton,
+            seen.slot,
+            seen.success,
+            seen.alive,
+        )
         shape = self._seen.shape
         flat = np.ravel_multi_index((q, automaton[alive], slot[alive], self._columns[alive]), shape)
         z = success[alive].astype(float)

@@ -7,7 +7,7 @@ run with its update mutated (successes read as failures), and that run must fail
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import ClassVar
 
@@ -25,6 +25,7 @@ from im_drake.schemes import (
     ChangeDetectionThompson,
     DiscountedThompson,
     Fu,
+    Observation,
     Pursuit,
     Scheme,
     Thompson,
@@ -89,8 +90,8 @@ def inverted(cls: type[Scheme]) -> type[Scheme]:
     class Mutated(cls):  # type: ignore[valid-type, misc]
         name: ClassVar[str] = cls.name + "-mutated"
 
-        def observe(self, q, automaton, slot, success, alive, counts):  # noqa: ANN001
-            super().observe(q, automaton, slot, 1.0 - success, alive, counts)
+        def observe(self, seen: Observation) -> None:
+            super().observe(replace(seen, success=1.0 - seen.success))
 
     return Mutated
 
