@@ -48,7 +48,8 @@ The model (assumptions next to each step; the numbers are measured on the defaul
    scenario the PD point moves by <= 0.01 between 5x5x3 and 11x11x3 / 9x9x7 grids.
 
 The point reliability is the probability of a palm error below eps1 under that quadrature; the
-lower bound ``bound`` is the S-lemma certificate below times e4's feasibility bound.
+certified lower bound (``certified``, the agreement table's bound) is :func:`pd_cell_box`'s
+inscribed mass-factor boxes for PD, the planned cells meeting eps1 for PI.
 
 Certificates (cvxpy, CLARABEL first, SCS if it fails)
 -----------------------------------------------------
@@ -95,6 +96,7 @@ from systems.puma560 import (
     add_puma560,
     apply_arm_dynamics,
     complete_arm_handles,
+    palm_jacobian,
     palm_pose,
     sample_arm_dynamics,
 )
@@ -522,6 +524,110 @@ def pi_decay_vertices(
     return matrices
 
 
+# --------------------------------------------------------------------------- certified PD bound
+
+
+class _MassBoxProgram:
+    """The largest box of mass factors inside PD's success set, for one believed-pose cell.
+
+    With u in [-1, 1]^n the mass factors' unit coordinates (s_k = 1 + r_k u_k) and the palm
+    error affine in u, v(u) = v0 + M u (mm), the box [-a, c] (-1 <= a, c <= 1) lies in the
+    success set |v| <= radius exactly when its 2^n vertices do (|v| is convex); its probability
+    under the independent uniform laws is prod (a_k + c_k) / 2. Maximising the log of that is a
+    convex program (exponential cone; 2^n second-order cones), compiled once (cvxpy DPP).
+    """
+
+    def __init__(self, dimension: int) -> None:
+        self.offset = cp.Parameter(3)
+        self.matrix = cp.Parameter((3, dimension))
+        self.radius = cp.Parameter(nonneg=True)
+        self.below = cp.Variable(dimension)
+        self.above = cp.Variable(dimension)
+        constraints = [self.below >= -1, self.above >= -1, self.below <= 1, self.above <= 1]
+        self.vertices = np.array(list(itertools.product((-1.0, 1.0), repeat=dimension)))
+        for signs in (self.vertices + 1.0) / 2.0:
+            up = np.diag(signs)
+            vertex = up @ self.above - (np.eye(dimension) - up) @ self.below
+            constraints.append(cp.norm(self.offset + self.matrix @ vertex) <= self.radius)
+        objective = cp.Maximize(cp.sum(cp.log(self.below + self.above)))
+        self.problem = cp.Problem(objective, constraints)
+
+    def solve(self, offset: np.ndarray, matrix: np.ndarray, radius: float) -> float:
+        """The box's probability (0 if the program fails)."""
+        self.offset.value, self.matrix.value, self.radius.value = offset, matrix, radius
+        for solver, options in _SOLVERS:
+            try:
+                self.problem.solve(solver=solver, **options)
+            except cp.SolverError:
+                continue
+            if self.problem.status == cp.OPTIMAL:
+                widths = np.clip(self.below.value + self.above.value, 0.0, 2.0) / 2.0
+                return float(np.prod(widths))
+        return 0.0
+
+
+@dataclass(frozen=True)
+class CellBox:
+    """One believed-pose cell's certified share of the mass-factor law (see :func:`pd_cell_box`):
+    ``probability`` of the inscribed box, ``kind`` "full" (every vertex of the factors' box
+    passes), "box" (the program's box) or "empty" (no vertex passes), ``linearisation_mm`` the
+    |exact - affine| palm error at the worst vertex."""
+
+    probability: float
+    kind: str
+    linearisation_mm: float
+
+
+def pd_cell_box(
+    scenario: GrabStrutScenario,
+    plan: PlanResult,
+    groups: GravityGroups,
+    model: ArmModel,
+    program: _MassBoxProgram,
+    margin_mm: float = 0.0,
+) -> CellBox:
+    """The mass-factor box of one believed-pose cell (the plan's goal) inside PD's success set.
+
+    The PD steady state's palm error is taken affine in the mass factors s (exact value at the
+    nominal factors and exact derivative de/ds_k = (Kp + G)^-1 (tau_k - G_k e) through the palm
+    Jacobian; the exact error at the worst vertex is returned as ``linearisation_mm``). The box
+    (off-centre allowed) comes from :class:`_MassBoxProgram` with radius eps1 - ``margin_mm``.
+    """
+    kp, _, _ = _gains(scenario, "PD")
+    ranges = mass_factor_ranges(scenario)
+    random = ranges > 0.0
+    radius = 1e3 * scenario.move.eps1 - margin_mm
+    scene = scenario.station.scene
+    q_goal = plan.joint_samples[-1]
+    nominal = np.ones(MASS_GROUPS)
+    holding, stiffness = groups.at(nominal)
+    error = steady_state_error(kp, holding, stiffness)
+    offset = _palm_error_mm(plan, q_goal - error, model)
+    d_error = np.linalg.solve(
+        np.diag(kp) + stiffness, (groups.torques - groups.stiffness @ error).T
+    )
+    palm = palm_jacobian(q_goal - error, scene.arm, scene.gripper)[3:]
+    matrix = (-1e3 * palm @ d_error * ranges)[:, random]  # mm per unit of u
+    norms = np.linalg.norm(offset + program.vertices @ matrix.T, axis=1)
+    worst = int(np.argmax(norms))
+    factors = nominal.copy()
+    factors[random] += ranges[random] * program.vertices[worst]
+    exact = _palm_error_mm(plan, q_goal - steady_state_error(kp, *groups.at(factors)), model)
+    linearisation = float(abs(np.linalg.norm(exact) - norms[worst]))
+    if norms[worst] < radius:
+        return CellBox(1.0, "full", linearisation)
+    if norms.min() >= radius:
+        return CellBox(0.0, "empty", linearisation)
+    return CellBox(program.solve(offset, matrix, radius), "box", linearisation)
+
+
+def mass_factor_ranges(scenario: GrabStrutScenario) -> np.ndarray:
+    """Half-ranges r_k (7,) of the uniform mass factors 1 + r_k u_k: link 1 (massless, fixed),
+    links 2..6, the gripper."""
+    fluctuation = scenario.randomness.manipulator
+    return np.array([0.0, *([fluctuation.link_mass] * 5), fluctuation.gripper_mass])
+
+
 # --------------------------------------------------------------------------- e1 reliability
 
 
@@ -534,6 +640,12 @@ class E1Reliability:
     over the mass draws; ``bound``: ``ellipsoid.probability`` times e4's feasibility bound;
     ``gaussian``: P(|x| < eps1) of the Gaussian approximation N(``mean_mm``,
     ``covariance_mm2``) of the palm error vector x (W frame, mm), times the planned probability;
+    ``certified``: the bound certified under the model's assumptions (PD: the sum over the
+    planned cells of the cell's probability times its inscribed mass-factor box's,
+    :func:`pd_cell_box`, ``cell_boxes`` counting the cells of each kind and
+    ``linearisation_mm`` the largest |exact - affine| error at a worst vertex; PI: the planned
+    cells whose window error meets eps1, the mass and friction draws' effect on the residual
+    neglected), unplanned cells and the cut tails counting as failures;
     ``errors_mm`` and ``weights``: the palm error norms of the planned samples and their
     probabilities (summing to the planned probability); ``slowest_decay``: the least decay rate
     (1/s) of the linearised closed loop over the cells; ``transient_mm``: PD only, the largest
@@ -555,6 +667,9 @@ class E1Reliability:
     covariance_mm2: np.ndarray
     ellipsoid: EllipsoidBound
     feasibility_bound: float
+    certified: float
+    cell_boxes: dict[str, int]
+    linearisation_mm: float
     slowest_decay: float
     settle_time: float
     transient_mm: float
@@ -601,6 +716,8 @@ def e1_reliability(
     draws = draws_per_cell if tracker == "PD" else 1
     vectors, weights, decays, transients = [], [], [], []
     infeasible = 0.0
+    program = _MassBoxProgram(int(np.sum(mass_factor_ranges(scenario) > 0.0)))
+    certified, boxes, linearisation = 0.0, {}, 0.0
     for check in feasibility.checks:
         probability = check.probability / feasibility.coverage
         if not check.planned:
@@ -613,14 +730,19 @@ def e1_reliability(
         window_vector = _palm_error_mm(plan, q_goal - at_end, model)
         decays.append(decay_rate(linearised_closed_loop(model, q_goal, cell_draws[0], tracker)))
         if tracker == "PD":
-            holding, stiffness = model.gravity_groups(q_goal).at(
-                np.array([mass_factors(d) for d in cell_draws])
-            )
+            groups = model.gravity_groups(q_goal)
+            box = pd_cell_box(scenario, plan, groups, model, program)
+            certified += check.probability * box.probability
+            boxes[box.kind] = boxes.get(box.kind, 0) + 1
+            linearisation = max(linearisation, box.linearisation_mm)
+            holding, stiffness = groups.at(np.array([mass_factors(d) for d in cell_draws]))
             errors = steady_state_error(kp, holding, stiffness)
             cell_vectors = [_palm_error_mm(plan, q_goal - e, model) for e in errors]
             transients.append(float(np.linalg.norm(window_vector - cell_vectors[0])))
         else:
             cell_vectors = [window_vector]
+            if float(np.linalg.norm(window_vector)) < 1e3 * scenario.move.eps1:
+                certified += check.probability
         vectors.extend(cell_vectors)
         weights.extend([probability / len(cell_vectors)] * len(cell_vectors))
     if not vectors:
@@ -649,6 +771,9 @@ def e1_reliability(
         covariance_mm2=covariance,
         ellipsoid=ellipsoid,
         feasibility_bound=float(feasibility.bound),
+        certified=float(np.clip(certified, 0.0, 1.0)),
+        cell_boxes=boxes,
+        linearisation_mm=linearisation,
         slowest_decay=float(min(decays)),
         settle_time=settle,
         transient_mm=float(max(transients)) if transients else 0.0,
@@ -682,21 +807,32 @@ def model_prediction(
         f"vs eps1 {r.eps1_mm:.3g} mm; "
         f"slowest closed-loop mode {r.slowest_decay:.1f} /s, "
         f"e^(-rate·settle) = {math.exp(-r.slowest_decay * r.settle_time):.1e}; "
-        f"bound = S-lemma ellipsoid r² = {r.ellipsoid.radius_sq:.3g} (Gaussian approximation) × "
-        f"e4 feasibility {r.feasibility_bound:.6f}"
+        f"S-lemma ellipsoid of the Gaussian approximation r² = {r.ellipsoid.radius_sq:.3g} "
+        f"(P >= {r.ellipsoid.probability:.3f})"
     )
     if algorithm == "PD":
         method = "linearised gravity steady state (Kp + dtau/dq)^-1 tau(q_goal), exact FK"
-        note = (
-            f"{common}; window transient ≤ {r.transient_mm * 1e3:.1f} um (neglected); bound "
-            "nearly vacuous: the error is a bias close to eps1"
+        note = f"{common}; window transient ≤ {r.transient_mm * 1e3:.1f} um (neglected)"
+        kinds = ", ".join(f"{count} {kind}" for kind, count in sorted(r.cell_boxes.items()))
+        bound_method = (
+            "per believed-pose cell (exact probability, judged at its centre: gridded), the "
+            "largest box of the uniform mass factors inside |palm error| < eps1 (cvxpy, "
+            "exponential cone; the steady-state error affine in the factors, "
+            f"|exact - affine| <= {r.linearisation_mm * 1e3:.1f} um at the worst vertex), its "
+            f"exact uniform probability; cells: {kinds}; unplanned cells and cut tails fail"
         )
     else:
         method = "closed loop linearised at the goal, simulated over the motion window"
         note = f"{common}; residual max {np.max(r.errors_mm):.3g} mm"
+        bound_method = (
+            "the planned believed-pose cells (exact probabilities, gridded) whose window error "
+            "meets eps1, cut tails as failures; the mass/friction draws' effect on the "
+            "residual (two orders below eps1) neglected"
+        )
     return ModelPrediction(
         point=float(np.clip(r.point, 0.0, 1.0)),
-        bound=float(np.clip(r.bound, 0.0, 1.0)),
+        bound=float(np.clip(r.certified, 0.0, 1.0)),
         method=method,
         note=note,
+        bound_method=bound_method,
     )

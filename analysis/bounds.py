@@ -30,7 +30,7 @@ from dataclasses import dataclass
 
 import cvxpy as cp
 import numpy as np
-from scipy import integrate, linalg, stats
+from scipy import integrate, linalg, special, stats
 
 # Eigenvalues below this fraction of the largest are treated as exact zeros (degenerate axes).
 _DEGENERATE_EIGENVALUE_FRACTION = 1e-12
@@ -254,3 +254,141 @@ def gaussian_box_probability(
         mean, covariance, allow_singular=True, seed=generator, abseps=1e-6, releps=0.0
     )
     return float(np.clip(law.cdf(upper, lower_limit=lower), 0.0, 1.0))
+
+
+# Tangent points (standard deviations) of the concave log-measure of a centred interval.
+_BOX_TANGENTS = np.concatenate([np.geomspace(0.02, 1.0, 24, endpoint=False), np.linspace(1, 8, 57)])
+_BOX_HALF_WIDTH_CAP = 12.0
+
+
+def _log_interval_measure(t: np.ndarray) -> np.ndarray:
+    """h(t) = log P(|z| <= t) = log erf(t / sqrt 2) for z ~ N(0, 1) (concave in t > 0)."""
+    return np.log(special.erf(np.asarray(t, dtype=float) / np.sqrt(2.0)))
+
+
+@dataclass(frozen=True)
+class InscribedBoxBound:
+    """A lower bound on the Gaussian probability of a polyhedron: the exact measure of a box
+    inscribed in it (module docstring of :func:`gaussian_inscribed_box_bound`).
+
+    ``half_widths`` are the box's half-widths in the whitened coordinates of ``basis`` (one of
+    "cholesky", "reversed-cholesky", "symmetric"), ``probability`` the product over them of
+    ``P(|z| <= t)`` (z standard normal); ``solver`` and ``solve_time_s`` those of the LPs.
+    """
+
+    probability: float
+    half_widths: np.ndarray
+    basis: str
+    solver: str
+    solve_time_s: float
+
+
+class _BoxProgram:
+    """max sum_j s_j s.t. s_j <= tangent_k(t_j) for every tangent k, |A L| t <= b', 0 <= t <= cap:
+    an LP compiled once per shape (cvxpy DPP), the data as parameters."""
+
+    def __init__(self, faces: int, dimension: int) -> None:
+        self.coefficients = cp.Parameter((faces, dimension), nonneg=True)
+        self.offsets = cp.Parameter(faces)
+        self.t = cp.Variable(dimension)
+        s = cp.Variable(dimension)
+        slopes = np.exp(
+            np.log(2.0) + stats.norm.logpdf(_BOX_TANGENTS) - _log_interval_measure(_BOX_TANGENTS)
+        )
+        values = _log_interval_measure(_BOX_TANGENTS)
+        constraints = [
+            self.coefficients @ self.t <= self.offsets,
+            self.t >= 0.0,
+            self.t <= _BOX_HALF_WIDTH_CAP,
+        ]
+        for value, slope, point in zip(values, slopes, _BOX_TANGENTS, strict=True):
+            constraints.append(s <= value + slope * (self.t - point))
+        self.problem = cp.Problem(cp.Maximize(cp.sum(s)), constraints)
+
+    def solve(self, coefficients: np.ndarray, offsets: np.ndarray) -> tuple[np.ndarray, str]:
+        self.coefficients.value = coefficients
+        self.offsets.value = offsets
+        for solver in (cp.CLARABEL, cp.SCS):
+            try:
+                self.problem.solve(solver=solver)
+            except cp.SolverError:
+                continue
+            if self.problem.status == cp.OPTIMAL:
+                return np.clip(np.asarray(self.t.value, dtype=float), 0.0, None), solver
+        raise RuntimeError(f"the inscribed-box LP was not solved ({self.problem.status!r})")
+
+
+_BOX_PROGRAMS: dict[tuple[int, int], _BoxProgram] = {}
+
+
+def _square_roots(covariance: np.ndarray) -> dict[str, np.ndarray]:
+    """Three factors L with L L^T = covariance: Cholesky, Cholesky of the reversed order, and the
+    symmetric root (the choice moves the box's orientation, not its validity)."""
+    reverse = np.arange(covariance.shape[0])[::-1]
+    eigenvalues, eigenvectors = np.linalg.eigh(covariance)
+    return {
+        "cholesky": linalg.cholesky(covariance, lower=True),
+        "reversed-cholesky": linalg.cholesky(covariance[np.ix_(reverse, reverse)], lower=True)[
+            np.ix_(reverse, reverse)
+        ],
+        "symmetric": (eigenvectors * np.sqrt(np.maximum(eigenvalues, 0.0))) @ eigenvectors.T,
+    }
+
+
+def gaussian_inscribed_box_bound(
+    mean: np.ndarray, covariance: np.ndarray, normals: np.ndarray, offsets: np.ndarray
+) -> InscribedBoxBound:
+    """Rigorous lower bound on ``P(a_i^T x <= b_i for all i)`` for ``x ~ N(mean, covariance)``.
+
+    With ``x = mean + L y`` (``L L^T = covariance``, ``y`` standard normal), a box
+    ``{|y_j| <= t_j}`` lies in the polyhedron exactly when ``sum_j |a_i^T L e_j| t_j <=
+    b_i - a_i^T mean`` for every face; its probability is ``prod_j P(|z| <= t_j)`` exactly
+    (independent whitened coordinates). The half-widths maximise the log-probability (concave)
+    by a cvxpy LP in which ``log P(|z| <= t)`` is replaced by its tangents (an outer
+    approximation: it only steers the choice of ``t``; the probability returned is evaluated
+    exactly at the chosen box). Three square roots L are tried, the best box kept. The bound is
+    0 when the mean is not strictly inside. ``normals`` ``(m, n)``, ``offsets`` ``(m,)``.
+    """
+    mean = np.atleast_1d(np.asarray(mean, dtype=float))
+    covariance = np.atleast_2d(np.asarray(covariance, dtype=float))
+    normals = np.atleast_2d(np.asarray(normals, dtype=float))
+    offsets = np.atleast_1d(np.asarray(offsets, dtype=float))
+    dimension = mean.size
+    if covariance.shape != (dimension, dimension) or normals.shape != (offsets.size, dimension):
+        raise ValueError(
+            f"inconsistent shapes: mean {mean.shape}, covariance {covariance.shape}, "
+            f"normals {normals.shape}, offsets {offsets.shape}"
+        )
+    slack = offsets - normals @ mean
+    started = time.perf_counter()
+    if np.any(slack <= 0.0):
+        return InscribedBoxBound(0.0, np.zeros(dimension), "none", "none", 0.0)
+    program = _BOX_PROGRAMS.setdefault(normals.shape, _BoxProgram(*normals.shape))
+    best: InscribedBoxBound | None = None
+    for basis, root in _square_roots(covariance).items():
+        coefficients = np.abs(normals @ root)
+        # Scale each face to unit slack: the LP is then unit-free and well conditioned.
+        half_widths, solver = program.solve(coefficients / slack[:, None], np.ones_like(slack))
+        # Guard against the solver's tolerance: shrink until the box is inside exactly.
+        excess = float(np.max(coefficients @ half_widths / slack))
+        if excess > 1.0:
+            half_widths = half_widths / excess
+        probability = float(np.prod(special.erf(half_widths / np.sqrt(2.0))))
+        if best is None or probability > best.probability:
+            best = InscribedBoxBound(probability, half_widths, basis, solver, 0.0)
+    assert best is not None
+    return InscribedBoxBound(
+        best.probability, best.half_widths, best.basis, best.solver, time.perf_counter() - started
+    )
+
+
+def gaussian_inscribed_box_bound_of_box(
+    mean: np.ndarray, covariance: np.ndarray, lower: np.ndarray, upper: np.ndarray
+) -> InscribedBoxBound:
+    """:func:`gaussian_inscribed_box_bound` of the componentwise box ``lower <= x <= upper``."""
+    lower = np.atleast_1d(np.asarray(lower, dtype=float))
+    upper = np.atleast_1d(np.asarray(upper, dtype=float))
+    identity = np.eye(lower.size)
+    return gaussian_inscribed_box_bound(
+        mean, covariance, np.vstack([identity, -identity]), np.concatenate([upper, -lower])
+    )

@@ -18,15 +18,16 @@ from pydrake.math import RigidTransform, RotationMatrix
 
 from analysis import arm_reliability, grasp_reliability, path_feasibility
 from analysis.agreement import Key, Learned, ModelPrediction
+from analysis.bounds import gaussian_inscribed_box_bound_of_box
 from analysis.drake_design import ConditionalReliability, conditional_optimum
 from analysis.files import write_atomically
 from analysis.monte_carlo import Proportion, monte_carlo
-from analysis.stereo_reliability import model_reliability
+from analysis.stereo_reliability import model_reliability, pose_error_covariance
 from im_drake.design import Design
 from im_drake.machine import Machine
 from systems.primitives import PrimitiveCase, PrimitiveTrials
 from systems.scenario import GrabStrutScenario
-from systems.scene import sample_strut_pose
+from systems.scene import StrutPose, sample_strut_pose
 
 STATE_NAMES = ("lights-on", "lights-off")
 
@@ -35,31 +36,61 @@ def case_key(case: PrimitiveCase) -> Key:
     return (case.event, case.algorithm, STATE_NAMES[case.lights], case.pose_source)
 
 
+def _strut_transform(pose: StrutPose) -> RigidTransform:
+    return RigidTransform(RotationMatrix.MakeZRotation(pose.yaw), [pose.x, pose.y, pose.z])
+
+
 def stereo_prediction(
     case: PrimitiveCase, scenario: GrabStrutScenario, poses: int = 12, seed: int = 0
 ) -> ModelPrediction:
-    """e3 over the strut pose distribution: the mean of the Gaussian point reliability, and the
-    mean of the Chebyshev SDP lower bounds (a lower bound of the mean), over seeded poses."""
+    """e3 over the strut pose distribution: the mean of the Gaussian point reliability over
+    seeded poses; the certified bound, the least over the placement box's corners and centre of
+    the exact Gaussian probability of the largest box inscribed in eps3 in whitened coordinates
+    (:func:`analysis.bounds.gaussian_inscribed_box_bound`); the distribution-free bound, the mean
+    of the Chebyshev SDP bounds over the seeded poses."""
     rng = np.random.default_rng(seed)
-    values, bounds = [], []
+    params = scenario.stereo
+    values, chebyshev = [], []
     for _ in range(poses):
         pose = sample_strut_pose(rng, scenario.station.scene, scenario.randomness.placement)
-        X_WS = RigidTransform(RotationMatrix.MakeZRotation(pose.yaw), [pose.x, pose.y, pose.z])
-        model = model_reliability(scenario.stereo, case.algorithm, case.lights, X_WS)
+        model = model_reliability(params, case.algorithm, case.lights, _strut_transform(pose))
         values.append(model.gaussian)
-        bounds.append(model.chebyshev.probability_lower_bound)
+        chebyshev.append(model.chebyshev.probability_lower_bound)
+    half_widths = params.spec_half_widths()
+    corners = arm_reliability.placement_corners(scenario)
+    certified = min(
+        gaussian_inscribed_box_bound_of_box(
+            np.zeros(4),
+            pose_error_covariance(
+                params, case.lights, params.frames(case.algorithm), _strut_transform(pose)
+            ),
+            -half_widths,
+            half_widths,
+        ).probability
+        for pose in corners
+    )
     return ModelPrediction(
         point=float(np.mean(values)),
-        bound=float(np.clip(np.mean(bounds), 0.0, 1.0)),
-        method=f"linearised triangulation, Gaussian box probability over {poses} strut poses; "
-        "bound: generalised Chebyshev SDP",
+        bound=float(np.clip(certified, 0.0, 1.0)),
+        distribution_free=float(np.clip(np.mean(chebyshev), 0.0, 1.0)),
+        method=f"linearised triangulation, Gaussian box probability over {poses} strut poses",
+        bound_method=(
+            "Gaussian pixel noise, linearised estimator: the exact probability of the largest "
+            "box inscribed in eps3 in whitened coordinates (cvxpy LP), the least over the "
+            f"placement's {len(corners) - 1} corners and centre (gridded); distribution-free: "
+            "generalised Chebyshev SDP (any noise law with the model's covariance)"
+        ),
         note="distribution-free bound vacuous below R ~ 0.9 (depth dominates the eps3 box)",
     )
 
 
 def prior_prediction(case: PrimitiveCase, scenario: GrabStrutScenario) -> ModelPrediction:
     return ModelPrediction(
-        point=1.0, bound=1.0, method="by definition", note="e0 has no spec of its own"
+        point=1.0,
+        bound=1.0,
+        method="by definition",
+        bound_method="by definition (no spec)",
+        note="e0 has no spec of its own",
     )
 
 

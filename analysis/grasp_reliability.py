@@ -49,11 +49,12 @@ from the pre-grasp pose; its window-mean error minus the exact steady state is t
 signed d, b, k at a few strut poses and added to the exact steady state.
 
 Numbers: ``point`` = P(|error| < eps2) over the three laws (and, for e2, a uniform mixture over
-the table's strut poses); ``bound`` = the reliability at the worst stiffness of the interval and,
-for e2, the worst of those poses (min over a grid of k x poses, the other two laws integrated):
-the answer if k and the arm's configuration were adversarial instead of random. No cvxpy bound:
-the error is a monotone function of k (for fixed d, b) and the other two inputs are integrated
-exactly enough by sampling; a moment bound would be vacuous at these reliabilities (R < 0.9).
+the table's strut poses); ``bound`` = :func:`certified_grasp_bound`, the exact probability of a
+union of input cells certified inside the success set (a lower bound on the model's reliability,
+the success set being no convex set: two bands |error| < eps2 in (k, b, d)); the reliability at
+the worst stiffness of the interval (and, for e2, the worst table pose), the answer if k and the
+arm were adversarial instead of random, is stated in the note. No moment bound: it would be
+vacuous at these reliabilities (R < 0.9).
 
 Left out (say so in the table): e5's approach phase and lateral deflection (the linear transient
 starts the contact at the end of the approach), the arm's nonlinearity and its link-mass and
@@ -69,6 +70,7 @@ from functools import lru_cache
 
 import numpy as np
 from pydrake.math import RigidTransform, RotationMatrix
+from scipy import stats
 from scipy.linalg import expm
 
 from analysis.agreement import ModelPrediction
@@ -701,6 +703,114 @@ def grasp_reliability(
     return GraspReliability(point, worst, worst_k, float(np.mean(error)))
 
 
+# --------------------------------------------------------------------------- certified bound
+
+CERTIFIED_NODES = (41, 41)
+"""Nodes of the certified bound's grid in the stiffness k and the gripper-mass unit (40 x 40 cells);
+the offset d gets ``CERTIFIED_OFFSET_CELLS[pose source is the prior]`` cells over
++-:data:`CERTIFIED_OFFSET_SIGMAS` (after stereo the crest loss is negligible and d matters less)."""
+CERTIFIED_OFFSET_CELLS = (20, 60)
+CERTIFIED_OFFSET_SIGMAS = 6.0
+
+
+@dataclass(frozen=True)
+class CertifiedGraspBound:
+    """``probability``: a lower bound on the model's P(|error| < eps2) (see
+    :func:`certified_grasp_bound`); ``cells`` the grid's cells, ``certified`` how many of them
+    (summed over the table's poses) lie wholly inside the success set, ``tail`` the offset law's
+    mass beyond the grid (counted as failure)."""
+
+    probability: float
+    cells: int
+    certified: int
+    tail: float
+
+
+def _offset_nodes(sigmas: np.ndarray, cells: int) -> np.ndarray:
+    """Symmetric offset nodes (m) with a node at 0 and at every node of the approach table
+    within range (so that no cell straddles d = 0 and the table's residual is multilinear on
+    every cell)."""
+    half = CERTIFIED_OFFSET_SIGMAS * float(np.max(sigmas))
+    table_step = float(APPROACH_OFFSETS[1] - APPROACH_OFFSETS[0])
+    per_side = cells // 2
+    # a step dividing the table's so that its nodes are nodes of this grid
+    step = table_step / math.ceil(table_step / (half / per_side))
+    side = np.arange(1, math.ceil(half / step) + 1) * step
+    return np.concatenate([-side[::-1], [0.0], side])
+
+
+def certified_grasp_bound(
+    algorithm: str, pose_source: str, lights: int, scenario: GrabStrutScenario | None = None
+) -> CertifiedGraspBound:
+    """A lower bound on the model's reliability P(|error(k, d, b)| < eps2), certified on a grid.
+
+    The three inputs' laws are the model's: k uniform on the stiffness interval, the gripper-mass
+    unit uniform on [-1, 1] (b = :func:`gripper_bias`), d a centred Gaussian mixture
+    (:func:`offset_sigmas`); for e2, a uniform mixture over the approach table's strut poses.
+    The input box is tiled into cells (:data:`CERTIFIED_NODES` in k and the unit, offsets
+    symmetric about 0 and through the table's nodes, out to ``CERTIFIED_OFFSET_SIGMAS`` of the
+    widest component); each cell's exact probability is the product of its uniform widths and its
+    Gaussian-mixture mass. The error is split into the exact steady state S (monotone in k, in b
+    and in |d| on each side of 0: the force rises with the pad stiffness, falls with the bias and
+    with the crest loss) and the residual T (e2: the approach table's multilinear
+    interpolation, whose extremes on a cell lie at its corners; e5: the linear transient, a
+    smooth function of k cos^2 theta and of the crest drop, monotone on each cell); so on a cell
+    S + T lies within [min S + min T, max S + max T] over its 8 corners. A cell counts when that
+    range is inside (-eps2, eps2): the sum of the counted cells' probabilities is a lower bound
+    on the model's reliability, the tails beyond the grid counted as failures. The gap to the
+    model's point is the mass of the cells cut by the boundary |error| = eps2.
+    """
+    scenario = scenario or GrabStrutScenario()
+    eps2 = scenario.grasp.eps2
+    pac = algorithm in MSD_ADMITTANCES
+    if not pac and algorithm != "PI":
+        raise ValueError(f"unknown grasp {algorithm!r}; expected one of {GRASP_ALGORITHMS}")
+    k_nodes = np.linspace(*scenario.station.contact.stiffness_range, CERTIFIED_NODES[0])
+    unit_nodes = np.linspace(-1.0, 1.0, CERTIFIED_NODES[1])
+    sigmas = offset_sigmas(pose_source, lights, scenario)
+    d_nodes = _offset_nodes(sigmas, CERTIFIED_OFFSET_CELLS[pose_source == "prior"])
+    k, unit, d = np.meshgrid(k_nodes, unit_nodes, d_nodes, indexing="ij")
+    bias = gripper_bias(unit, scenario)
+    steady = force_error(algorithm, k, d, bias, scenario, transient=False)
+    residuals = (
+        [approach_residual(algorithm, k, d, bias, scenario, i) for i in range(APPROACH_POSES)]
+        if pac
+        else [force_error(algorithm, k, d, bias, scenario, transient=True) - steady]
+    )
+    # cell probabilities: uniform in k and in the unit, the Gaussian mixture in d
+    d_cdf = np.mean([stats.norm.cdf(d_nodes / sigma) for sigma in sigmas], axis=0)
+    cell_mass = (
+        (1.0 / (len(k_nodes) - 1)) * (1.0 / (len(unit_nodes) - 1)) * np.diff(d_cdf)[None, None, :]
+    )
+
+    def corner_range(values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        corners = [
+            values[
+                i : values.shape[0] - 1 + i,
+                j : values.shape[1] - 1 + j,
+                m : values.shape[2] - 1 + m,
+            ]
+            for i in (0, 1)
+            for j in (0, 1)
+            for m in (0, 1)
+        ]
+        return np.min(corners, axis=0), np.max(corners, axis=0)
+
+    steady_low, steady_high = corner_range(steady)
+    probability, certified = 0.0, 0
+    for residual in residuals:
+        low, high = corner_range(residual)
+        inside = (steady_low + low > -eps2) & (steady_high + high < eps2)
+        probability += float(np.sum(cell_mass * inside)) / len(residuals)
+        certified += int(inside.sum())
+    return CertifiedGraspBound(
+        probability=probability,
+        cells=int(steady_low.size) * len(residuals),
+        certified=certified,
+        tail=float(1.0 - (d_cdf[-1] - d_cdf[0])),
+    )
+
+
 def model_prediction(
     event: str,
     algorithm: str,
@@ -718,9 +828,17 @@ def model_prediction(
     if lights not in (0, 1):
         raise ValueError(f"lights state must be 0 or 1, got {lights}")
     result = grasp_reliability(algorithm, pose_source, lights, scenario, samples, seed)
+    certified = certified_grasp_bound(algorithm, pose_source, lights, scenario)
     return ModelPrediction(
         point=float(np.clip(result.point, 0.0, 1.0)),
-        bound=float(np.clip(min(result.worst, result.point), 0.0, 1.0)),
+        bound=float(np.clip(certified.probability, 0.0, 1.0)),
+        bound_method=(
+            "union of grid cells of (k, gripper-mass unit, offset d) certified inside "
+            "|error| < eps2 by their corners (steady state monotone, residual "
+            + ("multilinear" if event == "e2" else "monotone")
+            + " on each cell), exact cell probabilities under the model's laws (k and the mass "
+            "uniform, d Gaussian), the tails beyond the grid as failures"
+        ),
         method=(
             "steady-state force error with crest geometry + "
             + (
@@ -730,11 +848,14 @@ def model_prediction(
                 else "reduced linear joint-PI transient, "
             )
             + f"seeded model Monte Carlo ({samples}) over k, gripper mass and the {pose_source} "
-            "offset; bound: reliability at the worst k of the interval"
-            + (" and worst arm configuration" if event == "e2" else "")
+            "offset"
         ),
         note=(
-            f"model mean force error {result.mean_error:+.2f} N; worst k {result.worst_k:.0f} N/m; "
+            f"model mean force error {result.mean_error:+.2f} N; at the worst k of the interval "
+            f"({result.worst_k:.0f} N/m"
+            + (", worst arm configuration" if event == "e2" else "")
+            + f") R = {result.worst:.3f}; bound: {certified.certified} of {certified.cells} "
+            f"cells certified, tails {certified.tail:.0e}; "
             + (
                 "left out: the arm's nonlinearity, link-mass and friction draws"
                 if event == "e2"

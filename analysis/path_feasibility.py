@@ -252,6 +252,11 @@ def model_prediction(
         point=float(np.clip(result.probability, 0.0, 1.0)),
         bound=float(np.clip(result.bound, 0.0, 1.0)),
         method=f"planner on a {count}-cell grid of the believed pose, exact cell probabilities",
+        bound_method=(
+            "the feasible cells' exact probabilities (uniform placement + Gaussian prior), the "
+            f"tails beyond {TAIL_STANDARD_DEVIATIONS:g} prior sigma as failures; a cell judged by "
+            "its centre (gridded)"
+        ),
         note=(
             f"{len(result.infeasible)} of {count} cells infeasible; {worst_text}; least reach "
             f"margin {result.worst_reach.reach_margin * 1e3:.0f} mm; bound counts the "

@@ -1,7 +1,10 @@
-"""Benchmark of the model-based analysis: every primitive's model reliability (all algorithms,
-both lights states, every pose source), the off-line optimal designs, and Storm's checks.
+"""Benchmark of the model-based analysis: every primitive's model reliability and its bounds
+(certified and distribution-free; all algorithms, both lights states, every pose source), the
+off-line optimal designs, and Storm's checks.
 
-Target (issue 4): under 30 s in all on one core. Run: ``python3 benchmarks/bench_analysis.py``.
+Target (issues 4 and 12): under 30 s in all on one core, judged on the process's CPU time (the
+wall time is printed beside it: on a loaded machine it is the larger). Run:
+``OMP_NUM_THREADS=1 python3 benchmarks/bench_analysis.py``.
 """
 
 from __future__ import annotations
@@ -18,16 +21,20 @@ from systems.primitives import all_cases
 from systems.scenario import GrabStrutScenario
 
 TIMES: list[float] = []
-"""Seconds of every timed step, in order."""
+"""Wall seconds of every timed step, in order."""
+CPU_TIMES: list[float] = []
+"""CPU seconds of this process for every timed step (what one core spends, whatever else the
+machine runs), in order."""
 
 
 def timed(label: str, work):
-    """Run ``work()``, print and keep its time, return its value."""
-    start = time.perf_counter()
+    """Run ``work()``, print and keep its wall and CPU time, return its value."""
+    start, cpu_start = time.perf_counter(), time.process_time()
     value = work()
-    seconds = time.perf_counter() - start
+    seconds, cpu = time.perf_counter() - start, time.process_time() - cpu_start
     TIMES.append(seconds)
-    print(f"  {label:<66s} {seconds:7.2f} s")
+    CPU_TIMES.append(cpu)
+    print(f"  {label:<66s} {seconds:7.2f} s wall {cpu:7.2f} s CPU")
     return value
 
 
@@ -76,8 +83,13 @@ def main() -> None:
         "Storm conditional Pareto front, Drake machine, both states",
         lambda: [pareto_front(drake_machine, s, conditional=table) for s in (0, 1)],
     )
-    total = sum(TIMES)
-    print(f"  {'total':<66s} {total:7.2f} s  (target < 30 s: {'met' if total < 30 else 'MISSED'})")
+    total, cpu = sum(TIMES), sum(CPU_TIMES)
+    print(
+        f"  {'total':<66s} {total:7.2f} s wall {cpu:7.2f} s CPU  (target < 30 s of one core: "
+        f"{'met' if cpu < 30 else 'MISSED'}; load average {os.getloadavg()[0]:.2f} at the end)"
+    )
+    bounded = sum(m.bound > 0.0 for m in models.values())
+    print(f"  certified bounds above 0: {bounded}/{len(models)}")
     for (state, design), storm_check in zip(optimum.items(), drake_storm, strict=True):
         same = design.label == storm_check.design.label
         same &= abs(design.objective - storm_check.value) < 1e-9

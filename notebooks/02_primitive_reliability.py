@@ -14,9 +14,13 @@
 # # 02 — Primitive reliability: model against Drake Monte Carlo
 #
 # Every (event, algorithm, lights state[, pose source]) of the Drake Grab-Strut scenario: the
-# model-based reliability (point value and lower bound, from the scenario's parameters alone)
-# against the Drake Monte Carlo estimate with its 95% Wilson interval. Then e3's reliability and
-# cost as functions of the frames averaged, and the fewest frames reaching a target (the
+# model-based reliability from the scenario's parameters alone — its point value, the lower bound
+# certified under the model's stated assumptions (Gaussian pixel noise, the stiffness and mass
+# intervals, the strut pose set; each row's method below the table) and, where there is one, the
+# distribution-free (Chebyshev-type) bound — against the Drake Monte Carlo estimate with its 95%
+# Wilson interval. The verdict is judged over the family of rows: exact binomial tests with
+# Holm's correction at a family-wise 5%, and one chi-square over all rows. Then e3's reliability
+# and cost as functions of the frames averaged, and the fewest frames reaching a target (the
 # Information-Based-Complexity reading of the paper's cost).
 
 # %% tags=["parameters"]
@@ -32,7 +36,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 from IPython.display import Markdown, display
 
-from analysis.agreement import agreement_rows, markdown_table
+from analysis.agreement import agreement_rows, family_verdict, markdown_table
 from analysis.grab_strut import measured_reliabilities, model_predictions
 from analysis.stereo_reliability import reliability_curve, smallest_frames
 from systems.primitives import all_cases
@@ -50,33 +54,69 @@ measured = measured_reliabilities(
 )
 rows = agreement_rows(models, measured)
 display(Markdown(markdown_table(rows)))
+verdict = family_verdict(rows)
+gaps = np.array([r.mc_estimate - r.model_bound for r in rows])
 print(
-    f"{sum(r.agrees for r in rows)}/{len(rows)} rows agree; "
-    f"the bound holds in {sum(r.bound_holds for r in rows)}/{len(rows)}"
+    f"Holm: {verdict.rows - verdict.disagreeing}/{verdict.rows} rows agree, the bound holds in "
+    f"{verdict.rows - verdict.bounds_failing}/{verdict.rows}; chi-square {verdict.chi_square:.1f} "
+    f"on {verdict.chi_square_rows} rows, p = {verdict.chi_square_p_value:.2g}"
+)
+print(
+    f"gap Monte Carlo - certified bound: median {np.median(gaps):.3f}, largest {gaps.max():.3f}; "
+    f"bounds at 0 where the Monte Carlo is >= 0.2: "
+    f"{sum(r.model_bound == 0 and r.mc_estimate >= 0.2 for r in rows)}"
 )
 
+# %% [markdown]
+# Per row: the Monte Carlo's 95% interval (bar), the model's point (cross), the certified bound
+# (triangle; the grey span joins it to the point: the model's own slack) and the distribution-free
+# bound (open circle, where there is one). A red triangle is a bound that Holm's test rejects.
+
 # %%
-fig, axes = plt.subplots(2, 1, figsize=(12, 7), sharey=True)
+fig, axes = plt.subplots(2, 1, figsize=(13, 8), sharey=True)
 for state, ax in zip(("lights-on", "lights-off"), axes, strict=True):
     chosen = [r for r in rows if r.state == state]
     x = np.arange(len(chosen))
+    ax.vlines(
+        x + 0.15,
+        [r.model_bound for r in chosen],
+        [r.model_point for r in chosen],
+        color="0.7",
+        linewidth=4,
+    )
     ax.errorbar(
-        x,
+        x - 0.15,
         [r.mc_estimate for r in chosen],
         yerr=[
             [r.mc_estimate - r.mc_low for r in chosen],
             [r.mc_high - r.mc_estimate for r in chosen],
         ],
         fmt="o",
-        label="Drake Monte Carlo (95% Wilson)",
+        markersize=4,
+        label=f"Drake Monte Carlo (95% Wilson, {chosen[0].mc_trials} episodes)",
     )
-    ax.plot(x, [r.model_point for r in chosen], "x", markersize=9, label="model")
-    ax.plot(x, [r.model_bound for r in chosen], "v", label="model lower bound")
+    ax.plot(x + 0.15, [r.model_point for r in chosen], "kx", markersize=8, label="model point")
+    ax.scatter(
+        x + 0.15,
+        [r.model_bound for r in chosen],
+        marker="v",
+        c=["tab:green" if r.bound_holds else "tab:red" for r in chosen],
+        zorder=3,
+        label="certified bound (green: holds, red: rejected)",
+    )
+    ax.plot(
+        x + 0.15,
+        [r.distribution_free_bound for r in chosen],
+        "o",
+        mfc="none",
+        color="tab:purple",
+        label="distribution-free bound",
+    )
     ax.set_xticks(x, [f"{r.event} {r.algorithm}\n{r.condition}" for r in chosen], fontsize=7)
     ax.set_title(state)
     ax.set_ylabel("reliability")
     ax.set_ylim(0, 1.05)
-axes[0].legend(fontsize=8)
+axes[0].legend(fontsize=7, loc="lower left")
 fig.tight_layout()
 plt.show()
 

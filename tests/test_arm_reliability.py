@@ -12,7 +12,6 @@ pytest.importorskip("cvxpy")
 
 from scipy import optimize  # noqa: E402
 
-from analysis.agreement import AGREEMENT_TOLERANCE  # noqa: E402
 from analysis.arm_reliability import (  # noqa: E402
     ArmModel,
     E1Reliability,
@@ -43,6 +42,8 @@ from systems.scenario import GrabStrutScenario  # noqa: E402
 
 pytestmark = pytest.mark.drake
 
+AGREEMENT_TOLERANCE = 0.03
+"""A small Monte Carlo agrees when the model is within this of it or inside its 95% interval."""
 SCENARIO = GrabStrutScenario()
 MC_TRIALS = 150
 MC_SEED = 7
@@ -250,14 +251,19 @@ def test_model_agrees_with_the_drake_monte_carlo(
     assert mean_mm == pytest.approx(1e3 * measured.mean_error, rel=0.1 if tracker == "PD" else 0.3)
 
 
-def test_pd_bound_is_nearly_vacuous_and_pi_bound_is_the_feasibility(
+def test_certified_bounds_are_informative_and_the_s_lemma_is_not(
     results: dict[str, E1Reliability],
 ) -> None:
-    """The documented behaviour of the S-lemma certificate: PD's bias leaves r ~ 1.2 sigma."""
+    """The S-lemma certificate of the Gaussian approximation is nearly vacuous for PD (its bias
+    leaves r ~ 1.2 sigma); the mass-factor boxes are not: within 0.15 of the point, below it,
+    with the affine error exact to a few um. PI's certified bound is the planned probability."""
     pd, pi = results["PD"], results["PI"]
     assert pd.ellipsoid.probability < 0.5 < pd.point
+    assert pd.point - 0.15 < pd.certified < pd.point
+    assert pd.cell_boxes.get("box", 0) > 0 and pd.linearisation_mm < 0.05
     assert pi.ellipsoid.probability == pytest.approx(1.0, abs=1e-12)
     assert pi.bound == pytest.approx(pi.feasibility_bound, abs=1e-12)
+    assert pi.certified == pytest.approx(pi.feasibility_bound, abs=1e-9)
     assert pd.transient_mm < 0.01
     assert pi.slowest_decay * SCENARIO.move.settle_time > 2.5
 

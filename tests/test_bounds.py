@@ -8,11 +8,14 @@ import pytest
 from scipy import stats
 
 from analysis.bounds import (
+    _square_roots,
     chebyshev_box_bound,
     chebyshev_polyhedron_bound,
     gaussian_ball_bracket,
     gaussian_ball_probability,
     gaussian_box_probability,
+    gaussian_inscribed_box_bound,
+    gaussian_inscribed_box_bound_of_box,
     markov_ball_bound,
 )
 
@@ -129,3 +132,41 @@ def test_gaussian_box_of_independent_axes_is_a_product() -> None:
     assert gaussian_box_probability([1.0], [[4.0]], [0.0], [3.0]) == pytest.approx(
         stats.norm.cdf(1.0) - stats.norm.cdf(-0.5)
     )
+
+
+# --------------------------------------------------------------------------- inscribed boxes
+
+
+def test_inscribed_box_is_exact_for_an_independent_gaussian_and_its_box() -> None:
+    """Diagonal covariance: the whitened box is the box itself, its probability a product."""
+    sigmas = np.array([1.0, 2.0, 0.5])
+    half_widths = np.array([1.5, 3.0, 1.2])
+    bound = gaussian_inscribed_box_bound_of_box(
+        np.zeros(3), np.diag(sigmas**2), -half_widths, half_widths
+    )
+    exact = float(np.prod(2 * stats.norm.cdf(half_widths / sigmas) - 1))
+    assert bound.probability == pytest.approx(exact, rel=1e-6)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_inscribed_box_lies_inside_and_never_exceeds_the_exact_probability(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    factor = rng.normal(size=(4, 4))
+    covariance = factor @ factor.T + 0.2 * np.eye(4)
+    normals = rng.normal(size=(7, 4))
+    mean = rng.normal(scale=0.1, size=4)
+    offsets = normals @ mean + rng.uniform(1.0, 3.0, size=7)
+    bound = gaussian_inscribed_box_bound(mean, covariance, normals, offsets)
+    # the box's vertices, mapped back to x, satisfy every face
+    roots = _square_roots(covariance)
+    samples = rng.multivariate_normal(mean, covariance, size=200_000)
+    inside = np.all(samples @ normals.T <= offsets, axis=1).mean()
+    assert 0.0 < bound.probability <= inside + 3e-3
+    corners = np.array(np.meshgrid(*[[-1.0, 1.0]] * 4)).reshape(4, -1).T * bound.half_widths
+    points = mean + corners @ roots[bound.basis].T
+    assert np.all(points @ normals.T <= offsets + 1e-9)
+
+
+def test_inscribed_box_is_zero_when_the_mean_is_outside() -> None:
+    bound = gaussian_inscribed_box_bound_of_box([3.0], [[1.0]], [-1.0], [1.0])
+    assert bound.probability == 0.0

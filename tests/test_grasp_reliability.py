@@ -7,7 +7,6 @@ import math
 import numpy as np
 import pytest
 
-from analysis.agreement import AGREEMENT_TOLERANCE
 from analysis.grasp_reliability import (
     approach_arm,
     approach_window_error,
@@ -29,6 +28,8 @@ from systems.scenario import GrabStrutScenario
 from systems.scene import PriorPoseError
 from systems.station import GraspParameters
 
+AGREEMENT_TOLERANCE = 0.03
+"""A small Monte Carlo agrees when the model is within this of it or inside its 95% interval."""
 SCENARIO = GrabStrutScenario()
 F_DES = SCENARIO.grasp.desired_force
 K_NOM = SCENARIO.station.contact.nominal_stiffness

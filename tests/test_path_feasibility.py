@@ -12,7 +12,6 @@ pytest.importorskip("pydrake")
 
 from scipy import integrate, stats  # noqa: E402
 
-from analysis.agreement import AGREEMENT_TOLERANCE  # noqa: E402
 from analysis.monte_carlo import Proportion, monte_carlo  # noqa: E402
 from analysis.path_feasibility import (  # noqa: E402
     PathFeasibility,
@@ -30,6 +29,8 @@ from systems.station import EpisodeRandomness  # noqa: E402
 
 pytestmark = pytest.mark.drake
 
+AGREEMENT_TOLERANCE = 0.03
+"""A small Monte Carlo agrees when the model is within this of it or inside its 95% interval."""
 SCENARIO = GrabStrutScenario()
 STRETCHED = GrabStrutScenario(
     randomness=EpisodeRandomness(placement=StrutPlacement(x_range=(0.2, 0.4)))
