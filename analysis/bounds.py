@@ -257,7 +257,7 @@ def gaussian_box_probability(
 
 
 # Tangent points (standard deviations) of the concave log-measure of a centred interval.
-_BOX_TANGENTS = np.concatenate([np.geomspace(0.02, 1.0, 24, endpoint=False), np.linspace(1, 8, 57)])
+_BOX_TANGENTS = np.concatenate([np.geomspace(0.02, 1.0, 12, endpoint=False), np.linspace(1, 8, 29)])
 _BOX_HALF_WIDTH_CAP = 12.0
 
 

@@ -710,7 +710,7 @@ CERTIFIED_NODES = (41, 41)
 the offset d gets ``CERTIFIED_OFFSET_CELLS[pose source is the prior]`` cells over
 +-:data:`CERTIFIED_OFFSET_SIGMAS` (after stereo the crest loss is negligible and d matters less)."""
 CERTIFIED_OFFSET_CELLS = (20, 60)
-CERTIFIED_OFFSET_SIGMAS = 6.0
+CERTIFIED_OFFSET_SIGMAS = 5.0
 
 
 @dataclass(frozen=True)
