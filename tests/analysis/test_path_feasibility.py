@@ -9,7 +9,6 @@ import numpy as np
 import pytest
 from scipy import integrate, stats
 
-from analysis.agreement import AGREEMENT_TOLERANCE
 from analysis.monte_carlo import Proportion, monte_carlo
 from analysis.path_feasibility import (
     PathFeasibility,
@@ -27,6 +26,8 @@ from systems.station import EpisodeRandomness
 
 pytestmark = pytest.mark.drake
 
+AGREEMENT_TOLERANCE = 0.03
+"""A small Monte Carlo agrees when the model is within this of it or inside its 95% interval."""
 SCENARIO = GrabStrutScenario()
 STRETCHED = GrabStrutScenario(
     randomness=EpisodeRandomness(placement=StrutPlacement(x_range=(0.2, 0.4)))
