@@ -9,8 +9,6 @@ do not depend on the number of workers.
 from __future__ import annotations
 
 import math
-import multiprocessing
-import os
 from collections.abc import Callable, Hashable, Sequence
 from dataclasses import dataclass
 
@@ -18,7 +16,16 @@ import numpy as np
 from scipy.stats import binomtest
 from tqdm import tqdm
 
+from im_drake.checkpoint import Checkpoint
 from im_drake.environment import Outcome
+from im_drake.execution import (
+    Backend,
+    Interrupted,
+    Record,
+    default_backend,
+    interrupted_message,
+    resource,
+)
 
 Trial = Callable[[Hashable, np.random.Generator], Outcome]
 TrialFactory = Callable[[], Trial]
@@ -54,35 +61,35 @@ def trial_seeds(seed: int, n_cases: int, trials: int) -> list[list[np.random.See
     return [case.spawn(trials) for case in np.random.SeedSequence(seed).spawn(n_cases)]
 
 
-_worker_trial: Trial | None = None
-
-
-def _initialise(factory: TrialFactory) -> None:
-    global _worker_trial
-    _worker_trial = factory()
-
-
 def _run_chunk(
-    case_index: int, case: Hashable, seeds: Sequence[np.random.SeedSequence]
-) -> tuple[int, list[Outcome]]:
-    assert _worker_trial is not None
+    factory: TrialFactory, case: Hashable, seeds: Sequence[np.random.SeedSequence]
+) -> Record:
+    """One batch of trials of ``case`` on this worker's trial (built once per process), as data:
+    per trial its success, measured error (NaN when none) and fault text ("" when none)."""
+    trial = resource(factory)
     outcomes = []
     for seed in seeds:
         rng = np.random.Generator(np.random.PCG64(seed))
         try:
-            outcomes.append(_worker_trial(case, rng))
+            outcomes.append(trial(case, rng))
         except Exception as error:  # noqa: BLE001 - a fault inside a primitive is its failure
             outcomes.append(Outcome(success=False, fault=f"{type(error).__name__}: {error}"))
-    return case_index, outcomes
+    return {
+        "success": np.array([o.success for o in outcomes], dtype=bool),
+        "error": np.array([np.nan if o.error is None else o.error for o in outcomes], dtype=float),
+        "fault": np.array([o.fault or "" for o in outcomes], dtype=np.str_),
+    }
 
 
-def _summarise(outcomes: Sequence[Outcome]) -> Proportion:
-    errors = [o.error for o in outcomes if o.error is not None and math.isfinite(o.error)]
+def _summarise(records: Sequence[Record]) -> Proportion:
+    success = np.concatenate([r["success"] for r in records])
+    errors = np.concatenate([r["error"] for r in records])
+    errors = errors[np.isfinite(errors)]
     return Proportion(
-        successes=sum(o.success for o in outcomes),
-        trials=len(outcomes),
-        mean_error=float(np.mean(errors)) if errors else math.nan,
-        faults=sum(o.fault is not None for o in outcomes),
+        successes=int(success.sum()),
+        trials=len(success),
+        mean_error=float(np.mean(errors)) if len(errors) else math.nan,
+        faults=int(sum(np.count_nonzero(r["fault"] != "") for r in records)),
     )
 
 
@@ -95,32 +102,48 @@ def monte_carlo(
     workers: int = 1,
     chunk: int = 25,
     progress: bool = False,
+    backend: Backend | None = None,
+    checkpoint: Checkpoint | None = None,
 ) -> dict[Hashable, Proportion]:
-    """Run ``trials`` trials of every case; ``workers`` processes (fork) share the chunks."""
+    """Run ``trials`` trials of every case, in batches of ``chunk`` on ``backend`` (default:
+    ``workers`` local processes, or the Dask scheduler of the environment variable
+    :data:`~im_drake.execution.SCHEDULER_VARIABLE`). With ``checkpoint`` every finished batch is
+    kept there, and a checkpoint of the same Monte Carlo is resumed."""
     if trials < 1:
         raise ValueError(f"trials must be >= 1, got {trials}")
+    backend = backend or default_backend(workers)
     seeds = trial_seeds(seed, len(cases), trials)
     jobs = [
-        (c, case, seeds[c][start : start + chunk])
-        for c, case in enumerate(cases)
+        (c, start, min(trials, start + chunk))
+        for c in range(len(cases))
         for start in range(0, trials, chunk)
     ]
-    collected: dict[int, list[Outcome]] = {c: [] for c in range(len(cases))}
+    units = [(_run_chunk, (factory, cases[c], seeds[c][first:last])) for c, first, last in jobs]
+    finished = {}
+    if checkpoint is not None:
+        finished = checkpoint.open(
+            {
+                "command": "monte_carlo",
+                "trials_of": f"{factory.__module__}.{factory.__qualname__}",
+                "cases": [repr(case) for case in cases],
+                "trials": trials,
+                "seed": seed,
+                "chunk": chunk,
+            }
+        )
     with tqdm(total=len(cases) * trials, disable=not progress, desc="trials", leave=False) as bar:
-        if workers <= 1:
-            _initialise(factory)
-            results = (_run_chunk(*job) for job in jobs)
-            for c, outcomes in results:
-                collected[c].extend(outcomes)
-                bar.update(len(outcomes))
-        else:
-            context = multiprocessing.get_context("fork" if os.name == "posix" else "spawn")
-            with context.Pool(workers, _initialise, (factory,)) as pool:
-                for c, outcomes in pool.imap(_star_chunk, jobs):
-                    collected[c].extend(outcomes)
-                    bar.update(len(outcomes))
-    return {case: _summarise(collected[c]) for c, case in enumerate(cases)}
-
-
-def _star_chunk(job: tuple[int, Hashable, Sequence[np.random.SeedSequence]]):
-    return _run_chunk(*job)
+        try:
+            records = backend.map(
+                units,
+                weights=[last - first for _, first, last in jobs],
+                done=checkpoint.save if checkpoint is not None else None,
+                skip=finished,
+                bar=bar,
+                name="trials",
+            )
+        except KeyboardInterrupt as stop:
+            raise Interrupted(interrupted_message(stop, checkpoint, len(units))) from None
+    return {
+        case: _summarise([r for (c, _, _), r in zip(jobs, records, strict=True) if c == index])
+        for index, case in enumerate(cases)
+    }

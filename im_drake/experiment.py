@@ -9,9 +9,8 @@ the number of workers.
 
 from __future__ import annotations
 
-import multiprocessing
-import os
-import queue
+import hashlib
+import json
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field, replace
@@ -20,7 +19,19 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 from tqdm import tqdm
 
-from im_drake.environment import Environment, TableEnvironment
+from im_drake.checkpoint import Checkpoint
+from im_drake.environment import Environment, Outcome, TableEnvironment
+from im_drake.execution import (
+    Backend,
+    Interrupted,
+    Record,
+    array_text,
+    default_backend,
+    interrupted_message,
+    resource,
+    text_array,
+    tick,
+)
 from im_drake.hlsa import HLSA, Coordination, Execution, LearningConfig, MachineLayout, Propagation
 from im_drake.learning import RecursiveMean
 from im_drake.machine import Machine, MachineError
@@ -221,12 +232,17 @@ def run_experiment(
     workers: int = 1,
     keep_trajectories: bool = False,
     progress: bool = False,
+    backend: Backend | None = None,
+    checkpoint: Checkpoint | None = None,
 ) -> ExperimentResult:
     """Run the experiment; the table environment (vectorised) when ``environment`` is None.
 
     ``environment`` is a factory ``machine -> Environment``: it is called once per worker process
-    (Drake diagrams are built once per worker and re-used across episodes). ``workers`` processes
-    share the runs (chunks of table runs, or single episode runs).
+    (Drake diagrams are built once per worker and re-used across episodes). The units (chunks of
+    table runs, or single episode runs) run on ``backend`` (default: ``workers`` local processes,
+    or the Dask scheduler of :data:`~im_drake.execution.SCHEDULER_VARIABLE`). With
+    ``checkpoint`` every finished unit is kept there and a checkpoint of the same experiment is
+    resumed: the numbers are the same on any backend, resumed or not.
     """
     settings.validate(machine)
     if environment is None:
@@ -244,10 +260,23 @@ def run_experiment(
             (_episode_run, (machine, settings, run, seeds[run])) for run in range(settings.runs)
         ]
         name = getattr(environment, "name", getattr(environment, "__name__", "environment"))
+    backend = backend or default_backend(workers)
+    finished: dict[int, Record] = {}
+    if checkpoint is not None:
+        finished = checkpoint.open(
+            {
+                "command": "experiment",
+                "machine": hashlib.sha256(repr(machine).encode("utf-8")).hexdigest(),
+                "settings": settings.as_dict(),
+                "environment": name,
+                "keep_trajectories": keep_trajectories,
+                "units": len(jobs),
+            }
+        )
     start = time.perf_counter()
     total = settings.iterations * len(jobs)
     with tqdm(total=total, disable=not progress, desc="iterations", leave=False) as bar:
-        outputs = _execute(jobs, machine, environment, workers, bar)
+        outputs = _execute(jobs, machine, environment, backend, bar, checkpoint, finished)
     seconds = time.perf_counter() - start
 
     moments = sum(o.moments for o in outputs)
@@ -348,58 +377,100 @@ def _episode_run(
     return output
 
 
-# -- running jobs in this process or over worker processes --------------------------------------
+# -- running jobs on the execution backend, their outputs as data ------------------------------
 
 _worker_environment: Environment | None = None
-_worker_ticks: multiprocessing.Queue | None = None
-_local_bar: tqdm | None = None
 
 
-def _initialise_worker(
-    machine: Machine, factory: EnvironmentFactory | None, ticks: multiprocessing.Queue | None
-) -> None:
-    global _worker_environment, _worker_ticks
-    _worker_environment = factory(machine) if factory is not None else None
-    _worker_ticks = ticks
+def _initialise_worker(machine: Machine, factory: EnvironmentFactory | None) -> None:
+    """The environment of this worker process: built on its first unit, then re-used."""
+    global _worker_environment
+    _worker_environment = resource(factory, machine) if factory is not None else None
 
 
 def _tick() -> None:
-    """One iteration done: advance the progress bar (through a queue from a worker process)."""
-    if _worker_ticks is not None:
-        _worker_ticks.put(1)
-    elif _local_bar is not None:
-        _local_bar.update(1)
+    """One iteration done: advance the progress bar (see :func:`im_drake.execution.tick`)."""
+    tick(1)
 
 
-def _call(job: tuple[Callable, tuple]) -> _Output:
-    function, arguments = job
-    return function(*arguments)
+def _unit(
+    function: Callable[..., _Output],
+    arguments: tuple,
+    machine: Machine,
+    factory: EnvironmentFactory | None,
+) -> Record:
+    _initialise_worker(machine, factory)
+    return _encode(function(*arguments))
 
 
 def _execute(
     jobs: Sequence[tuple[Callable, tuple]],
     machine: Machine,
     factory: EnvironmentFactory | None,
-    workers: int,
+    backend: Backend,
     bar: tqdm,
+    checkpoint: Checkpoint | None = None,
+    finished: dict[int, Record] | None = None,
 ) -> list[_Output]:
-    global _local_bar
-    if workers <= 1 or len(jobs) == 1:
-        _initialise_worker(machine, factory, None)
-        _local_bar = bar
-        try:
-            return [_call(job) for job in jobs]
-        finally:
-            _local_bar = None
-    context = multiprocessing.get_context("fork" if os.name == "posix" else "spawn")
-    ticks = context.Queue()
-    with context.Pool(
-        min(workers, len(jobs)), _initialise_worker, (machine, factory, ticks)
-    ) as pool:
-        pending = [pool.apply_async(_call, (job,)) for job in jobs]
-        while not all(p.ready() for p in pending):
-            try:
-                bar.update(ticks.get(timeout=0.2))
-            except queue.Empty:
-                continue
-        return [p.get() for p in pending]
+    units = [(_unit, (function, arguments, machine, factory)) for function, arguments in jobs]
+    try:
+        records = backend.map(
+            units,
+            weights=[bar.total // len(jobs)] * len(jobs),
+            done=checkpoint.save if checkpoint is not None else None,
+            skip=finished,
+            bar=bar,
+            name="run" if factory is not None else "chunk",
+        )
+    except KeyboardInterrupt as stop:
+        raise Interrupted(interrupted_message(stop, checkpoint, len(jobs))) from None
+    return [_decode(record) for record in records]
+
+
+def _encode(output: _Output) -> Record:
+    """A job's output as data (arrays, the executions as JSON): what a checkpoint keeps."""
+    record: Record = {
+        "moments": output.moments,
+        "final": output.final,
+        "reliability": output.reliability,
+        "observations": output.observations,
+        "executions": text_array(
+            json.dumps(
+                [
+                    [run, t, state, e.run, e.event, e.algorithm, bool(e.outcome.success)]
+                    + [e.outcome.error, e.outcome.fault, e.outcome.details]
+                    for run, t, state, e in output.executions
+                ],
+                default=_plain,
+            )
+        ),
+    }
+    if output.trajectories is not None:
+        record["trajectories"] = output.trajectories
+    return record
+
+
+def _decode(record: Record) -> _Output:
+    executions = [
+        (run, t, state, Execution(e_run, event, algorithm, Outcome(success, error, fault, details)))
+        for run, t, state, e_run, event, algorithm, success, error, fault, details in json.loads(
+            array_text(record["executions"])
+        )
+    ]
+    return _Output(
+        moments=record["moments"],
+        final=record["final"],
+        reliability=record["reliability"],
+        observations=record["observations"],
+        trajectories=record.get("trajectories"),
+        executions=executions,
+    )
+
+
+def _plain(value: object) -> object:
+    """JSON for numpy values inside an outcome's details."""
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, np.generic):
+        return value.item()
+    raise TypeError(f"cannot keep {type(value).__name__} in a checkpoint")

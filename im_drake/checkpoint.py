@@ -1,0 +1,132 @@
+"""Checkpoints: the finished units of a long command, kept so that a killed run resumes.
+
+A checkpoint is a folder (``--out/.checkpoint``) holding ``fingerprint.json`` (everything that
+determines the numbers: the command, machine, settings, environment, sizes) and one
+``unit-NNNNNN.npz`` per finished unit (a :data:`~im_drake.execution.Record`: numpy arrays, never
+pickles). Every file is written under a temporary name, flushed to disk and renamed, so SIGKILL at
+any moment leaves only whole files. A command started again with the same arguments re-uses the
+finished units and runs the others; the results are the same as an uninterrupted run's because
+every unit draws from its own seeded generator. With different arguments the checkpoint is refused
+(:class:`CheckpointError`, naming what differs) unless ``restart`` discards it. The folder is
+removed when the command's outputs are written.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import tempfile
+import zipfile
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from im_drake.execution import Record
+
+FORMAT = 1
+"""Version of the checkpoint layout; part of the fingerprint."""
+
+
+class CheckpointError(ValueError):
+    """A checkpoint belongs to another run (different arguments or settings)."""
+
+
+def canonical(value: Any) -> Any:
+    """``value`` as plain JSON data (tuples as lists, unknown objects by their ``repr``)."""
+    return json.loads(json.dumps(value, default=repr, sort_keys=True))
+
+
+class Checkpoint:
+    """The checkpoint folder ``folder`` of one command.
+
+    ``context`` is added to the fingerprint the command computes (e.g. the scenario of a Drake
+    Monte Carlo); ``restart`` discards a checkpoint of another run instead of refusing it.
+    """
+
+    def __init__(
+        self, folder: Path, *, restart: bool = False, context: Mapping[str, Any] | None = None
+    ) -> None:
+        self.folder = Path(folder)
+        self.restart = restart
+        self.context = dict(context or {})
+        self.fingerprint: dict[str, Any] | None = None
+
+    def open(self, fingerprint: Mapping[str, Any]) -> dict[int, Record]:
+        """Check the folder against ``fingerprint`` and return the finished units by index.
+
+        Raises :class:`CheckpointError` when the folder holds another run's checkpoint (unless
+        ``restart``). Nothing is written until the first :meth:`save`.
+        """
+        self.fingerprint = canonical({"format": FORMAT, **self.context, **fingerprint})
+        stored_path = self.folder / "fingerprint.json"
+        if self.restart and self.folder.exists():
+            shutil.rmtree(self.folder)
+        if not stored_path.is_file():
+            return {}
+        try:
+            stored = json.loads(stored_path.read_text(encoding="utf-8"))
+        except (OSError, ValueError):
+            stored = None
+        if stored != self.fingerprint:
+            raise CheckpointError(
+                f"{self.folder} holds the checkpoint of another run (it differs in "
+                f"{_differences(stored, self.fingerprint)}): run the same command as before to "
+                "resume it, or add --restart to discard it"
+            )
+        units = {}
+        for path in sorted(self.folder.glob("unit-*.npz")):
+            record = _load(path)
+            if record is not None:
+                units[int(path.stem.removeprefix("unit-"))] = record
+        return units
+
+    def save(self, index: int, record: Record) -> None:
+        """Keep finished unit ``index`` (atomically; the fingerprint first)."""
+        assert self.fingerprint is not None, "open() the checkpoint before saving to it"
+        stored_path = self.folder / "fingerprint.json"
+        if not stored_path.is_file():
+            self.folder.mkdir(parents=True, exist_ok=True)
+            text = json.dumps(self.fingerprint, indent=1, sort_keys=True) + "\n"
+            _write_atomically(stored_path, lambda file: file.write(text.encode("utf-8")))
+        _write_atomically(
+            self.folder / f"unit-{index:06d}.npz", lambda file: np.savez(file, **record)
+        )
+
+    def remove(self) -> None:
+        """Discard the checkpoint (the command's outputs are written)."""
+        shutil.rmtree(self.folder, ignore_errors=True)
+
+    def __len__(self) -> int:
+        return len(list(self.folder.glob("unit-*.npz"))) if self.folder.is_dir() else 0
+
+
+def _load(path: Path) -> Record | None:
+    """A unit's record, or None when the file cannot be read (it is then run again)."""
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            return {name: data[name] for name in data.files}
+    except (OSError, ValueError, zipfile.BadZipFile, EOFError):
+        return None
+
+
+def _write_atomically(path: Path, write: Any) -> None:
+    descriptor, temporary = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
+    try:
+        with os.fdopen(descriptor, "wb") as file:
+            write(file)
+            file.flush()
+            os.fsync(file.fileno())
+        os.replace(temporary, path)
+    except BaseException:
+        Path(temporary).unlink(missing_ok=True)
+        raise
+
+
+def _differences(stored: Any, current: Mapping[str, Any]) -> str:
+    if not isinstance(stored, dict):
+        return "an unreadable fingerprint.json"
+    keys = sorted(k for k in set(stored) | set(current) if stored.get(k) != current.get(k))
+    return ", ".join(keys) if keys else "its fingerprint"
