@@ -6,9 +6,11 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
+import shutil
 from pathlib import Path
 
-from im_drake.cli import positive_int
+from im_drake.cli import execution_options, positive_int
 
 
 def register(commands: argparse._SubParsersAction) -> None:
@@ -42,10 +44,8 @@ def register(commands: argparse._SubParsersAction) -> None:
         help="a learning run's output folder (its summary.json)",
     )
     analyze.add_argument("--seed", type=int, default=0, help="seed (default: 0)")
-    analyze.add_argument(
-        "--workers", type=positive_int, default=1, help="worker processes (default: 1)"
-    )
     analyze.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    execution_options(analyze)
     analyze.set_defaults(handler=_analyze)
 
     report = commands.add_parser(
@@ -66,17 +66,31 @@ def register(commands: argparse._SubParsersAction) -> None:
         default=None,
         help="folder of the notebooks (default: ./notebooks, else the source checkout's)",
     )
+    execution_options(report, resumable=False, workers=None)
     report.set_defaults(handler=_report)
 
 
 def _report(arguments: argparse.Namespace) -> int:
+    """The notebooks keep their Drake runs in caches in --out (with checkpoints beside them while
+    they run): a report started again re-uses them. Their parallel work goes to the backend of
+    the options: a Dask scheduler reaches the notebooks' kernels through the environment
+    variable, a local cluster is started here for all of them."""
     from analysis.report import SMALL_PARAMETERS, notebook_paths, run_notebook
+    from im_drake.cli import check_output_folder
+    from im_drake.execution import SCHEDULER_VARIABLE, Backend, local_scheduler
 
+    check_output_folder(arguments.out)
     shared = {"cache_dir": str(arguments.out.resolve())}
-    for path in notebook_paths(arguments.notebooks):
-        parameters = SMALL_PARAMETERS.get(path.stem, {}) if arguments.small else {}
-        run = run_notebook(path, parameters, html_dir=arguments.out, shared=shared)
-        print(f"wrote {run.html}")
+    if arguments.workers is not None:
+        shared["workers"] = arguments.workers
+    chosen = Backend.choose(arguments.workers or 1, arguments.cluster, arguments.scheduler)
+    with local_scheduler(chosen) as address:
+        if address is not None:
+            os.environ[SCHEDULER_VARIABLE] = address
+        for path in notebook_paths(arguments.notebooks):
+            parameters = SMALL_PARAMETERS.get(path.stem, {}) if arguments.small else {}
+            run = run_notebook(path, parameters, html_dir=arguments.out, shared=shared)
+            print(f"wrote {run.html}")
     return 0
 
 
@@ -90,6 +104,7 @@ def _analyze(arguments: argparse.Namespace) -> int:
         optima,
     )
     from analysis.model_checking import storm_optimum, write_prism
+    from im_drake.cli import backend, check_output_folder, checkpoint
     from im_drake.machine import load_machine
     from systems.primitives import all_cases
     from systems.scenario import GrabStrutScenario
@@ -100,19 +115,29 @@ def _analyze(arguments: argparse.Namespace) -> int:
         if not summary.is_file():
             raise ValueError(f"--learned: no summary.json in {arguments.learned}")
         learned = learned_reliabilities(summary)
+    check_output_folder(arguments.out)
+    kept = checkpoint(arguments, arguments.out)
     scenario = GrabStrutScenario()
     machine = load_machine("grab-strut-drake")
     cases = all_cases()
     models = model_predictions(cases, scenario)
     measured = measured_reliabilities(
-        cases, arguments.episodes, arguments.seed, arguments.workers, not arguments.no_progress
+        cases,
+        arguments.episodes,
+        arguments.seed,
+        progress=not arguments.no_progress,
+        backend=backend(arguments),
+        checkpoint=kept,
     )
     rows = agreement_rows(models, measured, learned)
     best = optima(machine, models, measured)
-    arguments.out.mkdir(parents=True, exist_ok=True)
-    write_csv(rows, arguments.out / "agreement.csv")
+    # Written beside the checkpoint, then renamed in (optimum.json last): never half a table.
+    scratch = kept.folder / "output"
+    shutil.rmtree(scratch, ignore_errors=True)
+    scratch.mkdir(parents=True)
+    write_csv(rows, scratch / "agreement.csv")
     table = markdown_table(rows)
-    (arguments.out / "agreement.md").write_text(table + "\n", encoding="utf-8")
+    (scratch / "agreement.md").write_text(table + "\n", encoding="utf-8")
     optimum = {
         source: {
             state: {"design": d.label, "J": d.objective, "R": d.reliability}
@@ -126,7 +151,7 @@ def _analyze(arguments: argparse.Namespace) -> int:
     written = ["agreement.csv", "agreement.md", "optimum.json"]
     for index, state in enumerate(machine.states):
         name = f"{machine.name}-{state}.prism"
-        write_prism(arguments.out / name, machine, index, conditional=table_mc)
+        write_prism(scratch / name, machine, index, conditional=table_mc)
         written.append(name)
         storm = storm_optimum(machine, index, conditional=table_mc)
         optimum["storm_monte_carlo"][state] = {
@@ -134,7 +159,10 @@ def _analyze(arguments: argparse.Namespace) -> int:
             "J": storm.value,
             "R": storm.design.reliability,
         }
-    (arguments.out / "optimum.json").write_text(json.dumps(optimum, indent=2) + "\n")
+    (scratch / "optimum.json").write_text(json.dumps(optimum, indent=2) + "\n")
+    for name in sorted(written, key=lambda name: name == "optimum.json"):
+        os.replace(scratch / name, arguments.out / name)
+    kept.remove()
     print(table)
     agreeing = sum(r.agrees for r in rows)
     holding = sum(r.bound_holds for r in rows)

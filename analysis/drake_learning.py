@@ -13,6 +13,7 @@ import pickle
 from pathlib import Path
 
 from analysis.files import write_atomically
+from im_drake.checkpoint import Checkpoint
 from im_drake.experiment import ExperimentResult, ExperimentSettings, Schedule, run_experiment
 from im_drake.hlsa import Coordination
 from im_drake.machine import load_machine
@@ -57,6 +58,12 @@ def drake_learning(
             stored = pickle.load(file)
         if stored["fingerprint"] == fingerprint:
             return stored["result"]
+    # The finished runs are kept beside the cache, so that an interrupted report resumes.
+    checkpoint = (
+        Checkpoint(cache.with_name(cache.name + ".checkpoint"), discard_stale=True)
+        if cache is not None
+        else None
+    )
     result = run_experiment(
         load_machine(MACHINE_NAME),
         settings,
@@ -64,7 +71,9 @@ def drake_learning(
         workers=workers,
         keep_trajectories=True,
         progress=progress,
+        checkpoint=checkpoint,
     )
     if cache is not None:
         write_atomically(cache, pickle.dumps({"fingerprint": fingerprint, "result": result}))
+        checkpoint.remove()
     return result

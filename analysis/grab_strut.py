@@ -22,7 +22,9 @@ from analysis.drake_design import ConditionalReliability, conditional_optimum
 from analysis.files import write_atomically
 from analysis.monte_carlo import Proportion, monte_carlo
 from analysis.stereo_reliability import model_reliability
+from im_drake.checkpoint import Checkpoint
 from im_drake.design import Design
+from im_drake.execution import Backend
 from im_drake.machine import Machine
 from systems.primitives import PrimitiveCase, PrimitiveTrials
 from systems.scenario import GrabStrutScenario
@@ -133,12 +135,18 @@ def measured_reliabilities(
     workers: int = 1,
     progress: bool = False,
     cache: Path | None = None,
+    *,
+    backend: Backend | None = None,
+    checkpoint: Checkpoint | None = None,
 ) -> dict[Key, Proportion]:
-    """Drake Monte Carlo of every case (default scenario), ``trials`` each.
+    """Drake Monte Carlo of every case (default scenario), ``trials`` each, on ``backend``
+    (default: ``workers`` local processes).
 
     With ``cache`` (a JSON file) the proportions are read from it when it holds this very
     measurement (same cases, trials, seed and scenario), else measured and written to it: the
-    report's notebooks share one Monte Carlo this way.
+    report's notebooks share one Monte Carlo this way. The finished batches are kept in
+    ``checkpoint`` (default with a cache: the folder ``<cache>.checkpoint``, removed once the
+    cache is written), so an interrupted measurement resumes.
     """
     fingerprint = {
         "cases": [list(case_key(case)) for case in cases],
@@ -153,7 +161,21 @@ def measured_reliabilities(
                 case_key(case): Proportion(**fields)
                 for case, fields in zip(cases, stored["proportions"], strict=True)
             }
-    results = monte_carlo(PrimitiveTrials, cases, trials, seed, workers=workers, progress=progress)
+    own_checkpoint = checkpoint is None and cache is not None
+    if own_checkpoint:
+        checkpoint = Checkpoint(cache.with_name(cache.name + ".checkpoint"), discard_stale=True)
+    if checkpoint is not None:
+        checkpoint.context["scenario"] = fingerprint["scenario"]
+    results = monte_carlo(
+        PrimitiveTrials,
+        cases,
+        trials,
+        seed,
+        workers=workers,
+        progress=progress,
+        backend=backend,
+        checkpoint=checkpoint,
+    )
     measured = {case_key(case): results[case] for case in cases}
     if cache is not None:
         stored = {
@@ -161,6 +183,8 @@ def measured_reliabilities(
             "proportions": [dataclasses.asdict(results[case]) for case in cases],
         }
         write_atomically(cache, (json.dumps(stored, indent=1) + "\n").encode("utf-8"))
+    if own_checkpoint:
+        checkpoint.remove()
     return measured
 
 

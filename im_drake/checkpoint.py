@@ -43,14 +43,22 @@ class Checkpoint:
     """The checkpoint folder ``folder`` of one command.
 
     ``context`` is added to the fingerprint the command computes (e.g. the scenario of a Drake
-    Monte Carlo); ``restart`` discards a checkpoint of another run instead of refusing it.
+    Monte Carlo). ``restart`` discards whatever the folder holds (start fresh); ``discard_stale``
+    discards a checkpoint of another run instead of refusing it (for caches, which follow their
+    inputs), while one of the same run is still resumed.
     """
 
     def __init__(
-        self, folder: Path, *, restart: bool = False, context: Mapping[str, Any] | None = None
+        self,
+        folder: Path,
+        *,
+        restart: bool = False,
+        discard_stale: bool = False,
+        context: Mapping[str, Any] | None = None,
     ) -> None:
         self.folder = Path(folder)
         self.restart = restart
+        self.discard_stale = discard_stale
         self.context = dict(context or {})
         self.fingerprint: dict[str, Any] | None = None
 
@@ -70,6 +78,9 @@ class Checkpoint:
             stored = json.loads(stored_path.read_text(encoding="utf-8"))
         except (OSError, ValueError):
             stored = None
+        if stored != self.fingerprint and self.discard_stale:
+            shutil.rmtree(self.folder)
+            return {}
         if stored != self.fingerprint:
             raise CheckpointError(
                 f"{self.folder} holds the checkpoint of another run (it differs in "

@@ -17,6 +17,15 @@ from collections.abc import Callable, Sequence
 from importlib import metadata
 from pathlib import Path
 
+from im_drake.checkpoint import Checkpoint
+from im_drake.execution import (
+    SCHEDULER_VARIABLE,
+    Backend,
+    ExecutionError,
+    Interrupted,
+    Terminated,
+    stop_on_sigterm,
+)
 from im_drake.experiment import (
     PAPER_FORGETTING,
     EnvironmentFactory,
@@ -41,12 +50,17 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     arguments = parser.parse_args(argv)
     try:
-        return arguments.handler(arguments)
-    except (MachineError, UsageError, ValueError) as error:
+        with stop_on_sigterm():
+            return arguments.handler(arguments)
+    except (MachineError, UsageError, ValueError, ExecutionError) as error:
         print(f"im-drake: error: {error}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
-        print("im-drake: interrupted; nothing was written", file=sys.stderr)
+    except Interrupted as stop:
+        print(f"im-drake: {stop}", file=sys.stderr)
+        return 130
+    except KeyboardInterrupt as stop:
+        how = "terminated" if isinstance(stop, Terminated) else "interrupted"
+        print(f"im-drake: {how}; nothing was written", file=sys.stderr)
         return 130
 
 
@@ -77,7 +91,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--out",
         type=Path,
         default=Path("out/reproduce"),
-        help="output folder (default: out/reproduce)",
+        help=f"{OUT_HELP} (default: out/reproduce)",
     )
     reproduce.add_argument(
         "--runs", type=positive_int, default=50, help="independent runs (default: 50)"
@@ -89,6 +103,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--seed", type=int, default=0, help="seed of all randomness (default: 0)"
     )
     _progress_option(reproduce)
+    execution_options(reproduce)
     reproduce.set_defaults(handler=_reproduce)
 
     learn = commands.add_parser(
@@ -161,16 +176,11 @@ def build_parser() -> argparse.ArgumentParser:
         f"by an installed package ({', '.join(_environment_names()) or 'none installed'})",
     )
     learn.add_argument(
-        "--workers",
-        type=positive_int,
-        default=1,
-        help="worker processes for simulated environments (default: 1)",
-    )
-    learn.add_argument(
         "--keep-runs", action="store_true", help="also write every run's trajectories to runs.npz"
     )
-    learn.add_argument("--out", type=Path, required=True, help="output folder")
+    learn.add_argument("--out", type=Path, required=True, help=OUT_HELP)
     _progress_option(learn)
+    execution_options(learn)
     learn.set_defaults(handler=_learn)
 
     for entry_point in metadata.entry_points(group=COMMAND_GROUP):
@@ -180,6 +190,141 @@ def build_parser() -> argparse.ArgumentParser:
             continue
         register(commands)
     return parser
+
+
+OUT_HELP = (
+    "output folder; a new run replaces the files an earlier run of this command wrote there "
+    "(curves.csv, summary.json, runs.npz, curves-*.png) and leaves other files alone"
+)
+
+CHECKPOINT_FOLDER = ".checkpoint"
+"""The checkpoint of a command, inside its ``--out`` (removed once the outputs are written)."""
+
+
+def execution_options(
+    parser: argparse.ArgumentParser, *, resumable: bool = True, workers: int | None = 1
+) -> None:
+    """Add the options of where the work runs (``--workers``, ``--cluster``, ``--scheduler``)
+    and, for a ``resumable`` command, ``--restart`` (see :func:`backend`). ``workers`` is the
+    default of ``--workers`` (None: the command's own choice)."""
+    group = parser.add_argument_group("execution")
+    group.add_argument(
+        "--workers",
+        type=positive_int,
+        default=workers,
+        help="local worker processes; 1 runs everything in this process "
+        f"(default: {workers or 'each notebook its own'})",
+    )
+    group.add_argument(
+        "--cluster",
+        metavar="local[:N]",
+        default=None,
+        help="run on a local Dask cluster of N worker processes (default N: --workers)",
+    )
+    group.add_argument(
+        "--scheduler",
+        metavar="ADDRESS",
+        default=None,
+        help="run on the Dask cluster of the scheduler at ADDRESS, e.g. tcp://host:8786 "
+        f"(default: ${SCHEDULER_VARIABLE} when set)",
+    )
+    if resumable:
+        group.add_argument(
+            "--restart",
+            action="store_true",
+            help=f"discard the checkpoint in --out/{CHECKPOINT_FOLDER} and start afresh (without "
+            "it, an interrupted run of the same arguments is resumed and one of other arguments "
+            "is refused)",
+        )
+
+
+def backend(arguments: argparse.Namespace) -> Backend:
+    """The execution backend of the options added by :func:`execution_options`."""
+    return Backend.choose(arguments.workers, arguments.cluster, arguments.scheduler)
+
+
+def checkpoint(arguments: argparse.Namespace, out: Path) -> Checkpoint:
+    """The checkpoint of a resumable command writing into ``out``."""
+    return Checkpoint(out / CHECKPOINT_FOLDER, restart=arguments.restart)
+
+
+def check_output_folder(path: Path, option: str = "--out") -> None:
+    """Fail before any work (:class:`UsageError`) unless ``path`` can be a folder written into:
+    an existing folder, or creatable inside a writable existing folder."""
+    if path.exists() and not path.is_dir():
+        raise UsageError(f"{option} {path}: exists and is not a folder; give a folder path")
+    _check_writable(path if path.is_dir() else _existing_ancestor(path, option), path, option)
+
+
+def check_output_file(path: Path, option: str = "--out") -> None:
+    """Fail before any work (:class:`UsageError`) unless ``path`` can be written as a file."""
+    if path.is_dir():
+        raise UsageError(f"{option} {path}: is a folder; give a file path")
+    _check_writable(_existing_ancestor(path, option), path, option)
+
+
+def _existing_ancestor(path: Path, option: str) -> Path:
+    ancestor = path.absolute().parent
+    while not ancestor.exists():
+        ancestor = ancestor.parent
+    if not ancestor.is_dir():
+        raise UsageError(
+            f"{option} {path}: {ancestor} is a file, not a folder; choose another path"
+        )
+    return ancestor
+
+
+def _check_writable(folder: Path, path: Path, option: str) -> None:
+    try:
+        Path(tempfile.mkdtemp(prefix=".im-drake-probe-", dir=folder)).rmdir()
+    except OSError as error:
+        raise UsageError(
+            f"{option} {path}: cannot write in {folder} ({error.strerror}); choose a writable place"
+        ) from None
+
+
+KEEP_RUNS_WARNING_BYTES = 256 * 2**20
+"""``--keep-runs`` warns (before the work) when the trajectories take more than this."""
+
+
+def check_keep_runs(machine: Machine, settings: ExperimentSettings) -> None:
+    """Before a ``--keep-runs`` run: the size of its trajectories, a warning line when large and
+    a :class:`UsageError` when the memory they need (the trajectories twice: the workers'
+    records and their concatenation) exceeds the memory available."""
+    from im_drake.hlsa import HLSA
+
+    quantities, sets, width = HLSA(machine, 1, settings.learning_config()).snapshot().shape[:3]
+    size = settings.iterations * quantities * sets * width * settings.runs * 8
+    needed = 2 * size
+    available = _available_memory()
+    sizes = f"{settings.runs} runs x {settings.iterations} iterations"
+    if available is not None and needed > available:
+        raise UsageError(
+            f"--keep-runs: the trajectories of {sizes} need about {_gb(needed)} of memory and "
+            f"{_gb(available)} is available: fewer --runs or --iterations, or leave out --keep-runs"
+        )
+    if size > KEEP_RUNS_WARNING_BYTES:
+        print(
+            f"im-drake: warning: --keep-runs: the trajectories of {sizes} take {_gb(size)} "
+            f"(about {_gb(needed)} of memory at the end; runs.npz and the checkpoint up to "
+            f"{_gb(size)} each on disk)",
+            file=sys.stderr,
+        )
+
+
+def _available_memory() -> int | None:
+    """Bytes of memory available to a new allocation (Linux MemAvailable), None if unknown."""
+    try:
+        for line in Path("/proc/meminfo").read_text().splitlines():
+            if line.startswith("MemAvailable:"):
+                return int(line.split()[1]) * 1024
+    except OSError:
+        return None
+    return None
+
+
+def _gb(size: int) -> str:
+    return f"{size / 1e9:.1f} GB"
 
 
 def _progress_option(parser: argparse.ArgumentParser) -> None:
@@ -224,8 +369,17 @@ def environment_factory(name: str) -> EnvironmentFactory | None:
 def _reproduce(arguments: argparse.Namespace) -> int:
     machine = load_machine()
     settings = ExperimentSettings.paper(arguments.runs, arguments.iterations, arguments.seed)
-    result = run_experiment(machine, settings, progress=not arguments.no_progress)
+    check_output_folder(arguments.out)
+    kept = checkpoint(arguments, arguments.out)
+    result = run_experiment(
+        machine,
+        settings,
+        progress=not arguments.no_progress,
+        backend=backend(arguments),
+        checkpoint=kept,
+    )
     written = write_outputs(result, arguments.out, str(default_machine_path()))
+    kept.remove()
     print_report(result, written)
     return 0
 
@@ -261,15 +415,21 @@ def _learn(arguments: argparse.Namespace) -> int:
         coordination=arguments.coordination,
         seed=arguments.seed,
     )
+    check_output_folder(arguments.out)
+    if arguments.keep_runs:
+        check_keep_runs(machine, settings)
+    kept = checkpoint(arguments, arguments.out)
     result = run_experiment(
         machine,
         settings,
         factory,
-        workers=arguments.workers,
         keep_trajectories=arguments.keep_runs,
         progress=not arguments.no_progress,
+        backend=backend(arguments),
+        checkpoint=kept,
     )
     written = write_outputs(result, arguments.out, str(arguments.machine))
+    kept.remove()
     print_report(result, written)
     return 0
 
@@ -281,19 +441,36 @@ def _state(machine: Machine, text: str, option: str) -> int:
         raise UsageError(f"{option}: {error}") from None
 
 
+OWN_FILES = ("curves.csv", "summary.json", "runs.npz", "curves-*.png")
+"""The names of the files ``learn`` and ``reproduce`` write into ``--out``."""
+
+
 def write_outputs(result: ExperimentResult, out: Path, machine_file: str) -> list[Path]:
-    """Write everything into a scratch folder beside ``out``, then move it in: an interrupted or
-    failed write leaves nothing half-written in ``out``."""
+    """Write the run's files into ``out`` so that the folder never mixes two runs and never looks
+    finished before it is.
+
+    The files are written into ``out/.checkpoint/output`` first. Then the old ``summary.json``
+    (the mark of a finished run) and the files of :data:`OWN_FILES` that this run does not write
+    (an earlier run's ``runs.npz`` or figures) are removed, the new files renamed in,
+    ``summary.json`` last. Other files in ``out`` are left alone. Killed at any moment, ``out``
+    holds either a finished run, or no ``summary.json`` beside the checkpoint that resumes it.
+    """
     from im_drake.figures import save_figures
     from im_drake.results import save
 
-    out.parent.mkdir(parents=True, exist_ok=True)
-    scratch = Path(tempfile.mkdtemp(prefix=f".{out.name}-", dir=out.parent))
+    scratch = out / CHECKPOINT_FOLDER / "output"
+    shutil.rmtree(scratch, ignore_errors=True)
+    scratch.mkdir(parents=True)
     try:
         files = save(result, scratch, machine_file) + save_figures(result, scratch)
-        out.mkdir(exist_ok=True)
+        names = {path.name for path in files}
+        (out / "summary.json").unlink(missing_ok=True)
+        for pattern in OWN_FILES:
+            for stale in out.glob(pattern):
+                if stale.name not in names:
+                    stale.unlink()
         written = []
-        for path in files:
+        for path in sorted(files, key=lambda path: path.name == "summary.json"):
             target = out / path.name
             os.replace(path, target)
             written.append(target)

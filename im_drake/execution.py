@@ -365,22 +365,40 @@ def connect_timeout() -> float:
 
 
 @contextmanager
-def _dask_client(backend: Backend, distributed: Any) -> Iterator[Any]:
+def local_scheduler(backend: Backend) -> Iterator[str | None]:
+    """The scheduler address of ``backend`` for other processes to use: a local cluster started
+    for the block, or the given scheduler; None for the pool."""
+    if backend.cluster is None:
+        yield backend.scheduler
+        return
+    distributed = _import_distributed()
+    with _local_cluster(backend.cluster, distributed) as cluster:
+        yield cluster.scheduler_address
+
+
+@contextmanager
+def _local_cluster(workers: int, distributed: Any) -> Iterator[Any]:
     import logging
 
+    cluster = distributed.LocalCluster(
+        n_workers=workers,
+        threads_per_worker=1,
+        processes=True,
+        dashboard_address=None,
+        silence_logs=logging.ERROR,
+    )
+    try:
+        yield cluster
+    finally:
+        cluster.close()
+
+
+@contextmanager
+def _dask_client(backend: Backend, distributed: Any) -> Iterator[Any]:
     if backend.cluster is not None:
-        cluster = distributed.LocalCluster(
-            n_workers=backend.cluster,
-            threads_per_worker=1,
-            processes=True,
-            dashboard_address=None,
-            silence_logs=logging.ERROR,
-        )
-        try:
+        with _local_cluster(backend.cluster, distributed) as cluster:
             with distributed.Client(cluster) as client:
                 yield client
-        finally:
-            cluster.close()
         return
     timeout = connect_timeout()
     try:

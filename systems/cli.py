@@ -7,7 +7,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from im_drake.cli import positive_int
+from im_drake.cli import check_output_file, execution_options, positive_int
 from im_drake.machine import MachineError
 
 LIGHTS = {"0": 0, "1": 1, "lights-on": 0, "lights-off": 1, "on": 0, "off": 1}
@@ -40,10 +40,8 @@ def register(commands: argparse._SubParsersAction) -> None:
         help="for e2/e5: the localisation the grasp acts on (default: M0)",
     )
     primitive.add_argument("--seed", type=int, default=0, help="seed (default: 0)")
-    primitive.add_argument(
-        "--workers", type=positive_int, default=1, help="worker processes (default: 1)"
-    )
     primitive.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    execution_options(primitive, resumable=False)
     primitive.set_defaults(handler=_primitive)
 
     replay = commands.add_parser(
@@ -78,6 +76,7 @@ def _lights(text: str) -> int:
 
 def _primitive(arguments: argparse.Namespace) -> int:
     from analysis.monte_carlo import monte_carlo
+    from im_drake.cli import backend
     from systems.primitives import GRASP_EVENTS, PrimitiveCase, PrimitiveTrials
 
     lights = _lights(arguments.state)
@@ -92,7 +91,7 @@ def _primitive(arguments: argparse.Namespace) -> int:
         [case],
         arguments.episodes,
         arguments.seed,
-        workers=arguments.workers,
+        backend=backend(arguments),
         progress=not arguments.no_progress,
     )[case]
     low, high = result.interval()
@@ -118,6 +117,7 @@ def _replay(arguments: argparse.Namespace) -> int:
     )
 
     lights = _lights(arguments.state)
+    check_output_file(arguments.out)
     machine = load_machine()
     design = parse_design(arguments.design or DEFAULT_DESIGN, machine)
     task, algorithms = resolve_design(machine, design)
