@@ -104,7 +104,7 @@ def _analyze(arguments: argparse.Namespace) -> int:
         optima,
     )
     from analysis.model_checking import storm_optimum, write_prism
-    from im_drake.cli import backend, check_output_folder, checkpoint
+    from im_drake.cli import backend, check_output_folder, checkpoint, print_resumed
     from im_drake.machine import load_machine
     from systems.primitives import all_cases
     from systems.scenario import GrabStrutScenario
@@ -117,6 +117,7 @@ def _analyze(arguments: argparse.Namespace) -> int:
         learned = learned_reliabilities(summary)
     check_output_folder(arguments.out)
     kept = checkpoint(arguments, arguments.out)
+    chosen = backend(arguments)
     scenario = GrabStrutScenario()
     machine = load_machine("grab-strut-drake")
     cases = all_cases()
@@ -126,7 +127,7 @@ def _analyze(arguments: argparse.Namespace) -> int:
         arguments.episodes,
         arguments.seed,
         progress=not arguments.no_progress,
-        backend=backend(arguments),
+        backend=chosen,
         checkpoint=kept,
     )
     rows = agreement_rows(models, measured, learned)
@@ -163,6 +164,7 @@ def _analyze(arguments: argparse.Namespace) -> int:
     for name in sorted(written, key=lambda name: name == "optimum.json"):
         os.replace(scratch / name, arguments.out / name)
     kept.remove()
+    print_resumed(kept)
     print(table)
     agreeing = sum(r.agrees for r in rows)
     holding = sum(r.bound_holds for r in rows)

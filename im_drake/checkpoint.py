@@ -61,6 +61,7 @@ class Checkpoint:
         self.discard_stale = discard_stale
         self.context = dict(context or {})
         self.fingerprint: dict[str, Any] | None = None
+        self.resumed = 0  # units re-used by the last open()
 
     def open(self, fingerprint: Mapping[str, Any]) -> dict[int, Record]:
         """Check the folder against ``fingerprint`` and return the finished units by index.
@@ -69,6 +70,7 @@ class Checkpoint:
         ``restart``). Nothing is written until the first :meth:`save`.
         """
         self.fingerprint = canonical({"format": FORMAT, **self.context, **fingerprint})
+        self.resumed = 0
         stored_path = self.folder / "fingerprint.json"
         if self.restart and self.folder.exists():
             shutil.rmtree(self.folder)
@@ -92,6 +94,7 @@ class Checkpoint:
             record = _load(path)
             if record is not None:
                 units[int(path.stem.removeprefix("unit-"))] = record
+        self.resumed = len(units)
         return units
 
     def save(self, index: int, record: Record) -> None:

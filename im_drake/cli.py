@@ -239,13 +239,21 @@ def execution_options(
 
 
 def backend(arguments: argparse.Namespace) -> Backend:
-    """The execution backend of the options added by :func:`execution_options`."""
-    return Backend.choose(arguments.workers, arguments.cluster, arguments.scheduler)
+    """The execution backend of the options added by :func:`execution_options`, its scheduler
+    (if any) reached before any work."""
+    chosen = Backend.choose(arguments.workers, arguments.cluster, arguments.scheduler)
+    chosen.check()
+    return chosen
 
 
 def checkpoint(arguments: argparse.Namespace, out: Path) -> Checkpoint:
     """The checkpoint of a resumable command writing into ``out``."""
     return Checkpoint(out / CHECKPOINT_FOLDER, restart=arguments.restart)
+
+
+def print_resumed(kept: Checkpoint) -> None:
+    if kept.resumed:
+        print(f"resumed: {kept.resumed} finished unit(s) re-used from {kept.folder}")
 
 
 def check_output_folder(path: Path, option: str = "--out") -> None:
@@ -380,6 +388,7 @@ def _reproduce(arguments: argparse.Namespace) -> int:
     )
     written = write_outputs(result, arguments.out, str(default_machine_path()))
     kept.remove()
+    print_resumed(kept)
     print_report(result, written)
     return 0
 
@@ -430,6 +439,7 @@ def _learn(arguments: argparse.Namespace) -> int:
     )
     written = write_outputs(result, arguments.out, str(arguments.machine))
     kept.remove()
+    print_resumed(kept)
     print_report(result, written)
     return 0
 

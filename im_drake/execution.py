@@ -191,6 +191,13 @@ class Backend:
     def is_dask(self) -> bool:
         return self.cluster is not None or self.scheduler is not None
 
+    def check(self) -> None:
+        """Before any work: connect to the scheduler once (an :class:`ExecutionError` when it
+        cannot be reached within :func:`connect_timeout`); nothing to check otherwise."""
+        if self.scheduler is not None:
+            with _dask_client(self, _import_distributed()):
+                pass
+
     def describe(self) -> str:
         if self.cluster is not None:
             return f"a local Dask cluster of {self.cluster} worker(s)"
@@ -337,12 +344,12 @@ def _stop_pool(executor: concurrent.futures.ProcessPoolExecutor) -> None:
     """Stop a pool at once (an error or an interrupt): cancel what has not started, kill the
     workers (their running units are lost; a checkpoint has the finished ones)."""
     processes = list(getattr(executor, "_processes", {}).values())
-    executor.shutdown(wait=False, cancel_futures=True)
     for process in processes:
         if process.is_alive():
             process.kill()
     for process in processes:
         process.join(timeout=5)
+    executor.shutdown(wait=True, cancel_futures=True)
 
 
 def _import_distributed() -> Any:

@@ -184,7 +184,11 @@ def record_episode(
         replay.append(ReplayEvent(event_id, algorithm, outcome, start, timeline.end()))
     meshcat.StopRecording()
     meshcat.PublishRecording()
-    Path(out_path).write_text(meshcat.StaticHtml(), encoding="utf-8")
+    out = Path(out_path)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    partial = out.with_name(f".{out.name}.partial")  # renamed over out: never half a file
+    partial.write_text(meshcat.StaticHtml(), encoding="utf-8")
+    partial.replace(out)
     return replay
 
 

@@ -1,0 +1,447 @@
+"""The execution backend: the same numbers serial, on the pool and on a real Dask cluster; a Dask
+worker killed mid-job; an unreachable scheduler; worker start-up errors; checkpoints and resume
+after SIGKILL; stale checkpoints; interrupts (and the issue-11 rows of this machinery)."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from analysis.monte_carlo import monte_carlo
+from im_drake.checkpoint import Checkpoint, CheckpointError
+from im_drake.cli import check_keep_runs, main
+from im_drake.environment import Outcome
+from im_drake.execution import Backend, ExecutionError, resource
+from im_drake.experiment import ExperimentSettings, run_experiment
+from im_drake.machine import MachineError, load_machine
+
+distributed = pytest.importorskip("distributed")
+
+MACHINE = load_machine()
+ROOT = Path(__file__).resolve().parent.parent
+
+
+@pytest.fixture(scope="module")
+def cluster():
+    """A real local Dask cluster: 2 worker processes of one thread."""
+    with distributed.LocalCluster(
+        n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None
+    ) as local:
+        yield local
+
+
+def _same(a, b) -> None:
+    assert np.array_equal(a.mean, b.mean) and np.array_equal(a.se, b.se, equal_nan=True)
+    assert np.array_equal(a.final, b.final)
+    assert np.array_equal(a.reliability, b.reliability)
+    assert np.array_equal(a.observations, b.observations)
+
+
+# -- the same numbers on every backend -----------------------------------------------------------
+
+
+def test_table_runs_are_identical_serial_on_pools_and_on_dask(cluster, monkeypatch) -> None:
+    monkeypatch.setattr("im_drake.experiment.TABLE_CHUNK_RUNS", 7)
+    settings = ExperimentSettings.paper(runs=30, iterations=40, seed=5)
+    serial = run_experiment(MACHINE, settings)
+    for backend in (
+        Backend(workers=2),
+        Backend(workers=3),
+        Backend(scheduler=cluster.scheduler_address),
+    ):
+        _same(serial, run_experiment(MACHINE, settings, backend=backend))
+
+
+def bernoulli_trials():
+    """Trial factory (importable by Dask workers): success with probability 0.3 or 0.8, a fault
+    one time in ten."""
+
+    def trial(case, rng):
+        u = rng.random()
+        if u > 0.9:
+            raise RuntimeError("simulated fault")
+        return Outcome(success=bool(u < (0.3 if case == "low" else 0.8)), error=u)
+
+    return trial
+
+
+def test_monte_carlo_counts_are_identical_serial_on_a_pool_and_on_dask(cluster) -> None:
+    cases = ["low", "high"]
+    serial = monte_carlo(bernoulli_trials, cases, trials=90, seed=2)
+    pool = monte_carlo(bernoulli_trials, cases, trials=90, seed=2, workers=2, chunk=13)
+    dask = monte_carlo(
+        bernoulli_trials,
+        cases,
+        trials=90,
+        seed=2,
+        chunk=7,
+        backend=Backend(scheduler=cluster.scheduler_address),
+    )
+    assert serial == pool == dask
+    assert all(p.faults > 0 for p in serial.values())
+
+
+def test_the_scheduler_variable_chooses_dask(cluster, monkeypatch) -> None:
+    monkeypatch.setenv("IM_DRAKE_SCHEDULER", cluster.scheduler_address)
+    assert Backend.choose(2).scheduler == cluster.scheduler_address
+    assert Backend.choose(2, cluster="local:3").cluster == 3
+    with pytest.raises(ExecutionError, match="local or local:N"):
+        Backend.choose(2, cluster="remote")
+
+
+def test_a_cli_run_gives_the_same_files_on_every_backend(tmp_path: Path, capsys) -> None:
+    base = ["learn", "grab-strut", "--runs", "6", "--iterations", "30", "--no-progress"]
+    base += ["--observed", "--switch-at", "15"]
+    outputs = {}
+    for name, extra in (
+        ("serial", []),
+        ("pool", ["--workers", "2"]),
+        ("dask", ["--cluster", "local:2"]),
+    ):
+        out = tmp_path / name
+        assert main([*base, "--out", str(out), *extra]) == 0
+        summary = json.loads((out / "summary.json").read_text())
+        summary.pop("learning_seconds")
+        outputs[name] = ((out / "curves.csv").read_bytes(), summary)
+    capsys.readouterr()
+    assert outputs["serial"] == outputs["pool"] == outputs["dask"]
+
+
+# -- faults of the engine ------------------------------------------------------------------------
+
+
+def test_a_dask_worker_killed_mid_job_has_its_job_rerun_with_the_same_result(cluster) -> None:
+    settings = ExperimentSettings.paper(runs=5000, iterations=160, seed=8)
+    client = distributed.Client(cluster)
+    pids = client.run(os.getpid)
+    result: dict = {}
+
+    def run() -> None:
+        result["dask"] = run_experiment(
+            MACHINE, settings, backend=Backend(scheduler=cluster.scheduler_address)
+        )
+
+    thread = threading.Thread(target=run)
+    thread.start()
+    killed = None
+    deadline = time.monotonic() + 60
+    while killed is None and time.monotonic() < deadline:
+        busy = [address for address, keys in client.processing().items() if keys]
+        if len(busy) == 2:
+            time.sleep(0.5)  # both chunks under way
+            if all(client.processing()[address] for address in busy):
+                killed = busy[0]
+                os.kill(pids[killed], signal.SIGKILL)
+        time.sleep(0.05)
+    thread.join(timeout=120)
+    client.close()
+    assert killed is not None, "no worker was ever busy"
+    assert "dask" in result, "the run did not finish after a worker was killed"
+    _same(run_experiment(MACHINE, settings), result["dask"])
+
+
+def test_an_unreachable_scheduler_is_one_error_line_after_a_timeout(tmp_path: Path) -> None:
+    out = tmp_path / "out"
+    environment = {**os.environ, "DASK_DISTRIBUTED__COMM__TIMEOUTS__CONNECT": "2s"}
+    start = time.monotonic()
+    done = _cli(
+        ["learn", "grab-strut", "--scheduler", "tcp://127.0.0.1:9", "--out", str(out)]
+        + ["--runs", "100000", "--iterations", "100000"],
+        environment,
+    )
+    assert time.monotonic() - start < 60
+    assert done.returncode == 2
+    assert done.stderr.count("\n") == 1 and "cannot reach the Dask scheduler" in done.stderr
+    assert "within 2 s" in done.stderr and not out.exists()
+
+
+def failing_factory() -> object:
+    raise MachineError("[events.e2.algorithms.MSD5] has no Drake primitive")
+
+
+def _unit_using_a_failing_resource(index: int) -> dict:
+    resource(failing_factory)
+    return {"index": np.array(index)}
+
+
+@pytest.mark.parametrize("workers", [1, 2])
+def test_a_worker_start_up_error_stops_the_call_with_that_error(workers: int) -> None:
+    units = [(_unit_using_a_failing_resource, (i,)) for i in range(6)]
+    start = time.monotonic()
+    with pytest.raises(MachineError, match="MSD5"):
+        Backend(workers=workers).map(units)
+    assert time.monotonic() - start < 30
+
+
+@pytest.mark.drake
+def test_issue_11_row_1_unknown_drake_algorithm_with_two_workers_stops(tmp_path: Path) -> None:
+    text = (ROOT / "im_drake" / "data" / "grab_strut_drake.toml").read_text()
+    machine = tmp_path / "bad.toml"
+    machine.write_text(text.replace("MSD4", "MSD5"))
+    out = tmp_path / "out"
+    done = _cli(
+        ["learn", str(machine), "--env", "drake", "--workers", "2", "--runs", "2"]
+        + ["--iterations", "2", "--out", str(out), "--no-progress"],
+        timeout=120,
+    )
+    assert done.returncode == 2
+    assert done.stderr.count("\n") == 1 and "MSD5" in done.stderr
+    assert "Traceback" not in done.stderr and not out.exists()
+
+
+# -- checkpoints -----------------------------------------------------------------------------------
+
+
+def test_a_checkpoint_keeps_data_and_refuses_another_run(tmp_path: Path) -> None:
+    folder = tmp_path / ".checkpoint"
+    kept = Checkpoint(folder)
+    assert kept.open({"seed": 1}) == {}
+    assert not folder.exists()  # nothing written before the first unit
+    kept.save(3, {"x": np.arange(4.0), "text": np.array("é", dtype=np.str_)})
+    assert sorted(p.name for p in folder.iterdir()) == ["fingerprint.json", "unit-000003.npz"]
+    with np.load(folder / "unit-000003.npz", allow_pickle=False) as data:
+        assert data["text"][()] == "é"
+    units = Checkpoint(folder).open({"seed": 1})
+    assert list(units) == [3] and np.array_equal(units[3]["x"], np.arange(4.0))
+    with pytest.raises(CheckpointError, match="differs in seed.*--restart"):
+        Checkpoint(folder).open({"seed": 2})
+    assert Checkpoint(folder, discard_stale=True).open({"seed": 2}) == {}
+    kept = Checkpoint(folder)
+    kept.open({"seed": 1})
+    kept.save(0, {"x": np.zeros(1)})
+    assert Checkpoint(folder, restart=True).open({"seed": 1}) == {}
+
+
+def test_a_monte_carlo_resumes_from_its_checkpoint(tmp_path: Path) -> None:
+    cases = ["low", "high"]
+    whole = monte_carlo(bernoulli_trials, cases, trials=60, seed=4, chunk=10)
+    folder = tmp_path / ".checkpoint"
+    kept = Checkpoint(folder)
+    monte_carlo(bernoulli_trials, cases, trials=60, seed=4, chunk=10, checkpoint=kept)
+    for path in sorted(folder.glob("unit-*.npz"))[::2]:
+        path.unlink()  # as if killed with half the batches done
+    again = Checkpoint(folder)
+    assert monte_carlo(bernoulli_trials, cases, 60, 4, chunk=10, checkpoint=again) == whole
+    assert again.resumed == 6
+    with pytest.raises(CheckpointError):
+        monte_carlo(bernoulli_trials, cases, 60, 5, chunk=10, checkpoint=Checkpoint(folder))
+
+
+SMALL_CHUNKS = (
+    "import sys, im_drake.experiment as e; e.TABLE_CHUNK_RUNS = 20; "
+    "from im_drake.cli import main; sys.exit(main(sys.argv[1:]))"
+)
+"""A learn command whose table runs come in chunks of 20: many units, each a fraction of a s."""
+
+LEARN = ["learn", "grab-strut", "--runs", "200", "--iterations", "300", "--observed"]
+LEARN += ["--switch-at", "150", "--keep-runs", "--no-progress"]
+
+
+def _cli(argv: list[str], environment=None, timeout: float = 120) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, "-m", "im_drake.cli", *argv],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        env=environment or {**os.environ, "PYTHONPATH": str(ROOT)},
+    )
+
+
+def _start(argv: list[str]) -> subprocess.Popen:
+    return subprocess.Popen(
+        [sys.executable, "-c", SMALL_CHUNKS, *argv],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env={**os.environ, "PYTHONPATH": str(ROOT)},
+    )
+
+
+def _finish(argv: list[str]) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, "-c", SMALL_CHUNKS, *argv],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        env={**os.environ, "PYTHONPATH": str(ROOT)},
+    )
+
+
+def _wait_for_units(folder: Path, count: int, process: subprocess.Popen) -> None:
+    deadline = time.monotonic() + 120
+    while len(list(folder.glob("unit-*.npz"))) < count:
+        assert process.poll() is None, process.communicate()
+        assert time.monotonic() < deadline
+        time.sleep(0.01)
+
+
+def _files(out: Path) -> dict[str, object]:
+    files: dict[str, object] = {}
+    for path in sorted(out.iterdir()):
+        if path.name == "summary.json":
+            summary = json.loads(path.read_text())
+            summary.pop("learning_seconds")
+            files[path.name] = summary
+        elif path.name == "runs.npz":
+            with np.load(path) as data:
+                files[path.name] = {k: data[k].tobytes() for k in data.files}
+        elif path.is_file():
+            files[path.name] = path.read_bytes()
+    return files
+
+
+@pytest.fixture(scope="module")
+def uninterrupted(tmp_path_factory) -> dict[str, object]:
+    out = tmp_path_factory.mktemp("whole") / "out"
+    done = _finish([*LEARN, "--workers", "2", "--out", str(out)])
+    assert done.returncode == 0, done.stderr
+    return _files(out)
+
+
+@pytest.mark.parametrize("moment", ["boundary", "middle"])
+def test_issue_11_row_10_learn_killed_with_sigkill_resumes_to_the_same_files(
+    tmp_path: Path, uninterrupted, moment: str
+) -> None:
+    out = tmp_path / "out"
+    process = _start([*LEARN, "--workers", "2", "--out", str(out)])
+    _wait_for_units(out / ".checkpoint", 3, process)
+    if moment == "middle":
+        time.sleep(0.1)  # a unit takes about 0.3 s on a worker
+    process.kill()
+    process.communicate()
+    # What kill -9 leaves is never taken for a finished run: no summary.json, nothing beside.
+    assert [p.name for p in tmp_path.iterdir()] == ["out"]
+    assert [p.name for p in out.iterdir()] == [".checkpoint"]
+    kept = len(list((out / ".checkpoint").glob("unit-*.npz")))
+    assert 3 <= kept < 10
+    done = _finish([*LEARN, "--workers", "2", "--out", str(out)])
+    assert done.returncode == 0, done.stderr
+    assert f"resumed: {kept} finished unit(s)" in done.stdout
+    assert _files(out) == uninterrupted
+    assert not (out / ".checkpoint").exists()
+
+
+def test_a_stale_checkpoint_is_refused_and_restart_starts_afresh(tmp_path: Path, capsys) -> None:
+    out = tmp_path / "out"
+    process = _start([*LEARN, "--out", str(out)])
+    _wait_for_units(out / ".checkpoint", 1, process)
+    process.kill()
+    process.communicate()
+    other = ["learn", "grab-strut", "--runs", "4", "--iterations", "20", "--no-progress"]
+    assert main([*other, "--out", str(out)]) == 2
+    error = capsys.readouterr().err
+    assert error.count("\n") == 1 and "holds the checkpoint of another run" in error
+    assert "settings" in error and "--restart" in error
+    assert main([*other, "--out", str(out), "--restart"]) == 0
+    assert "resumed" not in capsys.readouterr().out
+    assert main([*other, "--out", str(tmp_path / "fresh")]) == 0
+    assert _files(out) == _files(tmp_path / "fresh")
+
+
+@pytest.mark.parametrize("sent", [signal.SIGINT, signal.SIGTERM])
+def test_issue_11_row_10_interrupts_print_one_line_saying_how_to_resume(
+    tmp_path: Path, sent: signal.Signals
+) -> None:
+    out = tmp_path / "out"
+    process = _start([*LEARN, "--workers", "2", "--out", str(out)])
+    _wait_for_units(out / ".checkpoint", 2, process)
+    process.send_signal(sent)
+    _, stderr = process.communicate(timeout=60)
+    assert process.returncode == 130
+    word = "interrupted" if sent == signal.SIGINT else "terminated"
+    assert stderr.count("\n") == 1, stderr
+    assert stderr.startswith(f"im-drake: {word}; ") and "run the same command again" in stderr
+    assert [p.name for p in tmp_path.iterdir()] == ["out"]
+    assert [p.name for p in out.iterdir()] == [".checkpoint"]
+
+
+@pytest.mark.drake
+def test_issue_11_row_11_ctrl_c_during_primitive_with_two_workers_is_one_line() -> None:
+    process = subprocess.Popen(
+        [sys.executable, "-m", "im_drake.cli", "primitive", "e2", "MSD4", "--episodes", "60"]
+        + ["--workers", "2", "--no-progress"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env={**os.environ, "PYTHONPATH": str(ROOT)},
+        start_new_session=True,
+    )
+    time.sleep(8)  # the workers build their diagrams and simulate
+    assert process.poll() is None
+    os.killpg(process.pid, signal.SIGINT)  # Ctrl-C reaches the whole process group
+    _, stderr = process.communicate(timeout=60)
+    assert process.returncode == 130
+    assert stderr == "im-drake: interrupted; nothing was written\n"
+
+
+# -- output folders (issue 11) ------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("case", ["file", "below-a-file", "unwritable"])
+def test_issue_11_row_5_learn_out_is_checked_before_any_work(
+    tmp_path: Path, capsys, case: str
+) -> None:
+    a_file = tmp_path / "file"
+    a_file.write_text("x")
+    out = {"file": a_file, "below-a-file": a_file / "out", "unwritable": Path("/proc/im-drake")}
+    huge = ["--runs", "100000", "--iterations", "100000"]  # hours of work, were any done
+    start = time.monotonic()
+    code = main(["learn", "grab-strut", *huge, "--out", str(out[case]), "--no-progress"])
+    assert time.monotonic() - start < 10
+    error = capsys.readouterr().err
+    assert code == 2 and error.count("\n") == 1 and f"--out {out[case]}" in error
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["file"]
+
+
+@pytest.mark.drake
+def test_issue_11_row_5_replay_out_is_checked_before_any_work(tmp_path: Path, capsys) -> None:
+    code = main(["replay", "--out", str(tmp_path)])
+    error = capsys.readouterr().err
+    assert (
+        code == 2 and error == f"im-drake: error: --out {tmp_path}: is a folder; give a file path\n"
+    )
+
+
+def test_issue_11_row_7_a_run_replaces_exactly_its_own_files(tmp_path: Path, capsys) -> None:
+    out = tmp_path / "out"
+    small = ["--runs", "4", "--iterations", "20", "--no-progress", "--out", str(out)]
+    assert main(["learn", "grab-strut", *small, "--observed", "--keep-runs"]) == 0
+    assert {"runs.npz", "curves-lights-on.png", "curves-lights-off.png"} <= {
+        p.name for p in out.iterdir()
+    }
+    (out / "notes.txt").write_text("mine")
+    assert main(["learn", "grab-strut", *small]) == 0
+    capsys.readouterr()
+    assert sorted(p.name for p in out.iterdir()) == [
+        "curves-shared.png",
+        "curves.csv",
+        "notes.txt",
+        "summary.json",
+    ]
+    assert not json.loads((out / "summary.json").read_text())["settings"]["observed"]
+
+
+def test_issue_11_row_17_keep_runs_at_a_huge_size_is_sized_before_work(
+    tmp_path: Path, capsys
+) -> None:
+    check_keep_runs(MACHINE, ExperimentSettings(runs=10_000, iterations=800))
+    warning = capsys.readouterr().err
+    assert warning.startswith("im-drake: warning: --keep-runs: the trajectories of 10000 runs")
+    assert "2.2 GB" in warning and "4.4 GB of memory" in warning and warning.count("\n") == 1
+    out = tmp_path / "out"
+    argv = ["learn", "grab-strut", "--runs", "10000000", "--iterations", "800", "--keep-runs"]
+    assert main([*argv, "--out", str(out), "--no-progress"]) == 2
+    error = capsys.readouterr().err
+    assert error.count("\n") == 1 and "of memory and" in error and "is available" in error
+    assert not out.exists()
+    check_keep_runs(MACHINE, ExperimentSettings(runs=50, iterations=800))
+    assert capsys.readouterr().err == ""
