@@ -321,10 +321,7 @@ def make_arm_diagram(
     diagram = builder.Build()
     diagram.set_name(f"grab_strut_{tracker}" + ("_pac" if with_pac else ""))
     simulator = Simulator(diagram)
-    integrator = ResetIntegratorFromFlags(simulator, "runge_kutta3", parameters.integrator.max_step)
-    integrator.set_target_accuracy(parameters.integrator.accuracy)
-    integrator.set_requested_minimum_step_size(parameters.integrator.min_step)
-    integrator.set_throw_on_minimum_step_size_violation(True)
+    fresh_integrator(simulator, parameters.integrator)
     simulator.set_monitor(_runaway_monitor(diagram, plant, parameters.integrator.runaway_speed))
     return ArmDiagram(
         diagram=diagram,
@@ -338,6 +335,15 @@ def make_arm_diagram(
         pac=pac,
         default_context=simulator.get_context().Clone(),
     )
+
+
+def fresh_integrator(simulator: Simulator, parameters: IntegratorParameters) -> None:
+    """Give ``simulator`` a new RK3 integrator: one that remembers no step size from an earlier
+    simulation, so that a primitive's numbers do not depend on what ran before it."""
+    integrator = ResetIntegratorFromFlags(simulator, "runge_kutta3", parameters.max_step)
+    integrator.set_target_accuracy(parameters.accuracy)
+    integrator.set_requested_minimum_step_size(parameters.min_step)
+    integrator.set_throw_on_minimum_step_size_violation(True)
 
 
 def _runaway_monitor(diagram: Diagram, plant: MultibodyPlant, speed_limit: float):
@@ -602,6 +608,7 @@ class GrabStrutStation:
         first call); a fault is returned as text, never raised."""
         try:
             if initialize:
+                fresh_integrator(arm_diagram.simulator, self.parameters.integrator)
                 arm_diagram.simulator.Initialize()
             arm_diagram.simulator.AdvanceTo(until)
         except RuntimeError as error:

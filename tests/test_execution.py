@@ -90,6 +90,16 @@ def test_monte_carlo_counts_are_identical_serial_on_a_pool_and_on_dask(cluster) 
     assert all(p.faults > 0 for p in serial.values())
 
 
+@pytest.mark.drake
+def test_drake_monte_carlo_counts_and_errors_are_identical_serial_and_on_a_pool() -> None:
+    from systems.primitives import PrimitiveCase, PrimitiveTrials
+
+    case = PrimitiveCase("e2", "MSD4", 0, "M0")
+    serial = monte_carlo(PrimitiveTrials, [case], trials=6, seed=1, chunk=3)
+    pool = monte_carlo(PrimitiveTrials, [case], trials=6, seed=1, chunk=2, workers=2)
+    assert serial == pool  # the error too: no integrator remembers an earlier episode
+
+
 def test_the_scheduler_variable_chooses_dask(cluster, monkeypatch) -> None:
     monkeypatch.setenv("IM_DRAKE_SCHEDULER", cluster.scheduler_address)
     assert Backend.choose(2).scheduler == cluster.scheduler_address
