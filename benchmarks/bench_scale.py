@@ -175,7 +175,7 @@ def main() -> None:
     print(f"Python {sys.version.split()[0]}, distributed {distributed.__version__}; {load()}")
     cluster_s, cluster = timed(
         lambda: distributed.LocalCluster(
-            n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None
+            n_workers=2, threads_per_worker=1, processes=True, dashboard_address=":0"
         )
     )
     print(f"local Dask cluster of 2 workers started in {cluster_s:.1f} s (not in the times below)")

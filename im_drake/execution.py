@@ -8,8 +8,8 @@ depend on the backend or on the number of workers: every unit draws from its own
 spawned from the seed by the caller.
 
 - ``Backend()`` runs the units one after the other in this process;
-- ``Backend(workers=N)`` on N local worker processes (a
-  :class:`concurrent.futures.ProcessPoolExecutor`, fork where available);
+- ``Backend(workers=N)`` on N local worker processes (a :class:`multiprocessing.pool.Pool`, fork
+  where available);
 - ``Backend(cluster=N)`` on a :class:`distributed.LocalCluster` of N worker processes, started for
   the call and closed after it;
 - ``Backend(scheduler="tcp://host:8786")`` on an existing Dask cluster (``dask scheduler`` and
@@ -25,7 +25,6 @@ whole call with that error, on every backend. The optional ``distributed`` packa
 
 from __future__ import annotations
 
-import concurrent.futures
 import multiprocessing
 import os
 import pickle
@@ -89,7 +88,7 @@ def stop_on_sigterm() -> Iterator[None]:
 def interrupted_message(stop: KeyboardInterrupt, checkpoint: Checkpoint | None, units: int) -> str:
     """The one line a command prints when ``stop`` ended it: what is kept, how to resume."""
     how = "terminated" if isinstance(stop, Terminated) else "interrupted"
-    if checkpoint is None:
+    if checkpoint is None or len(checkpoint) == 0:
         return f"{how}; nothing was written"
     return (
         f"{how}; {len(checkpoint)} of {units} units are kept in {checkpoint.folder}: run the same "
@@ -246,27 +245,29 @@ class Backend:
     ) -> Iterator[tuple[int, Record]]:
         context = multiprocessing.get_context("fork" if os.name == "posix" else "spawn")
         ticks = context.SimpleQueue()
-        executor = concurrent.futures.ProcessPoolExecutor(
-            min(self.workers, len(pending)), context, _initialise_pool_worker, (ticks,)
-        )
+        pool = context.Pool(min(self.workers, len(pending)), _initialise_pool_worker, (ticks,))
         clean = False
         try:
-            futures = {executor.submit(_call, *units[i]): i for i in pending}
-            remaining = set(futures)
+            workers = _pool_processes(pool)
+            remaining = {i: pool.apply_async(_call, units[i]) for i in pending}
             while remaining:
-                finished, remaining = concurrent.futures.wait(
-                    remaining, timeout=0.2, return_when=concurrent.futures.FIRST_COMPLETED
-                )
+                remaining[min(remaining)].wait(timeout=0.1)
                 _drain(ticks, bar)
-                for future in sorted(finished, key=futures.__getitem__):
-                    yield futures[future], future.result()
+                for index in sorted(i for i, result in remaining.items() if result.ready()):
+                    yield index, remaining.pop(index).get()
+                if _pool_processes(pool) != workers:
+                    raise ExecutionError(
+                        "a worker process died (killed, or out of memory) and took its unit "
+                        "with it: run the command again (a checkpoint resumes it)"
+                    )
             _drain(ticks, bar)
             clean = True
         finally:
             if clean:
-                executor.shutdown(wait=True)
-            else:
-                _stop_pool(executor)
+                pool.close()
+            else:  # an error or an interrupt: stop at once, the running units are lost
+                pool.terminate()
+            pool.join()
 
     def _dask(
         self, units: Sequence[Unit], pending: list[int], weights: list[int], bar: Any, name: str
@@ -340,16 +341,9 @@ def _drain(ticks: Any, bar: Any) -> None:
         _advance(bar, ticks.get())
 
 
-def _stop_pool(executor: concurrent.futures.ProcessPoolExecutor) -> None:
-    """Stop a pool at once (an error or an interrupt): cancel what has not started, kill the
-    workers (their running units are lost; a checkpoint has the finished ones)."""
-    processes = list(getattr(executor, "_processes", {}).values())
-    for process in processes:
-        if process.is_alive():
-            process.kill()
-    for process in processes:
-        process.join(timeout=5)
-    executor.shutdown(wait=True, cancel_futures=True)
+def _pool_processes(pool: Any) -> set[int]:
+    """The process ids of a pool's workers (a pool replaces a worker that died)."""
+    return {process.pid for process in getattr(pool, "_pool", [])}
 
 
 def _import_distributed() -> Any:
@@ -385,15 +379,23 @@ def local_scheduler(backend: Backend) -> Iterator[str | None]:
 
 @contextmanager
 def _local_cluster(workers: int, distributed: Any) -> Iterator[Any]:
+    """A local Dask cluster whose worker processes leave Ctrl-C to this one (they are started
+    with SIGINT ignored, which Python keeps) and whose logs stay quiet."""
     import logging
 
-    cluster = distributed.LocalCluster(
-        n_workers=workers,
-        threads_per_worker=1,
-        processes=True,
-        dashboard_address=None,
-        silence_logs=logging.ERROR,
-    )
+    in_main_thread = threading.current_thread() is threading.main_thread()
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN) if in_main_thread else None
+    try:
+        cluster = distributed.LocalCluster(
+            n_workers=workers,
+            threads_per_worker=1,
+            processes=True,
+            dashboard_address=":0",
+            silence_logs=logging.CRITICAL,
+        )
+    finally:
+        if in_main_thread:
+            signal.signal(signal.SIGINT, previous)
     try:
         yield cluster
     finally:

@@ -34,7 +34,7 @@ ROOT = Path(__file__).resolve().parent.parent
 def cluster():
     """A real local Dask cluster: 2 worker processes of one thread."""
     with distributed.LocalCluster(
-        n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None
+        n_workers=2, threads_per_worker=1, processes=True, dashboard_address=":0"
     ) as local:
         yield local
 
@@ -192,6 +192,19 @@ def test_a_worker_start_up_error_stops_the_call_with_that_error(workers: int) ->
     assert time.monotonic() - start < 30
 
 
+def _unit_whose_worker_dies(index: int) -> dict:
+    if index == 2:
+        os.kill(os.getpid(), signal.SIGKILL)
+    time.sleep(0.2)
+    return {"index": np.array(index)}
+
+
+def test_a_pool_worker_that_dies_stops_the_call_instead_of_hanging() -> None:
+    units = [(_unit_whose_worker_dies, (i,)) for i in range(6)]
+    with pytest.raises(ExecutionError, match="a worker process died"):
+        Backend(workers=2).map(units)
+
+
 @pytest.mark.drake
 def test_issue_11_row_1_unknown_drake_algorithm_with_two_workers_stops(tmp_path: Path) -> None:
     text = (ROOT / "im_drake" / "data" / "grab_strut_drake.toml").read_text()
@@ -273,6 +286,7 @@ def _start(argv: list[str]) -> subprocess.Popen:
         stderr=subprocess.PIPE,
         text=True,
         env={**os.environ, "PYTHONPATH": str(ROOT)},
+        start_new_session=True,
     )
 
 
@@ -357,14 +371,24 @@ def test_a_stale_checkpoint_is_refused_and_restart_starts_afresh(tmp_path: Path,
     assert _files(out) == _files(tmp_path / "fresh")
 
 
-@pytest.mark.parametrize("sent", [signal.SIGINT, signal.SIGTERM])
+@pytest.mark.parametrize(
+    ("sent", "where"),
+    [
+        (signal.SIGINT, ["--workers", "2"]),
+        (signal.SIGTERM, ["--workers", "2"]),
+        (signal.SIGINT, ["--cluster", "local:2"]),
+    ],
+)
 def test_issue_11_row_10_interrupts_print_one_line_saying_how_to_resume(
-    tmp_path: Path, sent: signal.Signals
+    tmp_path: Path, sent: signal.Signals, where: list[str]
 ) -> None:
     out = tmp_path / "out"
-    process = _start([*LEARN, "--workers", "2", "--out", str(out)])
+    process = _start([*LEARN, *where, "--out", str(out)])
     _wait_for_units(out / ".checkpoint", 2, process)
-    process.send_signal(sent)
+    if sent == signal.SIGINT:
+        os.killpg(process.pid, sent)  # Ctrl-C reaches the whole process group
+    else:
+        process.send_signal(sent)  # SIGTERM to the command only, as `kill` sends it
     _, stderr = process.communicate(timeout=60)
     assert process.returncode == 130
     word = "interrupted" if sent == signal.SIGINT else "terminated"
