@@ -84,6 +84,7 @@ def _report(arguments: argparse.Namespace) -> int:
     if arguments.workers is not None:
         shared["workers"] = arguments.workers
     chosen = Backend.choose(arguments.workers or 1, arguments.cluster, arguments.scheduler)
+    chosen.check()
     with local_scheduler(chosen) as address:
         if address is not None:
             os.environ[SCHEDULER_VARIABLE] = address

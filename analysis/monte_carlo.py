@@ -25,6 +25,7 @@ from im_drake.execution import (
     default_backend,
     interrupted_message,
     resource,
+    tick,
 )
 
 Trial = Callable[[Hashable, np.random.Generator], Outcome]
@@ -74,6 +75,7 @@ def _run_chunk(
             outcomes.append(trial(case, rng))
         except Exception as error:  # noqa: BLE001 - a fault inside a primitive is its failure
             outcomes.append(Outcome(success=False, fault=f"{type(error).__name__}: {error}"))
+        tick(1)
     return {
         "success": np.array([o.success for o in outcomes], dtype=bool),
         "error": np.array([np.nan if o.error is None else o.error for o in outcomes], dtype=float),

@@ -197,13 +197,6 @@ class Backend:
             with _dask_client(self, _import_distributed()):
                 pass
 
-    def describe(self) -> str:
-        if self.cluster is not None:
-            return f"a local Dask cluster of {self.cluster} worker(s)"
-        if self.scheduler is not None:
-            return f"the Dask scheduler at {self.scheduler}"
-        return "this process" if self.workers == 1 else f"{self.workers} worker processes"
-
     def map(
         self,
         units: Sequence[Unit],
@@ -282,7 +275,18 @@ class Backend:
             try:
                 for future in distributed.as_completed(futures):
                     index = futures[future]
-                    record = future.result()
+                    try:
+                        record = future.result()
+                    except distributed.KilledWorker:
+                        raise ExecutionError(
+                            f"{name} {index} was lost with every worker that ran it (killed, or "
+                            "out of memory): run the command again (a checkpoint resumes it)"
+                        ) from None
+                    except distributed.comm.CommClosedError:
+                        raise ExecutionError(
+                            "lost the connection to the Dask scheduler: run the command again "
+                            "(a checkpoint resumes it)"
+                        ) from None
                     _advance(bar, weights[index])
                     yield index, record
             finally:
