@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from analysis.files import write_atomically
+from im_drake.checkpoint import Checkpoint
 from im_drake.experiment import ExperimentResult, ExperimentSettings, Schedule, run_experiment
 from im_drake.hlsa import Coordination
 from im_drake.machine import load_machine
@@ -69,6 +70,12 @@ def drake_learning(
         stored = read_cache(cache, fingerprint, settings)
         if stored is not None:
             return stored
+    # The finished runs are kept beside the cache, so that an interrupted report resumes.
+    checkpoint = (
+        Checkpoint(cache.with_name(cache.name + ".checkpoint"), discard_stale=True)
+        if cache is not None
+        else None
+    )
     result = run_experiment(
         load_machine(MACHINE_NAME),
         settings,
@@ -76,9 +83,11 @@ def drake_learning(
         workers=workers,
         keep_trajectories=True,
         progress=progress,
+        checkpoint=checkpoint,
     )
     if cache is not None:
         write_atomically(cache, cache_bytes(result, fingerprint))
+        checkpoint.remove()
     return result
 
 

@@ -32,6 +32,7 @@ from scipy import stats
 from threadpoolctl import threadpool_limits
 
 from im_drake.design import Design, conditional_reliabilities, optimal_design
+from im_drake.execution import Backend, default_backend
 from im_drake.hierarchy import KEYINGS, Hierarchy, Keying
 from im_drake.learner import Learner, PriorBelief
 from im_drake.machine import Machine, MachineError
@@ -188,10 +189,12 @@ def compare(
     environment: Callable | None = None,
     *,
     workers: int = 1,
+    backend: Backend | None = None,
     progress: Callable[[int], None] | None = None,
 ) -> CompareResult:
     """Run every scheme of ``settings`` (table environment from ``truth`` when ``environment`` is
-    None, else the environment factory, e.g. Drake's) and record the three measures."""
+    None, else the environment factory, e.g. Drake's, its runs on ``backend``: default
+    ``workers`` local processes) and record the three measures."""
     truth = machine if truth is None else truth
     check_truth(machine, truth)
     for entry in settings.schemes:
@@ -209,7 +212,13 @@ def compare(
             from im_drake.experiment import run_compare_episodes
 
             within, gap = run_compare_episodes(
-                machine, truth, settings, index, environment, workers, progress
+                machine,
+                truth,
+                settings,
+                index,
+                environment,
+                backend or default_backend(workers),
+                progress,
             )
         curves.append(SchemeCurves(spec, within, gap, time.perf_counter() - start))
     name = (

@@ -9,7 +9,7 @@ import argparse
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from im_drake.cli import seed_int
+from im_drake.cli import check_output_file, seed_int
 from im_drake.machine import MachineError
 
 if TYPE_CHECKING:
@@ -83,6 +83,7 @@ def _replay(arguments: argparse.Namespace) -> int:
 
     lights = lights_state(arguments.state)
     scenario = scenario_from(arguments)
+    check_output_file(arguments.out)
     machine = load_machine()
     design = parse_design(DEFAULT_DESIGN if arguments.design is None else arguments.design, machine)
     task, algorithms = resolve_design(machine, design)
