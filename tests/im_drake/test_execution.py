@@ -27,7 +27,7 @@ from im_drake.machine import MachineError, load_machine
 distributed = pytest.importorskip("distributed")
 
 MACHINE = load_machine()
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 
 
 @pytest.fixture(scope="module")
@@ -401,7 +401,7 @@ def test_issue_11_row_10_interrupts_print_one_line_saying_how_to_resume(
 @pytest.mark.drake
 def test_issue_11_row_11_ctrl_c_during_primitive_with_two_workers_is_one_line() -> None:
     process = subprocess.Popen(
-        [sys.executable, "-m", "im_drake.cli", "primitive", "e2", "MSD4", "--episodes", "60"]
+        [sys.executable, "-m", "im_drake.cli", "primitive", "e2", "MSD4", "--episodes", "600"]
         + ["--workers", "2", "--no-progress"],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
