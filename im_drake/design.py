@@ -275,6 +275,20 @@ def rank_designs(designs: Sequence[Design]) -> tuple[Design, ...]:
     return tuple(designs[i] for i in sorted(range(len(designs)), key=lambda i: (group_of[i], i)))
 
 
+ENUMERATION_LIMIT = 50_000
+"""The most designs :func:`enumerate_designs` lists; beyond it :func:`optimal_design` searches by
+dynamic programming over the reliability-cost front instead of listing designs."""
+
+
+def design_count(machine: Machine, per: Per = "event") -> int:
+    """The number of designs (every task times its algorithm assignments), without listing them."""
+    total = 0
+    for task in machine.grammar.tasks():
+        units = task.events if per == "occurrence" else tuple(dict.fromkeys(task.events))
+        total += math.prod(len(machine.event(e).algorithms) for e in units)
+    return total
+
+
 def enumerate_designs(
     machine: Machine,
     state: str | int,
@@ -283,7 +297,16 @@ def enumerate_designs(
     per: Per = "event",
     rho: float | None = None,
 ) -> tuple[Design, ...]:
-    """All designs of ``machine`` in ``state``, least J first; ``rho`` defaults to the machine's."""
+    """All designs of ``machine`` in ``state``, least J first; ``rho`` defaults to the machine's.
+
+    Raises :class:`ValueError` naming the count when there are more than
+    :data:`ENUMERATION_LIMIT` designs (:func:`optimal_design` still finds the optimum)."""
+    count = design_count(machine, per)
+    if count > ENUMERATION_LIMIT:
+        raise ValueError(
+            f"machine {machine.name!r} has {count} designs, more than the {ENUMERATION_LIMIT} "
+            f"that are listed; its optimum is found without listing them (optimal_design)"
+        )
     reliabilities = conditional_reliabilities(machine, state, source)
     weight = machine.rho if rho is None else rho
     designs = [
@@ -302,8 +325,112 @@ def optimal_design(
     per: Per = "event",
     rho: float | None = None,
 ) -> Design:
-    """The least-J design in ``state`` (the first in file order among ties)."""
-    return enumerate_designs(machine, state, source, per=per, rho=rho)[0]
+    """The least-J design in ``state`` (the first in file order among ties).
+
+    Up to :data:`ENUMERATION_LIMIT` designs by enumeration; beyond it by dynamic programming over
+    each task's reliability-cost Pareto front (exact; among designs tied in J it keeps the first
+    found, which may differ from the file-order rule)."""
+    if design_count(machine, per) <= ENUMERATION_LIMIT:
+        return enumerate_designs(machine, state, source, per=per, rho=rho)[0]
+    reliabilities = conditional_reliabilities(machine, state, source)
+    weight = machine.rho if rho is None else rho
+    best: Design | None = None
+    for task in machine.grammar.tasks():
+        design = _best_in_task(machine, task, reliabilities, weight, per)
+        if best is None or design.objective < best.objective - TIE_TOLERANCE:
+            best = design
+    assert best is not None
+    return best
+
+
+MAX_SOURCE_ASSIGNMENTS = 10_000
+"""The most assignments of a task's context-source events the dynamic programme branches on."""
+
+
+def _best_in_task(
+    machine: Machine,
+    task: Task,
+    reliabilities: Mapping[tuple[str, str, str], float],
+    rho: float,
+    per: Per,
+) -> Design:
+    """The least-J design of one task without listing its designs.
+
+    The units (events, or occurrences with ``per="occurrence"``) that are sources of a context
+    are branched on; given them, every other unit's reliability and cost are fixed per algorithm
+    and independent, so the (R, C) pairs are combined unit by unit keeping only the Pareto front
+    (no pair with less C and more R), whose least ``1 - R + rho C`` is the optimum.
+    """
+    positions = range(len(task.events))
+    if per == "occurrence":
+        units = [[p] for p in positions]
+    else:
+        first: dict[str, list[int]] = {}
+        for p in positions:
+            first.setdefault(task.events[p], []).append(p)
+        units = list(first.values())
+    sources = {
+        source
+        for e in task.events
+        if machine.event(e).context is not None
+        for source in machine.event(e).context.sources
+    }
+    source_units = [u for u in units if task.events[u[0]] in sources]
+    free_units = [u for u in units if task.events[u[0]] not in sources]
+    names = [[a.name for a in machine.event(task.events[u[0]]).algorithms] for u in units]
+    options = {id(u): n for u, n in zip(units, names, strict=True)}
+    branches = math.prod(len(options[id(u)]) for u in source_units)
+    if branches > MAX_SOURCE_ASSIGNMENTS:
+        raise ValueError(
+            f"task '{task}' has {branches} assignments of its context sources, more than "
+            f"{MAX_SOURCE_ASSIGNMENTS}: its optimum cannot be searched"
+        )
+    best: tuple[float, list[str]] | None = None
+    for chosen in itertools.product(*(options[id(u)] for u in source_units)):
+        algorithms = [""] * len(task.events)
+        for unit, name in zip(source_units, chosen, strict=True):
+            for p in unit:
+                algorithms[p] = name
+        contexts = machine.occurrence_contexts(task, algorithms)
+
+        def unit_value(
+            unit: list[int], name: str, contexts: tuple[str, ...] = contexts
+        ) -> tuple[float, float]:
+            event = machine.event(task.events[unit[0]])
+            cost = event.algorithms[event.algorithm_index(name)].cost * len(unit)
+            r = math.prod(reliabilities[(event.id, name, contexts[p])] for p in unit)
+            return r, cost
+
+        base_r, base_c = 1.0, 0.0
+        for unit, name in zip(source_units, chosen, strict=True):
+            r, c = unit_value(unit, name)
+            base_r, base_c = base_r * r, base_c + c
+        front: list[tuple[float, float, tuple[str, ...]]] = [(base_r, base_c, ())]
+        for unit in free_units:
+            values = [(*unit_value(unit, name), name) for name in options[id(unit)]]
+            combined = sorted(
+                (
+                    (r * vr, c + vc, picks + (name,))
+                    for r, c, picks in front
+                    for vr, vc, name in values
+                ),
+                key=lambda item: (item[1], -item[0]),
+            )
+            front, highest = [], -1.0
+            for item in combined:
+                if item[0] > highest:
+                    front.append(item)
+                    highest = item[0]
+        for r, c, picks in front:
+            objective = 1.0 - r + rho * c
+            if best is None or objective < best[0] - TIE_TOLERANCE:
+                full = list(algorithms)
+                for unit, name in zip(free_units, picks, strict=True):
+                    for p in unit:
+                        full[p] = name
+                best = (objective, full)
+    assert best is not None
+    return _score(machine, task, tuple(best[1]), reliabilities, rho)
 
 
 def optimal_designs(

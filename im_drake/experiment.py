@@ -84,6 +84,10 @@ class Schedule:
         return np.array([self.state_at(t) for t in range(1, iterations + 1)])
 
 
+PAPER_ENGINE_MAX_ALGORITHMS = 64
+"""Events with more algorithms go to the general learner: the compiled HLSA's segment layout
+builds an (algorithms x algorithms) matrix per level."""
+
 PAPER_FORGETTING = 0.95
 """The forgetting factor of the reliability estimates in the paper's experiment."""
 
@@ -129,6 +133,7 @@ class ExperimentSettings:
             parse_scheme(self.scheme).name == "fu"
             and not machine.has_contexts
             and self.prior is None
+            and max(len(e.algorithms) for e in machine.events) <= PAPER_ENGINE_MAX_ALGORITHMS
         )
 
     def learning_config(self) -> LearningConfig:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import re
 from collections.abc import Sequence
 from pathlib import Path
@@ -13,6 +14,21 @@ from matplotlib.figure import Figure
 from im_drake.experiment import ExperimentResult
 
 LINE_STYLES = ("-", "--", ":", "-.")
+
+MAX_LINES = 20
+"""The most alternatives drawn per decision: those of least final estimated J (every one is in
+``curves.csv``)."""
+
+
+def _most_relevant(result: ExperimentResult, state_set: int, members: list[int]) -> list[int]:
+    """At most :data:`MAX_LINES` of ``members``: every one when they fit, else those of least
+    estimated J after the last iteration (the optimum among them), in file order."""
+    if len(members) <= MAX_LINES:
+        return members
+    final = result.mean[-1, 1, state_set]
+    kept = sorted(sorted(members, key=lambda i: final[i])[:MAX_LINES])
+    return kept
+
 
 MAX_COLUMNS = 12
 """Most decisions one figure draws (one column each); a larger machine's are all in the CSV."""
@@ -65,9 +81,10 @@ def plot_curves(
     switches = [first - 1 for first, _ in result.settings.schedule.changes[1:]]
     for column, decision in enumerate(decisions):
         members = [i for i, a in enumerate(result.alternatives) if a.decision == decision]
+        drawn = _most_relevant(result, state_set, members)
         for quantity, ylabel in ((0, "probability"), (1, "1 - R + rho C")):
             ax = axes[quantity, column]
-            for style, i in zip(LINE_STYLES * 3, members, strict=False):
+            for i, style in zip(drawn, itertools.cycle(LINE_STYLES), strict=False):
                 mean = result.mean[:, quantity, state_set, i]
                 band = 1.96 * np.nan_to_num(result.se[:, quantity, state_set, i])
                 label = result.alternatives[i].name
@@ -81,7 +98,11 @@ def plot_curves(
             ax.grid(alpha=0.3)
             if quantity == 0:
                 ax.set_ylim(0.0, 1.02)
-                ax.set_title(decision)
+                hidden = len(members) - len(drawn)
+                ax.set_title(
+                    decision + (f" ({hidden} of least final J left out)" if hidden else ""),
+                    fontsize=9,
+                )
                 ax.legend(fontsize=7, loc="best")
             else:
                 ax.set_xlabel("iterations")

@@ -19,6 +19,10 @@ from typing import Any
 
 PROBABILITY_TOLERANCE = 1e-9
 
+MAX_TASKS = 200_000
+"""The most tasks (complete derivations) a grammar may derive: the learner rates every task at
+every iteration, so a larger grammar is refused at load, naming its count."""
+
 MAX_RHO = 1e6
 """Largest ``rho`` a machine file may give: with costs up to :data:`MAX_COST` every ``J`` stays a
 finite float (``rho * C`` at most 1e12 per event)."""
@@ -132,12 +136,16 @@ class Event:
         """The event's context values (``("",)``, :data:`NO_CONTEXT`, when it declares none)."""
         return (NO_CONTEXT,) if self.context is None else tuple(self.context.values)
 
+    @functools.cached_property
+    def _index(self) -> dict[str, int]:
+        return {algorithm.name: index for index, algorithm in enumerate(self.algorithms)}
+
     def algorithm_index(self, name: str) -> int:
-        for index, algorithm in enumerate(self.algorithms):
-            if algorithm.name == name:
-                return index
-        known = ", ".join(a.name for a in self.algorithms)
-        raise MachineError(f"event {self.id!r} has no algorithm {name!r} (known: {known})")
+        index = self._index.get(name)
+        if index is None:
+            known = ", ".join(a.name for a in self.algorithms)
+            raise MachineError(f"event {self.id!r} has no algorithm {name!r} (known: {known})")
+        return index
 
 
 @dataclass(frozen=True)
@@ -224,10 +232,14 @@ class Machine:
     events: tuple[Event, ...]
     grammar: Grammar
 
+    @functools.cached_property
+    def _events_by_id(self) -> dict[str, Event]:
+        return {event.id: event for event in self.events}
+
     def event(self, event_id: str) -> Event:
-        for event in self.events:
-            if event.id == event_id:
-                return event
+        event = self._events_by_id.get(event_id)
+        if event is not None:
+            return event
         known = ", ".join(e.id for e in self.events)
         raise MachineError(f"unknown event {event_id!r} (known: {known})")
 
@@ -795,7 +807,35 @@ def _grammar(table: Mapping[str, Any], events: set[str], where: _Where) -> Gramm
             f"the grammar is recursive ({' -> '.join(cycle)}), so its language is infinite; the "
             f"HLSA needs a finite set of tasks: remove the cycle"
         )
+    tasks = _count_tasks(productions, lhs_set, start)
+    if tasks > MAX_TASKS:
+        raise place.error(
+            f"the grammar derives {tasks} tasks, more than the limit of {MAX_TASKS} (the "
+            f"learner rates every task at every iteration): make the grammar smaller"
+        )
     return Grammar(start=start, productions=productions)
+
+
+def _count_tasks(productions: tuple[Production, ...], nonterminals: set[str], start: str) -> int:
+    """The number of complete derivations from ``start`` of an acyclic grammar, without listing
+    them: ``count(X)`` is the sum over X's productions of the count of its tail (1 without)."""
+    count: dict[str, int] = {}
+    by_lhs: dict[str, list[Production]] = {}
+    for production in productions:
+        by_lhs.setdefault(production.lhs, []).append(production)
+    stack = [start]
+    while stack:
+        symbol = stack[-1]
+        tails = [p.rhs[-1] for p in by_lhs[symbol] if p.rhs[-1] in nonterminals]
+        pending = [t for t in tails if t not in count]
+        if pending:
+            stack.extend(pending)
+            continue
+        stack.pop()
+        count[symbol] = sum(
+            count[p.rhs[-1]] if p.rhs[-1] in nonterminals else 1 for p in by_lhs[symbol]
+        )
+    return count[start]
 
 
 def _production(index: int, item: Any, where: _Where) -> Production:
