@@ -428,7 +428,7 @@ def test_random_context_machines_have_contexts() -> None:
     """The strategy does produce contexts (so the test above exercises them)."""
     seen = []
 
-    @settings(max_examples=40, deadline=None, database=None)
+    @settings(max_examples=40, deadline=None, database=None, derandomize=True)
     @given(machine=context_machines())
     def collect(machine: Machine) -> None:
         seen.append(machine.has_contexts)
