@@ -9,6 +9,7 @@ the number of workers.
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 import time
@@ -232,8 +233,9 @@ class ExperimentResult:
     def set_names(self) -> tuple[str, ...]:
         return self.machine.states if self.settings.observed else ("shared",)
 
-    @property
+    @functools.cached_property
     def alternatives(self) -> tuple[Alternative, ...]:
+        """The recorded alternatives (:func:`alternatives`), built once."""
         return alternatives(self.machine, self.settings.coordination)
 
 

@@ -200,6 +200,12 @@ class Grammar:
         return {lhs: tuple(indices) for lhs, indices in members.items()}
 
     def tasks(self) -> tuple[Task, ...]:
+        """Every complete derivation from the start symbol, depth first in production order
+        (derived once per grammar, then kept)."""
+        return self._tasks
+
+    @functools.cached_property
+    def _tasks(self) -> tuple[Task, ...]:
         """Every complete derivation from the start symbol, depth first in production order.
 
         Iterative (an explicit stack), so that a grammar of any depth derives without recursion.
