@@ -34,7 +34,8 @@ def main() -> None:
     arguments = parser.parse_args()
     drake, table = rows(arguments.drake), rows(arguments.table)
     print(
-        "| scheme | iteration | Drake: runs within 0.01 of J* | table prediction | 95% range | agrees |"
+        "| scheme | iteration | Drake: runs within 0.01 of J* | table prediction "
+        "| 95% range | agrees |"
     )
     print("|---|---|---|---|---|---|")
     for scheme in dict.fromkeys(s for s, _ in drake):
