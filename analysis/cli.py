@@ -76,8 +76,15 @@ def register(commands: argparse._SubParsersAction) -> None:
     )
     primitive.add_argument("--seed", type=seed_int, default=0, help="seed, >= 0 (default: 0)")
     scenario_option(primitive)
+    primitive.add_argument(
+        "--out",
+        type=Path,
+        default=None,
+        help="folder for primitive.json (the result) and, while it runs, the checkpoint of its "
+        "finished batches of episodes: a run killed at any moment resumes (default: print only)",
+    )
     primitive.add_argument("--no-progress", action="store_true", help="hide the progress bar")
-    execution_options(primitive, resumable=False)
+    execution_options(primitive)
     primitive.set_defaults(handler=_primitive)
 
     report = commands.add_parser(
@@ -136,11 +143,13 @@ def register(commands: argparse._SubParsersAction) -> None:
 
 
 def _primitive(arguments: argparse.Namespace) -> int:
+    import dataclasses
     import functools
 
     from analysis.monte_carlo import monte_carlo
-    from im_drake.cli import backend
+    from im_drake.cli import backend, check_output_folder, checkpoint, print_resumed
     from im_drake.machine import MachineError
+    from im_drake.results import strict_json
     from systems.cli import lights_state, scenario_from
     from systems.primitives import GRASP_EVENTS, PrimitiveCase, PrimitiveTrials
 
@@ -152,6 +161,11 @@ def _primitive(arguments: argparse.Namespace) -> int:
         raise MachineError(f"--pose-source applies to grasps (e2, e5), not {arguments.event}")
     case = PrimitiveCase(arguments.event, arguments.algorithm, lights, source or "")
     scenario = scenario_from(arguments)
+    kept = None
+    if arguments.out is not None:
+        check_output_folder(arguments.out)
+        kept = checkpoint(arguments, arguments.out)
+        kept.context["scenario"] = repr(scenario)
     result = monte_carlo(
         functools.partial(PrimitiveTrials, scenario),
         [case],
@@ -159,6 +173,7 @@ def _primitive(arguments: argparse.Namespace) -> int:
         arguments.seed,
         backend=backend(arguments),
         progress=not arguments.no_progress,
+        checkpoint=kept,
     )[case]
     low, high = result.interval()
     condition = f", pose from {case.pose_source}" if case.pose_source else ""
@@ -168,6 +183,21 @@ def _primitive(arguments: argparse.Namespace) -> int:
         f"95% Wilson [{low:.3f}, {high:.3f}]  ({result.successes}/{result.trials} episodes)"
     )
     print(f"mean measured error: {result.mean_error:.4g}; faults: {result.faults}")
+    if kept is not None:
+        record = {
+            "case": dataclasses.asdict(case),
+            "episodes": arguments.episodes,
+            "seed": arguments.seed,
+            "result": dataclasses.asdict(result),
+            "interval": [low, high],
+        }
+        target = arguments.out / "primitive.json"
+        scratch = target.with_name(f".{target.name}.partial")
+        scratch.write_text(strict_json(record) + "\n", encoding="utf-8")
+        os.replace(scratch, target)
+        kept.remove()
+        print_resumed(kept)
+        print(f"wrote {target}")
     return 0
 
 

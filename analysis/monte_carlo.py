@@ -126,7 +126,7 @@ def monte_carlo(
         finished = checkpoint.open(
             {
                 "command": "monte_carlo",
-                "trials_of": f"{factory.__module__}.{factory.__qualname__}",
+                "trials_of": f"{_named(factory).__module__}.{_named(factory).__qualname__}",
                 "cases": [repr(case) for case in cases],
                 "trials": trials,
                 "seed": seed,
@@ -149,3 +149,8 @@ def monte_carlo(
         case: _summarise([r for (c, _, _), r in zip(jobs, records, strict=True) if c == index])
         for index, case in enumerate(cases)
     }
+
+
+def _named(factory: TrialFactory) -> TrialFactory:
+    """The function behind a trial factory (a ``functools.partial`` names its function)."""
+    return getattr(factory, "func", factory)

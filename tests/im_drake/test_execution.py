@@ -479,3 +479,31 @@ def test_issue_11_row_17_keep_runs_at_a_huge_size_is_sized_before_work(
     assert not out.exists()
     check_keep_runs(MACHINE, ExperimentSettings(runs=50, iterations=800))
     assert capsys.readouterr().err == ""
+
+
+@pytest.mark.drake
+def test_primitive_killed_with_sigkill_resumes_to_the_same_result(tmp_path: Path) -> None:
+    argv = ["primitive", "e2", "MSD4", "--episodes", "150", "--no-progress"]
+    whole = _cli([*argv, "--out", str(tmp_path / "whole")], timeout=300)
+    assert whole.returncode == 0, whole.stderr
+    out = tmp_path / "out"
+    process = subprocess.Popen(
+        [sys.executable, "-m", "im_drake.cli", *argv, "--out", str(out)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env={**os.environ, "PYTHONPATH": str(ROOT)},
+        start_new_session=True,
+    )
+    _wait_for_units(out / ".checkpoint", 2, process)
+    os.killpg(process.pid, signal.SIGKILL)
+    process.communicate(timeout=60)
+    assert not (out / "primitive.json").exists()  # what kill -9 leaves is not a result
+    stale = _cli([*argv[:4], "100", "--no-progress", "--out", str(out)], timeout=300)
+    assert stale.returncode == 2 and stale.stderr.count("\n") == 1, stale.stderr
+    assert "checkpoint" in stale.stderr
+    resumed = _cli([*argv, "--out", str(out)], timeout=300)
+    assert resumed.returncode == 0, resumed.stderr
+    assert "resumed: " in resumed.stdout
+    assert (out / "primitive.json").read_bytes() == (tmp_path / "whole/primitive.json").read_bytes()
+    assert not (out / ".checkpoint").exists()
