@@ -485,15 +485,19 @@ def _progress_option(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-progress", action="store_true", help="do not show a progress bar")
 
 
-def seed_int(text: str) -> int:
-    """argparse type: a seed, a whole number >= 0."""
+def _whole_number(text: str, minimum: int, what: str) -> int:
     try:
         value = int(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"a seed must be >= 0, got {value}")
+    if value < minimum:
+        raise argparse.ArgumentTypeError(f"{what} >= {minimum}, got {value}")
     return value
+
+
+def seed_int(text: str) -> int:
+    """argparse type: a seed, a whole number >= 0."""
+    return _whole_number(text, 0, "a seed must be")
 
 
 def _reproduce_iterations(text: str) -> int:
@@ -508,13 +512,7 @@ def _reproduce_iterations(text: str) -> int:
 
 def positive_int(text: str) -> int:
     """argparse type: a whole number >= 1."""
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
-    return value
+    return _whole_number(text, 1, "must be")
 
 
 def _version() -> str:

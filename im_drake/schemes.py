@@ -50,6 +50,11 @@ class Observation:
     alive: np.ndarray
     counts: np.ndarray
 
+    def executed(self) -> tuple[int, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """``(q, automaton, slot, success, run)`` of the runs that had an occurrence."""
+        runs = np.flatnonzero(self.alive)
+        return self.q, self.automaton[runs], self.slot[runs], self.success[runs], runs
+
 
 @dataclass
 class Prior:
@@ -217,19 +222,11 @@ class ProbabilityScheme(Scheme):
         return np.minimum(slot, self.h.sizes[automaton] - 1)
 
     def observe(self, seen: Observation) -> None:
-        q, automaton, slot, success, alive = (
-            seen.q,
-            seen.automaton,
-            seen.slot,
-            seen.success,
-            seen.alive,
-        )
-        runs = self._columns[alive]
-        k, j = automaton[alive], slot[alive]
+        q, k, j, z, runs = seen.executed()
         weight = self._weight[q, k, j, runs] * self.forgetting + 1.0
         self._weight[q, k, j, runs] = weight
         estimate = self._estimate[q, k, j, runs]
-        self._estimate[q, k, j, runs] = estimate + (success[alive] - estimate) / weight
+        self._estimate[q, k, j, runs] = estimate + (z - estimate) / weight
         h = self.h
         cost = (
             1.0 - self._estimate[q, k, :, runs] + (h.weighted_cost + h.padding_cost)[k]
@@ -388,15 +385,7 @@ class PosteriorScheme(Scheme):
         return self._best[automaton, self._columns]
 
     def observe(self, seen: Observation) -> None:
-        q, automaton, slot, success, alive = (
-            seen.q,
-            seen.automaton,
-            seen.slot,
-            seen.success,
-            seen.alive,
-        )
-        runs = self._columns[alive]
-        k, j, z = automaton[alive], slot[alive], success[alive]
+        q, k, j, z, runs = seen.executed()
         self._successes[q, k, j, runs] += z
         self._failures[q, k, j, runs] += 1.0 - z
 
@@ -502,8 +491,8 @@ class DiscountedThompson(Thompson):
 
     def observe(self, seen: Observation) -> None:
         if self.per_arm:
-            q, automaton, slot, alive = seen.q, seen.automaton, seen.slot, seen.alive
-            index = (q, automaton[alive], slot[alive], self._columns[alive])
+            q, k, j, _, runs = seen.executed()
+            index = (q, k, j, runs)
             gamma = self.discount
             prior_s = np.broadcast_to(self._prior_successes, self._successes.shape)[index]
             prior_f = np.broadcast_to(self._prior_failures, self._failures.shape)[index]
@@ -544,16 +533,9 @@ class ChangeDetectionThompson(Thompson):
 
     def observe(self, seen: Observation) -> None:
         super().observe(seen)
-        q, automaton, slot, success, alive = (
-            seen.q,
-            seen.automaton,
-            seen.slot,
-            seen.success,
-            seen.alive,
-        )
+        q, k, j, z, runs = seen.executed()
         shape = self._seen.shape
-        flat = np.ravel_multi_index((q, automaton[alive], slot[alive], self._columns[alive]), shape)
-        z = success[alive].astype(float)
+        flat = np.ravel_multi_index((q, k, j, runs), shape)
         seen_all, reference_all = self._seen.reshape(-1), self._reference.reshape(-1)
         upper_all, lower_all = self._upper.reshape(-1), self._lower.reshape(-1)
         seen = seen_all[flat] + 1.0
