@@ -203,7 +203,7 @@ def most_probable_design(
     algorithms: list[str] = []
     for position, event_id in enumerate(task.events):
         event = machine.event(event_id)
-        padded = algorithms + [event.algorithms[0].name] * (len(task.events) - position)
+        padded = algorithms + [machine.event(e).algorithms[0].name for e in task.events[position:]]
         key = keyed.occurrence_keys(machine, task, padded)[position]
         probabilities = algorithm_p[(event_id, key)]
         best = max(range(len(event.algorithms)), key=lambda j: (probabilities[j], -j))

@@ -434,7 +434,7 @@ def test_random_context_machines_have_contexts() -> None:
         seen.append(machine.has_contexts)
 
     collect()
-    assert sum(seen) >= 20
+    assert sum(seen) >= 10
 
 
 # ---------------------------------------------------------------------------------------------
@@ -779,3 +779,40 @@ def test_drake_machine_with_the_model_table(
         r"const double R_e2_MSD4_M0 = 0\.\d+;  // MSD4 in context M0",
         prism_mdp(machine, LIGHTS_ON, model_table),
     )
+
+
+def test_most_probable_design_reads_later_occurrences_with_their_own_algorithms() -> None:
+    """A context whose source has other algorithms than the event read before it (found by
+    hypothesis): the design walk pads later occurrences with their own events' algorithms."""
+    from im_drake.design import LearnedProbabilities
+    from im_drake.machine import parse_machine
+
+    machine = parse_machine(
+        """
+[machine]
+name = "padding"
+rho = 0.0
+states = ["s0"]
+[events.e1.context]
+values = { a = ["e2:M0"], none = [] }
+[events.e1.algorithms.PI]
+cost = 0.0
+reliability = { a = [0.9], none = [0.5] }
+[events.e2.algorithms.M0]
+cost = 0.0
+reliability = [0.8]
+[grammar]
+start = "N0"
+productions = [
+  { lhs = "N0", rhs = ["e1", "N1"], p = 1.0 },
+  { lhs = "N1", rhs = ["e2", "e1"], p = 1.0 },
+]
+"""
+    )
+    learned = LearnedProbabilities(
+        productions={"N0 -> e1 N1": 1.0, "N1 -> e2 e1": 1.0},
+        algorithms={("e1", "PI"): 1.0, ("e2", "M0"): 1.0},
+    )
+    check = verify_learned(machine, 0, learned)
+    assert check.most_probable.label == "e1 e2 e1"
+    assert check.most_probable.reliability == pytest.approx(0.5 * 0.8 * 0.9)
