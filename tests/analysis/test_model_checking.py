@@ -784,7 +784,7 @@ def test_drake_machine_with_the_model_table(
 def test_most_probable_design_reads_later_occurrences_with_their_own_algorithms() -> None:
     """A context whose source has other algorithms than the event read before it (found by
     hypothesis): the design walk pads later occurrences with their own events' algorithms."""
-    from im_drake.design import LearnedProbabilities
+    from analysis.model_checking import Learned
     from im_drake.machine import parse_machine
 
     machine = parse_machine(
@@ -809,9 +809,10 @@ productions = [
 ]
 """
     )
-    learned = LearnedProbabilities(
+    learned = Learned(
         productions={"N0 -> e1 N1": 1.0, "N1 -> e2 e1": 1.0},
-        algorithms={("e1", "PI"): 1.0, ("e2", "M0"): 1.0},
+        algorithms={("e1", "a", "PI"): 1.0, ("e1", "none", "PI"): 1.0, ("e2", "", "M0"): 1.0},
+        keying="context",
     )
     check = verify_learned(machine, 0, learned)
     assert check.most_probable.label == "e1 e2 e1"
