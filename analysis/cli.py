@@ -349,12 +349,7 @@ def _verify(arguments: argparse.Namespace) -> int:
     from im_drake.results import strict_json
 
     machine = load_machine(arguments.machine)
-    missing = [
-        f"events.{event.id}.algorithms.{algorithm.name}"
-        for event in machine.events
-        for algorithm in event.algorithms
-        if algorithm.reliability is None and algorithm.conditional is None
-    ]
+    missing = machine.missing_reliabilities
     if missing:
         raise ValueError(
             f"{arguments.machine}: machine {machine.name!r} has no reliability for {missing[0]}"

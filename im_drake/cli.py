@@ -191,9 +191,6 @@ def build_parser() -> argparse.ArgumentParser:
     )
     _learning_options(learn)
     learn.add_argument(
-        "--seed", type=seed_int, default=0, help="seed of all randomness, >= 0 (default: 0)"
-    )
-    learn.add_argument(
         "--env",
         default="table",
         help="environment: table (Bernoulli draws from the machine file) or one registered "
@@ -271,9 +268,6 @@ def build_parser() -> argparse.ArgumentParser:
     )
     _learning_options(compare, schemes=False, forgetting=True)
     compare.add_argument(
-        "--seed", type=seed_int, default=0, help="seed of all randomness, >= 0 (default: 0)"
-    )
-    compare.add_argument(
         "--env",
         default="table",
         help="environment: table (Bernoulli draws from the truth table) or a registered one "
@@ -313,6 +307,9 @@ def _learning_options(
             help=f"learning scheme: {', '.join(SCHEMES)} (default: fu, the paper's; see "
             "docs/design.md for each scheme's parameters)",
         )
+    parser.add_argument(
+        "--seed", type=seed_int, default=0, help="seed of all randomness, >= 0 (default: 0)"
+    )
     if forgetting:
         parser.add_argument(
             "--forgetting",

@@ -70,12 +70,7 @@ def table_reliability(machine: Machine) -> dict[tuple, float]:
     """The reliabilities written in the machine file (the paper's Table 1), as a source keyed
     ``(event, algorithm, state)``, and ``(event, algorithm, state, context value)`` for events
     with a context."""
-    missing = [
-        f"events.{event.id}.algorithms.{algorithm.name}"
-        for event in machine.events
-        for algorithm in event.algorithms
-        if algorithm.reliability is None and algorithm.conditional is None
-    ]
+    missing = machine.missing_reliabilities
     if missing:
         raise MachineError(
             f"machine {machine.name!r} gives no reliability for {', '.join(missing)}: add "

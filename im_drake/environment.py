@@ -56,15 +56,9 @@ class TableEnvironment:
 
     def __init__(self, machine: Machine) -> None:
         if not machine.has_reliabilities:
-            missing = [
-                f"events.{e.id}.algorithms.{a.name}"
-                for e in machine.events
-                for a in e.algorithms
-                if a.reliability is None
-            ]
             raise MachineError(
                 f"the table environment needs a 'reliability' for every algorithm; missing at "
-                f"{', '.join(missing)}"
+                f"{', '.join(machine.missing_reliabilities)}"
             )
         self.machine = machine
 

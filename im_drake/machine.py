@@ -269,11 +269,17 @@ class Machine:
     def has_reliabilities(self) -> bool:
         """True when every algorithm carries a reliability per state (and per context value, for
         an event with a context): what the table environment needs."""
-        return all(
-            a.reliability is not None or a.conditional is not None
+        return not self.missing_reliabilities
+
+    @property
+    def missing_reliabilities(self) -> list[str]:
+        """The keys (``events.<id>.algorithms.<name>``) of the algorithms without reliabilities."""
+        return [
+            f"events.{e.id}.algorithms.{a.name}"
             for e in self.events
             for a in e.algorithms
-        )
+            if a.reliability is None and a.conditional is None
+        ]
 
     @property
     def has_contexts(self) -> bool:
