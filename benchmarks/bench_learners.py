@@ -21,6 +21,11 @@ sub-optimality (the expected J of e2's choice minus the best) <= 0.012 at 400 an
 
 Speed: every scheme 500 runs x 800 iterations on the conditional table in <= 2 s on one core.
 
+Each fraction is printed with its 95% Wilson interval. A target set at what a scheme reaches on
+average is met by one seed's 500 runs about half the time, so the chosen schemes are measured
+again on ``--confirm`` further seeds (default 4: seeds 11-14, never used to choose a scheme or a
+parameter), pooled: that figure tells whether the scheme reaches the target or only one seed did.
+
 Run: ``python3 benchmarks/bench_learners.py`` (``--runs 100`` for a shorter run; ``--prior FILE``
 to pass an ``agreement.csv`` instead of computing the model, which needs pydrake).
 """
@@ -35,6 +40,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from scipy import stats
 from threadpoolctl import threadpool_limits
 
 from im_drake.compare import CompareSettings, compare
@@ -59,9 +65,11 @@ SCHEMES = (
 UNOBSERVED = (
     "thompson",
     "discounted-thompson:discount=0.996",
-    "discounted-thompson:discount=0.996,optimistic=1",
+    "discounted-klucb:discount=0.996,base=0.75",
     "cd-thompson",
 )
+"""discounted-klucb's parameters were chosen on seeds 1-6 (a grid of discount 0.995-0.997, base
+0.75-1), not on the benchmark's seeds."""
 PRIOR_SCHEME = "thompson:trust=0.7"
 PRIOR_STRENGTH = 200.0
 
@@ -79,6 +87,22 @@ def gap(result, scheme: str, iteration: int) -> float:
 def regret(result, scheme: str, iteration: int) -> float:
     curves = next(c for c in result.curves if c.scheme == scheme)
     return float(curves.regret[iteration - 1].mean())
+
+
+def fraction(values: np.ndarray, target: float) -> str:
+    """A fraction of runs with its 95% Wilson interval, beside its target."""
+    k, n = int(values.sum()), values.size
+    interval = stats.binomtest(k, n).proportion_ci(0.95, method="wilson")
+    met = k / n >= target
+    return (
+        f"{k / n:7.3f}  [{interval.low:.3f}, {interval.high:.3f}] of {n} runs  "
+        f"(>= {target:g}: {'met' if met else 'MISSED'})"
+    )
+
+
+def runs_within(result, scheme: str, iteration: int) -> np.ndarray:
+    curves = next(c for c in result.curves if c.scheme == scheme)
+    return curves.within[iteration - 1]
 
 
 def verdict(value: float, target: float, at_least: bool) -> str:
@@ -154,6 +178,12 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--prior", type=Path, default=None, help="model agreement.csv")
     parser.add_argument("--wrong-prior", type=Path, default=None)
+    parser.add_argument(
+        "--confirm",
+        type=int,
+        default=4,
+        help="further seeds on which the chosen schemes' figures are measured again (0: none)",
+    )
     arguments = parser.parse_args()
     runs, seed = arguments.runs, arguments.seed
     print(f"load average at start: {os.getloadavg()[0]:.1f}; {runs} runs per figure, seed {seed}")
@@ -181,13 +211,20 @@ def main() -> None:
             f"{within(off, scheme, 400):8.3f}"
         )
     contexts = [s for s in SCHEMES if "@" not in s]
-    best = max(contexts, key=lambda s: within(on, s, 400) + within(off, s, 400))
-    print(f"\nbest scheme with context keying (on@400 + off@400): {best}")
-    print(f"  lights on, within 0.01 of J* at 400:   {verdict(within(on, best, 400), 0.65, True)}")
-    print(f"  lights on, within 0.01 of J* at 1000:  {verdict(within(on, best, 1000), 0.90, True)}")
+    best = max(
+        contexts,
+        key=lambda s: min(
+            within(on, s, 400) - 0.65, within(on, s, 1000) - 0.90, within(off, s, 400) - 0.75
+        ),
+    )
+    print(
+        f"\nbest scheme with context keying (the largest least margin to the three targets): {best}"
+    )
+    print(f"  lights on, within 0.01 of J* at 400:   {fraction(runs_within(on, best, 400), 0.65)}")
+    print(f"  lights on, within 0.01 of J* at 1000:  {fraction(runs_within(on, best, 1000), 0.90)}")
     print(f"  lights on, E[J] - J* at 400:           {verdict(gap(on, best, 400), 0.05, False)}")
     print(f"  lights on, regret over 400:            {verdict(regret(on, best, 400), 35, False)}")
-    print(f"  lights off, within 0.01 of J* at 400:  {verdict(within(off, best, 400), 0.75, True)}")
+    print(f"  lights off, within 0.01 of J* at 400:  {fraction(runs_within(off, best, 400), 0.75)}")
 
     switch = compare(
         TABLE,
@@ -206,8 +243,59 @@ def main() -> None:
         key=lambda s: min(within(switch, s, 400) - 0.60, within(switch, s, 800) - 0.65),
     )
     print(f"  best: {tracking}")
-    print(f"    lights on at 400: {verdict(within(switch, tracking, 400), 0.60, True)}")
-    print(f"    lights-off optimum at 800: {verdict(within(switch, tracking, 800), 0.65, True)}")
+    print(f"    lights on at 400:           {fraction(runs_within(switch, tracking, 400), 0.60)}")
+    print(f"    lights-off optimum at 800:  {fraction(runs_within(switch, tracking, 800), 0.65)}")
+
+    if arguments.confirm:
+        seeds = range(seed + 11, seed + 11 + arguments.confirm)
+        print(
+            f"\nThe same figures of the two chosen schemes on seeds {seeds[0]}-{seeds[-1]} "
+            f"({arguments.confirm} x {runs} runs pooled: the fraction each scheme reaches, "
+            "measured more precisely than by one seed)"
+        )
+        pooled: dict[str, list[np.ndarray]] = {
+            k: [] for k in ("on400", "on1000", "off", "s400", "s800")
+        }
+        with threadpool_limits(limits=1, user_api="blas"):
+            for other in seeds:
+                on_more = compare(
+                    TABLE,
+                    CompareSettings((best,), runs=runs, iterations=1000, observed=True, seed=other),
+                )
+                off_more = compare(
+                    TABLE,
+                    CompareSettings(
+                        (best,),
+                        runs=runs,
+                        iterations=400,
+                        schedule=((1, 1),),
+                        observed=True,
+                        seed=other,
+                    ),
+                )
+                switch_more = compare(
+                    TABLE,
+                    CompareSettings(
+                        (tracking,),
+                        runs=runs,
+                        iterations=800,
+                        schedule=((1, 0), (401, 1)),
+                        seed=other,
+                    ),
+                )
+                pooled["on400"].append(runs_within(on_more, best, 400))
+                pooled["on1000"].append(runs_within(on_more, best, 1000))
+                pooled["off"].append(runs_within(off_more, best, 400))
+                pooled["s400"].append(runs_within(switch_more, tracking, 400))
+                pooled["s800"].append(runs_within(switch_more, tracking, 800))
+        joined = {k: np.concatenate(v) for k, v in pooled.items()}
+        print(f"  {best}, observed")
+        print(f"    lights on at 400:           {fraction(joined['on400'], 0.65)}")
+        print(f"    lights on at 1000:          {fraction(joined['on1000'], 0.90)}")
+        print(f"    lights off at 400:          {fraction(joined['off'], 0.75)}")
+        print(f"  {tracking}, the switch not told")
+        print(f"    lights on at 400:           {fraction(joined['s400'], 0.60)}")
+        print(f"    lights-off optimum at 800:  {fraction(joined['s800'], 0.65)}")
 
     with tempfile.TemporaryDirectory() as scratch:
         right, wrong = arguments.prior, arguments.wrong_prior

@@ -14,7 +14,8 @@ the alternative executed and its outcome, and the observation counts (the engine
   (sample reliabilities, take the task and algorithms of least sampled J through the same
   propagation), :class:`KLUCB` (the same with optimistic Kullback-Leibler upper confidence
   reliabilities), :class:`DiscountedThompson` (posteriors discounted toward the prior every
-  iteration, for a state change the machine is not told of) and :class:`ChangeDetectionThompson`
+  iteration, for a state change the machine is not told of), :class:`DiscountedKLUCB` (the same
+  with KL-UCB's bounds) and :class:`ChangeDetectionThompson`
   (a two-sided Bernoulli CUSUM per algorithm that restarts its posterior when it fires).
 
 What ``probability`` means for each (recorded in ``curves.csv``): for probability schemes the
@@ -502,6 +503,30 @@ class DiscountedThompson(Thompson):
 
 
 @dataclass
+class DiscountedKLUCB(KLUCB):
+    """Discounted KL-UCB (D-klUCB, Garivier and Moulines, 2011): before each iteration every
+    posterior of the state set moves a fraction ``1 - discount`` back toward its prior and the
+    iteration count ``t`` is discounted alike, so that old outcomes fade and the confidence bounds
+    of algorithms the policy stopped executing widen again."""
+
+    name: ClassVar[str] = "discounted-klucb"
+    discount: float = 0.99
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if not 0.0 < self.discount <= 1.0:
+            raise ValueError(f"discounted-klucb: discount must be in (0, 1], got {self.discount!r}")
+
+    def plan(self, q: int, rng: np.random.Generator) -> np.ndarray:
+        gamma = self.discount
+        prior_s, prior_f = self._prior_successes[q], self._prior_failures[q]
+        self._successes[q] = gamma * self._successes[q] + (1.0 - gamma) * prior_s
+        self._failures[q] = gamma * self._failures[q] + (1.0 - gamma) * prior_f
+        self._iterations[q] *= gamma
+        return super().plan(q, rng)
+
+
+@dataclass
 class ChangeDetectionThompson(Thompson):
     """Thompson sampling with change detection: each algorithm's outcomes since its last restart
     feed a two-sided Bernoulli CUSUM around the mean of its first ``warmup`` outcomes, with drift
@@ -563,7 +588,15 @@ class ChangeDetectionThompson(Thompson):
 
 SCHEMES: dict[str, type[Scheme]] = {
     cls.name: cls
-    for cls in (Fu, Pursuit, Thompson, KLUCB, DiscountedThompson, ChangeDetectionThompson)
+    for cls in (
+        Fu,
+        Pursuit,
+        Thompson,
+        KLUCB,
+        DiscountedThompson,
+        DiscountedKLUCB,
+        ChangeDetectionThompson,
+    )
 }
 """Every scheme, by the name ``--scheme`` selects it by."""
 

@@ -23,6 +23,7 @@ from im_drake.schemes import (
     KLUCB,
     SCHEMES,
     ChangeDetectionThompson,
+    DiscountedKLUCB,
     DiscountedThompson,
     Fu,
     Observation,
@@ -80,7 +81,15 @@ productions = [
 ]
 """
 
-ALL = ("fu", "pursuit", "thompson", "klucb", "discounted-thompson", "cd-thompson")
+ALL = (
+    "fu",
+    "pursuit",
+    "thompson",
+    "klucb",
+    "discounted-thompson",
+    "discounted-klucb",
+    "cd-thompson",
+)
 
 
 def inverted(cls: type[Scheme]) -> type[Scheme]:
@@ -214,6 +223,11 @@ def test_scheme_specs_name_their_errors() -> None:
         parse_scheme("pursuit:gain=2")
     with pytest.raises(ValueError, match=r"discount must be in \(0, 1\]"):
         parse_scheme("discounted-thompson:discount=0")
+    with pytest.raises(ValueError, match=r"discounted-klucb: discount must be in \(0, 1\]"):
+        parse_scheme("discounted-klucb:discount=1.5")
+    assert parse_scheme("discounted-klucb:discount=0.996,base=0.75").spec == (
+        "discounted-klucb:base=0.75,discount=0.996"
+    )
     with pytest.raises(ValueError, match=r"must be finite"):
         parse_scheme("klucb:c=nan")
     with pytest.raises(ValueError, match=r"warmup must be >= 1"):
@@ -250,10 +264,15 @@ def test_change_detection_restarts_an_algorithm_whose_reliability_falls() -> Non
     assert np.mean(learner.recommended(0)[1][0] == 1) >= 0.8  # now B (0.6)
 
 
-def test_an_unobserved_switch_is_tracked_by_discounting_and_not_by_plain_thompson() -> None:
+def test_an_unobserved_switch_is_tracked_by_discounting_and_not_without() -> None:
     machine = parse_machine(BANDIT)
     results = {}
-    for scheme in (Thompson(), DiscountedThompson(discount=0.97)):
+    for scheme in (
+        Thompson(),
+        DiscountedThompson(discount=0.97),
+        KLUCB(),
+        DiscountedKLUCB(discount=0.97),
+    ):
         learner = Learner(machine, 100, scheme=scheme)
         h = learner.hierarchy
         good = h.truth(conditional_reliabilities(machine, 0))
@@ -265,4 +284,21 @@ def test_an_unobserved_switch_is_tracked_by_discounting_and_not_by_plain_thompso
             learner.step_table(0, truth, rng, environment.random((h.length, 100)))
         results[scheme.name] = np.mean(learner.recommended(0)[1][0] == 1)
     assert results["discounted-thompson"] >= 0.8
+    assert results["discounted-klucb"] >= 0.8
     assert results["thompson"] <= 0.5
+    assert results["klucb"] <= 0.5
+
+
+def test_discounted_klucb_discounts_the_outcomes_and_the_iteration_count() -> None:
+    machine = parse_machine(BANDIT)
+    scheme = DiscountedKLUCB(discount=0.9)
+    learner = Learner(machine, 3, scheme=scheme)
+    h = learner.hierarchy
+    truth = h.truth(conditional_reliabilities(machine, 0))
+    rng, environment = np.random.default_rng(0), np.random.default_rng(1)
+    for _ in range(200):
+        learner.step_table(0, truth, rng, environment.random((h.length, 3)))
+    # t -> 1 / (1 - 0.9) = 10, and the observations (one a run per iteration) to the same sum.
+    np.testing.assert_allclose(scheme._iterations[0], 10.0, rtol=1e-6)
+    outcomes = scheme._successes[0] + scheme._failures[0] - 2.0 * scheme.base
+    np.testing.assert_allclose(outcomes[h.valid].reshape(-1, 3).sum(axis=0), 10.0, rtol=1e-6)
