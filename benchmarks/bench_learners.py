@@ -172,6 +172,18 @@ def speed(scheme: str, runs: int, iterations: int) -> tuple[float, float]:
     return min(t[0] for t in times), min(t[1] for t in times)
 
 
+def print_speed() -> None:
+    """Every scheme of the benchmark (stationary and unobserved), 500 x 800, against 2 s."""
+    print(
+        "\nSpeed: 500 runs x 800 iterations on the conditional table, one core, best of 3 "
+        f"(load average {os.getloadavg()[0]:.1f}); CPU seconds against the target, wall beside"
+    )
+    with threadpool_limits(limits=1, user_api="blas"):
+        for scheme in dict.fromkeys(s.partition("@")[0] for s in SCHEMES + UNOBSERVED):
+            wall, cpu = speed(scheme, 500, 800)
+            print(f"  {scheme:<42} CPU {verdict(cpu, 2.0, False)} s, wall {wall:.2f} s")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--runs", type=int, default=500)
@@ -184,7 +196,11 @@ def main() -> None:
         default=4,
         help="further seeds on which the chosen schemes' figures are measured again (0: none)",
     )
+    parser.add_argument("--speed-only", action="store_true", help="only the speed figures")
     arguments = parser.parse_args()
+    if arguments.speed_only:
+        print_speed()
+        return
     runs, seed = arguments.runs, arguments.seed
     print(f"load average at start: {os.getloadavg()[0]:.1f}; {runs} runs per figure, seed {seed}")
 
@@ -360,14 +376,7 @@ def main() -> None:
     print(f"  best after the unobserved switch: {switch_best}")
     print(f"    e2 sub-optimality at 800: {verdict(paper_figures[switch_best][2], 0.05, False)}")
 
-    print(
-        "\nSpeed: 500 runs x 800 iterations on the conditional table, one core, best of 3 "
-        f"(load average {os.getloadavg()[0]:.1f}); CPU seconds against the target, wall beside"
-    )
-    with threadpool_limits(limits=1, user_api="blas"):
-        for scheme in dict.fromkeys(s.partition("@")[0] for s in SCHEMES):
-            wall, cpu = speed(scheme, 500, 800)
-            print(f"  {scheme:<36} CPU {verdict(cpu, 2.0, False)} s, wall {wall:.2f} s")
+    print_speed()
 
 
 if __name__ == "__main__":
