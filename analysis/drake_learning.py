@@ -23,7 +23,7 @@ import numpy as np
 from analysis.files import write_atomically
 from im_drake.checkpoint import Checkpoint
 from im_drake.experiment import ExperimentResult, ExperimentSettings, Schedule, run_experiment
-from im_drake.hlsa import Coordination
+from im_drake.learning import Coordination
 from im_drake.machine import load_machine
 from im_drake.results import strict_json
 from systems.environment import DrakeEnvironment

@@ -16,15 +16,15 @@ import numpy as np
 from scipy.stats import binomtest
 from tqdm import tqdm
 
-from im_drake.checkpoint import Checkpoint
+from im_drake.checkpoint import Checkpoint, run_units
 from im_drake.environment import Outcome
 from im_drake.execution import (
     Backend,
-    Interrupted,
     Record,
     default_backend,
-    interrupted_message,
+    generator,
     resource,
+    spawn_seeds,
     tick,
 )
 
@@ -59,7 +59,7 @@ class Proportion:
 
 def trial_seeds(seed: int, n_cases: int, trials: int) -> list[list[np.random.SeedSequence]]:
     """``seeds[c][i]``: the seed of trial ``i`` of case ``c``."""
-    return [case.spawn(trials) for case in np.random.SeedSequence(seed).spawn(n_cases)]
+    return [spawn_seeds(case, trials) for case in spawn_seeds(seed, n_cases)]
 
 
 def _run_chunk(
@@ -70,7 +70,7 @@ def _run_chunk(
     trial = resource(factory)
     outcomes = []
     for seed in seeds:
-        rng = np.random.Generator(np.random.PCG64(seed))
+        rng = generator(seed)
         try:
             outcomes.append(trial(case, rng))
         except Exception as error:  # noqa: BLE001 - a fault inside a primitive is its failure
@@ -121,30 +121,24 @@ def monte_carlo(
         for start in range(0, trials, chunk)
     ]
     units = [(_run_chunk, (factory, cases[c], seeds[c][first:last])) for c, first, last in jobs]
-    finished = {}
-    if checkpoint is not None:
-        finished = checkpoint.open(
-            {
-                "command": "monte_carlo",
-                "trials_of": f"{_named(factory).__module__}.{_named(factory).__qualname__}",
-                "cases": [repr(case) for case in cases],
-                "trials": trials,
-                "seed": seed,
-                "chunk": chunk,
-            }
-        )
+    fingerprint = {
+        "command": "monte_carlo",
+        "trials_of": f"{_named(factory).__module__}.{_named(factory).__qualname__}",
+        "cases": [repr(case) for case in cases],
+        "trials": trials,
+        "seed": seed,
+        "chunk": chunk,
+    }
     with tqdm(total=len(cases) * trials, disable=not progress, desc="trials", leave=False) as bar:
-        try:
-            records = backend.map(
-                units,
-                weights=[last - first for _, first, last in jobs],
-                done=checkpoint.save if checkpoint is not None else None,
-                skip=finished,
-                bar=bar,
-                name="trials",
-            )
-        except KeyboardInterrupt as stop:
-            raise Interrupted(interrupted_message(stop, checkpoint, len(units))) from None
+        records = run_units(
+            backend,
+            units,
+            checkpoint=checkpoint,
+            fingerprint=fingerprint,
+            weights=[last - first for _, first, last in jobs],
+            bar=bar,
+            name="trials",
+        )
     return {
         case: _summarise([r for (c, _, _), r in zip(jobs, records, strict=True) if c == index])
         for index, case in enumerate(cases)

@@ -19,14 +19,10 @@ kernel, or loads it from numba's on-disk cache.
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import TYPE_CHECKING
 
 import numpy as np
 
-from im_drake.learning import FuScheme, RecursiveMean
-
-if TYPE_CHECKING:
-    from im_drake.hlsa import LearningConfig
+from im_drake.learning import FuScheme, LearningConfig, RecursiveMean
 
 try:
     import numba

@@ -18,13 +18,13 @@ import os
 import shutil
 import tempfile
 import zipfile
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from im_drake.execution import Record
+from im_drake.execution import Backend, Interrupted, Record, Terminated, Unit
 
 FORMAT = 1
 """Version of the checkpoint layout; part of the fingerprint."""
@@ -144,3 +144,51 @@ def _differences(stored: Any, current: Mapping[str, Any]) -> str:
         return "an unreadable fingerprint.json"
     keys = sorted(k for k in set(stored) | set(current) if stored.get(k) != current.get(k))
     return ", ".join(keys) if keys else "its fingerprint"
+
+
+def interrupted_message(stop: KeyboardInterrupt, checkpoint: Checkpoint | None, units: int) -> str:
+    """The one line a command prints when ``stop`` ended it: what is kept, how to resume."""
+    how = "terminated" if isinstance(stop, Terminated) else "interrupted"
+    if checkpoint is None or len(checkpoint) == 0:
+        return f"{how}; nothing was written"
+    return (
+        f"{how}; {len(checkpoint)} of {units} units are kept in {checkpoint.folder}: run the same "
+        "command again to resume"
+    )
+
+
+def run_units(
+    backend: Backend,
+    units: Sequence[Unit],
+    *,
+    checkpoint: Checkpoint | None = None,
+    fingerprint: Mapping[str, Any] | None = None,
+    weights: Sequence[int] | None = None,
+    bar: Any = None,
+    name: str = "unit",
+) -> list[Record]:
+    """Every unit's record, in unit order, run on ``backend`` (:meth:`Backend.map
+    <im_drake.execution.Backend.map>`): the one way im_drake, ``analysis`` and ``systems`` run
+    parallel work.
+
+    With ``checkpoint`` (and the run's ``fingerprint``, see :meth:`Checkpoint.open`) the units an
+    earlier run of the same fingerprint finished are re-used and each new one is kept as it
+    finishes. Ctrl-C or SIGTERM stop the workers and raise
+    :class:`~im_drake.execution.Interrupted` with :func:`interrupted_message`'s line.
+    """
+    finished: dict[int, Record] = {}
+    if checkpoint is not None:
+        if fingerprint is None:
+            raise ValueError("run_units: a checkpoint needs the run's fingerprint")
+        finished = checkpoint.open(fingerprint)
+    try:
+        return backend.map(
+            units,
+            weights=weights,
+            done=checkpoint.save if checkpoint is not None else None,
+            skip=finished,
+            bar=bar,
+            name=name,
+        )
+    except KeyboardInterrupt as stop:
+        raise Interrupted(interrupted_message(stop, checkpoint, len(units))) from None

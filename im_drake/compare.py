@@ -30,9 +30,20 @@ from pathlib import Path
 import numpy as np
 from scipy import stats
 from threadpoolctl import threadpool_limits
+from tqdm import tqdm
 
+from im_drake.checkpoint import run_units
 from im_drake.design import Design, conditional_reliabilities, optimal_design
-from im_drake.execution import Backend, default_backend
+from im_drake.environment import Environment
+from im_drake.execution import (
+    Backend,
+    Record,
+    default_backend,
+    generator,
+    resource,
+    spawn_seeds,
+    tick,
+)
 from im_drake.hierarchy import KEYINGS, Hierarchy, Keying
 from im_drake.learner import Learner, PriorBelief
 from im_drake.machine import Machine, MachineError
@@ -209,9 +220,7 @@ def compare(
         if environment is None:
             within, gap = _table_scheme(machine, truth, settings, index, progress)
         else:
-            from im_drake.experiment import run_compare_episodes
-
-            within, gap = run_compare_episodes(
+            within, gap = _episode_scheme(
                 machine,
                 truth,
                 settings,
@@ -297,12 +306,12 @@ def _table_scheme(
     states = settings.states()
     j_star = optimum_costs(truth, states)
     sizes = _chunks(settings.runs)
-    seeds = np.random.SeedSequence(settings.seed).spawn(len(sizes))
+    seeds = spawn_seeds(settings.seed, len(sizes))
     within_parts, gap_parts = [], []
     for size, seed in zip(sizes, seeds, strict=True):
-        environment_seed, *scheme_seeds = seed.spawn(1 + len(settings.schemes))
-        environment_rng = np.random.Generator(np.random.PCG64(environment_seed))
-        rng = np.random.Generator(np.random.PCG64(scheme_seeds[scheme_index]))
+        environment_seed, *scheme_seeds = spawn_seeds(seed, 1 + len(settings.schemes))
+        environment_rng = generator(environment_seed)
+        rng = generator(scheme_seeds[scheme_index])
         learner = make_learner(machine, size, settings, scheme_index)
         h = learner.hierarchy
         table = truth_tables(truth, h)
@@ -321,6 +330,62 @@ def _table_scheme(
         within_parts.append(within)
         gap_parts.append(gap)
     return np.concatenate(within_parts, axis=1), np.concatenate(gap_parts, axis=1)
+
+
+def _episode_scheme(
+    machine: Machine,
+    truth: Machine,
+    settings: CompareSettings,
+    scheme_index: int,
+    factory: Callable[[Machine], Environment],
+    backend: Backend,
+    progress: Callable[[int], None] | None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """One scheme of a comparison against an environment (Drake): each run its own sequence of
+    episodes from its own generator (the same for every scheme), one unit on ``backend``."""
+    seeds = spawn_seeds(settings.seed, settings.runs)
+    units = [
+        (_episode_run, (machine, truth, settings, scheme_index, seeds[run], factory))
+        for run in range(settings.runs)
+    ]
+    with tqdm(total=settings.iterations * len(units), disable=True) as bar:
+        if progress is not None:
+            bar.update = progress  # type: ignore[method-assign]
+        records = run_units(
+            backend, units, weights=[settings.iterations] * len(units), bar=bar, name="run"
+        )
+    within = np.stack([r["within"] for r in records], axis=1)
+    gap = np.stack([r["gap"] for r in records], axis=1)
+    return within, gap
+
+
+def _episode_run(
+    machine: Machine,
+    truth: Machine,
+    settings: CompareSettings,
+    scheme_index: int,
+    seed: np.random.SeedSequence,
+    factory: Callable[[Machine], Environment],
+) -> Record:
+    """One run of :func:`_episode_scheme`, on this worker's environment (built once per
+    process)."""
+    environment = resource(factory, machine)
+    rng = generator(seed)
+    learner = make_learner(machine, 1, settings, scheme_index)
+    table = truth_tables(truth, learner.hierarchy)
+    states = settings.states()
+    j_star = optimum_costs(truth, states)
+    within = np.zeros(settings.iterations, dtype=bool)
+    gap = np.zeros(settings.iterations)
+    for t in range(settings.iterations):
+        state = int(states[t])
+        tasks, slots, _ = learner.step_environment(state, environment, [rng])
+        within[t], gap[t] = (
+            value[0]
+            for value in measure(learner, table, state, tasks, slots, j_star[t], settings.tolerance)
+        )
+        tick(1)
+    return {"within": within, "gap": gap}
 
 
 # -- outputs --------------------------------------------------------------------------------------

@@ -10,14 +10,12 @@ primitive's failure: environments report it as ``Outcome(success=False, fault=..
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
+from im_drake.layout import MachineLayout
 from im_drake.machine import Machine, MachineError, Task
-
-if TYPE_CHECKING:
-    from im_drake.hlsa import MachineLayout
 
 
 @dataclass(frozen=True)

@@ -4,8 +4,9 @@ Every parallel piece of im_drake (the table experiment's run chunks, Drake learn
 Carlo batches) is a list of independent *units*: ``function(*arguments)`` returning a
 :data:`Record` (a dict of numpy arrays, i.e. data that a checkpoint can hold without pickle).
 :meth:`Backend.map` runs them and hands the records back in unit order, so the numbers never
-depend on the backend or on the number of workers: every unit draws from its own generator,
-spawned from the seed by the caller.
+depend on the backend or on the number of workers: every unit draws from its own generator
+(:func:`generator`), seeded by the caller with a child of the seed (:func:`spawn_seeds`).
+:func:`~im_drake.checkpoint.run_units` adds checkpoints and the Ctrl-C message on top.
 
 - ``Backend()`` runs the units one after the other in this process;
 - ``Backend(workers=N)`` on N local worker processes (a :class:`multiprocessing.pool.Pool`, fork
@@ -35,12 +36,9 @@ from collections import OrderedDict
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any, TypeVar
+from typing import Any, TypeVar
 
 import numpy as np
-
-if TYPE_CHECKING:
-    from im_drake.checkpoint import Checkpoint
 
 Record = dict[str, np.ndarray]
 """What a unit hands back: named numpy arrays (strings as 0-d unicode arrays)."""
@@ -85,15 +83,22 @@ def stop_on_sigterm() -> Iterator[None]:
         signal.signal(signal.SIGTERM, previous)
 
 
-def interrupted_message(stop: KeyboardInterrupt, checkpoint: Checkpoint | None, units: int) -> str:
-    """The one line a command prints when ``stop`` ended it: what is kept, how to resume."""
-    how = "terminated" if isinstance(stop, Terminated) else "interrupted"
-    if checkpoint is None or len(checkpoint) == 0:
-        return f"{how}; nothing was written"
-    return (
-        f"{how}; {len(checkpoint)} of {units} units are kept in {checkpoint.folder}: run the same "
-        "command again to resume"
-    )
+# -- seeds ----------------------------------------------------------------------------------------
+
+
+def spawn_seeds(seed: int | np.random.SeedSequence, count: int) -> list[np.random.SeedSequence]:
+    """``count`` independent seeds, children of ``seed``: one per unit (or per part of a unit).
+
+    Unit ``i`` always gets child ``i``, whatever the backend and the number of workers, so its
+    numbers never depend on where it runs.
+    """
+    root = seed if isinstance(seed, np.random.SeedSequence) else np.random.SeedSequence(seed)
+    return root.spawn(count)
+
+
+def generator(seed: np.random.SeedSequence) -> np.random.Generator:
+    """The generator a unit draws from: PCG64 seeded with ``seed`` (one of :func:`spawn_seeds`)."""
+    return np.random.Generator(np.random.PCG64(seed))
 
 
 # -- per-process resources -----------------------------------------------------------------------

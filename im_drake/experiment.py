@@ -15,37 +15,33 @@ import json
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field, replace
-from typing import TYPE_CHECKING
 
 import numpy as np
 from threadpoolctl import threadpool_limits
 from tqdm import tqdm
 
-from im_drake.checkpoint import Checkpoint
+from im_drake.checkpoint import Checkpoint, run_units
 from im_drake.design import conditional_reliabilities
 from im_drake.environment import Environment, Outcome, TableEnvironment
 from im_drake.execution import (
     Backend,
-    Interrupted,
     Record,
     array_text,
     default_backend,
-    interrupted_message,
+    generator,
     resource,
+    spawn_seeds,
     text_array,
     tick,
 )
 from im_drake.hierarchy import KEYINGS, Hierarchy, Keying
-from im_drake.hlsa import HLSA, Execution, LearningConfig, Propagation
+from im_drake.hlsa import HLSA, Execution
 from im_drake.learner import Learner, PriorBelief
-from im_drake.learning import RecursiveMean
+from im_drake.learning import LearningConfig, Propagation, RecursiveMean
 from im_drake.machine import Machine, MachineError
 from im_drake.schemes import parse_scheme
 
 EnvironmentFactory = Callable[[Machine], Environment]
-
-if TYPE_CHECKING:
-    from im_drake.compare import CompareSettings
 
 
 @dataclass(frozen=True)
@@ -305,34 +301,28 @@ def run_experiment(
         sizes = _chunk_sizes(settings.runs)
         jobs = [
             (_table_chunk, (machine, settings, size, seed, keep_trajectories))
-            for size, seed in zip(
-                sizes, np.random.SeedSequence(settings.seed).spawn(len(sizes)), strict=True
-            )
+            for size, seed in zip(sizes, spawn_seeds(settings.seed, len(sizes)), strict=True)
         ]
         name = "table"
     else:
-        seeds = np.random.SeedSequence(settings.seed).spawn(settings.runs)
+        seeds = spawn_seeds(settings.seed, settings.runs)
         jobs = [
             (_episode_run, (machine, settings, run, seeds[run])) for run in range(settings.runs)
         ]
         name = getattr(environment, "name", getattr(environment, "__name__", "environment"))
     backend = backend or default_backend(workers)
-    finished: dict[int, Record] = {}
-    if checkpoint is not None:
-        finished = checkpoint.open(
-            {
-                "command": "experiment",
-                "machine": hashlib.sha256(repr(machine).encode("utf-8")).hexdigest(),
-                "settings": settings.as_dict(),
-                "environment": name,
-                "keep_trajectories": keep_trajectories,
-                "units": len(jobs),
-            }
-        )
+    fingerprint = {
+        "command": "experiment",
+        "machine": hashlib.sha256(repr(machine).encode("utf-8")).hexdigest(),
+        "settings": settings.as_dict(),
+        "environment": name,
+        "keep_trajectories": keep_trajectories,
+        "units": len(jobs),
+    }
     start = time.perf_counter()
     total = settings.iterations * len(jobs)
     with tqdm(total=total, disable=not progress, desc="iterations", leave=False) as bar:
-        outputs = _execute(jobs, machine, environment, backend, bar, checkpoint, finished)
+        outputs = _execute(jobs, machine, environment, backend, bar, checkpoint, fingerprint)
     seconds = time.perf_counter() - start
 
     moments = sum(o.moments for o in outputs)
@@ -400,7 +390,7 @@ def _table_chunk(
     states = settings.schedule.states(settings.iterations)
     recorder = _Recorder(hlsa, settings.iterations, keep)
     if isinstance(hlsa, HLSA):
-        rng = np.random.Generator(np.random.PCG64(seed))
+        rng = generator(seed)
         table = TableEnvironment(machine).reliability_table(hlsa.layout)[
             :, hlsa.layout.events.alternative, None
         ]
@@ -417,8 +407,8 @@ def _table_chunk(
             ]
         )
         scheme_seed, environment_seed = seed.spawn(2)
-        rng = np.random.Generator(np.random.PCG64(scheme_seed))
-        environment_rng = np.random.Generator(np.random.PCG64(environment_seed))
+        rng = generator(scheme_seed)
+        environment_rng = generator(environment_seed)
         shape = (learner.hierarchy.length, runs)
 
         def step(t: int) -> None:
@@ -438,7 +428,7 @@ def _episode_run(
     machine: Machine, settings: ExperimentSettings, run: int, seed: np.random.SeedSequence
 ) -> _Output:
     assert _worker_environment is not None
-    rng = np.random.Generator(np.random.PCG64(seed))
+    rng = generator(seed)
     hlsa = settings.make_learner(machine, 1)
     states = settings.schedule.states(settings.iterations)
     recorder = _Recorder(hlsa, settings.iterations, keep=True)
@@ -452,66 +442,6 @@ def _episode_run(
     output = _output(hlsa, moments, trajectories)
     output.executions = log
     return output
-
-
-def run_compare_episodes(
-    machine: Machine,
-    truth: Machine,
-    settings: CompareSettings,
-    scheme_index: int,
-    factory: EnvironmentFactory,
-    backend: Backend,
-    progress: Callable[[int], None] | None,
-) -> tuple[np.ndarray, np.ndarray]:
-    """One scheme of a comparison against an environment (Drake): each run its own sequence of
-    episodes from its own generator (the same for every scheme), one unit on ``backend``."""
-    seeds = np.random.SeedSequence(settings.seed).spawn(settings.runs)
-    units = [
-        (_compare_run, (machine, truth, settings, scheme_index, seeds[run], factory))
-        for run in range(settings.runs)
-    ]
-    with tqdm(total=settings.iterations * len(units), disable=True) as bar:
-        if progress is not None:
-            bar.update = progress  # type: ignore[method-assign]
-        try:
-            records = backend.map(
-                units, weights=[settings.iterations] * len(units), bar=bar, name="run"
-            )
-        except KeyboardInterrupt as stop:
-            raise Interrupted(interrupted_message(stop, None, len(units))) from None
-    within = np.stack([r["within"] for r in records], axis=1)
-    gap = np.stack([r["gap"] for r in records], axis=1)
-    return within, gap
-
-
-def _compare_run(
-    machine: Machine,
-    truth: Machine,
-    settings: CompareSettings,
-    scheme_index: int,
-    seed: np.random.SeedSequence,
-    factory: EnvironmentFactory,
-) -> Record:
-    from im_drake.compare import make_learner, measure, optimum_costs, truth_tables
-
-    _initialise_worker(machine, factory)
-    assert _worker_environment is not None
-    rng = np.random.Generator(np.random.PCG64(seed))
-    learner = make_learner(machine, 1, settings, scheme_index)
-    table = truth_tables(truth, learner.hierarchy)
-    states = settings.states()
-    j_star = optimum_costs(truth, states)
-    within = np.zeros(settings.iterations, dtype=bool)
-    gap = np.zeros(settings.iterations)
-    for t in range(settings.iterations):
-        state = int(states[t])
-        tasks, slots, _ = learner.step_environment(state, _worker_environment, [rng])
-        within[t], gap[t] = (
-            value[0]
-            for value in measure(learner, table, state, tasks, slots, j_star[t], settings.tolerance)
-        )
-        _tick()
-    return {"within": within, "gap": gap}
 
 
 # -- running jobs on the execution backend, their outputs as data ------------------------------
@@ -547,20 +477,18 @@ def _execute(
     backend: Backend,
     bar: tqdm,
     checkpoint: Checkpoint | None = None,
-    finished: dict[int, Record] | None = None,
+    fingerprint: dict[str, object] | None = None,
 ) -> list[_Output]:
     units = [(_unit, (function, arguments, machine, factory)) for function, arguments in jobs]
-    try:
-        records = backend.map(
-            units,
-            weights=[bar.total // len(jobs)] * len(jobs),
-            done=checkpoint.save if checkpoint is not None else None,
-            skip=finished,
-            bar=bar,
-            name="run" if factory is not None else "chunk",
-        )
-    except KeyboardInterrupt as stop:
-        raise Interrupted(interrupted_message(stop, checkpoint, len(jobs))) from None
+    records = run_units(
+        backend,
+        units,
+        checkpoint=checkpoint,
+        fingerprint=fingerprint,
+        weights=[bar.total // len(jobs)] * len(jobs),
+        bar=bar,
+        name="run" if factory is not None else "chunk",
+    )
     return [_decode(record) for record in records]
 
 

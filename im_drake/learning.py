@@ -5,12 +5,15 @@ one level stacked along axis 0 (in the order :class:`Groups` describes), indepen
 axis 1. Reductions over an automaton's alternatives are segment reductions along axis 0, each
 vectorised over the runs, so one implementation serves thousands of vectorised table runs and a
 single Drake run alike.
+
+:class:`LearningConfig` bundles how an HLSA learns: the scheme and the estimator, whether it
+observes the environment state, its propagation rule and its Coordination keying.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import Protocol
+from dataclasses import dataclass, field
+from typing import Literal, Protocol
 
 import numpy as np
 
@@ -182,3 +185,29 @@ class RecursiveMean:
         updated += 1.0
         np.copyto(weights, updated, where=observed)
         estimates += observed * (successes - estimates) / updated
+
+
+Propagation = Literal["best", "expected"]
+Coordination = Literal["event", "task"]
+
+
+@dataclass(frozen=True)
+class LearningConfig:
+    """How the machine learns.
+
+    ``observed``: the machine knows the environment state (one automata set per state) or not (one
+    shared set). ``propagation``: an event's R and C are those of the algorithm currently rated best
+    (``"best"``, docs/design.md's rule; ties to the first in file order) or the probability-weighted
+    means (``"expected"``). ``coordination``: one Coordination automaton per event, or per
+    (task, event) (see :class:`~im_drake.layout.MachineLayout`). ``compiled``: run
+    :meth:`HLSA.step_table <im_drake.hlsa.HLSA.step_table>` as the numba kernel of
+    :mod:`im_drake.accelerated` when it can (same numbers, faster); False keeps the numpy
+    iteration.
+    """
+
+    observed: bool = False
+    propagation: Propagation = "best"
+    coordination: Coordination = "event"
+    scheme: LearningScheme = field(default_factory=FuScheme)
+    estimator: ReliabilityEstimator = field(default_factory=RecursiveMean)
+    compiled: bool = True

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import ast
+import graphlib
 from pathlib import Path
 
 import pytest
@@ -30,3 +31,85 @@ def test_layers_import_only_downwards(package: str, forbidden: set[str]) -> None
         for path in sorted((ROOT / package).rglob("*.py"))
     }
     assert {name: found for name, found in offenders.items() if found} == {}
+
+
+PACKAGES = ("im_drake", "systems", "analysis")
+
+
+def _module_sources() -> dict[str, str]:
+    """Source text of every module of the three packages, by dotted name (a package by its own)."""
+    sources = {}
+    for package in PACKAGES:
+        for path in sorted((ROOT / package).rglob("*.py")):
+            parts = path.relative_to(ROOT).with_suffix("").parts
+            name = ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+            sources[name] = path.read_text(encoding="utf-8")
+    return sources
+
+
+def import_graph(sources: dict[str, str]) -> dict[str, set[str]]:
+    """Which of ``sources``' modules each one imports, read with ast.
+
+    Every import statement counts: at module level, inside functions and methods, and under
+    ``if TYPE_CHECKING:`` (a circle that only the type checker sees is still a circle). ``from
+    package import name`` is an edge to the submodule ``package.name`` when there is one, else to
+    the package itself; the implicit import of a module's parent packages is not an edge.
+    """
+
+    def known(name: str) -> str | None:
+        while name and name not in sources:
+            name = name.rpartition(".")[0]
+        return name or None
+
+    graph: dict[str, set[str]] = {}
+    for module, text in sources.items():
+        is_package = any(other.startswith(f"{module}.") for other in sources)
+        targets = set()
+        for node in ast.walk(ast.parse(text)):
+            if isinstance(node, ast.Import):
+                targets |= {known(alias.name) for alias in node.names}
+            elif isinstance(node, ast.ImportFrom):
+                base = node.module or ""
+                if node.level:
+                    anchor = module.split(".")[: None if is_package else -1]
+                    anchor = anchor[: len(anchor) - node.level + 1]
+                    base = ".".join([*anchor, *([node.module] if node.module else [])])
+                targets |= {known(f"{base}.{alias.name}") or known(base) for alias in node.names}
+        graph[module] = {target for target in targets if target and target != module}
+    return graph
+
+
+def import_cycle(graph: dict[str, set[str]]) -> list[str] | None:
+    """One import circle of ``graph`` (its modules, the first repeated at the end), or None."""
+    try:
+        graphlib.TopologicalSorter(graph).prepare()
+    except graphlib.CycleError as error:
+        return list(error.args[1])
+    return None
+
+
+def test_no_import_circle() -> None:
+    graph = import_graph(_module_sources())
+    assert len(graph) > 40  # every module of the three packages was read
+    assert import_cycle(graph) is None
+
+
+@pytest.mark.parametrize(
+    ("module", "added"),
+    [
+        ("im_drake.layout", "\n\ndef _f() -> None:\n    from im_drake.hlsa import HLSA\n"),
+        (
+            "im_drake.learning",
+            "\nif TYPE_CHECKING:\n    from im_drake.accelerated import table_kernel\n",
+        ),
+        ("im_drake.execution", "\nimport im_drake.checkpoint\n"),
+        ("systems.scene", "\nfrom systems import station\n"),
+        ("im_drake.layout", "\nfrom .hlsa import HLSA\n"),
+        ("im_drake.machine", "\nfrom im_drake import Machine\n"),
+    ],
+)
+def test_an_import_added_back_is_a_circle(module: str, added: str) -> None:
+    sources = _module_sources()
+    sources[module] += added
+    cycle = import_cycle(import_graph(sources))
+    assert cycle is not None and module in cycle

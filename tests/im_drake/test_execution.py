@@ -17,10 +17,10 @@ import numpy as np
 import pytest
 
 from analysis.monte_carlo import monte_carlo
-from im_drake.checkpoint import Checkpoint, CheckpointError
+from im_drake.checkpoint import Checkpoint, CheckpointError, run_units
 from im_drake.cli import check_keep_runs, main
 from im_drake.environment import Outcome
-from im_drake.execution import Backend, ExecutionError, resource
+from im_drake.execution import Backend, ExecutionError, Interrupted, resource, spawn_seeds
 from im_drake.experiment import ExperimentSettings, run_experiment
 from im_drake.machine import MachineError, load_machine
 
@@ -242,6 +242,34 @@ def test_a_checkpoint_keeps_data_and_refuses_another_run(tmp_path: Path) -> None
     kept.open({"seed": 1})
     kept.save(0, {"x": np.zeros(1)})
     assert Checkpoint(folder, restart=True).open({"seed": 1}) == {}
+
+
+def _stop_at_two(index: int) -> dict[str, np.ndarray]:
+    if index == 2:
+        raise KeyboardInterrupt
+    return {"index": np.array(index)}
+
+
+def test_run_units_keeps_the_finished_units_and_says_so_when_interrupted(tmp_path: Path) -> None:
+    units = [(_stop_at_two, (i,)) for i in range(4)]
+    kept = Checkpoint(tmp_path / ".checkpoint")
+    with pytest.raises(Interrupted, match=r"^interrupted; 2 of 4 units are kept in .*resume$"):
+        run_units(Backend(), units, checkpoint=kept, fingerprint={"run": 1})
+    assert sorted(Checkpoint(tmp_path / ".checkpoint").open({"run": 1})) == [0, 1]
+    with pytest.raises(Interrupted, match=r"^interrupted; nothing was written$"):
+        run_units(Backend(), units)
+    with pytest.raises(ValueError, match="fingerprint"):
+        run_units(Backend(), units[:1], checkpoint=Checkpoint(tmp_path / "other"))
+    assert not (tmp_path / "other").exists()
+
+
+def test_unit_seeds_are_the_children_of_the_seed() -> None:
+    def states(seeds: list[np.random.SeedSequence]) -> list[list[int]]:
+        return [seed.generate_state(2).tolist() for seed in seeds]
+
+    expected = states(np.random.SeedSequence(11).spawn(3))
+    assert states(spawn_seeds(11, 3)) == expected
+    assert states(spawn_seeds(np.random.SeedSequence(11), 3)) == expected
 
 
 def test_a_monte_carlo_resumes_from_its_checkpoint(tmp_path: Path) -> None:

@@ -10,8 +10,8 @@ from hypothesis import strategies as st
 from im_drake.design import optimal_design
 from im_drake.environment import Outcome, TableEnvironment
 from im_drake.experiment import ExperimentSettings, Schedule, alternatives, run_experiment
-from im_drake.hlsa import HLSA, LearningConfig
-from im_drake.learning import FuScheme, RecursiveMean
+from im_drake.hlsa import HLSA
+from im_drake.learning import FuScheme, LearningConfig, RecursiveMean
 from im_drake.machine import load_machine
 from im_drake.reference import ReferenceHLSA
 from tests.im_drake.test_design import machines
