@@ -247,7 +247,8 @@ def _analyze(arguments: argparse.Namespace) -> int:
         model_predictions,
         optima,
     )
-    from analysis.model_checking import storm_optimum, write_prism
+    from analysis.prism import write_prism
+    from analysis.storm import storm_optimum
     from im_drake.cli import backend, check_output_folder, checkpoint, print_resumed
     from im_drake.machine import load_machine
     from im_drake.results import strict_json
@@ -335,15 +336,10 @@ def _verify(arguments: argparse.Namespace) -> int:
 
     from matplotlib.figure import Figure
 
-    from analysis.model_checking import (
-        pareto_front,
-        plot_pareto_front,
-        prism_dtmc,
-        prism_mdp,
-        read_learned,
-        storm_optimum,
-        verify_learned,
-    )
+    from analysis.learned import read_learned
+    from analysis.pareto import pareto_front, plot_pareto_front
+    from analysis.prism import prism_dtmc, prism_mdp
+    from analysis.storm import storm_optimum, verify_learned
     from im_drake.design import TIE_TOLERANCE, enumerate_designs
     from im_drake.machine import MachineError, load_machine
     from im_drake.results import strict_json

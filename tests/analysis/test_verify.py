@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 import stormpy
 
-from analysis.model_checking import Learned
+from analysis.learned import Learned
 from im_drake.cli import main
 from im_drake.design import optimal_design
 from im_drake.machine import load_machine
