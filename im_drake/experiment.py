@@ -406,7 +406,7 @@ def _table_chunk(
                 for s in range(len(machine.states))
             ]
         )
-        scheme_seed, environment_seed = seed.spawn(2)
+        scheme_seed, environment_seed = spawn_seeds(seed, 2)
         rng = generator(scheme_seed)
         environment_rng = generator(environment_seed)
         shape = (learner.hierarchy.length, runs)

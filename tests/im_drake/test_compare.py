@@ -12,6 +12,7 @@ import pytest
 
 from im_drake.cli import main
 from im_drake.compare import CSV_COLUMNS, CompareSettings, compare
+from im_drake.environment import TableEnvironment
 from im_drake.machine import load_machine
 from im_drake.priors import MAX_STRENGTH, MIN_STRENGTH, load_prior, strength_from_bound
 
@@ -60,6 +61,26 @@ def test_every_scheme_sees_the_same_environment_numbers() -> None:
     np.testing.assert_array_equal(alone.curves[0].within, pair.curves[0].within)
     other_seed = compare(machine, CompareSettings(("thompson",), runs=30, iterations=50, seed=3))
     assert not np.array_equal(alone.curves[0].gap, other_seed.curves[0].gap)
+
+
+def test_a_comparison_against_an_environment_gives_the_same_numbers_on_any_worker_count() -> None:
+    machine = load_machine()
+    settings = CompareSettings(("fu", "thompson"), runs=4, iterations=40, seed=5)
+
+    def curves(workers: int) -> list[np.ndarray]:
+        result = compare(machine, settings, environment=TableEnvironment, workers=workers)
+        assert result.environment == "TableEnvironment"
+        return [part for c in result.curves for part in (c.within, c.gap)]
+
+    serial, pool = curves(1), curves(2)
+    assert all(np.array_equal(a, b) for a, b in zip(serial, pool, strict=True))
+    assert serial[0].shape == (40, 4)  # [iteration, run]
+    other = compare(
+        machine,
+        CompareSettings(("fu",), runs=4, iterations=40, seed=6),
+        environment=TableEnvironment,
+    )
+    assert not np.array_equal(other.curves[0].gap, serial[1])  # the seed drives the episodes
 
 
 @pytest.mark.parametrize(
