@@ -422,12 +422,13 @@ def kl_upper(mean: np.ndarray, count: np.ndarray, level: np.ndarray, steps: int 
     """
     eps = 1e-12
     p = np.clip(mean, eps, 1.0 - eps)
+    q = 1.0 - p
     floor = -np.log1p(-p)
     u = -np.log1p(-np.minimum(p + np.sqrt(level / (2.0 * count)), 1.0 - eps))
     for _ in range(steps):
         x = -np.expm1(-u)
-        f = count * (p * np.log(p / x) + (1.0 - p) * (np.log1p(-p) + u)) - level
-        slope = count * ((1.0 - p) - p * (1.0 - x) / x)
+        f = count * (p * np.log(p / x) + q * (u - floor)) - level
+        slope = count * (q - p * (1.0 - x) / x)
         u = np.where(f > 0.0, np.maximum(u - f / np.maximum(slope, eps), floor), u)
     return np.maximum(-np.expm1(-u), mean)
 
@@ -452,14 +453,21 @@ class KLUCB(PosteriorScheme):
 
     def index(self, q: int, rng: np.random.Generator) -> np.ndarray:
         t = max(self._iterations[q], 2.0)
-        weight, a, b, a0, b0 = self.posterior_parts(q)
-        count = weight * (a + b) + (1.0 - weight) * (a0 + b0)
-        mean = weight * a / (a + b) + (1.0 - weight) * a0 / (a0 + b0)
-        horizon = np.maximum(t / count, 1.0) if self.plus else np.full_like(count, t)
-        level = np.log(horizon) + self.c * np.log(np.maximum(np.log(horizon), 1.0))
         valid = self.h.valid
-        index = np.zeros_like(mean)
-        index[valid] = kl_upper(mean[valid], count[valid], level[valid])
+        if self._mixed:
+            weight, a, b, a0, b0 = (part[valid] for part in self.posterior_parts(q))
+            count = weight * (a + b) + (1.0 - weight) * (a0 + b0)
+            mean = weight * a / (a + b) + (1.0 - weight) * a0 / (a0 + b0)
+        else:
+            a, b = self._successes[q][valid], self._failures[q][valid]
+            count = a + b
+            mean = a / count
+        horizon = np.maximum(t / count, 1.0) if self.plus else np.full_like(count, t)
+        level = np.log(horizon)
+        if self.c:
+            level = level + self.c * np.log(np.maximum(level, 1.0))
+        index = np.zeros(self._successes.shape[1:])
+        index[valid] = kl_upper(mean, count, level)
         return index
 
 
