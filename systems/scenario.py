@@ -58,7 +58,7 @@ from pathlib import Path
 from typing import Any
 
 from systems.scene import PriorPoseError, SceneParameters, StrutPlacement
-from systems.station import (
+from systems.station_parameters import (
     EpisodeRandomness,
     GraspParameters,
     MoveParameters,

@@ -16,14 +16,16 @@ ended:
   within ``eps2`` of F_des.
 
 A simulation fault (integrator failure, NaN) or a planning failure is returned as the primitive's
-failure (``fault`` says which), never raised.
+failure (``fault`` says which), never raised. The parameter and result dataclasses
+(:class:`StationParameters`, :class:`WorldState`, :class:`GraspParameters`, ...) live in
+:mod:`systems.station_parameters`.
 """
 
 from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 from pydrake.geometry import Meshcat, MeshcatVisualizer, MeshcatVisualizerParams
@@ -35,40 +37,55 @@ from pydrake.systems.framework import Context, Diagram, DiagramBuilder, EventSta
 from pydrake.systems.primitives import MatrixGain
 from pydrake.trajectories import PiecewisePolynomial
 
-from systems.contact import (
-    ContactStiffnessRange,
-    PadStrutContact,
-    WristForceSensor,
-    sample_contact_stiffness,
-)
+from systems.contact import PadStrutContact, WristForceSensor
 from systems.controllers import (
     MSD_ADMITTANCES,
     JointPD,
-    JointPDGains,
     JointPI,
-    JointPIGains,
     JointTrajectory,
     JointTrajectorySource,
     PositionAccommodationController,
 )
-from systems.planner import PlannerParameters, PlanResult, plan_straight_line
-from systems.puma560 import (
-    ArmDynamicsSample,
-    ManipulatorFluctuation,
-    apply_arm_dynamics,
-    complete_arm_handles,
-    palm_pose,
-    sample_arm_dynamics,
-    tool_inertia,
+from systems.planner import PlanResult, plan_straight_line
+from systems.puma560 import apply_arm_dynamics, complete_arm_handles, palm_pose, tool_inertia
+from systems.scene import SceneHandles, SceneParameters, StrutPose, add_grab_strut_scene
+from systems.station_parameters import (
+    Episode,
+    EpisodeRandomness,
+    GraspParameters,
+    GraspResult,
+    IntegratorParameters,
+    MoveParameters,
+    MoveResult,
+    StationParameters,
+    WorldState,
+    sample_episode,
 )
-from systems.scene import (
-    SceneHandles,
-    SceneParameters,
-    StrutPlacement,
-    StrutPose,
-    add_grab_strut_scene,
-    sample_strut_pose,
-)
+
+__all__ = [
+    "GRASP_ALGORITHMS",
+    "Q_HOME",
+    "TRACKERS",
+    "ArmDiagram",
+    "Episode",
+    "EpisodeRandomness",
+    "GrabStrutStation",
+    "GraspParameters",
+    "GraspResult",
+    "IntegratorParameters",
+    "MoveParameters",
+    "MoveResult",
+    "StationParameters",
+    "WorldState",
+    "build_station",
+    "fresh_integrator",
+    "grasp_palm_pose",
+    "make_arm_diagram",
+    "offset_along_approach",
+    "sample_episode",
+]
+"""The station's names; its parameter and result dataclasses live in
+:mod:`systems.station_parameters` and are importable from here as well."""
 
 Q_HOME = np.array([0.0, 0.84, -3.28, 0.0, -0.70, np.pi])
 """Arm configuration at the start of an episode (rad): palm facing down above the table."""
@@ -76,157 +93,6 @@ Q_HOME = np.array([0.0, 0.84, -3.28, 0.0, -0.70, np.pi])
 TRACKERS = ("PD", "PI")
 GRASP_ALGORITHMS = (*MSD_ADMITTANCES, "PI")
 """e2's MSD1..MSD4 (PAC) and e5's PI (position grasp)."""
-
-
-@dataclass(frozen=True)
-class IntegratorParameters:
-    """Error-controlled RK3: target accuracy, largest and smallest step (s), and the speed
-    (rad/s or m/s) of any joint beyond which the simulation is a runaway, stopped as a fault
-    (the PUMA's joints reach a few rad/s).
-
-    The accuracy is what the instantaneous wrist-sensor reading needs (the PAC feeds it back):
-    from 2e-3 on, the reading at rest leaves the contact force by more than the 0.01 N that
-    ``tests/test_grasp.py`` allows, although the mean forces hardly move. Longer steps than
-    ``max_step`` save almost nothing: a grasp's steps are bounded by the stiffness of the PAC's
-    admittance and of the contact, and at this accuracy a move's steps are as well.
-    """
-
-    accuracy: float = 1e-3
-    max_step: float = 0.02
-    min_step: float = 1e-6
-    runaway_speed: float = 20.0
-
-
-@dataclass(frozen=True)
-class StationParameters:
-    """Everything the station's diagrams are built from."""
-
-    scene: SceneParameters = field(default_factory=SceneParameters)
-    pd_gains: JointPDGains = field(default_factory=JointPDGains)
-    pi_gains: JointPIGains = field(default_factory=JointPIGains)
-    contact: ContactStiffnessRange = field(default_factory=ContactStiffnessRange)
-    planner: PlannerParameters = field(default_factory=PlannerParameters)
-    integrator: IntegratorParameters = field(default_factory=IntegratorParameters)
-    finger_open: float = 0.045
-    """Finger half-opening (m) while approaching."""
-
-
-@dataclass(frozen=True)
-class EpisodeRandomness:
-    """The distributions an episode's physics is drawn from (the contact interval is the
-    station's :attr:`StationParameters.contact`)."""
-
-    placement: StrutPlacement = field(default_factory=StrutPlacement)
-    manipulator: ManipulatorFluctuation = field(default_factory=ManipulatorFluctuation)
-
-
-@dataclass(frozen=True)
-class Episode:
-    """One episode's physics: true strut pose, arm dynamics factors, contact stiffness (N/m)."""
-
-    strut_pose: StrutPose
-    arm_dynamics: ArmDynamicsSample
-    contact_stiffness: float
-
-
-def sample_episode(
-    rng: np.random.Generator, parameters: StationParameters, randomness: EpisodeRandomness
-) -> Episode:
-    """Draw an :class:`Episode` from ``randomness`` with the seeded generator ``rng``."""
-    return Episode(
-        strut_pose=sample_strut_pose(rng, parameters.scene, randomness.placement),
-        arm_dynamics=sample_arm_dynamics(rng, randomness.manipulator),
-        contact_stiffness=sample_contact_stiffness(rng, parameters.contact),
-    )
-
-
-@dataclass(frozen=True, eq=False)
-class WorldState:
-    """What flows from primitive to primitive: the actuated joints' positions ``q`` and
-    velocities ``v`` (arm rad, rad/s; fingers m, m/s), the ``actuation`` being applied (N·m, N;
-    a PI tracker taking over continues it, see ``JointPI.start_bumpless``) and, once grasped,
-    the strut's pose X_TS in the tool frame (``payload``)."""
-
-    q: np.ndarray
-    v: np.ndarray
-    actuation: np.ndarray
-    payload: RigidTransform | None = None
-
-
-@dataclass(frozen=True)
-class MoveParameters:
-    """e1: the motion window is the plan's duration plus ``settle_time`` (s); spec ``eps1`` (m).
-
-    The default eps1 sits in the PD's gravity-error distribution: over 300 episodes of the
-    default randomness the move from home to the pre-grasp pose left the PD 15.6 ± 2.5 mm from
-    its set point (P(< 19 mm) = 0.88) and the PI below 0.15 mm.
-    """
-
-    settle_time: float = 0.5
-    eps1: float = 0.019
-
-
-@dataclass(frozen=True, eq=False)
-class MoveResult:
-    """e1's outcome: ``position_error`` (m) of the palm w.r.t. the set point at the window's end.
-
-    ``simulated_time`` (s): how far the simulation got, the whole window unless a fault stopped it.
-    """
-
-    success: bool
-    position_error: float
-    state: WorldState
-    fault: str | None = None
-    simulated_time: float = 0.0
-    wall_time: float = 0.0
-
-
-@dataclass(frozen=True)
-class GraspParameters:
-    """e2/e5: press the palm on the strut's top with ``desired_force`` F_des (N).
-
-    The nominal palm path is a straight line from where the palm is to the estimated contact
-    point pushed F_des / ``preload_stiffness`` further along the approach axis (the depth that
-    gives F_des against that stiffness; None: the station's nominal contact stiffness,
-    ``math.inf``: no preload),
-    taking ``approach_time`` (s); the reference then holds for ``hold_time`` (s) while the
-    fingers close, in ``finger_close_time`` (s), to ``finger_clearance`` (m) from the strut.
-    The spec compares the mean contact force over the last ``measure_time`` (s) of the window
-    with F_des: |error| < ``eps2`` (the force's component along the approach axis).
-
-    The default eps2 was calibrated over 150 episodes per pose accuracy (default randomness,
-    pose error σ_xy = 0.7 mm and 5 mm): reliabilities MSD1..MSD4, PI of 0.65, 0.76, 0.85,
-    0.88, 0.59 with the accurate pose and 0.51, 0.46, 0.37, 0.29, 0.15 with the inaccurate one.
-    """
-
-    desired_force: float = 10.0
-    preload_stiffness: float | None = None
-    approach_time: float = 1.0
-    hold_time: float = 1.3
-    measure_time: float = 0.5
-    finger_close_time: float = 0.3
-    finger_clearance: float = 0.002
-    eps2: float = 0.6
-
-
-@dataclass(frozen=True, eq=False)
-class GraspResult:
-    """e2/e5's outcome: ``force_error`` = mean force - F_des (N) over the measuring window.
-
-    ``mean_force`` is the true contact force's component against the approach axis (N, the
-    force the pad presses the strut with along it: what F_des prescribes), ``measured_force``
-    the wrist sensor's reading of the same component at the window's end. ``simulated_time``
-    (s): how far the simulation got, the whole window unless a fault stopped it.
-    """
-
-    success: bool
-    force_error: float
-    mean_force: float
-    measured_force: float
-    state: WorldState
-    fault: str | None = None
-    simulated_time: float = 0.0
-    wall_time: float = 0.0
 
 
 @dataclass
@@ -465,12 +331,14 @@ class GrabStrutStation:
         state: WorldState,
         plan: PlanResult,
         tracker: str,
-        parameters: MoveParameters = MoveParameters(),
+        parameters: MoveParameters | None = None,
     ) -> MoveResult:
         """e1: track ``plan`` with ``tracker`` ("PD" or "PI") from ``state``.
 
         The fingers hold their current opening. A failed plan is a failed move (``fault``).
+        ``parameters`` default to :class:`MoveParameters`'s.
         """
+        parameters = MoveParameters() if parameters is None else parameters
         if tracker not in TRACKERS:
             raise ValueError(f"unknown tracker {tracker!r}; expected one of {TRACKERS}")
         if not plan.success:
@@ -497,15 +365,16 @@ class GrabStrutStation:
         state: WorldState,
         strut_estimate: StrutPose,
         algorithm: str,
-        parameters: GraspParameters = GraspParameters(),
+        parameters: GraspParameters | None = None,
     ) -> GraspResult:
         """e2 (``MSD1``..``MSD4``) or e5 (``PI``): press on the strut at its estimated pose.
 
         ``strut_estimate`` is the pose the localisation (or the prior) gives (centre and yaw,
         the axis direction (cos yaw, sin yaw, 0)); the contact happens where the true strut is.
         On success the strut becomes the gripper's payload in the returned state (its true pose
-        relative to the tool).
+        relative to the tool). ``parameters`` default to :class:`GraspParameters`'s.
         """
+        parameters = GraspParameters() if parameters is None else parameters
         if algorithm not in GRASP_ALGORITHMS:
             raise ValueError(f"unknown grasp {algorithm!r}; expected one of {GRASP_ALGORITHMS}")
         started = time.perf_counter()
