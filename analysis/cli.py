@@ -71,8 +71,8 @@ def register(commands: argparse._SubParsersAction) -> None:
     primitive.add_argument(
         "--pose-source",
         default=None,
-        choices=("prior", "M0", "M1"),
-        help="for e2/e5: the localisation the grasp acts on (default: M0)",
+        help="for the grasps (e2, e5): the localisation the grasp acts on, prior, M0 or M1 "
+        "(default: M0)",
     )
     primitive.add_argument("--seed", type=seed_int, default=0, help="seed, >= 0 (default: 0)")
     scenario_option(primitive)
@@ -151,14 +151,21 @@ def _primitive(arguments: argparse.Namespace) -> int:
     from im_drake.machine import MachineError
     from im_drake.results import strict_json
     from systems.cli import lights_state, scenario_from
-    from systems.primitives import GRASP_EVENTS, PrimitiveCase, PrimitiveTrials
+    from systems.primitive_specs import GRASP_EVENTS, POSE_SOURCES, STATE_NAMES
+    from systems.primitives import PrimitiveCase, PrimitiveTrials
 
     lights = lights_state(arguments.state)
     source = arguments.pose_source
+    if source is not None and source not in POSE_SOURCES:
+        raise MachineError(
+            f"--pose-source: unknown pose source {source!r} ({', '.join(POSE_SOURCES)})"
+        )
     if arguments.event in GRASP_EVENTS:
         source = source or "M0"
     elif source is not None:
-        raise MachineError(f"--pose-source applies to grasps (e2, e5), not {arguments.event}")
+        raise MachineError(
+            f"--pose-source applies to grasps ({', '.join(GRASP_EVENTS)}), not {arguments.event}"
+        )
     case = PrimitiveCase(arguments.event, arguments.algorithm, lights, source or "")
     scenario = scenario_from(arguments)
     kept = None
@@ -177,7 +184,7 @@ def _primitive(arguments: argparse.Namespace) -> int:
     )[case]
     low, high = result.interval()
     condition = f", pose from {case.pose_source}" if case.pose_source else ""
-    state = "lights-on" if lights == 0 else "lights-off"
+    state = STATE_NAMES[lights]
     print(
         f"{case.event} {case.algorithm} ({state}{condition}): R = {result.estimate:.3f}  "
         f"95% Wilson [{low:.3f}, {high:.3f}]  ({result.successes}/{result.trials} episodes)"

@@ -28,11 +28,10 @@ from im_drake.design import Design, optimal_designs
 from im_drake.execution import Backend
 from im_drake.machine import Machine
 from im_drake.results import strict_json
+from systems.primitive_specs import STATE_NAMES
 from systems.primitives import PrimitiveCase, PrimitiveTrials
 from systems.scenario import GrabStrutScenario
 from systems.scene import StrutPose, sample_strut_pose
-
-STATE_NAMES = ("lights-on", "lights-off")
 
 
 def case_key(case: PrimitiveCase) -> Key:
@@ -138,7 +137,8 @@ PREDICTORS: dict[str, Predictor] = {
     "e2": _grasp,
     "e5": _grasp,
 }
-"""Model-based predictor per event."""
+"""Model-based predictor per event of :data:`systems.primitive_specs.SPECS` (the model functions
+live here; which cases exist, and which depend on the lights, the specs say)."""
 
 
 def model_predictions(
@@ -149,8 +149,12 @@ def model_predictions(
     predictions: dict[Key, ModelPrediction] = {}
     cache: dict[tuple[str, str, str, int], ModelPrediction] = {}
     for case in cases:
-        lights_matter = case.event in ("e3",) or case.pose_source in ("M0", "M1")
-        memo = (case.event, case.algorithm, case.pose_source, case.lights if lights_matter else -1)
+        memo = (
+            case.event,
+            case.algorithm,
+            case.pose_source,
+            case.lights if case.lights_matter else -1,
+        )
         if memo not in cache:
             predictor = PREDICTORS.get(case.event)
             if predictor is None:

@@ -77,6 +77,7 @@ from analysis.agreement import ModelPrediction
 from analysis.stereo_reliability import pose_error_covariance
 from systems.controllers import MSD_ADMITTANCES
 from systems.planner import plan_straight_line
+from systems.primitive_specs import GRASP_EVENTS, POSE_SOURCES, STEREO
 from systems.puma560 import palm_jacobian, palm_pose
 from systems.scenario import GrabStrutScenario
 from systems.scene import StrutPose, sample_strut_pose
@@ -86,7 +87,6 @@ GRAVITY = 9.81
 JOINT_INERTIAS = (4.0, 5.0, 1.2, 0.2, 0.2, 0.2)
 """Nominal joint inertias (kg m^2, with the reflected rotor inertia) the PI gains were placed for
 (``JointPDGains``): the reduced transient model's joint masses."""
-POSE_SOURCES = ("prior", "M0", "M1")
 
 
 # --------------------------------------------------------------------------- closed forms
@@ -618,7 +618,7 @@ def offset_sigmas(
     pose (stereo, the mixture's components)."""
     if pose_source == "prior":
         return np.array([scenario.prior.sigma_xy])
-    if pose_source not in ("M0", "M1"):
+    if pose_source not in STEREO.algorithms:
         raise ValueError(f"pose source must be one of {POSE_SOURCES}, got {pose_source!r}")
     rng = np.random.default_rng(seed)
     frames = scenario.stereo.frames(pose_source)
@@ -823,7 +823,7 @@ def model_prediction(
     """The agreement table's model row for a grasp (e2 MSD1..4, e5 PI) after ``pose_source``."""
     if event == "e2" and algorithm not in MSD_ADMITTANCES or event == "e5" and algorithm != "PI":
         raise ValueError(f"this model covers e2 MSD1..MSD4 and e5 PI, not {event} {algorithm}")
-    if event not in ("e2", "e5"):
+    if event not in GRASP_EVENTS:
         raise ValueError(f"this model covers e2 and e5, not {event}")
     if lights not in (0, 1):
         raise ValueError(f"lights state must be 0 or 1, got {lights}")

@@ -57,10 +57,10 @@ from analysis.bounds import (
     gaussian_box_probability,
     markov_ball_bound,
 )
-from systems.stereo import LIGHTS_OFF, LIGHTS_ON, StereoParams, stereo_rig
+from systems.primitive_specs import LIGHTS_STATES, STEREO
+from systems.stereo import StereoParams, stereo_rig
 
-ALGORITHMS = ("M0", "M1")
-LIGHTS_STATES = (LIGHTS_ON, LIGHTS_OFF)
+ALGORITHMS = STEREO.algorithms
 _MM_PER_M = 1e3
 _MRAD_PER_RAD = 1e3
 

@@ -38,11 +38,13 @@ from im_drake.experiment import ExperimentSettings, run_experiment
 from im_drake.machine import load_machine
 from systems.environment import DrakeEnvironment
 from systems.planner import PlanResult
+from systems.primitive_specs import LIGHTS_ON, SPEC_OF
+from systems.primitives import PrimitiveCase
 from systems.replay import resolve_design
 from systems.scenario import GrabStrutScenario
 from systems.scene import StrutPose
-from systems.station import (
-    GrabStrutStation,
+from systems.station import GrabStrutStation
+from systems.station_parameters import (
     GraspParameters,
     GraspResult,
     MoveParameters,
@@ -52,7 +54,6 @@ from systems.station import (
 )
 
 MACHINE = load_machine()
-LIGHTS_ON = 0
 PRIMITIVE_CASES = (
     ("e0", "rough-prior"),
     ("e3", "M0"),
@@ -146,15 +147,10 @@ def make_environment() -> tuple[DrakeEnvironment, TimedStation]:
     return DrakeEnvironment(MACHINE, scenario, station), station
 
 
-SETUP: dict[str, tuple[tuple[str, str], ...]] = {
-    "e0": (),
-    "e3": (),
-    "e4": (),
-    "e1": (("e4", "Paul"),),
-    "e2": (("e3", "M1"), ("e4", "Paul"), ("e1", "PI")),
-    "e5": (("e3", "M1"), ("e4", "Paul"), ("e1", "PI")),
-}
-"""What runs before the timed primitive (untimed), the way a task reaches it."""
+def setup_of(event: str, algorithm: str) -> tuple[tuple[str, str], ...]:
+    """What runs before the timed primitive (untimed): its trial's set-up, a grasp after M1."""
+    pose_source = "M1" if SPEC_OF[event].condition is not None else ""
+    return PrimitiveCase(event, algorithm, LIGHTS_ON, pose_source).setup()
 
 
 def time_primitive(
@@ -164,7 +160,7 @@ def time_primitive(
     walls, cpus, simulated = [], [], 0.0
     for seed in range(trials):
         context = environment.start_episode(LIGHTS_ON, EPISODE_TASK, np.random.default_rng(seed))
-        for setup_event, setup_algorithm in SETUP[event]:
+        for setup_event, setup_algorithm in setup_of(event, algorithm):
             environment.execute(LIGHTS_ON, setup_event, setup_algorithm, context)
         before = station.simulated
         started, cpu_started = time.perf_counter(), time.process_time()

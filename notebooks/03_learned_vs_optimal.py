@@ -60,6 +60,7 @@ from analysis.model_checking import (
 from im_drake import ExperimentSettings, Schedule, load_machine, run_experiment
 from im_drake.design import enumerate_designs, optimal_designs
 from im_drake.results import learned_probabilities, phases
+from systems.primitive_specs import GRASP_EVENTS
 from systems.primitives import all_cases
 from systems.scenario import GrabStrutScenario
 
@@ -131,7 +132,7 @@ for state, name in enumerate(STATE_NAMES):
     steps = np.arange(1, iterations + 1)[phase]
     for ax, event_id in zip(axes[:, state], events_with_choice, strict=True):
         event = drake_machine.event(event_id)
-        condition = source if event_id in ("e2", "e5") else ""
+        condition = source if event_id in GRASP_EVENTS else ""
         for i, alternative in enumerate(result.alternatives):
             if alternative.decision != event_id:
                 continue

@@ -15,8 +15,6 @@ from im_drake.machine import MachineError
 if TYPE_CHECKING:
     from systems.scenario import GrabStrutScenario
 
-LIGHTS = {"0": 0, "1": 1, "lights-on": 0, "lights-off": 1, "on": 0, "off": 1}
-
 
 def register(commands: argparse._SubParsersAction) -> None:
     replay = commands.add_parser(
@@ -64,22 +62,21 @@ def scenario_from(arguments: argparse.Namespace) -> GrabStrutScenario | None:
 
 
 def lights_state(text: str) -> int:
-    """The lights state index (0 on, 1 off) of a ``--state`` value."""
-    if text not in LIGHTS:
-        raise MachineError(f"--state: unknown lights state {text!r} (0, 1, lights-on, lights-off)")
-    return LIGHTS[text]
+    """The lights state index (0 on, 1 off) of a ``--state`` value
+    (:data:`systems.primitive_specs.LIGHTS_NAMES`)."""
+    from systems.primitive_specs import LIGHTS_NAMES, LIGHTS_STATES, STATE_NAMES
+
+    if text not in LIGHTS_NAMES:
+        known = ", ".join([*map(str, LIGHTS_STATES), *STATE_NAMES])
+        raise MachineError(f"--state: unknown lights state {text!r} ({known})")
+    return LIGHTS_NAMES[text]
 
 
 def _replay(arguments: argparse.Namespace) -> int:
     from im_drake.design import design_label
     from im_drake.machine import load_machine
-    from systems.replay import (
-        DEFAULT_DESIGN,
-        ERROR_UNITS,
-        parse_design,
-        record_episode,
-        resolve_design,
-    )
+    from systems.primitive_specs import ERROR_UNITS
+    from systems.replay import DEFAULT_DESIGN, parse_design, record_episode, resolve_design
 
     lights = lights_state(arguments.state)
     scenario = scenario_from(arguments)

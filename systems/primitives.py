@@ -1,15 +1,14 @@
 """One primitive on its own, in a fresh random episode: the Monte Carlo trial of its reliability.
 
-A trial sets the world up the way a task would reach the primitive, then runs it once:
+A trial sets the world up the way a task would reach the primitive, then runs it once. How is
+the primitive's spec's (:mod:`systems.primitive_specs`): first the execution that gives the case's
+condition value (a grasp's pose source: e0 for ``prior``, e3 with ``M0`` or ``M1``), then the
+spec's set-up steps (e1: plan with e4; a grasp: plan with e4, move there with the PI tracker),
+then the primitive. So e0, e3 and e4 start from the start of the episode (e4 plans from the home
+configuration), and a grasp's reliability is conditional on its pose source.
 
-- e0, e3: localise from the start of the episode;
-- e4: plan from the home configuration to the pre-grasp pose above the believed strut;
-- e1: that plan, executed by the algorithm;
-- e2, e5: localise with ``pose_source`` (``prior``, ``M0`` or ``M1``), plan and move there with the
-  PI tracker, then grasp with the algorithm: its reliability is conditional on the pose source.
-
-A set-up step that fails (no plan, a faulty move) makes the trial a failure of the primitive,
-reported as a fault, as it would be in a task.
+A set-up step that faults (no plan, a faulty move, the strut out of the cameras' view) makes the
+trial a failure of the primitive, reported as a fault, as it would be in a task.
 """
 
 from __future__ import annotations
@@ -21,16 +20,16 @@ import numpy as np
 
 from im_drake.environment import Outcome
 from im_drake.machine import Task, load_machine
-from systems.environment import PRIMITIVES, DrakeEnvironment
+from systems.environment import DrakeEnvironment
+from systems.primitive_specs import LIGHTS_STATES, PRIMITIVES, SPEC_OF, SPECS, Execution
+from systems.primitive_specs import lights_matter as _lights_matter
 from systems.scenario import GrabStrutScenario
-
-POSE_SOURCES = ("prior", "M0", "M1")
-GRASP_EVENTS = ("e2", "e5")
 
 
 @dataclass(frozen=True)
 class PrimitiveCase:
-    """Which primitive, in which lights state, after which pose source (grasps only)."""
+    """Which primitive, in which lights state, after which condition value (the pose source of
+    a grasp; ``""`` for a primitive without a condition)."""
 
     event: str
     algorithm: str
@@ -41,12 +40,26 @@ class PrimitiveCase:
         if self.algorithm not in PRIMITIVES.get(self.event, ()):
             known = ", ".join(f"{e}: {'/'.join(a)}" for e, a in PRIMITIVES.items())
             raise ValueError(f"unknown primitive {self.event} {self.algorithm} (known: {known})")
-        if self.lights not in (0, 1):
+        if self.lights not in LIGHTS_STATES:
             raise ValueError(f"lights state must be 0 (on) or 1 (off), got {self.lights}")
-        if self.event in GRASP_EVENTS and self.pose_source not in POSE_SOURCES:
-            raise ValueError(f"a grasp needs a pose source among {POSE_SOURCES}")
-        if self.event not in GRASP_EVENTS and self.pose_source:
+        condition = SPEC_OF[self.event].condition
+        if condition is not None and self.pose_source not in condition.names:
+            raise ValueError(f"a grasp needs a pose source among {condition.names}")
+        if condition is None and self.pose_source:
             raise ValueError(f"{self.event} does not take a pose source")
+
+    @property
+    def lights_matter(self) -> bool:
+        """Whether the lights state enters this case's outcome (directly or through the pose
+        source): cases that differ only in the lights then have the same model prediction."""
+        return _lights_matter(self.event, self.pose_source)
+
+    def setup(self) -> tuple[Execution, ...]:
+        """What a trial runs before the primitive: the condition value's execution, then the
+        spec's set-up steps."""
+        spec = SPEC_OF[self.event]
+        first = () if spec.condition is None else (spec.condition.execution(self.pose_source),)
+        return (*first, *spec.setup)
 
 
 class PrimitiveTrials:
@@ -59,37 +72,22 @@ class PrimitiveTrials:
         assert isinstance(case, PrimitiveCase)
         environment = self.environment
         context = environment.start_episode(case.lights, _NO_TASK, rng)
-        if case.event in ("e0", "e3"):
-            return environment.execute(case.lights, case.event, case.algorithm, context)
-        if case.event in GRASP_EVENTS and case.pose_source != "prior":
-            localised = environment.execute(case.lights, "e3", case.pose_source, context)
-            if localised.fault:
-                return Outcome(success=False, fault=f"set-up: {localised.fault}")
-        planned = environment.execute(case.lights, "e4", "Paul", context)
-        if case.event == "e4" or not planned.success:
-            return planned if case.event == "e4" else _setup_failure(planned)
-        tracker = case.algorithm if case.event == "e1" else "PI"
-        moved = environment.execute(case.lights, "e1", tracker, context)
-        if case.event == "e1":
-            return moved
-        if moved.fault:
-            return _setup_failure(moved)
+        for event, algorithm in case.setup():
+            outcome = environment.execute(case.lights, event, algorithm, context)
+            if outcome.fault:
+                return Outcome(success=False, fault=f"set-up: {outcome.fault}")
         return environment.execute(case.lights, case.event, case.algorithm, context)
 
 
 _NO_TASK = Task(productions=(), events=())
 
 
-def _setup_failure(outcome: Outcome) -> Outcome:
-    return Outcome(success=False, fault=f"set-up: {outcome.fault or 'failed'}")
-
-
-def all_cases(lights_states: tuple[int, ...] = (0, 1)) -> list[PrimitiveCase]:
+def all_cases(lights_states: tuple[int, ...] = LIGHTS_STATES) -> list[PrimitiveCase]:
     """Every (event, algorithm, lights[, pose source]) case of the scenario."""
     cases = []
     for lights in lights_states:
-        for event, algorithms in PRIMITIVES.items():
-            for algorithm in algorithms:
-                sources = POSE_SOURCES if event in GRASP_EVENTS else ("",)
-                cases.extend(PrimitiveCase(event, algorithm, lights, s) for s in sources)
+        for spec in SPECS:
+            sources = ("",) if spec.condition is None else spec.condition.names
+            for algorithm in spec.algorithms:
+                cases.extend(PrimitiveCase(spec.event, algorithm, lights, s) for s in sources)
     return cases

@@ -70,9 +70,6 @@ MESHCAT_FOV_Y_RAD = math.radians(75.0)
 VIEW_ASPECT = 1.25
 """Width over height of the narrowest browser window the view is framed for."""
 
-ERROR_UNITS = {"e0": "m", "e1": "m", "e2": "N", "e3": "(normalised)", "e4": "m", "e5": "N"}
-"""What each event's ``Outcome.error`` measures (see ``systems.environment``)."""
-
 
 @dataclass(frozen=True)
 class ReplayEvent:

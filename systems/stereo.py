@@ -46,8 +46,8 @@ the error vector and the spec (the analysis' units). Randomness only from a nump
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
-from functools import lru_cache
 
 import numpy as np
 from pydrake.common.value import AbstractValue
@@ -55,8 +55,6 @@ from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.systems.framework import BasicVector, Context, DiscreteValues, EventStatus, LeafSystem
 from pydrake.systems.sensors import CameraInfo
 
-LIGHTS_ON = 0
-LIGHTS_OFF = 1
 # Pose-error components, in this order everywhere: centre error (world x, y, z) and yaw error.
 ERROR_COMPONENTS = ("x_mm", "y_mm", "z_mm", "yaw_mrad")
 # Central-difference step for the reported covariance (px); the estimator's curvature makes the
@@ -167,8 +165,9 @@ class StereoParams:
         return self.cost_per_frame * self.frames(algorithm)
 
     def sigma(self, lights: int) -> float:
-        """Per-frame pixel noise standard deviation (px) in lights state 0 (on) or 1 (off)."""
-        if lights not in (LIGHTS_ON, LIGHTS_OFF):
+        """Per-frame pixel noise standard deviation (px) in lights state ``lights``, an index of
+        ``sigma_px`` (the environment's states, :data:`systems.primitive_specs.LIGHTS_STATES`)."""
+        if lights not in range(len(self.sigma_px)):
             raise ValueError(f"lights state must be 0 (on) or 1 (off), got {lights!r}")
         return float(self.sigma_px[lights])
 
@@ -329,6 +328,20 @@ class StereoRig:
         """eps3: True where every error component is within its half-width (NaN fails)."""
         return np.all(np.abs(error_mm_mrad) <= self.params.spec_half_widths(), axis=-1)
 
+    def frame_noise(
+        self,
+        sigma_px: float,
+        frames: int,
+        rng: np.random.Generator,
+        trials: tuple[int, ...] = (),
+    ) -> np.ndarray:
+        """The noise model: the pixel noise of ``frames`` frames, ``(*trials, frames, 2, M, 2)``.
+
+        Every frame draws fresh i.i.d. Gaussian noise of ``sigma_px`` (px) for every coordinate
+        of every feature in both cameras, in this order from ``rng``.
+        """
+        return rng.normal(0.0, sigma_px, size=(*trials, frames, 2, self.feature_count, 2))
+
     def averaged_pixels(
         self,
         X_WS: RigidTransform,
@@ -339,11 +352,27 @@ class StereoRig:
     ) -> tuple[np.ndarray, np.ndarray]:
         """Average of ``frames`` noisy frames: pixels ``(*trials, 2, M, 2)`` and depths ``(2, M)``.
 
-        Every frame draws fresh noise for every coordinate; the average is what the matcher sees.
+        The ideal pixels of ``X_WS`` plus the mean of :meth:`frame_noise`: what the matcher sees.
         """
         ideal, depths = self.project(self.feature_points_W(X_WS))
-        noise = rng.normal(0.0, sigma_px, size=(*trials, frames, *ideal.shape))
+        noise = self.frame_noise(sigma_px, frames, rng, trials)
         return ideal + noise.mean(axis=-4), depths
+
+    def pose_estimate(
+        self, pixels: np.ndarray, depths: np.ndarray, pixel_variance: float
+    ) -> StrutPoseEstimate | None:
+        """The matcher's estimate from averaged pixels ``(2, M, 2)`` (None when a feature is out
+        of an image, ``depths`` ``(2, M)`` in m): triangulation, registration, yaw and the
+        first-order covariance for ``pixel_variance`` (px^2) per averaged coordinate."""
+        if not self.in_view(pixels, depths):
+            return None
+        center, rotation = self.estimate(pixels)
+        return StrutPoseEstimate(
+            center_W=center,
+            axis_W=rotation[:, 0],
+            yaw_rad=float(yaw_of(rotation)),
+            covariance=self.estimate_covariance(center, rotation, pixel_variance),
+        )
 
     def monte_carlo_errors(
         self, X_WS: RigidTransform, lights: int, frames: int, trials: int, rng: np.random.Generator
@@ -362,7 +391,7 @@ class StereoRig:
         return errors
 
 
-@lru_cache(maxsize=8)
+@functools.lru_cache(maxsize=8)
 def stereo_rig(params: StereoParams) -> StereoRig:
     """The (cached) rig of ``params``."""
     return StereoRig(params)
@@ -386,7 +415,8 @@ def locate_strut(
     sigma = params.sigma(lights)
     pixels, depths = rig.averaged_pixels(X_WS, sigma, frames, rng)
     cost = params.cost(algorithm)
-    if not rig.in_view(pixels, depths):
+    estimate = rig.pose_estimate(pixels, depths, sigma**2 / frames)
+    if estimate is None:
         return StereoMeasurement(
             estimate=None,
             error_mm_mrad=np.full(len(ERROR_COMPONENTS), np.nan),
@@ -396,15 +426,7 @@ def locate_strut(
             cost=cost,
             fault="a strut feature is outside a camera image",
         )
-    center, rotation = rig.estimate(pixels)
-    yaw = yaw_of(rotation)
-    estimate = StrutPoseEstimate(
-        center_W=center,
-        axis_W=rotation[:, 0],
-        yaw_rad=float(yaw),
-        covariance=rig.estimate_covariance(center, rotation, sigma**2 / frames),
-    )
-    error = rig.pose_error(center, yaw, X_WS)
+    error = rig.pose_error(estimate.center_W, estimate.yaw_rad, X_WS)
     return StereoMeasurement(
         estimate=estimate,
         error_mm_mrad=error,
@@ -416,26 +438,28 @@ def locate_strut(
 
 
 class StereoSensor(LeafSystem):
-    """The e3 sensor as a Drake system: one frame per period, the estimate from their average.
+    """The e3 sensor as a Drake system: a thin wrapper over :class:`StereoRig`, one frame per
+    period, its estimate the rig's from the average of the frames taken so far.
 
     Input ports:
       - ``X_WS`` (abstract ``RigidTransform``): the strut's true pose in W.
       - ``lights`` (vector, 1): 0 = on, 1 = off (rounded), read at every frame.
-    Output ports (NaN until the first frame):
+    Output ports (NaN until the first frame, and while a feature is outside an image):
       - ``pose_estimate`` (vector, 4): centre x, y, z (m) and yaw (rad) in W.
       - ``pose_covariance`` (vector, 16): its 4x4 covariance, row-major (m^2, m rad, rad^2).
       - ``frames_averaged`` (vector, 1): frames taken so far (stops at the algorithm's N).
 
-    Discrete state: the running sum of the noisy pixel coordinates, the frame count and the sum of
-    the frames' noise variances (so that a lights change mid-acquisition is accounted for). A
-    frame is taken at every ``frame_period_s`` from t = 0 until N frames are averaged; a frame in
-    which a feature is outside an image is discarded. Noise comes from ``rng`` (the Generator is
-    held by the system: the same system in two contexts shares it).
+    A frame is taken at every ``frame_period_s`` from t = 0 until N frames are averaged: its noise
+    is :meth:`StereoRig.frame_noise`, and the estimate is :meth:`StereoRig.pose_estimate` of the
+    ideal pixels plus the noise's running mean, both kept in the discrete state (with the frame
+    count and the sum of the frames' noise variances, so that a lights change mid-acquisition is
+    accounted for). With the same Generator the N-th frame's estimate is :func:`locate_strut`'s.
+    Noise comes from ``rng`` (held by the system: the same system in two contexts shares it).
     """
 
     def __init__(self, params: StereoParams, algorithm: str, rng: np.random.Generator) -> None:
         super().__init__()
-        self._rig = StereoRig(params)
+        self._rig = stereo_rig(params)
         self._frames = params.frames(algorithm)
         self._rng = rng
         self._params = params
@@ -444,19 +468,25 @@ class StereoSensor(LeafSystem):
             "X_WS", AbstractValue.Make(RigidTransform())
         )
         self._lights_port = self.DeclareVectorInputPort("lights", 1)
-        # [pixel sums (4M), frames taken, sum of per-frame noise variances (px^2)]
-        self._state_index = self.DeclareDiscreteState(self._pixel_count + 2)
+        # [noise sum (4M), frames taken, sum of per-frame noise variances (px^2),
+        #  estimate (4), covariance (16)]
+        self._state_index = self.DeclareDiscreteState(
+            np.concatenate([np.zeros(self._pixel_count + 2), np.full(_ESTIMATE_SIZE, np.nan)])
+        )
         self.DeclarePeriodicDiscreteUpdateEvent(params.frame_period_s, 0.0, self._take_frame)
         only_state = {self.xd_ticket()}
-        self.DeclareVectorOutputPort(
-            "pose_estimate", 4, self._calc_estimate, prerequisites_of_calc=only_state
-        )
-        self.DeclareVectorOutputPort(
-            "pose_covariance", 16, self._calc_covariance, prerequisites_of_calc=only_state
-        )
-        self.DeclareVectorOutputPort(
-            "frames_averaged", 1, self._calc_frames, prerequisites_of_calc=only_state
-        )
+        estimate_at = self._pixel_count + 2
+        for name, start, size in (
+            ("frames_averaged", self._pixel_count, 1),
+            ("pose_estimate", estimate_at, 4),
+            ("pose_covariance", estimate_at + 4, 16),
+        ):
+            self.DeclareVectorOutputPort(
+                name,
+                size,
+                functools.partial(self._copy_state, start=start, size=size),
+                prerequisites_of_calc=only_state,
+            )
 
     @property
     def frames(self) -> int:
@@ -465,49 +495,37 @@ class StereoSensor(LeafSystem):
 
     def _take_frame(self, context: Context, discrete_state: DiscreteValues) -> EventStatus:
         state = context.get_discrete_state(self._state_index).get_value().copy()
-        if state[self._pixel_count] >= self._frames:
+        count = self._pixel_count
+        if state[count] >= self._frames:
             return EventStatus.DidNothing()
-        X_WS = self._true_pose_port.Eval(context)
         lights = int(round(float(self._lights_port.Eval(context)[0])))
         sigma = self._params.sigma(lights)
-        pixels, depths = self._rig.averaged_pixels(X_WS, sigma, 1, self._rng)
-        if not self._rig.in_view(pixels, depths):
-            return EventStatus.DidNothing()
-        state[: self._pixel_count] += pixels.ravel()
-        state[self._pixel_count] += 1
-        state[self._pixel_count + 1] += sigma**2
+        state[:count] += self._rig.frame_noise(sigma, 1, self._rng)[0].ravel()
+        state[count] += 1
+        state[count + 1] += sigma**2
+        frames = state[count]
+        ideal, depths = self._rig.project(
+            self._rig.feature_points_W(self._true_pose_port.Eval(context))
+        )
+        pixels = ideal + state[:count].reshape(ideal.shape) / frames
+        estimate = self._rig.pose_estimate(pixels, depths, state[count + 1] / frames**2)
+        state[count + 2 :] = (
+            np.nan
+            if estimate is None
+            else np.concatenate(
+                [estimate.center_W, [estimate.yaw_rad], estimate.covariance.ravel()]
+            )
+        )
         discrete_state.set_value(self._state_index, state)
         return EventStatus.Succeeded()
 
-    def _averaged(self, context: Context) -> tuple[np.ndarray, int, float] | None:
+    def _copy_state(self, context: Context, output: BasicVector, start: int, size: int) -> None:
         state = context.get_discrete_state(self._state_index).get_value()
-        frames = int(state[self._pixel_count])
-        if frames == 0:
-            return None
-        pixels = state[: self._pixel_count].reshape(2, self._rig.feature_count, 2) / frames
-        return pixels, frames, state[self._pixel_count + 1] / frames**2
+        output.SetFromVector(state[start : start + size])
 
-    def _calc_estimate(self, context: Context, output: BasicVector) -> None:
-        averaged = self._averaged(context)
-        if averaged is None:
-            output.SetFromVector(np.full(4, np.nan))
-            return
-        center, rotation = self._rig.estimate(averaged[0])
-        output.SetFromVector(np.append(center, yaw_of(rotation)))
 
-    def _calc_covariance(self, context: Context, output: BasicVector) -> None:
-        averaged = self._averaged(context)
-        if averaged is None:
-            output.SetFromVector(np.full(16, np.nan))
-            return
-        pixels, _, pixel_variance = averaged
-        center, rotation = self._rig.estimate(pixels)
-        covariance = self._rig.estimate_covariance(center, rotation, pixel_variance)
-        output.SetFromVector(covariance.ravel())
-
-    def _calc_frames(self, context: Context, output: BasicVector) -> None:
-        state = context.get_discrete_state(self._state_index).get_value()
-        output.SetFromVector(state[self._pixel_count : self._pixel_count + 1])
+_ESTIMATE_SIZE = 4 + 16
+"""The sensor's estimate (x, y, z, yaw) and its 4x4 covariance, as kept in its state."""
 
 
 def yaw_of(R_WS: np.ndarray) -> np.ndarray:

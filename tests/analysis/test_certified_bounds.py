@@ -18,10 +18,11 @@ from analysis.grasp_reliability import (
     offset_sigmas,
 )
 from analysis.monte_carlo import Proportion
+from systems.primitive_specs import LIGHTS_OFF, LIGHTS_ON
 from systems.primitives import PrimitiveCase
 from systems.scenario import GrabStrutScenario
 from systems.scene import sample_strut_pose
-from systems.stereo import LIGHTS_OFF, LIGHTS_ON, stereo_rig
+from systems.stereo import stereo_rig
 
 pytestmark = pytest.mark.drake
 

@@ -40,13 +40,13 @@ from im_drake.design import (
 )
 from im_drake.hierarchy import Hierarchy
 from im_drake.machine import Machine, load_machine, machine_from_dict
+from systems.primitive_specs import LIGHTS_OFF, LIGHTS_ON
 from systems.primitives import all_cases
 from systems.scenario import GrabStrutScenario
 from tests.im_drake.test_design import machines, unit
 
 pytestmark = pytest.mark.drake
 
-LIGHTS_ON, LIGHTS_OFF = 0, 1
 RANDOM = settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
 

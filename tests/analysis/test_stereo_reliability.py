@@ -15,7 +15,8 @@ from analysis.stereo_reliability import (
     reliability_table,
     smallest_frames,
 )
-from systems.stereo import LIGHTS_OFF, LIGHTS_ON, StereoParams, stereo_rig
+from systems.primitive_specs import LIGHTS_OFF, LIGHTS_ON
+from systems.stereo import StereoParams, stereo_rig
 
 pytestmark = pytest.mark.drake
 

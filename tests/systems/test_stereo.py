@@ -1,5 +1,6 @@
 """The e3 stereo sensor: geometry against pydrake, exactness without noise, 1/N averaging, the
-Table 1 ordering by Monte Carlo, and the LeafSystem against the fast path."""
+Table 1 ordering by Monte Carlo, and the LeafSystem, a wrapper of the same rig, against the fast
+path."""
 
 from __future__ import annotations
 
@@ -29,9 +30,8 @@ from pydrake.systems.primitives import ConstantValueSource, ConstantVectorSource
 from pydrake.systems.sensors import RgbdSensor
 from scipy import stats
 
+from systems.primitive_specs import LIGHTS_OFF, LIGHTS_ON
 from systems.stereo import (
-    LIGHTS_OFF,
-    LIGHTS_ON,
     StereoParams,
     StereoSensor,
     locate_strut,
@@ -217,18 +217,22 @@ def test_invalid_algorithm_and_lights_state() -> None:
         StereoParams(frames_m0=0)
 
 
-def test_leaf_system_matches_the_fast_path() -> None:
-    """Same seed, same noise stream: after N frames the sensor's outputs are the fast path's;
-    NaN before the first frame; no frame after the N-th."""
-    X_WS = _random_pose(np.random.default_rng(60))
+def _sensor_diagram(X_WS: RigidTransform, lights: int, seed: int):
+    """A StereoSensor (M1) fed a constant strut pose and lights state: (sensor, simulator)."""
     builder = DiagramBuilder()
-    sensor = builder.AddSystem(StereoSensor(PARAMS, "M1", np.random.default_rng(61)))
+    sensor = builder.AddSystem(StereoSensor(PARAMS, "M1", np.random.default_rng(seed)))
     pose_source = builder.AddSystem(ConstantValueSource(AbstractValue.Make(X_WS)))
-    lights_source = builder.AddSystem(ConstantVectorSource([float(LIGHTS_OFF)]))
+    lights_source = builder.AddSystem(ConstantVectorSource([float(lights)]))
     builder.Connect(pose_source.get_output_port(), sensor.GetInputPort("X_WS"))
     builder.Connect(lights_source.get_output_port(), sensor.GetInputPort("lights"))
-    diagram = builder.Build()
-    simulator = Simulator(diagram)
+    return sensor, Simulator(builder.Build())
+
+
+def test_leaf_system_matches_the_fast_path() -> None:
+    """Same seed, same noise stream: after N frames the sensor's estimate is the fast path's,
+    exactly; NaN before the first frame; no frame after the N-th."""
+    X_WS = _random_pose(np.random.default_rng(60))
+    sensor, simulator = _sensor_diagram(X_WS, LIGHTS_OFF, seed=61)
     context = sensor.GetMyContextFromRoot(simulator.get_mutable_context())
     assert np.all(np.isnan(sensor.GetOutputPort("pose_estimate").Eval(context)))
 
@@ -239,6 +243,32 @@ def test_leaf_system_matches_the_fast_path() -> None:
 
     reference = locate_strut(X_WS, LIGHTS_OFF, "M1", np.random.default_rng(61))
     assert reference.estimate is not None
-    np.testing.assert_allclose(estimate[:3], reference.estimate.center_W, atol=1e-12)
-    assert estimate[3] == pytest.approx(reference.estimate.yaw_rad, abs=1e-12)
-    np.testing.assert_allclose(covariance, reference.estimate.covariance, rtol=1e-6)
+    np.testing.assert_array_equal(estimate[:3], reference.estimate.center_W)
+    assert estimate[3] == reference.estimate.yaw_rad
+    np.testing.assert_allclose(covariance, reference.estimate.covariance, rtol=1e-12)
+
+
+def test_leaf_system_estimates_from_the_frames_taken_so_far() -> None:
+    """After k < N frames the estimate is the rig's from the mean of the first k frames' noise
+    (the rig's noise model, drawn from the same Generator)."""
+    X_WS = _random_pose(np.random.default_rng(62))
+    sensor, simulator = _sensor_diagram(X_WS, LIGHTS_ON, seed=63)
+    context = sensor.GetMyContextFromRoot(simulator.get_mutable_context())
+    simulator.AdvanceTo(1.5 * PARAMS.frame_period_s)  # frames at t = 0 and one period
+    assert sensor.GetOutputPort("frames_averaged").Eval(context)[0] == 2
+    sigma = PARAMS.sigma(LIGHTS_ON)
+    noise = RIG.frame_noise(sigma, 2, np.random.default_rng(63))
+    ideal, depths = RIG.project(RIG.feature_points_W(X_WS))
+    expected = RIG.pose_estimate(ideal + noise.mean(axis=0), depths, sigma**2 / 2)
+    assert expected is not None
+    estimate = sensor.GetOutputPort("pose_estimate").Eval(context)
+    np.testing.assert_array_equal(estimate, [*expected.center_W, expected.yaw_rad])
+
+
+def test_leaf_system_has_no_estimate_of_a_strut_out_of_view() -> None:
+    sensor, simulator = _sensor_diagram(RigidTransform([5.0, 0.0, 0.77]), LIGHTS_ON, seed=0)
+    context = sensor.GetMyContextFromRoot(simulator.get_mutable_context())
+    simulator.AdvanceTo((sensor.frames + 1) * PARAMS.frame_period_s)
+    assert sensor.GetOutputPort("frames_averaged").Eval(context)[0] == sensor.frames
+    assert np.all(np.isnan(sensor.GetOutputPort("pose_estimate").Eval(context)))
+    assert np.all(np.isnan(sensor.GetOutputPort("pose_covariance").Eval(context)))
