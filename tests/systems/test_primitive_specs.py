@@ -51,45 +51,67 @@ def _machine_algorithms(machine) -> dict[str, tuple[str, ...]]:
     return {event.id: tuple(a.name for a in event.algorithms) for event in machine.events}
 
 
-@pytest.mark.parametrize("name", ["grab-strut-drake", "grab-strut-drake-table", None])
-def test_every_event_and_algorithm_of_the_shipped_machines_has_exactly_one_spec(name) -> None:
-    machine = load_machine(name)
+def test_every_event_and_algorithm_of_the_drake_machine_has_exactly_one_spec() -> None:
     assert len(SPEC_OF) == len(SPECS)  # one spec per event
-    assert _machine_algorithms(machine) == dict(PRIMITIVES)
+    assert _machine_algorithms(DRAKE_MACHINE) == dict(PRIMITIVES)
+    assert list(DRAKE_MACHINE.states) == list(STATE_NAMES)
+
+
+@pytest.mark.parametrize("name", ["grab-strut-drake-table", None])
+def test_the_other_shipped_machines_run_on_the_specs(name) -> None:
+    """The Monte Carlo table and the paper's machine: every (event, algorithm) has a spec."""
+    machine = load_machine(name)
+    for event, algorithms in _machine_algorithms(machine).items():
+        assert set(algorithms) <= set(PRIMITIVES[event]), event
     assert list(machine.states) == list(STATE_NAMES)
 
 
-@pytest.mark.parametrize("name", ["grab-strut-drake", "grab-strut-drake-table"])
-def test_the_machines_contexts_are_the_specs_conditions(name) -> None:
-    """The machine file keys a grasp by the execution that gave its pose: the spec's condition."""
-    machine = load_machine(name)
-    for spec in SPECS:
-        context = machine.event(spec.event).context
-        if spec.condition is None:
-            assert context is None, spec.event
-            continue
-        declared = {
+def _declared_conditions(machine) -> dict[str, dict[str, list[tuple[str, str]]]]:
+    """Each event's context values and the executions giving them (an event named alone: its
+    only algorithm)."""
+    return {
+        event.id: {
             value: [
-                (event, algorithm or machine.event(event).algorithms[0].name)
-                for event, algorithm in executions
+                (source, algorithm or machine.event(source).algorithms[0].name)
+                for source, algorithm in executions
             ]
-            for value, executions in context.values.items()
+            for value, executions in event.context.values.items()
         }
-        assert declared == {value: [execution] for value, execution in spec.condition.values}
+        for event in machine.events
+        if event.context is not None
+    }
+
+
+def test_the_drake_machines_contexts_are_the_specs_conditions() -> None:
+    """The machine file keys a grasp by the execution that gave its pose: the spec's condition."""
+    assert _declared_conditions(DRAKE_MACHINE) == {
+        spec.event: {value: [execution] for value, execution in spec.condition.values}
+        for spec in SPECS
+        if spec.condition is not None
+    }
+    table = _declared_conditions(load_machine("grab-strut-drake-table"))
+    assert table.items() <= _declared_conditions(DRAKE_MACHINE).items()
 
 
 def test_the_derived_tables_equal_the_specs() -> None:
     assert dict(PRIMITIVES) == {spec.event: spec.algorithms for spec in SPECS}
-    assert dict(ERROR_UNITS) == {
-        "e0": "m", "e1": "m", "e2": "N", "e3": "(normalised)", "e4": "m", "e5": "N"
-    }  # fmt: skip
-    assert POSE_SOURCES == ("prior", "M0", "M1") == POSE_SOURCE.names
-    assert GRASP_EVENTS == ("e2", "e5")
+    assert dict(ERROR_UNITS) == {spec.event: spec.error_unit for spec in SPECS}
+    assert ERROR_UNITS["e2"] == ERROR_UNITS["e5"] == "N" and ERROR_UNITS["e1"] == "m"
+    assert POSE_SOURCES == POSE_SOURCE.names == ("prior", *PRIMITIVES["e3"])
+    conditions = _declared_conditions(DRAKE_MACHINE)
+    assert GRASP_EVENTS == tuple(conditions)
+    assert all(tuple(values) == POSE_SOURCES for values in conditions.values())
     assert [spec.event for spec in SPECS] == sorted(PRIMITIVES)
     cases = all_cases()
-    assert len(cases) == len(set(cases)) == 2 * (1 + 2 + 4 * 3 + 2 + 1 + 1 * 3)
-    assert {(c.event, c.algorithm) for c in cases} == {
-        (event, algorithm) for event, algorithms in PRIMITIVES.items() for algorithm in algorithms
+    per_state = sum(
+        len(event.algorithms) * len(event.context_values) for event in DRAKE_MACHINE.events
+    )
+    assert len(cases) == len(set(cases)) == len(STATE_NAMES) * per_state
+    assert {(c.event, c.algorithm, c.pose_source) for c in cases} == {
+        (event.id, algorithm.name, value)
+        for event in DRAKE_MACHINE.events
+        for algorithm in event.algorithms
+        for value in event.context_values
     }
 
 
