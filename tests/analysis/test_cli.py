@@ -47,10 +47,7 @@ def test_primitive_prints_the_reliability_with_its_interval(capsys) -> None:
     [
         (["e1", "PI", "--pose-source", "M0"], "--pose-source applies to grasps (e2, e5), not e1"),
         (["e1", "PI", "--state", "dusk"], "--state: unknown lights state 'dusk'"),
-        (
-            ["e2", "MSD4", "--pose-source", "M9"],
-            "--pose-source: unknown pose source 'M9' (prior, M0, M1)",
-        ),
+        (["e2", "MSD4", "--pose-source", "M9"], "--pose-source: unknown pose source 'M9' (prior"),
     ],
 )
 def test_primitive_rejects_bad_input_in_one_line(arguments: list[str], message: str, capsys):

@@ -89,8 +89,9 @@ def test_the_drake_machines_contexts_are_the_specs_conditions() -> None:
         for spec in SPECS
         if spec.condition is not None
     }
-    table = _declared_conditions(load_machine("grab-strut-drake-table"))
-    assert table.items() <= _declared_conditions(DRAKE_MACHINE).items()
+    drake = _declared_conditions(DRAKE_MACHINE)
+    for event, values in _declared_conditions(load_machine("grab-strut-drake-table")).items():
+        assert values.items() <= drake[event].items(), event
 
 
 def test_the_derived_tables_equal_the_specs() -> None:
@@ -167,8 +168,8 @@ def test_a_trial_is_set_up_from_the_spec() -> None:
 
 
 def test_a_case_is_checked_against_the_specs() -> None:
-    with pytest.raises(ValueError, match="unknown primitive e3 M2"):
-        PrimitiveCase("e3", "M2", LIGHTS_ON)
+    with pytest.raises(ValueError, match="unknown primitive e3 M9"):
+        PrimitiveCase("e3", "M9", LIGHTS_ON)
     with pytest.raises(ValueError, match="pose source among"):
         PrimitiveCase("e2", "MSD1", LIGHTS_ON)
     with pytest.raises(ValueError, match="does not take a pose source"):

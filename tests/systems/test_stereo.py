@@ -210,7 +210,7 @@ def test_strut_outside_the_images_is_a_fault() -> None:
 
 def test_invalid_algorithm_and_lights_state() -> None:
     with pytest.raises(ValueError, match="M0"):
-        PARAMS.frames("M2")
+        PARAMS.frames("M9")
     with pytest.raises(ValueError, match="lights"):
         PARAMS.sigma(2)
     with pytest.raises(ValueError, match="frames_m0"):
