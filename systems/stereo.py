@@ -2,7 +2,7 @@
 
 What is simulated (no rendering in the loop: the pinhole projection of ideal point features is
 what a renderer would show of them, at a small fraction of its cost; see ``docs/drake-station.md``,
-"The stereo sensor"):
+"The primitives"):
 
 - **Cameras.** Two pinhole cameras in Drake's convention (camera frame C: x right, y down, z
   forward along the optical axis), intrinsics from pydrake ``CameraInfo(width, height, fov_y)``
