@@ -114,6 +114,7 @@ def model_prior_file(directory: Path) -> tuple[Path, Path]:
     """The model's reliabilities as an agreement-style CSV, and the same with the MSD ordering
     after stereo reversed (a deliberately wrong model)."""
     from analysis.grab_strut import model_predictions
+    from systems.primitive_specs import POSE_SOURCES
     from systems.primitives import all_cases
     from systems.scenario import GrabStrutScenario
 
@@ -127,7 +128,7 @@ def model_prior_file(directory: Path) -> tuple[Path, Path]:
             writer = csv.writer(handle)
             writer.writerow(columns)
             for (event, algorithm, state, condition), model in predictions.items():
-                if reverse and event == "e2" and condition in ("M0", "M1"):
+                if reverse and event == "e2" and condition in POSE_SOURCES[1:]:  # stereo
                     model = predictions[(event, swap[algorithm], state, condition)]
                 writer.writerow([event, algorithm, state, condition, model.point, model.bound])
     return right, wrong
