@@ -136,9 +136,9 @@ class GraspParameters:
     The spec compares the mean contact force over the last ``measure_time`` (s) of the window
     with F_des: |error| < ``eps2`` (the force's component along the approach axis).
 
-    The default eps2 was calibrated over 150 episodes per pose accuracy (default randomness,
-    pose error σ_xy = 0.7 mm and 5 mm): reliabilities MSD1..MSD4, PI of 0.65, 0.76, 0.85,
-    0.88, 0.59 with the accurate pose and 0.51, 0.46, 0.37, 0.29, 0.15 with the inaccurate one.
+    The default eps2 was calibrated on the Monte Carlo of the grasps with an accurate and an
+    inaccurate pose (stereo's and the prior's), so that the MSD admittances order differently
+    with the two; the reliabilities it gives are measured in ``docs/results.md``.
     """
 
     desired_force: float = 10.0
