@@ -39,6 +39,8 @@ from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Literal
 
+import numpy as np
+
 from im_drake.machine import Event, Machine, MachineError, Task
 
 Per = Literal["event", "occurrence"]
@@ -275,13 +277,34 @@ ENUMERATION_LIMIT = 50_000
 dynamic programming over the reliability-cost front instead of listing designs."""
 
 
+def _unit_sizes(machine: Machine, per: Per) -> np.ndarray:
+    """``[task, position]``: the number of algorithms to choose from at each *unit* (an event's
+    first occurrence with ``per="event"``, every occurrence with ``per="occurrence"``), 1 at the
+    other positions and after the task's end, so that a task's designs are the product of a row."""
+    if per not in ("event", "occurrence"):
+        raise ValueError(f"per must be 'event' or 'occurrence', got {per!r}")
+    table = machine.task_table
+    sizes = np.array([len(e.algorithms) for e in machine.events], dtype=np.int64)
+    units = table.events >= 0
+    if per == "event":
+        units &= table.first_position == np.arange(table.events.shape[1])
+    return np.where(units, sizes[np.maximum(table.events, 0)], 1)
+
+
+def _task_design_counts(sizes: np.ndarray) -> list[int]:
+    """The designs of each task (exact integers) from :func:`_unit_sizes`."""
+    bits = np.log2(sizes).sum(axis=1)
+    small = bits < 62  # the product fits an int64
+    counts = np.ones(len(sizes), dtype=object)
+    counts[small] = np.prod(sizes[small], axis=1).tolist()
+    for task in np.flatnonzero(~small):
+        counts[task] = math.prod(int(n) for n in sizes[task])
+    return counts.tolist()
+
+
 def design_count(machine: Machine, per: Per = "event") -> int:
     """The number of designs (every task times its algorithm assignments), without listing them."""
-    total = 0
-    for task in machine.grammar.tasks():
-        units = task.events if per == "occurrence" else tuple(dict.fromkeys(task.events))
-        total += math.prod(len(machine.event(e).algorithms) for e in units)
-    return total
+    return sum(_task_design_counts(_unit_sizes(machine, per)))
 
 
 def enumerate_designs(
@@ -322,20 +345,182 @@ def optimal_design(
 ) -> Design:
     """The least-J design in ``state`` (the first in file order among ties).
 
-    Up to :data:`ENUMERATION_LIMIT` designs by enumeration; beyond it by dynamic programming over
-    each task's reliability-cost Pareto front (exact; among designs tied in J it keeps the first
-    found, which may differ from the file-order rule)."""
-    if design_count(machine, per) <= ENUMERATION_LIMIT:
-        return enumerate_designs(machine, state, source, per=per, rho=rho)[0]
+    Up to :data:`ENUMERATION_LIMIT` designs: every design is scored in numpy (the same design as
+    ``enumerate_designs(...)[0]``, with the same numbers). Beyond it, each task's optimum without
+    listing its designs: in numpy for the tasks whose every event has an algorithm of both the
+    highest reliability and the least cost (and no context), else by dynamic programming over
+    the task's reliability-cost Pareto front, visiting those tasks by increasing lower bound of
+    J and stopping at the first bound above the best J found. The optimum is then the first task
+    in file order within :data:`TIE_TOLERANCE` of the least J, with the algorithms its search
+    found (among designs of one task tied in J, the programme's may differ from the file-order
+    rule)."""
     reliabilities = conditional_reliabilities(machine, state, source)
     weight = machine.rho if rho is None else rho
-    best: Design | None = None
-    for task in machine.grammar.tasks():
-        design = _best_in_task(machine, task, reliabilities, weight, per)
-        if best is None or design.objective < best.objective - TIE_TOLERANCE:
-            best = design
-    assert best is not None
-    return best
+    scoring = _Scoring(machine, reliabilities)
+    sizes = _unit_sizes(machine, per)
+    counts = _task_design_counts(sizes)
+    if sum(counts) <= ENUMERATION_LIMIT:
+        return scoring.first_least(sizes, counts, per, weight)
+    return scoring.best_over_tasks(per, weight)
+
+
+class _Scoring:
+    """One state's reliabilities and costs as arrays over the machine's algorithms, to score many
+    designs of :attr:`Machine.task_table`'s tasks at once.
+
+    An algorithm is a *row*: event ``k``'s algorithm ``j`` is row ``start[k] + j``.
+    ``reliability[row, value]`` is its R in the event's context value of that index (column 0
+    for an event without a context).
+    """
+
+    CHUNK = 2**21
+    """Designs times positions scored per numpy pass (bounds the memory of a large listing)."""
+
+    def __init__(self, machine: Machine, reliabilities: Mapping[tuple[str, str, str], float]):
+        self.machine = machine
+        self.reliabilities = reliabilities
+        self.table = machine.task_table
+        events = machine.events
+        self.size = np.array([len(e.algorithms) for e in events], dtype=np.int64)
+        self.start = np.cumsum(self.size) - self.size
+        width = max(len(e.context_values) for e in events)
+        self.reliability = np.ones((int(self.size.sum()), width))
+        self.cost = np.array([a.cost for e in events for a in e.algorithms])
+        for k, event in enumerate(events):
+            for c, value in enumerate(event.context_values):
+                self.reliability[self.start[k] : self.start[k] + self.size[k], c] = [
+                    reliabilities[(event.id, a.name, value)] for a in event.algorithms
+                ]
+        self.contextual = np.array([e.context is not None for e in events])
+        self.sources = machine.occurrence_sources if machine.has_contexts else None
+        self.values = machine.context_lookup if machine.has_contexts else None
+
+    def _context_index(self, tasks: np.ndarray, slots: np.ndarray, position: int) -> np.ndarray:
+        """The context value index of ``position`` of designs ``(tasks, slots)`` (0 without)."""
+        if self.sources is None:
+            return np.zeros(len(tasks), dtype=np.int64)
+        source = self.sources[tasks, position]
+        source_event = self.table.events[tasks, np.maximum(source, 0)]
+        source_slot = np.take_along_axis(slots, np.maximum(source, 0)[:, None], axis=1)[:, 0]
+        row_of, values = self.values
+        event = self.table.events[tasks, position]
+        return values[
+            row_of[event], np.where(source >= 0, source_event, -1), np.maximum(source_slot, 0)
+        ]
+
+    def score(self, tasks: np.ndarray, slots: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Reliability (the product in task order, as :func:`_score` takes it) and cost (summed
+        in task order: within rounding of :func:`_score`'s exact sum) of the designs
+        ``slots[design, position]`` (-1 after the end) of ``tasks[design]``."""
+        reliability = np.ones(len(tasks))
+        cost = np.zeros(len(tasks))
+        for position in range(slots.shape[1]):
+            event = self.table.events[tasks, position]
+            alive = event >= 0
+            if not alive.any():
+                break
+            row = self.start[np.maximum(event, 0)] + np.maximum(slots[:, position], 0)
+            value = self._context_index(tasks, slots, position)
+            reliability *= np.where(alive, self.reliability[row, value], 1.0)
+            cost += np.where(alive, self.cost[row], 0.0)
+        return reliability, cost
+
+    def _designs(
+        self, designs: np.ndarray, sizes: np.ndarray, offsets: np.ndarray, per: Per
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Task and slots ``[design, position]`` of the designs numbered ``designs`` in file order
+        (tasks in order, then assignments as :func:`_assignments` lists them)."""
+        tasks = np.searchsorted(offsets, designs, side="right") - 1
+        local = designs - offsets[tasks]
+        row_sizes = sizes[tasks]
+        strides = np.cumprod(row_sizes[:, ::-1], axis=1)[:, ::-1]
+        strides = np.concatenate([strides[:, 1:], np.ones((len(tasks), 1), np.int64)], axis=1)
+        choice = (local[:, None] // strides) % row_sizes
+        events = self.table.events[tasks]
+        if per == "event":
+            first = self.table.first_position[tasks]
+            choice = np.take_along_axis(choice, np.maximum(first, 0), axis=1)
+        return tasks, np.where(events >= 0, choice, -1)
+
+    def first_least(self, sizes: np.ndarray, counts: list[int], per: Per, rho: float) -> Design:
+        """The first design in file order within :data:`TIE_TOLERANCE` of the least J: the
+        enumeration's optimum, every design scored in numpy (J to rounding of the cost sum, the
+        designs near the least then re-scored with the exact sum)."""
+        offsets = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+        total, width = int(offsets[-1]), sizes.shape[1]
+        step = max(1, self.CHUNK // max(width, 1))
+        reliability, cost = np.empty(total), np.empty(total)
+        for first in range(0, total, step):
+            numbers = np.arange(first, min(total, first + step))
+            reliability[numbers], cost[numbers] = self.score(
+                *self._designs(numbers, sizes, offsets[:-1], per)
+            )
+        objective = 1.0 - reliability + rho * cost
+        # a bound on the rounding of the cost sum (<= `width` additions of non-negative terms)
+        slack = 2 * TIE_TOLERANCE + 4 * width * np.finfo(float).eps * (1.0 + rho * cost.max())
+        near = np.flatnonzero(objective <= objective.min() + slack)
+        tasks, slots = self._designs(near, sizes, offsets[:-1], per)
+        rows = self.start[np.maximum(self.table.events[tasks], 0)] + np.maximum(slots, 0)
+        exact = [
+            1.0 - r + rho * math.fsum(self.cost[row][:n])
+            for r, row, n in zip(reliability[near], rows, self.table.lengths[tasks], strict=True)
+        ]
+        least = min(exact)
+        winner = next(i for i, value in enumerate(exact) if value - least <= TIE_TOLERANCE)
+        return self.design(int(tasks[winner]), slots[winner], rho)
+
+    def design(self, task: int, slots: np.ndarray, rho: float) -> Design:
+        """The :class:`Design` of ``task`` (an index) with ``slots`` per position, scored."""
+        machine = self.machine
+        resolved = machine.grammar.tasks()[task]
+        names = tuple(
+            machine.event(e).algorithms[int(j)].name
+            for e, j in zip(resolved.events, slots, strict=False)
+        )
+        return _score(machine, resolved, names, self.reliabilities, rho)
+
+    def best_over_tasks(self, per: Per, rho: float) -> Design:
+        """The optimum without listing designs (see :func:`optimal_design`)."""
+        machine, table = self.machine, self.table
+        events = table.events
+        alive = events >= 0
+        n_events = len(machine.events)
+        owner = np.repeat(np.arange(n_events), self.size)
+        best_r = np.full(n_events, -np.inf)
+        np.maximum.at(best_r, owner, self.reliability.max(axis=1))
+        least_c = np.full(n_events, np.inf)
+        np.minimum.at(least_c, owner, self.cost)
+        # an algorithm both most reliable and cheapest (the first in file order), else -1
+        both = (self.reliability[:, 0] == best_r[owner]) & (self.cost == least_c[owner])
+        both &= ~self.contextual[owner]
+        dominant = np.full(n_events, -1)
+        for row in np.flatnonzero(both)[::-1]:
+            dominant[owner[row]] = row - self.start[owner[row]]
+        index = np.maximum(events, 0)
+        bound_r = np.ones(len(events))
+        bound_c = np.zeros(len(events))
+        for position in range(events.shape[1]):
+            bound_r *= np.where(alive[:, position], best_r[index[:, position]], 1.0)
+            bound_c += np.where(alive[:, position], least_c[index[:, position]], 0.0)
+        # a lower bound of each task's J; its optimum where every event has a dominant algorithm
+        bound = 1.0 - bound_r + rho * bound_c
+        exact = (np.where(alive, dominant[index], 0) >= 0).all(axis=1)
+        objective = np.where(exact, bound, np.inf)
+        least = objective.min()
+        searched: dict[int, Design] = {}
+        tasks = machine.grammar.tasks()
+        for task in sorted(np.flatnonzero(~exact), key=lambda d: bound[d]):
+            if bound[task] > least + TIE_TOLERANCE:
+                break
+            searched[int(task)] = found = _best_in_task(
+                machine, tasks[task], self.reliabilities, rho, per
+            )
+            objective[task] = found.objective
+            least = min(least, found.objective)
+        winner = int(np.flatnonzero(objective <= least + TIE_TOLERANCE)[0])
+        if winner in searched:
+            return searched[winner]
+        return self.design(winner, dominant[index[winner]], rho)
 
 
 MAX_SOURCE_ASSIGNMENTS = 10_000

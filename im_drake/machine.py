@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import difflib
 import functools
+import itertools
 import math
 import tomllib
 from collections.abc import Mapping, Sequence
@@ -16,6 +17,8 @@ from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 PROBABILITY_TOLERANCE = 1e-9
 
@@ -172,6 +175,45 @@ class Task:
 
 
 @dataclass(frozen=True)
+class TaskTable:
+    """Every task of a grammar as padded index arrays (built once per machine, in numpy, so that
+    a grammar of 10^5 tasks is scored, counted and laid out without a Python loop per task).
+
+    Rows are the tasks in :meth:`Grammar.tasks` order. ``events[task, position]`` is the index (in
+    :attr:`Machine.events`) of each occurrence's event, -1 after the task's end;
+    ``productions[task, step]`` the file index of each production of the derivation, -1 after its
+    end; ``lengths[task]`` the number of occurrences.
+    """
+
+    events: np.ndarray
+    productions: np.ndarray
+    lengths: np.ndarray
+
+    @functools.cached_property
+    def first_position(self) -> np.ndarray:
+        """``[task, position]``: the position of the first occurrence, in its task, of the event
+        at ``position`` (-1 after the task's end)."""
+        events = self.events
+        tasks, width = events.shape
+        order = np.argsort(events, axis=1, kind="stable")
+        ordered = np.take_along_axis(events, order, axis=1)
+        starts = np.ones_like(ordered, dtype=bool)
+        starts[:, 1:] = ordered[:, 1:] != ordered[:, :-1]
+        group_start = np.maximum.accumulate(np.where(starts, np.arange(width), 0), axis=1)
+        first = np.empty_like(order)
+        np.put_along_axis(first, order, np.take_along_axis(order, group_start, axis=1), axis=1)
+        return np.where(events >= 0, first, -1)
+
+
+def _padded(counts: np.ndarray, values: np.ndarray) -> np.ndarray:
+    """``values`` (the rows' entries one after another, ``counts[row]`` each) as a ``[row,
+    column]`` array padded with -1."""
+    table = np.full((len(counts), int(counts.max(initial=0))), -1, dtype=np.int64)
+    table[np.arange(table.shape[1]) < counts[:, None]] = values  # row by row, as ``values``
+    return table
+
+
+@dataclass(frozen=True)
 class Grammar:
     """A stochastic regular (right-linear) grammar over the machine's events.
 
@@ -251,6 +293,74 @@ class Machine:
 
     def event_index(self, event_id: str) -> int:
         return self.events.index(self.event(event_id))
+
+    @functools.cached_property
+    def occurrence_sources(self) -> np.ndarray:
+        """``[task, position]`` (rows of :attr:`task_table`): for an occurrence of an event with a
+        context, the position of the last occurrence before it of one of the context's sources
+        (whose algorithm decides its value), else -1."""
+        events = self.task_table.events
+        sources = np.full(events.shape, -1, dtype=np.int64)
+        for k, event in enumerate(self.events):
+            if event.context is None:
+                continue
+            is_source = np.zeros(len(self.events) + 1, dtype=bool)  # the last: padding (-1)
+            is_source[[self.event_index(e) for e in event.context.sources]] = True
+            last = np.full(len(events), -1, dtype=np.int64)
+            for position in range(events.shape[1]):
+                here = events[:, position] == k
+                sources[here, position] = last[here]
+                last = np.where(is_source[events[:, position]], position, last)
+        return sources
+
+    @functools.cached_property
+    def context_lookup(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(row, values)``: the index (in ``event.context_values``) of the context value of an
+        occurrence of event ``k`` after source event ``s`` ran its algorithm ``j`` is
+        ``values[row[k], s, j]``; ``s = -1`` when no source ran (the value that applies then);
+        0 for an event without a context. A slot beyond the source's algorithms reads its last."""
+        with_context = [k for k, e in enumerate(self.events) if e.context is not None]
+        row = np.full(len(self.events), len(with_context), dtype=np.int64)
+        slots = max(len(e.algorithms) for e in self.events)
+        values = np.zeros((len(with_context) + 1, len(self.events) + 1, slots), dtype=np.int64)
+        for r, k in enumerate(with_context):
+            row[k] = r
+            event = self.events[k]
+            context = event.context
+            otherwise = context.otherwise
+            values[r, -1, :] = 0 if otherwise is None else event.context_values.index(otherwise)
+            for source_id in context.sources:
+                s = self.event_index(source_id)
+                names = [a.name for a in self.events[s].algorithms]
+                for j in range(slots):
+                    value = context.value_of(source_id, names[min(j, len(names) - 1)])
+                    values[r, s, j] = event.context_values.index(value)
+        return row, values
+
+    @functools.cached_property
+    def task_table(self) -> TaskTable:
+        """The grammar's tasks as index arrays (:class:`TaskTable`), built once."""
+        grammar = self.grammar
+        tasks = grammar.tasks()
+        index = {event.id: k for k, event in enumerate(self.events)}
+        words = [[index[s] for s in p.rhs if s in index] for p in grammar.productions]
+        word_counts = np.array([len(w) for w in words], dtype=np.int64)
+        word_starts = np.cumsum(word_counts) - word_counts
+        all_words = np.array(list(itertools.chain.from_iterable(words)), dtype=np.int64)
+        steps = np.fromiter((len(t.productions) for t in tasks), np.int64, len(tasks))
+        used = np.fromiter(
+            itertools.chain.from_iterable(t.productions for t in tasks), np.int64, int(steps.sum())
+        )
+        per_step = word_counts[used]
+        lengths = np.add.reduceat(per_step, np.cumsum(steps) - steps)
+        total = int(per_step.sum())
+        offsets = np.arange(total) - np.repeat(np.cumsum(per_step) - per_step, per_step)
+        emitted = all_words[np.repeat(word_starts[used], per_step) + offsets]
+        return TaskTable(
+            events=_padded(lengths, emitted),
+            productions=_padded(steps, used),
+            lengths=lengths,
+        )
 
     def state_index(self, state: str | int) -> int:
         if isinstance(state, int) and not isinstance(state, bool):

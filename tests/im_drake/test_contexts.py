@@ -219,3 +219,30 @@ def test_the_hierarchy_keys_automata_by_event_task_or_context() -> None:
     reliability, cost = h.true_cost(truth, tasks, slots)
     assert reliability[0] == pytest.approx(0.93 * 0.94)
     assert cost[0] == pytest.approx(1.0 - 0.93 * 0.94 + 0.5 * 0.9)
+
+
+def test_the_context_arrays_give_each_occurrence_the_value_of_its_last_source() -> None:
+    both = '{ lhs = "S", rhs = ["a", "b", "X"], p = 0.25 }'
+    toy = TOY.replace(
+        '{ lhs = "S", rhs = ["a", "X"], p = 0.5 },',
+        '{ lhs = "S", rhs = ["a", "X"], p = 0.25 },\n  ' + both + ",",
+    )
+    for machine in (parse_machine(toy), load_machine("grab-strut-drake-table")):
+        sources = machine.occurrence_sources
+        row, values = machine.context_lookup
+        events = machine.task_table.events
+        for d, task in enumerate(machine.grammar.tasks()):
+            options = [[a.name for a in machine.event(e).algorithms] for e in task.events]
+            for algorithms in itertools.islice(itertools.product(*options), 50):
+                expected = machine.occurrence_contexts(task, algorithms)
+                for position, event_id in enumerate(task.events):
+                    event = machine.event(event_id)
+                    source = sources[d, position]
+                    source_event = events[d, source] if source >= 0 else -1
+                    slot = (
+                        machine.events[source_event].algorithm_index(algorithms[source])
+                        if source >= 0
+                        else 0
+                    )
+                    found = values[row[events[d, position]], source_event, slot]
+                    assert event.context_values[found] == expected[position]

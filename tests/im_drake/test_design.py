@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 from typing import Any
+from unittest.mock import patch
 
 import pytest
 from hypothesis import HealthCheck, given, settings
@@ -376,3 +377,32 @@ def test_enumeration_properties(machine: Machine, data: st.DataObject) -> None:
     # The optimum is the first design in file order among those tied with the least J.
     tied = [d for d in per_event if d.objective <= per_event[0].objective + 1e-12]
     assert min(tied, key=lambda d: _file_order(machine, d)).choice == per_event[0].choice
+
+
+def _task_table_agrees(machine: Machine) -> None:
+    table = machine.task_table
+    index = {e.id: k for k, e in enumerate(machine.events)}
+    for d, task in enumerate(machine.grammar.tasks()):
+        n, steps = len(task.events), len(task.productions)
+        assert table.lengths[d] == n
+        assert table.events[d, :n].tolist() == [index[e] for e in task.events]
+        assert (table.events[d, n:] == -1).all() and (table.productions[d, steps:] == -1).all()
+        assert table.productions[d, :steps].tolist() == list(task.productions)
+        assert table.first_position[d, :n].tolist() == [task.events.index(e) for e in task.events]
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(machine=machines(max_nonterminals=4), data=st.data())
+def test_the_array_search_equals_the_enumeration(machine: Machine, data: st.DataObject) -> None:
+    import im_drake.design as design
+
+    _task_table_agrees(machine)
+    state = data.draw(st.integers(0, len(machine.states) - 1))
+    for per in ("event", "occurrence"):
+        designs = enumerate_designs(machine, state, per=per)
+        assert design.design_count(machine, per) == len(designs)
+        assert optimal_design(machine, state, per=per) == designs[0]  # the same numbers too
+        with patch.object(design, "ENUMERATION_LIMIT", 0):
+            searched = optimal_design(machine, state, per=per)
+        assert searched.objective == pytest.approx(designs[0].objective, abs=1e-12)
+        assert searched.task == designs[0].task  # the first task in file order among ties

@@ -592,3 +592,31 @@ def test_row_08_an_event_with_many_algorithms_draws_its_best_and_says_what_is_le
     final = result.mean[-1, 1, 0, :30]
     best = result.alternatives[int(np.argmin(final))].name
     assert best in [line.get_label() for line in top.get_lines()]
+
+
+def test_the_search_over_many_tasks_visits_only_those_whose_bound_can_win(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    import im_drake.design as design
+
+    # a0 gets a second algorithm, cheaper and less reliable: the 256 tasks through a0 have no
+    # algorithm both most reliable and cheapest there, so they need the programme, but only
+    # those whose lower bound of J is below the best J found are searched
+    text = _chain(9).replace(
+        "[events.a0.algorithms.X]", "[events.a0.algorithms.W]\ncost = 0.0\nreliability = [0.5]\n"
+        "[events.a0.algorithms.X]"
+    )  # fmt: skip
+    machine = parse_machine(text)
+    expected = design.enumerate_designs(machine, 0)[0]
+    searched = []
+    search = design._best_in_task
+    monkeypatch.setattr(design, "ENUMERATION_LIMIT", 0)
+    monkeypatch.setattr(
+        design,
+        "_best_in_task",
+        lambda m, task, *rest: searched.append(task) or search(m, task, *rest),
+    )
+    found = design.optimal_design(machine, 0)
+    assert found.objective == pytest.approx(expected.objective, abs=1e-12)
+    assert found.task == expected.task
+    assert 0 < len(searched) < len(machine.grammar.tasks()) // 2
