@@ -99,7 +99,9 @@ def _table_iteration(
     production_cost,  # [production row, run]
     success_probability,  # [row]: the environment's reliability of each row's algorithm
     cost_offset,  # [row]: 1 + rho * C
-    task_cost,  # [task, row]: rho * C times the occurrences of the row's event in the task
+    cost_starts,  # [task + 1]: the task's entries of the next two arrays, cost_starts[task]...
+    cost_rows,  # row of each non-zero entry of [task, row] "rho * C times the occurrences of the
+    cost_values,  # row's event in the task", task by task and row by row (a sparse matrix)
     forgetting,  # beta of the recursive mean
     expected,  # propagation: probability-weighted (True) or best-rated algorithm (False)
     event_starts,  # row of (internal automaton k, slot j) is event_starts[j] + k
@@ -111,7 +113,6 @@ def _table_iteration(
     task_sequences,  # [task, position] internal automaton of each event, -1 after the end
     task_event_counts,  # [task, automaton]
     task_passes,  # [task, conflict set]
-    production_in_task,  # [production row, task]
     tasks,  # out: [run] the task index each run chose
 ):
     """One iteration of :meth:`HLSA.step_table` for every run, updating the arrays in place."""
@@ -193,18 +194,19 @@ def _table_iteration(
         event_reliability[:] = 0.0
         for row in range(n_rows):
             event_reliability[event_owner[row]] += weights[row] * reliability[row, run]
+        production_cost[:, run] = np.inf
         for d in range(n_tasks):
             task_reliability = _padded_product(task_sequences[d], event_reliability)
-            cost = 0.0
-            for row in range(n_rows):
-                cost += task_cost[d, row] * weights[row]
-            task_objective[d] = 1.0 - task_reliability + cost
-        for row in range(production_cost.shape[0]):
-            best = np.inf
-            for d in range(n_tasks):
-                if production_in_task[row, d]:
-                    best = min(best, task_objective[d])
-            production_cost[row, run] = best
+            cost = 0.0  # the rows in order, as a dense product would add them (zeros left out)
+            for entry in range(cost_starts[d], cost_starts[d + 1]):
+                cost += cost_values[entry] * weights[cost_rows[entry]]
+            objective = 1.0 - task_reliability + cost
+            task_objective[d] = objective
+            # each production's J: the least J of the tasks through it
+            for row in task_rows[d]:
+                if row < 0:
+                    break
+                production_cost[row, run] = min(production_cost[row, run], objective)
         for c in range(set_sizes.shape[0]):
             if task_passes[task, c]:
                 _fu_update(

@@ -50,11 +50,10 @@ class Hierarchy:
         grammar = machine.grammar
         self.tasks: tuple[Task, ...] = grammar.tasks()
         events = machine.events
-        event_index = {e.id: k for k, e in enumerate(events)}
         self.slots = max(len(e.algorithms) for e in events)
         S = self.slots
         T = len(self.tasks)
-        L = max(len(t.events) for t in self.tasks)
+        L = int(machine.task_table.lengths.max())
         self.length = L
 
         automata: dict[tuple[int, str], int] = {}
@@ -84,45 +83,10 @@ class Hierarchy:
 
         self.fine_contexts = max(len(e.context_values) for e in events)
         """The largest number of context values of an event (the truth table's width)."""
-        self.event_of = np.full((T, L), -1)
-        self.source_position = np.full((T, L), -1)
-        """Position of the occurrence whose algorithm decides this one's context, or -1."""
-        self.automaton_of = np.zeros((T, L, S), dtype=int)
-        """Automaton serving ``(task, position)`` given the slot chosen at the source position."""
-        self.context_of = np.zeros((T, L, S), dtype=int)
-        """Index of the occurrence's context value (in ``event.context_values``) given that slot."""
-        for d, task in enumerate(self.tasks):
-            for position, event_id in enumerate(task.events):
-                k = event_index[event_id]
-                event = events[k]
-                self.event_of[d, position] = k
-                context = event.context
-                source = -1
-                if context is not None:
-                    sources = set(context.sources)
-                    source = next(
-                        (p for p in range(position - 1, -1, -1) if task.events[p] in sources), -1
-                    )
-                self.source_position[d, position] = source
-                for slot in range(S):
-                    if context is None:
-                        value = NO_CONTEXT
-                    elif source < 0:
-                        value = context.otherwise or NO_CONTEXT
-                    else:
-                        source_event = events[event_index[task.events[source]]]
-                        chosen = source_event.algorithms[
-                            min(slot, len(source_event.algorithms) - 1)
-                        ]
-                        value = context.value_of(source_event.id, chosen.name)
-                    self.context_of[d, position, slot] = event.context_values.index(value)
-                    if keying == "event":
-                        key = ""
-                    elif keying == "task":
-                        key = str(task)
-                    else:
-                        key = "" if context is None else context.learned[value]
-                    self.automaton_of[d, position, slot] = automaton(k, key)
+        if keying == "task":
+            self._by_task(automaton)
+        else:
+            self._by_event_or_context(automata)
         self.automata: tuple[Automaton, ...] = tuple(labels)
         A = len(labels)
         self.sizes = np.array([len(events[a.event].algorithms) for a in labels])
@@ -161,18 +125,19 @@ class Hierarchy:
             self.initial_production_probability[self.production_set[p], self.production_slot[p]] = (
                 production.p
             )
-        D = max(len(t.productions) for t in self.tasks)
+        D = machine.task_table.productions.shape[1]
         self.task_productions = np.full((T, D), -1)
         """File index of each production of a task's derivation, -1 after its end."""
         self.passes = np.zeros((T, len(sets)), dtype=bool)
         """``[task, conflict set]``: the derivation passes through the conflict set."""
         self.through = np.zeros((len(sets), M, T), dtype=bool)
         """``[conflict set, slot, task]``: the production is in the task's derivation."""
-        for d, task in enumerate(self.tasks):
-            for i, p in enumerate(task.productions):
-                self.task_productions[d, i] = p
-                self.passes[d, self.production_set[p]] = True
-                self.through[self.production_set[p], self.production_slot[p], d] = True
+        used = machine.task_table.productions
+        task, step = np.nonzero(used >= 0)
+        production = used[task, step]
+        self.task_productions[task, step] = production
+        self.passes[task, self.production_set[production]] = True
+        self.through[self.production_set[production], self.production_slot[production], task] = True
 
         self._alive: list[np.ndarray | None] = [
             (self.event_of[:, p] >= 0) if (self.event_of[:, p] >= 0).any() else None
@@ -183,6 +148,79 @@ class Hierarchy:
             for p in range(L)
         ]
         """Positions whose automaton does not depend on an earlier choice in any task."""
+
+    def _by_event_or_context(self, automata: dict[tuple[int, str], int]) -> None:
+        """``event_of``, ``source_position``, ``automaton_of`` and ``context_of`` in numpy from
+        the machine's task arrays, when the automata (by event or by context) all exist already."""
+        machine = self.machine
+        events = machine.events
+        table = machine.task_table
+        self.event_of = table.events
+        """Event index ``[task, position]``, -1 after the task's end."""
+        alive = (self.event_of >= 0)[:, :, None]
+        event = np.maximum(self.event_of, 0)
+        if machine.has_contexts:
+            self.source_position = machine.occurrence_sources
+            row, values = machine.context_lookup
+            source = self.source_position
+            source_event = np.where(
+                source >= 0, np.take_along_axis(event, np.maximum(source, 0), axis=1), -1
+            )
+            context = values[
+                row[event][:, :, None], source_event[:, :, None], np.arange(self.slots)
+            ]
+        else:
+            self.source_position = np.full(self.event_of.shape, -1)
+            context = np.zeros((*self.event_of.shape, self.slots), dtype=np.int64)
+        self.context_of = np.where(alive, context, 0)
+        """Index of the occurrence's context value (in ``event.context_values``) given the slot
+        chosen at the source position ``[task, position, slot]``."""
+        by_value = np.zeros((len(events), self.fine_contexts), dtype=np.int64)
+        for k, e in enumerate(events):
+            for c, value in enumerate(e.context_values):
+                key = (
+                    "" if self.keying == "event" or e.context is None else e.context.learned[value]
+                )
+                by_value[k, c] = automata[(k, key)]
+        self.automaton_of = np.where(alive, by_value[event[:, :, None], self.context_of], 0)
+        """Automaton serving ``(task, position)`` given the slot chosen at the source position."""
+
+    def _by_task(self, automaton) -> None:
+        """The arrays of :meth:`_by_event_or_context` for automata keyed by (task, event), which
+        are numbered as the tasks first reach them."""
+        events = self.machine.events
+        event_index = {e.id: k for k, e in enumerate(events)}
+        T, L, S = len(self.tasks), self.length, self.slots
+        self.event_of = np.full((T, L), -1)
+        self.source_position = np.full((T, L), -1)
+        self.automaton_of = np.zeros((T, L, S), dtype=int)
+        self.context_of = np.zeros((T, L, S), dtype=int)
+        for d, task in enumerate(self.tasks):
+            for position, event_id in enumerate(task.events):
+                k = event_index[event_id]
+                event = events[k]
+                self.event_of[d, position] = k
+                context = event.context
+                source = -1
+                if context is not None:
+                    sources = set(context.sources)
+                    source = next(
+                        (p for p in range(position - 1, -1, -1) if task.events[p] in sources), -1
+                    )
+                self.source_position[d, position] = source
+                for slot in range(S):
+                    if context is None:
+                        value = NO_CONTEXT
+                    elif source < 0:
+                        value = context.otherwise or NO_CONTEXT
+                    else:
+                        source_event = events[event_index[task.events[source]]]
+                        chosen = source_event.algorithms[
+                            min(slot, len(source_event.algorithms) - 1)
+                        ]
+                        value = context.value_of(source_event.id, chosen.name)
+                    self.context_of[d, position, slot] = event.context_values.index(value)
+                    self.automaton_of[d, position, slot] = automaton(k, str(task))
 
     @property
     def decisions(self) -> tuple[str, ...]:

@@ -122,23 +122,31 @@ class MachineLayout:
         n_tasks = len(self.tasks)
         self.task_event_counts = np.zeros((n_tasks, len(self.automata)), dtype=int)
         """Occurrences ``[task, internal automaton]``."""
-        self.task_sequences = np.full((n_tasks, max(len(t.events) for t in self.tasks)), -1)
+        self.task_sequences = np.full(machine.task_table.events.shape, -1)
         """Internal automaton ``[task, position]``, -1 after the task's end."""
-        self.task_rows = np.full((n_tasks, max(len(t.productions) for t in self.tasks)), -1)
+        self.task_rows = np.full(machine.task_table.productions.shape, -1)
         """Production rows of each task's derivation, -1 after its end."""
         self.task_passes = np.zeros((n_tasks, len(grammar.nonterminals)), dtype=bool)
         """Internal conflict sets each task's derivation passes through."""
         self.production_in_task = np.zeros((len(grammar.productions), n_tasks), dtype=bool)
         """``[production row, task]``."""
-        for d, task in enumerate(self.tasks):
-            for position, p in enumerate(task.productions):
-                row = self.production_rows[p]
-                self.task_rows[d, position] = row
-                self.task_passes[d, sets.owner[row]] = True
-                self.production_in_task[row, d] = True
-            for position, event_id in enumerate(task.events):
-                self.task_sequences[d, position] = automaton(d, event_id)
-                self.task_event_counts[d, automaton(d, event_id)] += 1
+        used = machine.task_table.productions
+        d, position = np.nonzero(used >= 0)
+        rows = self.production_rows[used[d, position]]
+        self.task_rows[d, position] = rows
+        self.task_passes[d, sets.owner[rows]] = True
+        self.production_in_task[rows, d] = True
+        if coordination == "event":
+            by_event = np.array([internal[(None, k)] for k in range(len(machine.events))])
+            occurs = machine.task_table.events >= 0
+            self.task_sequences[occurs] = by_event[machine.task_table.events[occurs]]
+            d, position = np.nonzero(occurs)
+            np.add.at(self.task_event_counts, (d, self.task_sequences[d, position]), 1)
+        else:
+            for d, task in enumerate(self.tasks):
+                for position, event_id in enumerate(task.events):
+                    self.task_sequences[d, position] = automaton(d, event_id)
+                    self.task_event_counts[d, automaton(d, event_id)] += 1
         self.initial_production_probability = np.array(
             [grammar.productions[p].p for p in by_conflict_set[sets.alternative]]
         )[:, None]
@@ -197,6 +205,13 @@ class HLSA:
         """``[task, row]``: rho times the task's cost when the row's algorithm serves its event."""
         self.production_cost = np.stack([self._production_costs(s) for s in range(n_sets)])
         self._kernel = table_kernel(self.config) if self.config.compiled else None
+        tasks_of_cost, rows_of_cost = np.nonzero(self._task_cost)  # task by task, row by row
+        cost_starts = np.searchsorted(tasks_of_cost, np.arange(len(layout.tasks) + 1))
+        self._sparse_task_cost = (
+            cost_starts,
+            rows_of_cost,
+            self._task_cost[tasks_of_cost, rows_of_cost],
+        )
         self._kernel_layout = (
             layout.block_starts,
             np.array(layout.events.sorted_sizes),
@@ -207,7 +222,6 @@ class HLSA:
             layout.task_sequences,
             layout.task_event_counts,
             layout.task_passes,
-            layout.production_in_task,
         )
 
     # -- the cost function and its propagation ----------------------------------------------
@@ -236,8 +250,11 @@ class HLSA:
     def _production_costs(self, state_set: int) -> np.ndarray:
         """Each production's J ``[production row, run]``: the least J of the tasks through it."""
         task_cost = self.task_costs(state_set)
-        through = np.where(self.layout.production_in_task[:, :, None], task_cost[None], np.inf)
-        return through.min(axis=1)
+        least = np.full((len(self.layout.production_in_task), self.runs), np.inf)
+        for step in self.layout.task_rows.T:  # the tasks' productions, step by step
+            through = step >= 0
+            np.minimum.at(least, step[through], task_cost[through])
+        return least
 
     # -- one iteration -------------------------------------------------------------------------
 
@@ -321,7 +338,7 @@ class HLSA:
                 self.production_cost[state_set],
                 reliability[:, 0],
                 self._cost_offset[:, 0],
-                self._task_cost,
+                *self._sparse_task_cost,
                 self.config.estimator.forgetting,
                 self.config.propagation == "expected",
                 *self._kernel_layout,
