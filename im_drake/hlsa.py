@@ -252,8 +252,10 @@ class HLSA:
         task_cost = self.task_costs(state_set)
         least = np.full((len(self.layout.production_in_task), self.runs), np.inf)
         for step in self.layout.task_rows.T:  # the tasks' productions, step by step
-            through = step >= 0
-            np.minimum.at(least, step[through], task_cost[through])
+            tasks = np.flatnonzero(step >= 0)
+            tasks = tasks[np.argsort(step[tasks], kind="stable")]
+            rows, starts = np.unique(step[tasks], return_index=True)
+            least[rows] = np.minimum(least[rows], np.minimum.reduceat(task_cost[tasks], starts))
         return least
 
     # -- one iteration -------------------------------------------------------------------------
