@@ -22,7 +22,7 @@ from threadpoolctl import threadpool_limits
 from tqdm import tqdm
 
 from im_drake.checkpoint import Checkpoint
-from im_drake.design import conditional_reliabilities
+from im_drake.design import Design, conditional_reliabilities, optimal_design
 from im_drake.environment import Environment, Outcome, TableEnvironment
 from im_drake.execution import (
     Backend,
@@ -237,6 +237,15 @@ class ExperimentResult:
     def alternatives(self) -> tuple[Alternative, ...]:
         """The recorded alternatives (:func:`alternatives`), built once."""
         return alternatives(self.machine, self.settings.coordination)
+
+    @functools.cached_property
+    def optima(self) -> tuple[Design, ...] | None:
+        """The off-line optimum of every environment state from the machine file's reliabilities
+        (:func:`~im_drake.design.optimal_design`), computed once; None for a machine without
+        reliabilities."""
+        if not self.machine.has_reliabilities:
+            return None
+        return tuple(optimal_design(self.machine, s) for s in range(len(self.machine.states)))
 
 
 class _Recorder:

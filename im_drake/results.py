@@ -11,6 +11,7 @@ the event id or the conflict set's left-hand side, ``alternative`` the algorithm
 from __future__ import annotations
 
 import csv
+import io
 import json
 import platform
 from collections.abc import Mapping
@@ -26,7 +27,6 @@ from im_drake.design import (
     LearnedProbabilities,
     most_probable_design,
     most_probable_task,
-    optimal_design,
 )
 from im_drake.experiment import ExperimentResult
 
@@ -45,27 +45,30 @@ CSV_COLUMNS = (
 
 def write_curves(result: ExperimentResult, path: Path) -> None:
     """Write the tidy curves CSV (see the module docstring)."""
-    alternatives = result.alternatives
     iterations, _, n_sets, width = result.mean.shape
-    labels = [(a.level, a.decision, a.name) for a in alternatives]
+    labels = [_csv_fields(a.level, a.decision, a.name) for a in result.alternatives]
+    sets = [_csv_fields(name) for name in result.set_names]
     with path.open("w", newline="", encoding="utf-8") as handle:
-        writer = csv.writer(handle)
-        writer.writerow(CSV_COLUMNS)
+        csv.writer(handle).writerow(CSV_COLUMNS)
         for t in range(iterations):
-            for s, set_name in enumerate(result.set_names):
-                mean, se = result.mean[t, :, s], result.se[t, :, s]
-                for a in range(width):
-                    writer.writerow(
-                        (
-                            t + 1,
-                            set_name,
-                            *labels[a],
-                            f"{mean[0, a]:.6g}",
-                            f"{se[0, a]:.6g}",
-                            f"{mean[1, a]:.6g}",
-                            f"{se[1, a]:.6g}",
-                        )
+            for s, set_name in enumerate(sets):
+                prefix = f"{t + 1},{set_name},"
+                mean, se = result.mean[t, :, s].tolist(), result.se[t, :, s].tolist()
+                handle.write(
+                    "".join(
+                        f"{prefix}{labels[a]},{mean[0][a]:.6g},{se[0][a]:.6g},"
+                        f"{mean[1][a]:.6g},{se[1][a]:.6g}\r\n"
+                        for a in range(width)
                     )
+                )
+
+
+def _csv_fields(*fields: str) -> str:
+    """``fields`` as :func:`csv.writer` writes them in a row (quoted where needed), without the
+    line end."""
+    buffer = io.StringIO()
+    csv.writer(buffer).writerow(fields)
+    return buffer.getvalue().removesuffix("\r\n")
 
 
 @dataclass(frozen=True)
@@ -153,8 +156,8 @@ def phase_reports(result: ExperimentResult) -> list[PhaseReport]:
     reports = []
     for phase in phases(result):
         learned_p = learned_probabilities(result, phase.last, phase.state)
-        if machine.has_reliabilities:
-            optimum = optimal_design(machine, phase.state)
+        if result.optima is not None:
+            optimum = result.optima[phase.state]
             learned = most_probable_design(machine, phase.state, learned_p)
         else:
             optimum = learned = None
@@ -244,11 +247,8 @@ def summary(result: ExperimentResult, machine_file: str | None = None) -> dict:
             for report in phase_reports(result)
         ],
         "optimum": (
-            {
-                state: _design_json(optimal_design(machine, s))
-                for s, state in enumerate(machine.states)
-            }
-            if machine.has_reliabilities
+            {state: _design_json(result.optima[s]) for s, state in enumerate(machine.states)}
+            if result.optima is not None
             else None
         ),
     }
@@ -261,7 +261,17 @@ def _finite(value: float) -> float | None:
 def strict_json(document: Any, indent: int | None = 2) -> str:
     """``document`` as strict JSON text (RFC 8259: no ``NaN`` or ``Infinity``): every non-finite
     number is written as ``null``; numpy scalars as Python numbers."""
-    return json.dumps(_json_ready(document), indent=indent, allow_nan=False)
+    try:  # most documents hold only finite numbers and built-in types: no walk over them first
+        return json.dumps(document, indent=indent, allow_nan=False, default=_numpy_scalar)
+    except (ValueError, TypeError):
+        return json.dumps(_json_ready(document), indent=indent, allow_nan=False)
+
+
+def _numpy_scalar(value: Any) -> Any:
+    """A numpy scalar or array that :mod:`json` does not know, as Python values."""
+    if isinstance(value, np.generic | np.ndarray):
+        return _json_ready(value.tolist())
+    raise TypeError(f"{type(value).__name__} is not JSON serialisable")
 
 
 def _json_ready(value: Any) -> Any:
