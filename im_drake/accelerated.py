@@ -54,6 +54,24 @@ def _compile(function: Callable) -> Callable:
     )
 
 
+def derivation_steps(
+    task_rows: np.ndarray, task_sequences: np.ndarray, words: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(task_steps, shared_steps, step_ends)`` of the kernel from ``task_rows[task, step]``
+    (production rows, -1 after the end), ``task_sequences[task, position]`` (the automaton of each
+    occurrence) and ``words[row]``, the events each production emits. A step is shared with the
+    previous task when it and every step before it use the same productions and automata."""
+    used = task_rows >= 0
+    task_steps = used.sum(axis=1)
+    step_ends = np.cumsum(np.where(used, words[np.maximum(task_rows, 0)], 0), axis=1)
+    same_rows = np.logical_and.accumulate((task_rows[1:] == task_rows[:-1]) & used[1:], axis=1)
+    same_automata = np.logical_and.accumulate(task_sequences[1:] == task_sequences[:-1], axis=1)
+    equal_positions = same_automata.sum(axis=1)
+    shared_steps = np.zeros(len(task_rows), dtype=np.int64)
+    shared_steps[1:] = (same_rows & (step_ends[1:] <= equal_positions[:, None])).sum(axis=1)
+    return task_steps, shared_steps, step_ends
+
+
 @_compile
 def _fu_update(probability, counts, costs, cost_column, starts, size, automaton, run):
     """Fu's implicit update of one automaton of one run (as :class:`FuScheme`, element-wise).
@@ -73,17 +91,6 @@ def _fu_update(probability, counts, costs, cost_column, starts, size, automaton,
         reinforcement = (1.0 / ties) if costs[row, cost_column] <= least else 0.0
         probability[row, run] += (reinforcement - probability[row, run]) * gain
     counts[automaton, run] += 1.0
-
-
-@_compile
-def _padded_product(indices, values):
-    """The product of ``values[i]`` over ``indices`` in order, up to the first -1 (padding)."""
-    product = 1.0
-    for i in indices:
-        if i < 0:
-            break
-        product *= values[i]
-    return product
 
 
 @_compile
@@ -113,6 +120,9 @@ def _table_iteration(
     task_sequences,  # [task, position] internal automaton of each event, -1 after the end
     task_event_counts,  # [task, automaton]
     task_passes,  # [task, conflict set]
+    task_steps,  # [task]: productions of the derivation
+    shared_steps,  # [task]: productions its derivation shares with the previous task's, from the
+    step_ends,  # start; [task, step]: occurrences emitted up to the end of the step
     tasks,  # out: [run] the task index each run chose
 ):
     """One iteration of :meth:`HLSA.step_table` for every run, updating the arrays in place."""
@@ -123,18 +133,20 @@ def _table_iteration(
     algorithm_cost = np.empty((n_rows, 1))
     weights = np.empty(n_rows)
     event_reliability = np.empty(n_automata)
-    task_objective = np.empty(n_tasks)
+    depth = task_rows.shape[1]
+    prefix = np.ones(depth + 1)  # the product along the derivation up to each step
+    below = np.empty(depth)  # the least J of the tasks below each step of the current derivation
     for run in range(runs):
-        # Step 1: the task, by inverse CDF over the tasks' derivation probabilities.
+        # Step 1: the task, by inverse CDF over the tasks' derivation probabilities (a task's
+        # product continues the previous task's over the steps they share: the same products).
         total = 0.0
         for d in range(n_tasks):
-            total += _padded_product(task_rows[d], production_probability[:, run])
+            for k in range(shared_steps[d], task_steps[d]):
+                prefix[k + 1] = prefix[k] * production_probability[task_rows[d, k], run]
+            total += prefix[task_steps[d]]
             task_cumulative[d] = total
         u = np.float64(draws[0, 0, run]) * task_cumulative[n_tasks - 1]
-        task = 0
-        for d in range(n_tasks):
-            if u >= task_cumulative[d]:
-                task += 1
+        task = np.searchsorted(task_cumulative, u, side="right")
         tasks[run] = task
 
         # Step 2: the events, first occurrences of all events, then the second ones, ...
@@ -194,19 +206,31 @@ def _table_iteration(
         event_reliability[:] = 0.0
         for row in range(n_rows):
             event_reliability[event_owner[row]] += weights[row] * reliability[row, run]
+        # Each task's J; a production's J is the least J of the tasks through it: the tasks
+        # below one step of the derivations are consecutive, so each step's least J is folded
+        # into its production's when the step is left.
         production_cost[:, run] = np.inf
-        for d in range(n_tasks):
-            task_reliability = _padded_product(task_sequences[d], event_reliability)
+        for d in range(n_tasks + 1):
+            shared = shared_steps[d] if d < n_tasks else 0
+            if d > 0:
+                for k in range(task_steps[d - 1] - 1, shared - 1, -1):
+                    row = task_rows[d - 1, k]
+                    production_cost[row, run] = min(production_cost[row, run], below[k])
+                    if k > 0:
+                        below[k - 1] = min(below[k - 1], below[k])
+            if d == n_tasks:
+                break
+            for k in range(shared, task_steps[d]):
+                product = prefix[k]
+                for position in range(step_ends[d, k - 1] if k > 0 else 0, step_ends[d, k]):
+                    product *= event_reliability[task_sequences[d, position]]
+                prefix[k + 1] = product
+                below[k] = np.inf
             cost = 0.0  # the rows in order, as a dense product would add them (zeros left out)
             for entry in range(cost_starts[d], cost_starts[d + 1]):
                 cost += cost_values[entry] * weights[cost_rows[entry]]
-            objective = 1.0 - task_reliability + cost
-            task_objective[d] = objective
-            # each production's J: the least J of the tasks through it
-            for row in task_rows[d]:
-                if row < 0:
-                    break
-                production_cost[row, run] = min(production_cost[row, run], objective)
+            last = task_steps[d] - 1
+            below[last] = min(below[last], 1.0 - prefix[last + 1] + cost)
         for c in range(set_sizes.shape[0]):
             if task_passes[task, c]:
                 _fu_update(

@@ -33,7 +33,7 @@ from typing import Literal
 
 import numpy as np
 
-from im_drake.accelerated import table_kernel
+from im_drake.accelerated import derivation_steps, table_kernel
 from im_drake.environment import Environment, Outcome, execute_safely
 from im_drake.learning import (
     FuScheme,
@@ -152,6 +152,12 @@ class MachineLayout:
         )[:, None]
         self.initial_algorithm_probability = 1.0 / events.sorted_sizes[events.owner][:, None]
         self.max_occurrences = int(self.task_event_counts.max())
+        nonterminals = set(grammar.nonterminals)
+        self.production_words = np.zeros(len(grammar.productions), dtype=np.int64)
+        """Events emitted by the production of each row."""
+        self.production_words[self.production_rows] = [
+            sum(symbol not in nonterminals for symbol in p.rhs) for p in grammar.productions
+        ]
 
     def event(self, internal: int) -> Event:
         """The machine's event behind internal automaton ``internal``."""
@@ -222,6 +228,7 @@ class HLSA:
             layout.task_sequences,
             layout.task_event_counts,
             layout.task_passes,
+            *derivation_steps(layout.task_rows, layout.task_sequences, layout.production_words),
         )
 
     # -- the cost function and its propagation ----------------------------------------------
