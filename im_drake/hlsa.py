@@ -213,10 +213,15 @@ class HLSA:
         self._kernel = table_kernel(self.config) if self.config.compiled else None
         tasks_of_cost, rows_of_cost = np.nonzero(self._task_cost)  # task by task, row by row
         cost_starts = np.searchsorted(tasks_of_cost, np.arange(len(layout.tasks) + 1))
+        # The kernel streams the [task, ...] arrays once per run and iteration: 32-bit indices
+        # halve the memory it reads.
         self._sparse_task_cost = (
             cost_starts,
-            rows_of_cost,
+            rows_of_cost.astype(np.int32),
             self._task_cost[tasks_of_cost, rows_of_cost],
+        )
+        task_steps, shared_steps, step_ends = derivation_steps(
+            layout.task_rows, layout.task_sequences, layout.production_words
         )
         self._kernel_layout = (
             layout.block_starts,
@@ -224,11 +229,13 @@ class HLSA:
             layout.events.owner,
             np.array([block.start for block in layout.conflict_sets.blocks]),
             np.array(layout.conflict_sets.sorted_sizes),
-            layout.task_rows,
-            layout.task_sequences,
+            layout.task_rows.astype(np.int32),
+            layout.task_sequences.astype(np.int32),
             layout.task_event_counts,
             layout.task_passes,
-            *derivation_steps(layout.task_rows, layout.task_sequences, layout.production_words),
+            task_steps,
+            shared_steps,
+            step_ends.astype(np.int32),
         )
 
     # -- the cost function and its propagation ----------------------------------------------
