@@ -631,7 +631,7 @@ def resolve_task(machine: Machine, task: Task | str) -> Task:
     """The derivation named by ``task``: a :class:`Task` or its events as a string (``"e3 e4"``)."""
     tasks = machine.grammar.tasks()
     if isinstance(task, Task):
-        if task not in tasks:
+        if machine.grammar.task_of.get(task.productions) != task:
             raise ValueError(f"{task.productions} ({task}) is not a derivation of the grammar")
         return task
     wanted = tuple(task.split())
@@ -796,7 +796,7 @@ def most_probable_task(machine: Machine, learned: LearnedProbabilities) -> Task:
         used.append(chosen)
         tail = grammar.productions[chosen].rhs[-1]
         symbol = tail if tail in grammar.nonterminals else None
-    return next(t for t in grammar.tasks() if t.productions == tuple(used))
+    return grammar.task_of[tuple(used)]
 
 
 def most_probable_design(

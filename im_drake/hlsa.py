@@ -140,8 +140,10 @@ class MachineLayout:
             by_event = np.array([internal[(None, k)] for k in range(len(machine.events))])
             occurs = machine.task_table.events >= 0
             self.task_sequences[occurs] = by_event[machine.task_table.events[occurs]]
-            d, position = np.nonzero(occurs)
-            np.add.at(self.task_event_counts, (d, self.task_sequences[d, position]), 1)
+            flat = np.arange(n_tasks)[:, None] * len(self.automata) + self.task_sequences
+            self.task_event_counts[...] = np.bincount(
+                flat[occurs], minlength=self.task_event_counts.size
+            ).reshape(self.task_event_counts.shape)
         else:
             for d, task in enumerate(self.tasks):
                 for position, event_id in enumerate(task.events):

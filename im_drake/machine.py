@@ -265,9 +265,15 @@ class Grammar:
             if tail is None:
                 found.append(Task(used + (index,), emitted + words))
             else:
-                prefix = (used + (index,), emitted + words)
-                stack.extend((nxt, *prefix) for nxt in reversed(members[tail]))
+                used_next, emitted_next = used + (index,), emitted + words
+                for nxt in reversed(members[tail]):
+                    stack.append((nxt, used_next, emitted_next))
         return tuple(found)
+
+    @functools.cached_property
+    def task_of(self) -> dict[tuple[int, ...], Task]:
+        """Every task by its productions (the derivation identifies the task)."""
+        return {task.productions: task for task in self._tasks}
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,179 @@
+"""Benchmark of hostile sizes: machine files a user may write, learned through the CLI.
+
+Each machine is generated into a temporary folder and learned as a user would run it, one process
+per machine: ``python3 -m im_drake.cli learn MACHINE --runs 5 --iterations 50 --out DIR`` (load,
+learn, write curves.csv, summary.json and the figures, print the optimum). Its wall time, CPU time
+(user + system, of that process alone: ``os.wait4``) and peak resident memory (``ru_maxrss``) are
+printed beside the targets of the hostile-input issue:
+
+- a grammar of 10^5 tasks (a chain of 17 binary choices: 2^17 = 131,072 tasks, each of 17 events),
+  and one task of 20 events with 4 algorithms each (4^20 designs): <= 10 s and <= 1 GB each;
+- one event with 10,000 algorithms: <= 5 s (and <= 1 GB);
+- a chain grammar of 1,000 non-terminals (a task of 1,001 events): loads without a recursion
+  limit and learns (exit status 0).
+
+A first, untimed run of a small machine fills numba's on-disk cache, as any earlier run of the
+installed package has. The cores may be shared with other jobs: the load average is printed
+before and after (wall time includes waiting for a core; CPU time does not).
+
+Run: ``python3 benchmarks/bench_size.py`` (about a minute on an idle machine).
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+RUNS, ITERATIONS = 5, 50
+MEMORY_TARGET_MB = 1024
+
+
+def chain_of_choices(levels: int) -> str:
+    """``N_i -> a_i N_i+1 | b_i N_i+1``: ``2**levels`` tasks of ``levels`` events (one algorithm
+    each, a0 more reliable and dearer than b0)."""
+    events, productions = [], []
+    for i in range(levels):
+        events.append(
+            f"[events.a{i}.algorithms.X]\ncost = 0.1\nreliability = [0.9]\n"
+            f"[events.b{i}.algorithms.Y]\ncost = 0.0\nreliability = [0.8]\n"
+        )
+        tail = f', "N{i + 1}"' if i + 1 < levels else ""
+        for event in (f"a{i}", f"b{i}"):
+            productions.append(f'  {{ lhs = "N{i}", rhs = ["{event}"{tail}], p = 0.5 }},')
+    return (
+        '[machine]\nname = "chain"\nrho = 1.0\n'
+        + "".join(events)
+        + '[grammar]\nstart = "N0"\nproductions = [\n'
+        + "\n".join(productions)
+        + "\n]\n"
+    )
+
+
+def wide_task(events: int, algorithms: int) -> str:
+    """One production of ``events`` events with ``algorithms`` algorithms each."""
+    body = "".join(
+        f"[events.e{i}.algorithms.A{j}]\ncost = {0.01 * (j % 7):.2f}\n"
+        f"reliability = [{0.99 - 0.9 * j / algorithms:.6f}]\n"
+        for i in range(events)
+        for j in range(algorithms)
+    )
+    rhs = ", ".join(f'"e{i}"' for i in range(events))
+    return (
+        '[machine]\nname = "wide"\nrho = 1.0\n'
+        + body
+        + f'[grammar]\nstart = "S"\nproductions = [ {{ lhs = "S", rhs = [{rhs}], p = 1.0 }} ]\n'
+    )
+
+
+def deep_chain(levels: int) -> str:
+    """``N0 -> e1 N1 -> ... -> e1``: one task of ``levels + 1`` occurrences of e1 (2 algorithms)."""
+    productions = [f'{{ lhs = "N{i}", rhs = ["e1", "N{i + 1}"], p = 1.0 }}' for i in range(levels)]
+    productions.append(f'{{ lhs = "N{levels}", rhs = ["e1"], p = 1.0 }}')
+    return (
+        '[machine]\nname = "deep"\nrho = 1.0\n'
+        "[events.e1.algorithms.A]\ncost = 0.1\nreliability = [0.9]\n"
+        "[events.e1.algorithms.B]\ncost = 0.1\nreliability = [0.8]\n"
+        '[grammar]\nstart = "N0"\nproductions = [\n' + ",\n".join(productions) + "\n]\n"
+    )
+
+
+@dataclass(frozen=True)
+class Case:
+    label: str
+    text: str
+    seconds: float | None  # the wall-time target, None: only that it works
+
+
+CASES = (
+    Case("10^5 tasks (chain of 17 binary choices, 131,072 tasks)", chain_of_choices(17), 10.0),
+    Case("one task of 20 events x 4 algorithms (4^20 designs)", wide_task(20, 4), 10.0),
+    Case("one event with 10,000 algorithms", wide_task(1, 10_000), 5.0),
+    Case("a chain grammar of 1,000 non-terminals", deep_chain(1000), None),
+)
+
+
+@dataclass(frozen=True)
+class Measured:
+    status: int
+    wall: float
+    cpu: float
+    peak_mb: float
+    optimum: str
+
+
+def learn(machine: Path, out: Path) -> Measured:
+    """Run ``im-drake learn`` on ``machine`` in a child process and measure that process."""
+    command = [sys.executable, "-m", "im_drake.cli", "learn", str(machine), "--runs", str(RUNS),
+               "--iterations", str(ITERATIONS), "--no-progress", "--out", str(out)]  # fmt: skip
+    environment = {**os.environ, "PYTHONPATH": str(ROOT)}
+    with tempfile.TemporaryFile("w+") as stdout:
+        start = time.perf_counter()
+        child = subprocess.Popen(command, stdout=stdout, stderr=subprocess.STDOUT, env=environment)
+        _, status, usage = os.wait4(child.pid, 0)
+        wall = time.perf_counter() - start
+        child.returncode = os.waitstatus_to_exitcode(status)
+        stdout.seek(0)
+        text = stdout.read()
+    optimum = next((line.strip() for line in text.splitlines() if "optimum  J=" in line), "")
+    if child.returncode != 0:
+        optimum = text.strip().splitlines()[-1] if text.strip() else "(no output)"
+    return Measured(
+        status=child.returncode,
+        wall=wall,
+        cpu=usage.ru_utime + usage.ru_stime,
+        peak_mb=usage.ru_maxrss / 1024,  # kilobytes on Linux
+        optimum=optimum,
+    )
+
+
+def verdict(met: bool) -> str:
+    return "met" if met else "MISSED"
+
+
+def load() -> str:
+    one, five, fifteen = os.getloadavg()
+    return f"load average {one:.2f} {five:.2f} {fifteen:.2f} on {os.cpu_count()} cores"
+
+
+def main() -> None:
+    print(f"im-drake learn --runs {RUNS} --iterations {ITERATIONS}, one process per machine")
+    print(f"start: {load()}")
+    with tempfile.TemporaryDirectory() as folder:
+        root = Path(folder)
+        warm = root / "warm.toml"
+        warm.write_text(chain_of_choices(2))
+        learn(warm, root / "warm")  # fills numba's on-disk cache, untimed
+        for n, case in enumerate(CASES):
+            machine = root / f"machine-{n}.toml"
+            machine.write_text(case.text)
+            size = machine.stat().st_size / 1024
+            result = learn(machine, root / f"out-{n}")
+            print()
+            print(f"{case.label} ({size:.0f} KB file)")
+            print(f"  exit status {result.status}  ({verdict(result.status == 0)})")
+            if case.seconds is not None:
+                met = result.wall <= case.seconds
+                print(
+                    f"  wall time  {result.wall:6.2f} s   (<= {case.seconds:g} s: {verdict(met)})"
+                )
+            else:
+                print(f"  wall time  {result.wall:6.2f} s")
+            print(f"  CPU time   {result.cpu:6.2f} s   (user + system)")
+            met = result.peak_mb <= MEMORY_TARGET_MB
+            print(
+                f"  peak RSS   {result.peak_mb:6.0f} MB  (<= {MEMORY_TARGET_MB} MB: {verdict(met)})"
+            )
+            shown = result.optimum if len(result.optimum) <= 90 else result.optimum[:87] + "..."
+            print(f"  printed: {shown}")
+    print()
+    print(f"end: {load()}")
+
+
+if __name__ == "__main__":
+    main()
