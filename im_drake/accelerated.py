@@ -125,30 +125,54 @@ def _table_iteration(
     step_ends,  # start; [task, step]: occurrences emitted up to the end of the step
     tasks,  # out: [run] the task index each run chose
 ):
-    """One iteration of :meth:`HLSA.step_table` for every run, updating the arrays in place."""
+    """One iteration of :meth:`HLSA.step_table` for every run, updating the arrays in place.
+
+    The walks over the tasks (steps 1 and 3) serve all runs at once, task by task, so that the
+    [task, ...] arrays are read once per iteration; the runs are independent, so this is the
+    same computation as run after run."""
     n_rows, runs = algorithm_probability.shape
     n_automata = event_sizes.shape[0]
     n_tasks = task_rows.shape[0]
-    task_cumulative = np.empty(n_tasks)
     algorithm_cost = np.empty((n_rows, 1))
-    weights = np.empty(n_rows)
-    event_reliability = np.empty(n_automata)
+    weights = np.empty((n_rows, runs))
+    event_reliability = np.zeros((n_automata, runs))
     depth = task_rows.shape[1]
-    prefix = np.ones(depth + 1)  # the product along the derivation up to each step
-    below = np.empty(depth)  # the least J of the tasks below each step of the current derivation
-    for run in range(runs):
-        # Step 1: the task, by inverse CDF over the tasks' derivation probabilities (a task's
-        # product continues the previous task's over the steps they share: the same products).
-        total = 0.0
-        for d in range(n_tasks):
-            for k in range(shared_steps[d], task_steps[d]):
-                prefix[k + 1] = prefix[k] * production_probability[task_rows[d, k], run]
-            total += prefix[task_steps[d]]
-            task_cumulative[d] = total
-        u = np.float64(draws[0, 0, run]) * task_cumulative[n_tasks - 1]
-        task = np.searchsorted(task_cumulative, u, side="right")
-        tasks[run] = task
+    prefix = np.ones((depth + 1, runs))  # the product along the derivation up to each step
+    below = np.empty((depth, runs))  # the least J of the tasks below each step of the derivation
 
+    # Step 1: the task, by inverse CDF over the tasks' derivation probabilities (a task's
+    # product continues the previous task's over the steps they share: the same products). A
+    # first walk sums them; a second, with the same sums, finds the first task past the uniform.
+    total = np.zeros(runs)
+    for d in range(n_tasks):
+        for k in range(shared_steps[d], task_steps[d]):
+            row = task_rows[d, k]
+            for run in range(runs):
+                prefix[k + 1, run] = prefix[k, run] * production_probability[row, run]
+        for run in range(runs):
+            total[run] += prefix[task_steps[d], run]
+    u = np.empty(runs)
+    for run in range(runs):
+        u[run] = np.float64(draws[0, 0, run]) * total[run]
+        tasks[run] = n_tasks
+    cumulative = np.zeros(runs)
+    remaining = runs
+    for d in range(n_tasks):
+        for k in range(shared_steps[d], task_steps[d]):
+            row = task_rows[d, k]
+            for run in range(runs):
+                prefix[k + 1, run] = prefix[k, run] * production_probability[row, run]
+        for run in range(runs):
+            if tasks[run] == n_tasks:
+                cumulative[run] += prefix[task_steps[d], run]
+                if cumulative[run] > u[run]:
+                    tasks[run] = d
+                    remaining -= 1
+        if remaining == 0:
+            break
+
+    for run in range(runs):
+        task = tasks[run]
         # Step 2: the events, first occurrences of all events, then the second ones, ...
         rounds = 0
         for k in range(n_automata):
@@ -159,14 +183,14 @@ def _table_iteration(
                     continue
                 choice = np.float64(draws[1 + 2 * round_, k, run])
                 outcome = np.float64(draws[2 + 2 * round_, k, run])
-                cumulative = 0.0
+                cumulative_p = 0.0
                 size = event_sizes[k]
                 for j in range(size):
                     row = event_starts[j] + k
                     p = algorithm_probability[row, run]
-                    cumulative += p
-                    upper = cumulative + (1.0 if j == size - 1 else 0.0)
-                    if choice >= cumulative - p and choice < upper:
+                    cumulative_p += p
+                    upper = cumulative_p + (1.0 if j == size - 1 else 0.0)
+                    if choice >= cumulative_p - p and choice < upper:
                         z = 1.0 if outcome < success_probability[row] else 0.0
                         updated = weight[row, run] * forgetting + 1.0
                         weight[row, run] = updated
@@ -186,7 +210,7 @@ def _table_iteration(
                     run,
                 )
 
-        # Step 3: every production's J by propagation, then the conflict sets passed through.
+        # Step 3 (propagation): each event's R and C weights, from the estimates after step 2.
         for row in range(n_rows):
             algorithm_cost[row, 0] = cost_offset[row] - reliability[row, run]
         for k in range(n_automata):
@@ -197,40 +221,47 @@ def _table_iteration(
             for j in range(event_sizes[k]):
                 row = event_starts[j] + k
                 if expected:
-                    weights[row] = algorithm_probability[row, run]
+                    weights[row, run] = algorithm_probability[row, run]
                 elif first and algorithm_cost[row, 0] <= least:
-                    weights[row] = 1.0
+                    weights[row, run] = 1.0
                     first = False
                 else:
-                    weights[row] = 0.0
-        event_reliability[:] = 0.0
+                    weights[row, run] = 0.0
         for row in range(n_rows):
-            event_reliability[event_owner[row]] += weights[row] * reliability[row, run]
-        # Each task's J; a production's J is the least J of the tasks through it: the tasks
-        # below one step of the derivations are consecutive, so each step's least J is folded
-        # into its production's when the step is left.
-        production_cost[:, run] = np.inf
-        for d in range(n_tasks + 1):
-            shared = shared_steps[d] if d < n_tasks else 0
-            if d > 0:
-                for k in range(task_steps[d - 1] - 1, shared - 1, -1):
-                    row = task_rows[d - 1, k]
-                    production_cost[row, run] = min(production_cost[row, run], below[k])
+            event_reliability[event_owner[row], run] += weights[row, run] * reliability[row, run]
+
+    # Step 3: each task's J; a production's J is the least J of the tasks through it: the tasks
+    # below one step of the derivations are consecutive, so each step's least J is folded into
+    # its production's when the walk leaves the step.
+    production_cost[:, :] = np.inf
+    for d in range(n_tasks + 1):
+        shared = shared_steps[d] if d < n_tasks else 0
+        if d > 0:
+            for k in range(task_steps[d - 1] - 1, shared - 1, -1):
+                row = task_rows[d - 1, k]
+                for run in range(runs):
+                    production_cost[row, run] = min(production_cost[row, run], below[k, run])
                     if k > 0:
-                        below[k - 1] = min(below[k - 1], below[k])
-            if d == n_tasks:
-                break
-            for k in range(shared, task_steps[d]):
-                product = prefix[k]
-                for position in range(step_ends[d, k - 1] if k > 0 else 0, step_ends[d, k]):
-                    product *= event_reliability[task_sequences[d, position]]
-                prefix[k + 1] = product
-                below[k] = np.inf
+                        below[k - 1, run] = min(below[k - 1, run], below[k, run])
+        if d == n_tasks:
+            break
+        for k in range(shared, task_steps[d]):
+            start = step_ends[d, k - 1] if k > 0 else 0
+            for run in range(runs):
+                product = prefix[k, run]
+                for position in range(start, step_ends[d, k]):
+                    product *= event_reliability[task_sequences[d, position], run]
+                prefix[k + 1, run] = product
+                below[k, run] = np.inf
+        last = task_steps[d] - 1
+        for run in range(runs):
             cost = 0.0  # the rows in order, as a dense product would add them (zeros left out)
             for entry in range(cost_starts[d], cost_starts[d + 1]):
-                cost += cost_values[entry] * weights[cost_rows[entry]]
-            last = task_steps[d] - 1
-            below[last] = min(below[last], 1.0 - prefix[last + 1] + cost)
+                cost += cost_values[entry] * weights[cost_rows[entry], run]
+            below[last, run] = min(below[last, run], 1.0 - prefix[last + 1, run] + cost)
+
+    for run in range(runs):
+        task = tasks[run]
         for c in range(set_sizes.shape[0]):
             if task_passes[task, c]:
                 _fu_update(
