@@ -72,12 +72,7 @@ def table_reliability(machine: Machine) -> dict[tuple, float]:
     """The reliabilities written in the machine file (the paper's Table 1), as a source keyed
     ``(event, algorithm, state)``, and ``(event, algorithm, state, context value)`` for events
     with a context."""
-    missing = machine.missing_reliabilities
-    if missing:
-        raise MachineError(
-            f"machine {machine.name!r} gives no reliability for {', '.join(missing)}: add "
-            f"'reliability = [...]' there, or pass another reliability source"
-        )
+    _check_table(machine)
     return {
         (event.id, algorithm.name, state, *([context] if context else [])): (
             algorithm.reliability_in(context, state)
@@ -87,6 +82,16 @@ def table_reliability(machine: Machine) -> dict[tuple, float]:
         for context in event.context_values
         for state in range(len(machine.states))
     }
+
+
+def _check_table(machine: Machine) -> None:
+    """Raise :class:`MachineError` naming the algorithms without reliabilities, if any."""
+    missing = machine.missing_reliabilities
+    if missing:
+        raise MachineError(
+            f"machine {machine.name!r} gives no reliability for {', '.join(missing)}: add "
+            f"'reliability = [...]' there, or pass another reliability source"
+        )
 
 
 def _look_up(source: ReliabilitySource, event: Event, algorithm: str, state: int, context: str):
@@ -110,7 +115,14 @@ def conditional_reliabilities(
     the source does not cover or maps outside [0, 1].
     """
     state_index = machine.state_index(state)
-    source = table_reliability(machine) if source is None else source
+    if source is None:  # the machine file's values, checked at load
+        _check_table(machine)
+        return {
+            (event.id, algorithm.name, context): algorithm.reliability_in(context, state_index)
+            for event in machine.events
+            for algorithm in event.algorithms
+            for context in event.context_values
+        }
     where = f"state {state_index} ({machine.states[state_index]})"
     values: dict[tuple[str, str, str], float] = {}
     for event in machine.events:

@@ -47,20 +47,27 @@ def write_curves(result: ExperimentResult, path: Path) -> None:
     """Write the tidy curves CSV (see the module docstring)."""
     iterations, _, n_sets, width = result.mean.shape
     labels = [_csv_fields(a.level, a.decision, a.name) for a in result.alternatives]
-    sets = [_csv_fields(name) for name in result.set_names]
+    # one %-template per automata set (the iteration left as a placeholder), filled by one
+    # formatting of all its numbers: '%.6g' writes what format(x, '.6g') writes
+    templates = [
+        "".join(
+            f"\x00,{_escaped(_csv_fields(name))},{_escaped(label)},%.6g,%.6g,%.6g,%.6g\r\n"
+            for label in labels
+        )
+        for name in result.set_names
+    ]
     with path.open("w", newline="", encoding="utf-8") as handle:
         csv.writer(handle).writerow(CSV_COLUMNS)
         for t in range(iterations):
-            for s, set_name in enumerate(sets):
-                prefix = f"{t + 1},{set_name},"
-                mean, se = result.mean[t, :, s].tolist(), result.se[t, :, s].tolist()
-                handle.write(
-                    "".join(
-                        f"{prefix}{labels[a]},{mean[0][a]:.6g},{se[0][a]:.6g},"
-                        f"{mean[1][a]:.6g},{se[1][a]:.6g}\r\n"
-                        for a in range(width)
-                    )
-                )
+            for s, template in enumerate(templates):
+                mean, se = result.mean[t, :, s], result.se[t, :, s]
+                numbers = np.stack([mean[0], se[0], mean[1], se[1]], axis=1).ravel().tolist()
+                handle.write(template.replace("\x00", str(t + 1)) % tuple(numbers))
+
+
+def _escaped(text: str) -> str:
+    """``text`` as it must stand in a %-template to be written as it is."""
+    return text.replace("%", "%%")
 
 
 def _csv_fields(*fields: str) -> str:

@@ -622,10 +622,10 @@ def test_the_search_over_many_tasks_visits_only_those_whose_bound_can_win(
     assert 0 < len(searched) < len(machine.grammar.tasks()) // 2
 
 
-def test_curves_csv_quotes_names_holding_commas_and_quotes(tmp_path: Path, capsys) -> None:
+def test_curves_csv_quotes_names_holding_commas_quotes_and_percents(tmp_path: Path, capsys) -> None:
     path = tmp_path / "quoted.toml"
-    text = machine_text(event='"e,1"', algorithm='"A\\"x"', states='["on,1", "off"]')
-    path.write_text(text.replace('[""e,1""]', '["e,1"]'))  # the production names the event
+    text = machine_text(event='"e,1%"', algorithm='"A\\"%sx"', states='["on,%d", "off"]')
+    path.write_text(text.replace('[""e,1%""]', '["e,1%"]'))  # the production names the event
     out = tmp_path / "out"
     code, _, stderr = run(learn(path, out, "--observed"), capsys)
     assert code == 0, stderr
@@ -633,8 +633,8 @@ def test_curves_csv_quotes_names_holding_commas_and_quotes(tmp_path: Path, capsy
         rows = list(csv.DictReader(handle))
     assert len(rows) == 4 * 2 * 3  # 4 iterations x 2 states x (2 algorithms + 1 production)
     assert {(row["decision"], row["alternative"]) for row in rows} == {
-        ("e,1", 'A"x'),
-        ("e,1", "B"),
-        ("S", "S -> e,1"),
+        ("e,1%", 'A"%sx'),
+        ("e,1%", "B"),
+        ("S", "S -> e,1%"),
     }
-    assert {row["state"] for row in rows} == {"on,1", "off"}
+    assert {row["state"] for row in rows} == {"on,%d", "off"}
