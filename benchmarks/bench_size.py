@@ -164,7 +164,14 @@ def main() -> None:
                 )
             else:
                 print(f"  wall time  {result.wall:6.2f} s")
-            print(f"  CPU time   {result.cpu:6.2f} s   (user + system)")
+            if case.seconds is not None:
+                met = result.cpu <= case.seconds
+                print(
+                    f"  CPU time   {result.cpu:6.2f} s   (user + system; <= {case.seconds:g} s: "
+                    f"{verdict(met)}, not counting the waits for a core)"
+                )
+            else:
+                print(f"  CPU time   {result.cpu:6.2f} s   (user + system)")
             met = result.peak_mb <= MEMORY_TARGET_MB
             print(
                 f"  peak RSS   {result.peak_mb:6.0f} MB  (<= {MEMORY_TARGET_MB} MB: {verdict(met)})"
