@@ -15,6 +15,7 @@ docs/design.md, "Contexts".
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Literal
 
@@ -185,7 +186,7 @@ class Hierarchy:
         self.automaton_of = np.where(alive, by_value[event[:, :, None], self.context_of], 0)
         """Automaton serving ``(task, position)`` given the slot chosen at the source position."""
 
-    def _by_task(self, automaton) -> None:
+    def _by_task(self, automaton: Callable[[int, str], int]) -> None:
         """The arrays of :meth:`_by_event_or_context` for automata keyed by (task, event), which
         are numbered as the tasks first reach them."""
         events = self.machine.events
