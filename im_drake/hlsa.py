@@ -32,7 +32,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from im_drake.accelerated import table_kernel
+from im_drake.accelerated import derivation_steps, table_kernel
 from im_drake.environment import Environment, Outcome, execute_safely
 from im_drake.layout import MachineLayout
 from im_drake.learning import LearningConfig
@@ -80,17 +80,31 @@ class HLSA:
         """``[task, row]``: rho times the task's cost when the row's algorithm serves its event."""
         self.production_cost = np.stack([self._production_costs(s) for s in range(n_sets)])
         self._kernel = table_kernel(self.config) if self.config.compiled else None
+        tasks_of_cost, rows_of_cost = np.nonzero(self._task_cost)  # task by task, row by row
+        cost_starts = np.searchsorted(tasks_of_cost, np.arange(len(layout.tasks) + 1))
+        # The kernel streams the [task, ...] arrays once per run and iteration: 32-bit indices
+        # halve the memory it reads.
+        self._sparse_task_cost = (
+            cost_starts,
+            rows_of_cost.astype(np.int32),
+            self._task_cost[tasks_of_cost, rows_of_cost],
+        )
+        task_steps, shared_steps, step_ends = derivation_steps(
+            layout.task_rows, layout.task_sequences, layout.production_words
+        )
         self._kernel_layout = (
             layout.block_starts,
             np.array(layout.events.sorted_sizes),
             layout.events.owner,
             np.array([block.start for block in layout.conflict_sets.blocks]),
             np.array(layout.conflict_sets.sorted_sizes),
-            layout.task_rows,
-            layout.task_sequences,
+            layout.task_rows.astype(np.int32),
+            layout.task_sequences.astype(np.int32),
             layout.task_event_counts,
             layout.task_passes,
-            layout.production_in_task,
+            task_steps,
+            shared_steps,
+            step_ends.astype(np.int32),
         )
 
     # -- the cost function and its propagation ----------------------------------------------
@@ -119,8 +133,13 @@ class HLSA:
     def _production_costs(self, state_set: int) -> np.ndarray:
         """Each production's J ``[production row, run]``: the least J of the tasks through it."""
         task_cost = self.task_costs(state_set)
-        through = np.where(self.layout.production_in_task[:, :, None], task_cost[None], np.inf)
-        return through.min(axis=1)
+        least = np.full((len(self.layout.production_in_task), self.runs), np.inf)
+        for step in self.layout.task_rows.T:  # the tasks' productions, step by step
+            tasks = np.flatnonzero(step >= 0)
+            tasks = tasks[np.argsort(step[tasks], kind="stable")]
+            rows, starts = np.unique(step[tasks], return_index=True)
+            least[rows] = np.minimum(least[rows], np.minimum.reduceat(task_cost[tasks], starts))
+        return least
 
     # -- one iteration -------------------------------------------------------------------------
 
@@ -204,7 +223,7 @@ class HLSA:
                 self.production_cost[state_set],
                 reliability[:, 0],
                 self._cost_offset[:, 0],
-                self._task_cost,
+                *self._sparse_task_cost,
                 self.config.estimator.forgetting,
                 self.config.propagation == "expected",
                 *self._kernel_layout,

@@ -69,28 +69,44 @@ class MachineLayout:
         n_tasks = len(self.tasks)
         self.task_event_counts = np.zeros((n_tasks, len(self.automata)), dtype=int)
         """Occurrences ``[task, internal automaton]``."""
-        self.task_sequences = np.full((n_tasks, max(len(t.events) for t in self.tasks)), -1)
+        self.task_sequences = np.full(machine.task_table.events.shape, -1)
         """Internal automaton ``[task, position]``, -1 after the task's end."""
-        self.task_rows = np.full((n_tasks, max(len(t.productions) for t in self.tasks)), -1)
+        self.task_rows = np.full(machine.task_table.productions.shape, -1)
         """Production rows of each task's derivation, -1 after its end."""
         self.task_passes = np.zeros((n_tasks, len(grammar.nonterminals)), dtype=bool)
         """Internal conflict sets each task's derivation passes through."""
         self.production_in_task = np.zeros((len(grammar.productions), n_tasks), dtype=bool)
         """``[production row, task]``."""
-        for d, task in enumerate(self.tasks):
-            for position, p in enumerate(task.productions):
-                row = self.production_rows[p]
-                self.task_rows[d, position] = row
-                self.task_passes[d, sets.owner[row]] = True
-                self.production_in_task[row, d] = True
-            for position, event_id in enumerate(task.events):
-                self.task_sequences[d, position] = automaton(d, event_id)
-                self.task_event_counts[d, automaton(d, event_id)] += 1
+        used = machine.task_table.productions
+        d, position = np.nonzero(used >= 0)
+        rows = self.production_rows[used[d, position]]
+        self.task_rows[d, position] = rows
+        self.task_passes[d, sets.owner[rows]] = True
+        self.production_in_task[rows, d] = True
+        if coordination == "event":
+            by_event = np.array([internal[(None, k)] for k in range(len(machine.events))])
+            occurs = machine.task_table.events >= 0
+            self.task_sequences[occurs] = by_event[machine.task_table.events[occurs]]
+            flat = np.arange(n_tasks)[:, None] * len(self.automata) + self.task_sequences
+            self.task_event_counts[...] = np.bincount(
+                flat[occurs], minlength=self.task_event_counts.size
+            ).reshape(self.task_event_counts.shape)
+        else:
+            for d, task in enumerate(self.tasks):
+                for position, event_id in enumerate(task.events):
+                    self.task_sequences[d, position] = automaton(d, event_id)
+                    self.task_event_counts[d, automaton(d, event_id)] += 1
         self.initial_production_probability = np.array(
             [grammar.productions[p].p for p in by_conflict_set[sets.alternative]]
         )[:, None]
         self.initial_algorithm_probability = 1.0 / events.sorted_sizes[events.owner][:, None]
         self.max_occurrences = int(self.task_event_counts.max())
+        nonterminals = set(grammar.nonterminals)
+        self.production_words = np.zeros(len(grammar.productions), dtype=np.int64)
+        """Events emitted by the production of each row."""
+        self.production_words[self.production_rows] = [
+            sum(symbol not in nonterminals for symbol in p.rhs) for p in grammar.productions
+        ]
 
     def event(self, internal: int) -> Event:
         """The machine's event behind internal automaton ``internal``."""
