@@ -446,6 +446,67 @@ def quintic(t: float, duration: float) -> tuple[float, float, float]:
     )
 
 
+def _approach_operators(
+    arm: ApproachArm, algorithm: str, scenario: GrabStrutScenario
+) -> tuple[np.ndarray, np.ndarray]:
+    """The approach model's right-hand side at one arm configuration, as two matrices.
+
+    The state is ``[e, e', w, x, x']`` (20: joint deviation, its rate and integral, the
+    admittance's offset and rate); everything but the contact force is linear in it. ``observe``
+    (4, 20) gives the pad centre's lateral and vertical position and rate less their known parts
+    (``offset``; the descent ``h(t)``, ``-travel s'``); ``drive`` (20, 25) gives the state's
+    derivative from ``[state, s'', s', f_across, f_up, b - F_des]``. The accelerations
+    ``[e''; x'']`` solve ``M e'' - M shift x'' = r_arm`` (the reference ``q_ref'' = q_nom'' -
+    shift x''``) and ``(M_a + m) x'' + m z.J_v e'' = r_adm`` (``a_z = h'' + x'' + z.J_v e''``);
+    ``x'' = 0`` for e5.
+    """
+    gains = scenario.station.pi_gains
+    kd, ki = np.array(gains.kd[:6]), np.array(gains.ki[:6])
+    travel = scenario.pregrasp_height + (
+        scenario.grasp.desired_force / scenario.station.contact.nominal_stiffness
+    )
+    subtree = scenario.station.scene.gripper.subtree_mass
+    pac = algorithm in MSD_ADMITTANCES
+    system = np.zeros((7, 7))
+    system[:6, :6] = arm.mass
+    system[6, 6] = 1.0
+    rhs = np.zeros((7, 25))  # [r_arm; r_adm] from [state, s'', s', f_across, f_up, b - F_des]
+    rhs[:6, 0:6] = -arm.stiffness
+    rhs[:6, 6:12] = -np.diag(arm.damping + kd)
+    rhs[:6, 12:18] = np.diag(ki)
+    rhs[:6, 19] = arm.damping * arm.shift
+    rhs[:6, 20] = -(arm.mass @ arm.shift) * travel
+    rhs[:6, 21] = -arm.damping * arm.shift * travel
+    rhs[:6, 22] = arm.lateral
+    rhs[:6, 23] = arm.vertical
+    if pac:
+        adm = MSD_ADMITTANCES[algorithm]
+        system[:6, 6] = -arm.mass @ arm.shift
+        system[6, :6] = subtree * arm.palm_vertical
+        system[6, 6] = adm.mass + subtree
+        rhs[6, 18] = -adm.stiffness
+        rhs[6, 19] = -adm.damping
+        rhs[6, 20] = subtree * travel
+        rhs[6, 23] = 1.0
+        rhs[6, 24] = 1.0
+    accel = np.linalg.solve(system, rhs)
+    drive = np.zeros((20, 25))
+    drive[0:6, 6:12] = np.eye(6)
+    drive[6:12] = accel[:6]
+    drive[12:18, 0:6] = -np.eye(6)
+    drive[18, 19] = 1.0
+    if pac:
+        drive[19] = accel[6]
+    observe = np.zeros((4, 20))
+    observe[0, 0:6] = arm.lateral
+    observe[1, 0:6] = arm.vertical
+    observe[1, 18] = 1.0
+    observe[2, 6:12] = arm.lateral
+    observe[3, 6:12] = arm.vertical
+    observe[3, 19] = 1.0
+    return observe, drive
+
+
 def approach_window_error(
     algorithm: str,
     k,
@@ -457,20 +518,29 @@ def approach_window_error(
     step: float = APPROACH_STEP,
 ) -> np.ndarray:
     """The approach model's window-mean force error (N) per sample (arrays broadcast); sample
-    j uses the arm ``arms[pose_index[j]]``. ``algorithm`` is an admittance MSDi or "PI"."""
+    j uses the arm ``arms[pose_index[j]]``. ``algorithm`` is an admittance MSDi or "PI".
+
+    RK4 with step ``step`` (s) of the model of :func:`_approach_operators`, the samples grouped
+    by arm so that each step is a few matrix products per arm configuration."""
+    if algorithm not in MSD_ADMITTANCES and algorithm != "PI":
+        raise ValueError(f"unknown grasp {algorithm!r}; expected one of {GRASP_ALGORITHMS}")
     k, offset, bias, pose_index = np.broadcast_arrays(
         *(np.atleast_1d(np.asarray(v, dtype=float)) for v in (k, offset, bias, pose_index))
     )
-    k, offset, bias = k.ravel(), offset.ravel(), bias.ravel()
     index = pose_index.ravel().astype(int)
-    count = k.size
-    pick = lambda name: np.array([getattr(arm, name) for arm in arms])[index]  # noqa: E731
-    mass, stiffness, damping = pick("mass"), pick("stiffness"), pick("damping")
-    lateral, vertical, palm_vertical, shift = (
-        pick(n) for n in ("lateral", "vertical", "palm_vertical", "shift")
+    order = np.argsort(index, kind="stable")
+    k, offset, bias, index = (
+        k.ravel()[order],
+        offset.ravel()[order],
+        bias.ravel()[order],
+        index[order],
     )
-    gains = scenario.station.pi_gains
-    kd, ki = np.array(gains.kd[:6]), np.array(gains.ki[:6])
+    count = k.size
+    used, starts = np.unique(index, return_index=True)
+    groups = [
+        (slice(first, last), *_approach_operators(arms[arm], algorithm, scenario))
+        for arm, first, last in zip(used, starts, [*starts[1:], count], strict=True)
+    ]
     grasp = scenario.grasp
     f_des = grasp.desired_force
     distance = contact_distance(scenario)
@@ -478,63 +548,32 @@ def approach_window_error(
     travel = scenario.pregrasp_height + delta
     duration = grasp.approach_time
     pad_damping = scenario.station.contact.damping
-    subtree = scenario.station.scene.gripper.subtree_mass
-    pac = algorithm in MSD_ADMITTANCES
-    if not pac and algorithm != "PI":
-        raise ValueError(f"unknown grasp {algorithm!r}; expected one of {GRASP_ALGORITHMS}")
-    adm = MSD_ADMITTANCES.get(algorithm)
-    # accelerations [e''; x''] from M e'' - M shift x'' = r_arm (q_ref'' = q_nom'' - shift x'')
-    # and (M_a + m) x'' + m z.J_v e'' = r_adm (a_z = h'' + x'' + z.J_v e''); x'' = 0 for e5
-    system = np.zeros((count, 7, 7))
-    system[:, :6, :6] = mass
-    system[:, 6, 6] = 1.0
-    if pac:
-        system[:, :6, 6] = -np.einsum("nij,nj->ni", mass, shift)
-        system[:, 6, :6] = subtree * palm_vertical
-        system[:, 6, 6] = adm.mass + subtree
-    inverse = np.linalg.inv(system)
-    mass_shift = np.einsum("nij,nj->ni", mass, shift)
+    inputs = np.zeros((count, 25))
+    inputs[:, 24] = bias - f_des if algorithm in MSD_ADMITTANCES else 0.0
+    observed = np.empty((count, 4))
+    rate_of_state = np.empty((count, 20))
 
     def derivative(t, state):
-        e, e_dot, w = state[:, :6], state[:, 6:12], state[:, 12:18]
-        x, x_dot = state[:, 18], state[:, 19]
         s, s_dot, s_ddot = quintic(t, duration)
-        height = distance - delta + travel * (1.0 - s)
-        across = offset + np.einsum("ni,ni->n", lateral, e)
-        up = height + x + np.einsum("ni,ni->n", vertical, e)
-        across_dot = np.einsum("ni,ni->n", lateral, e_dot)
-        up_dot = -travel * s_dot + x_dot + np.einsum("ni,ni->n", vertical, e_dot)
+        for rows, observe, _ in groups:
+            np.matmul(state[rows], observe.T, out=observed[rows])
+        across = offset + observed[:, 0]
+        up = distance - delta + travel * (1.0 - s) + observed[:, 1]
+        up_dot = -travel * s_dot + observed[:, 3]
         rho = np.sqrt(across**2 + up**2)
-        rate = -(across * across_dot + up * up_dot) / rho
+        rate = -(across * observed[:, 2] + up * up_dot) / rho
         normal = np.where(
             rho < distance, np.maximum(k * (distance - rho) + pad_damping * rate, 0.0), 0.0
         )
-        f_across, f_up = normal * across / rho, normal * up / rho
-        # nominal joint motion along the straight line: q_nom' = shift * (descent rate)
-        q_ref_dot = shift * (travel * s_dot) - shift * x_dot[:, None]
-        r_arm = (
-            -mass_shift * (travel * s_ddot)
-            - damping * q_ref_dot
-            - (damping + kd) * e_dot
-            - np.einsum("nij,nj->ni", stiffness, e)
-            + ki * w
-            + f_across[:, None] * lateral
-            + f_up[:, None] * vertical
-        )
-        if pac:
-            r_adm = (
-                f_up
-                + bias
-                - f_des
-                - adm.damping * x_dot
-                - adm.stiffness * x
-                - subtree * (-travel * s_ddot)
-            )
-        else:
-            r_adm = np.zeros(count)
-        accel = np.einsum("nij,nj->ni", inverse, np.column_stack([r_arm, r_adm]))
-        x_ddot = accel[:, 6] if pac else np.zeros(count)
-        return np.column_stack([e_dot, accel[:, :6], -e, x_dot, x_ddot]), f_up
+        f_up = normal * up / rho
+        inputs[:, :20] = state
+        inputs[:, 20] = s_ddot
+        inputs[:, 21] = s_dot
+        inputs[:, 22] = normal * across / rho
+        inputs[:, 23] = f_up
+        for rows, _, drive in groups:
+            np.matmul(inputs[rows], drive.T, out=rate_of_state[rows])
+        return rate_of_state.copy(), f_up
 
     end = duration + grasp.hold_time
     start = end - grasp.measure_time
@@ -549,7 +588,9 @@ def approach_window_error(
         if t >= start - 1e-9:
             impulse += step * (f1 + 2 * f2 + 2 * f3 + f4) / 6
         state = state + step / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-    return impulse / grasp.measure_time - f_des
+    error = np.empty(count)
+    error[order] = impulse / grasp.measure_time - f_des
+    return error
 
 
 def _steady_error(algorithm, k, offset, bias, scenario: GrabStrutScenario) -> np.ndarray:
@@ -574,20 +615,19 @@ def _approach_table(algorithm: str, scenario: GrabStrutScenario):
 
 def approach_residual(algorithm, k, offset, bias, scenario: GrabStrutScenario, pose_index=0):
     """The approach model's window-mean minus steady-state error (N), interpolated (linear in
-    d, b, k; clamped to the table) at the table's pose ``pose_index`` (arrays broadcast)."""
+    d, b, k; clamped to the table) at the table's pose ``pose_index`` (arrays broadcast; each
+    argument's interpolation weights are computed on its own shape, before broadcasting)."""
     _, bias_grid, k_grid, table = _approach_table(algorithm, _table_key(scenario))
-    k, offset, bias, pose_index = np.broadcast_arrays(
-        *(np.asarray(v, dtype=float) for v in (k, offset, bias, pose_index))
-    )
     coords = []
     for grid, value in ((APPROACH_OFFSETS, offset), (bias_grid, bias), (k_grid, k)):
-        position = np.interp(value, grid, np.arange(len(grid)))
+        position = np.interp(np.asarray(value, dtype=float), grid, np.arange(len(grid)))
         low = np.minimum(np.floor(position).astype(int), len(grid) - 2)
         coords.append((low, position - low))
-    pose = pose_index.astype(int)
-    result = np.zeros(k.shape)
+    pose = np.asarray(pose_index).astype(int)
+    shape = np.broadcast_shapes(pose.shape, *(low.shape for low, _ in coords))
+    result = np.zeros(shape)
     for corner in range(8):
-        weight = np.ones(k.shape)
+        weight = np.ones(shape)
         indices = []
         for axis, (low, frac) in enumerate(coords):
             upper = (corner >> axis) & 1
@@ -685,21 +725,26 @@ def grasp_reliability(
     point = float(np.mean(np.abs(error) < eps2))
     # bound: the worst k of the interval and, for e2, the worst of the table's arm
     # configurations (the approach residual's other parameter), the other laws integrated
-    worst, worst_k = 1.0, math.nan
     sub = slice(0, max(samples // 4, 1000))
-    for k_grid in np.linspace(*scenario.station.contact.stiffness_range, stiffness_points):
-        if pac:  # force_error's sum, the steady state (independent of the pose) computed once
-            steady = force_error(algorithm, k_grid, offset[sub], bias[sub], scenario, False)
-            errors = (
-                steady + approach_residual(algorithm, k_grid, offset[sub], bias[sub], scenario, i)
-                for i in range(poses)
-            )
-        else:
-            errors = (force_error(algorithm, k_grid, offset[sub], bias[sub], scenario, transient),)
-        for fixed in errors:
-            value = float(np.mean(np.abs(fixed) < eps2))
-            if value < worst:
-                worst, worst_k = value, float(k_grid)
+    k_grid = np.linspace(*scenario.station.contact.stiffness_range, stiffness_points)[:, None]
+    if pac:  # force_error's sum, the steady state (independent of the pose) computed once
+        steady = force_error(algorithm, k_grid, offset[sub], bias[sub], scenario, False)
+        fixed = steady[:, None, :] + approach_residual(
+            algorithm,
+            k_grid[:, :, None],
+            offset[sub],
+            bias[sub],
+            scenario,
+            np.arange(poses)[:, None],
+        )
+    else:
+        fixed = force_error(algorithm, k_grid, offset[sub], bias[sub], scenario, transient)
+        fixed = fixed[:, None, :]
+    # per (k, pose): the reliability; the first least in (k, pose) order
+    values = np.mean(np.abs(fixed) < eps2, axis=-1)
+    least = int(np.argmin(values))
+    worst = min(1.0, float(values.flat[least]))
+    worst_k = float(k_grid[least // values.shape[1], 0]) if worst < 1.0 else math.nan
     return GraspReliability(point, worst, worst_k, float(np.mean(error)))
 
 
@@ -773,7 +818,9 @@ def certified_grasp_bound(
     bias = gripper_bias(unit, scenario)
     steady = force_error(algorithm, k, d, bias, scenario, transient=False)
     residuals = (
-        [approach_residual(algorithm, k, d, bias, scenario, i) for i in range(APPROACH_POSES)]
+        approach_residual(
+            algorithm, k, d, bias, scenario, np.arange(APPROACH_POSES)[:, None, None, None]
+        )
         if pac
         else [force_error(algorithm, k, d, bias, scenario, transient=True) - steady]
     )
