@@ -50,6 +50,28 @@ class ChebyshevBound:
     solve_time_s: float
 
 
+class _ChebyshevProgram:
+    """The SDP of :func:`chebyshev_polyhedron_bound` in whitened coordinates for ``faces``
+    constraints in ``dimension`` variables, compiled once (cvxpy DPP), the unit-norm normals and
+    offsets as parameters."""
+
+    def __init__(self, faces: int, dimension: int) -> None:
+        self.normals = cp.Parameter((faces, dimension))
+        self.offsets = cp.Parameter(faces)
+        blocks = [cp.Variable((dimension + 1, dimension + 1), PSD=True) for _ in range(faces)]
+        masses = [block[dimension, dimension] for block in blocks]
+        constraints = [
+            self.normals[i] @ block[:dimension, dimension] >= self.offsets[i] * masses[i]
+            for i, block in enumerate(blocks)
+        ]
+        # Whitened second-moment matrix [[I, 0], [0, 1]] = identity.
+        constraints.append(cp.sum(blocks) << np.eye(dimension + 1))
+        self.problem = cp.Problem(cp.Maximize(cp.sum(cp.hstack(masses))), constraints)
+
+
+_CHEBYSHEV_PROGRAMS: dict[tuple[int, int], _ChebyshevProgram] = {}
+
+
 def chebyshev_polyhedron_bound(
     mean: np.ndarray, covariance: np.ndarray, normals: np.ndarray, offsets: np.ndarray
 ) -> ChebyshevBound:
@@ -85,16 +107,12 @@ def chebyshev_polyhedron_bound(
     whitened_normals /= row_norms[:, None]
     whitened_offsets = (offsets - normals @ mean) / row_norms
 
-    blocks = [cp.Variable((dimension + 1, dimension + 1), PSD=True) for _ in offsets]
-    masses = [block[dimension, dimension] for block in blocks]
-    constraints = [
-        whitened_normals[i] @ block[:dimension, dimension] >= whitened_offsets[i] * masses[i]
-        for i, block in enumerate(blocks)
-    ]
-    # Whitened second-moment matrix [[I, 0], [0, 1]] = identity.
-    constraints.append(cp.sum(blocks) << np.eye(dimension + 1))
-    problem = cp.Problem(cp.Maximize(cp.sum(cp.hstack(masses))), constraints)
-
+    if normals.shape not in _CHEBYSHEV_PROGRAMS:
+        _CHEBYSHEV_PROGRAMS[normals.shape] = _ChebyshevProgram(*normals.shape)
+    program = _CHEBYSHEV_PROGRAMS[normals.shape]
+    program.normals.value = whitened_normals
+    program.offsets.value = whitened_offsets
+    problem = program.problem
     for solver, options in ((cp.CLARABEL, {}), (cp.SCS, {"eps_abs": 1e-9, "eps_rel": 1e-9})):
         start = time.perf_counter()
         try:
@@ -363,7 +381,9 @@ def gaussian_inscribed_box_bound(
     started = time.perf_counter()
     if np.any(slack <= 0.0):
         return InscribedBoxBound(0.0, np.zeros(dimension), "none", "none", 0.0)
-    program = _BOX_PROGRAMS.setdefault(normals.shape, _BoxProgram(*normals.shape))
+    if normals.shape not in _BOX_PROGRAMS:
+        _BOX_PROGRAMS[normals.shape] = _BoxProgram(*normals.shape)
+    program = _BOX_PROGRAMS[normals.shape]
     best: InscribedBoxBound | None = None
     for basis, root in _square_roots(covariance).items():
         coefficients = np.abs(normals @ root)
