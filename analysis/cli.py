@@ -45,6 +45,14 @@ def register(commands: argparse._SubParsersAction) -> None:
         help="a learning run's output folder (its summary.json)",
     )
     analyze.add_argument("--seed", type=seed_int, default=0, help="seed, >= 0 (default: 0)")
+    analyze.add_argument(
+        "--cache",
+        type=Path,
+        default=None,
+        help="a Monte Carlo cache file (JSON; `im-drake report` keeps one as monte-carlo.json in "
+        "its --out): read when it holds this very measurement (episodes, seed, cases, "
+        "scenario), else measured and written to it (default: none)",
+    )
     analyze.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     execution_options(analyze)
     analyze.set_defaults(handler=_analyze)
@@ -246,9 +254,16 @@ def _analyze(arguments: argparse.Namespace) -> int:
         measured_reliabilities,
         model_predictions,
         optima,
+        read_monte_carlo_cache,
     )
     from analysis.model_checking import storm_optimum, write_prism
-    from im_drake.cli import backend, check_output_folder, checkpoint, print_resumed
+    from im_drake.cli import (
+        backend,
+        check_output_file,
+        check_output_folder,
+        checkpoint,
+        print_resumed,
+    )
     from im_drake.machine import load_machine
     from im_drake.results import strict_json
     from systems.primitives import all_cases
@@ -261,6 +276,10 @@ def _analyze(arguments: argparse.Namespace) -> int:
             raise ValueError(f"--learned: no summary.json in {arguments.learned}")
         learned = learned_reliabilities(summary)
     check_output_folder(arguments.out)
+    if arguments.cache is not None:
+        check_output_file(arguments.cache, "--cache")
+        if arguments.cache.is_file():  # a foreign file is refused before any work
+            read_monte_carlo_cache(arguments.cache)
     kept = checkpoint(arguments, arguments.out)
     chosen = backend(arguments)
     scenario = GrabStrutScenario()
@@ -272,6 +291,7 @@ def _analyze(arguments: argparse.Namespace) -> int:
         arguments.episodes,
         arguments.seed,
         progress=not arguments.no_progress,
+        cache=arguments.cache,
         backend=chosen,
         checkpoint=kept,
     )

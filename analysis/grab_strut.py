@@ -187,7 +187,7 @@ def measured_reliabilities(
         "scenario": repr(GrabStrutScenario()),
     }
     if cache is not None and cache.is_file():
-        stored = _read_monte_carlo_cache(cache)
+        stored = read_monte_carlo_cache(cache)
         if stored["fingerprint"] == fingerprint:
             try:
                 return {
@@ -223,7 +223,9 @@ def measured_reliabilities(
     return measured
 
 
-def _read_monte_carlo_cache(cache: Path) -> dict:
+def read_monte_carlo_cache(cache: Path) -> dict:
+    """The stored fingerprint and proportions of a Monte Carlo cache file; raises
+    :class:`ValueError` naming the file when it is not one."""
     try:
         stored = json.loads(cache.read_text(encoding="utf-8"))
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as error:

@@ -79,6 +79,54 @@ def test_analyze_writes_the_table_the_optima_and_the_storm_models(tmp_path, caps
         stormpy.parse_prism_program(str(out / f"grab-strut-drake-{state}.prism"))
 
 
+@pytest.mark.drake
+def test_analyze_reads_its_monte_carlo_from_a_cache_and_refuses_a_foreign_one(
+    tmp_path, capsys, monkeypatch
+) -> None:
+    pytest.importorskip("pydrake")
+    from analysis import grab_strut
+    from im_drake.cli import main
+    from systems.primitives import all_cases
+    from systems.scenario import GrabStrutScenario
+
+    cases = all_cases()
+    keys = [grab_strut.case_key(case) for case in cases]
+    models = {key: ModelPrediction(0.5, 0.4, "synthetic") for key in keys}
+    monkeypatch.setattr(grab_strut, "model_predictions", lambda cases, scenario: models)
+
+    def measured_again(*args, **kwargs):
+        raise AssertionError("work done that the cache (or its refusal) should have saved")
+
+    monkeypatch.setattr(grab_strut, "monte_carlo", measured_again)
+    cache = tmp_path / "monte-carlo.json"
+    fingerprint = {
+        "cases": [list(key) for key in keys],
+        "trials": 7,
+        "seed": 0,
+        "scenario": repr(GrabStrutScenario()),
+    }
+    proportions = [
+        {"successes": i % 8, "trials": 7, "mean_error": None, "faults": 0}
+        for i in range(len(cases))
+    ]
+    cache.write_text(json.dumps({"fingerprint": fingerprint, "proportions": proportions}))
+    out = tmp_path / "analyze"
+    argv = ["analyze", "--episodes", "7", "--cache", str(cache), "--no-progress"]
+    assert main([*argv, "--out", str(out)]) == 0
+    with (out / "agreement.csv").open() as handle:
+        successes = [int(row["mc_successes"]) for row in csv.DictReader(handle)]
+    assert successes == [i % 8 for i in range(len(cases))]
+    capsys.readouterr()
+    cache.write_text("[]")
+    monkeypatch.setattr(grab_strut, "model_predictions", measured_again)  # refused before work
+    other = tmp_path / "other"
+    assert main([*argv, "--out", str(other)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("im-drake: error:") and err.count("\n") == 1
+    assert f"{cache}: not a Monte Carlo cache of im-drake" in err
+    assert not other.exists()
+
+
 def test_holm_matches_a_hand_computed_example() -> None:
     # sorted 0.01, 0.02, 0.03, 0.5 -> 4 * 0.01, 3 * 0.02, max(0.06, 2 * 0.03), max(0.06, 0.5)
     adjusted = holm_adjusted([0.03, 0.5, 0.01, 0.02])
