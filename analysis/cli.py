@@ -102,7 +102,8 @@ def register(commands: argparse._SubParsersAction) -> None:
             "Execute every report notebook (notebooks/NN_name.py, jupytext) at full size, or at "
             "the small test sizes with --small, and write into --out one HTML file per notebook "
             "(narrative, results, tables and figures; the code stays in the notebooks) and "
-            "results.md (every table and printed result, with the date, versions and settings)."
+            "results.md (every table, printed result and figure, with the date, versions and "
+            "settings; the figures in results-figures/)."
         ),
     )
     report.add_argument(
@@ -228,7 +229,13 @@ def _report(arguments: argparse.Namespace) -> int:
     they run): a report started again re-uses them. Their parallel work goes to the backend of
     the options: a Dask scheduler reaches the notebooks' kernels through the environment
     variable, a local cluster is started here for all of them."""
-    from analysis.report import SMALL_PARAMETERS, notebook_paths, results_markdown, run_notebook
+    from analysis.report import (
+        FIGURES,
+        SMALL_PARAMETERS,
+        notebook_paths,
+        results_markdown,
+        run_notebook,
+    )
     from im_drake.cli import check_output_folder
     from im_drake.execution import SCHEDULER_VARIABLE, Backend, local_scheduler
 
@@ -248,7 +255,8 @@ def _report(arguments: argparse.Namespace) -> int:
             runs.append(run)
             print(f"wrote {run.html}")
     results = arguments.out / "results.md"
-    results.write_text(results_markdown(runs, REPORT_SIZES[arguments.small]), encoding="utf-8")
+    text = results_markdown(runs, REPORT_SIZES[arguments.small], arguments.out / FIGURES)
+    results.write_text(text, encoding="utf-8")
     print(f"wrote {results}")
     return 0
 

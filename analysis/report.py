@@ -1,5 +1,5 @@
 """Report notebooks: executed with nbclient from their jupytext sources, written as HTML, and
-their tables collected into ``results.md``.
+their tables, printed results and figures collected into ``results.md``.
 
 The notebooks live in ``notebooks/`` as paired jupytext ``.py`` files (percent format, outputs
 never committed). Each has one cell tagged ``parameters`` whose assignments set its sizes; a run
@@ -16,6 +16,7 @@ produced them: ``im-drake report`` writes it as ``results.md`` next to the HTML.
 from __future__ import annotations
 
 import ast
+import base64
 import copy
 import platform
 from collections.abc import Mapping, Sequence
@@ -205,10 +206,23 @@ def _title(notebook: nbformat.NotebookNode, fallback: str) -> str:
     return fallback
 
 
-def results_markdown(runs: Sequence[NotebookRun], size: str) -> str:
-    """``results.md``: per notebook, its settings, then every Markdown table it displayed and
-    every result it printed, in cell order; headed by the date, versions and ``size`` (a sentence
-    saying at which sizes the notebooks ran)."""
+FIGURES = "results-figures"
+"""The folder beside ``results.md`` that holds its figures (``NN_name-K.png``)."""
+
+
+def results_markdown(runs: Sequence[NotebookRun], size: str, figures: Path | None = None) -> str:
+    """``results.md``: per notebook, its settings, then every Markdown table it displayed, every
+    result it printed and, with ``figures`` (a folder beside ``results.md``), every figure it
+    drew, in cell order; headed by the date, versions and ``size`` (a sentence saying at which
+    sizes the notebooks ran).
+
+    The figures are written as ``figures/NN_name-K.png`` (K from 1 in each notebook) and linked
+    relative to ``results.md``; PNG files left in ``figures`` by an earlier report are removed
+    first, so that the folder holds exactly this run's figures."""
+    if figures is not None:
+        figures.mkdir(parents=True, exist_ok=True)
+        for stale in figures.glob("*.png"):
+            stale.unlink()
     finished = [run.finished for run in runs if run.finished is not None]
     stamp = max(finished).strftime("%Y-%m-%d %H:%M UTC") if finished else "unknown date"
     packages = ", ".join(f"{name} {version}" for name, version in versions().items())
@@ -224,6 +238,7 @@ def results_markdown(runs: Sequence[NotebookRun], size: str) -> str:
         title = _title(run.notebook, run.name)
         lines += ["", f"## {title}", "", f"`notebooks/{run.name}.py`, settings:", ""]
         lines += ["```python", run.settings.strip(), "```"]
+        drawn = 0
         for cell in run.notebook.cells:
             if cell.cell_type != "code":
                 continue
@@ -231,6 +246,11 @@ def results_markdown(runs: Sequence[NotebookRun], size: str) -> str:
                 data = output.get("data", {})
                 if "text/markdown" in data:
                     lines += ["", data["text/markdown"].strip()]
+                elif "image/png" in data and figures is not None:
+                    drawn += 1
+                    name = f"{run.name}-{drawn}.png"
+                    (figures / name).write_bytes(base64.b64decode(data["image/png"]))
+                    lines += ["", f"![{title}, figure {drawn}]({figures.name}/{name})"]
                 elif output.get("output_type") == "stream" and output.get("name") == "stdout":
                     lines += ["", "```", output["text"].rstrip(), "```"]
     return "\n".join(lines) + "\n"

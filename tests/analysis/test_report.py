@@ -2,8 +2,14 @@
 
 from __future__ import annotations
 
+import base64
+import io
 from datetime import UTC, datetime
 
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
 import nbformat
 import pytest
 
@@ -12,6 +18,18 @@ pytest.importorskip("nbconvert")
 from analysis.report import NotebookRun, report_html, results_markdown, versions  # noqa: E402
 
 TABLE = "| event | R |\n|---|---|\n| e1 | 0.95 |"
+
+
+def _png() -> bytes:
+    figure, axes = plt.subplots(figsize=(1, 1))
+    axes.plot([0, 1], [0, 1])
+    buffer = io.BytesIO()
+    figure.savefig(buffer, format="png")
+    plt.close(figure)
+    return buffer.getvalue()
+
+
+PNG = _png()
 
 
 def _run() -> NotebookRun:
@@ -31,6 +49,18 @@ def _run() -> NotebookRun:
                 "display(Markdown(table))",
                 outputs=[v4.new_output("display_data", data={"text/markdown": TABLE})],
             ),
+            v4.new_code_cell(
+                "plt.show()",
+                outputs=[
+                    v4.new_output(
+                        "display_data",
+                        data={
+                            "image/png": base64.b64encode(PNG).decode(),
+                            "text/plain": "<Figure size 100x100 with 1 Axes>",
+                        },
+                    )
+                ],
+            ),
         ]
     )
     finished = datetime(2026, 1, 2, 3, 4, tzinfo=UTC)
@@ -48,6 +78,18 @@ def test_results_hold_the_tables_and_printed_results_with_date_versions_settings
     assert TABLE in text
     assert "progress" not in text and "secret_module" not in text
     assert text.index("optimum J=0.971") < text.index(TABLE)  # cell order
+    assert "<Figure" not in text and "](" not in text  # no figure folder: no figure links
+
+
+def test_results_write_and_link_each_figure_and_remove_an_earlier_runs(tmp_path) -> None:
+    figures = tmp_path / "results-figures"
+    figures.mkdir()
+    (figures / "09_test-7.png").write_bytes(b"an earlier run's figure")
+    text = results_markdown([_run()], "At small sizes.", figures)
+    assert "![09 — A test notebook, figure 1](results-figures/09_test-1.png)" in text
+    assert text.index(TABLE) < text.index("results-figures/09_test-1.png")  # cell order
+    assert sorted(p.name for p in figures.iterdir()) == ["09_test-1.png"]
+    assert (figures / "09_test-1.png").read_bytes() == PNG
 
 
 def test_the_html_report_has_no_code_and_no_progress_bars_but_its_provenance() -> None:
@@ -71,6 +113,12 @@ from IPython.display import Markdown, display
 
 display(Markdown(f"| n | n squared |\\n|---|---|\\n| {n} | {n * n} |"))
 print(f"n squared = {n * n}")
+
+# %%
+import matplotlib.pyplot as plt
+
+plt.plot(range(n), [i * i for i in range(n)])
+plt.show()
 """
 
 
@@ -82,11 +130,18 @@ def test_the_report_command_writes_html_and_results(tmp_path, capsys) -> None:
     (notebooks / "01_tiny.py").write_text(TINY_NOTEBOOK, encoding="utf-8")
     out = tmp_path / "report"
     assert main(["report", "--notebooks", str(notebooks), "--out", str(out), "--small"]) == 0
-    assert sorted(p.name for p in out.iterdir()) == ["01_tiny.html", "results.md"]
+    assert sorted(p.name for p in out.iterdir()) == [
+        "01_tiny.html",
+        "results-figures",
+        "results.md",
+    ]
+    assert [p.name for p in (out / "results-figures").iterdir()] == ["01_tiny-1.png"]
+    assert (out / "results-figures" / "01_tiny-1.png").read_bytes().startswith(b"\x89PNG")
     assert capsys.readouterr().out.splitlines()[-1] == f"wrote {out / 'results.md'}"
     results = (out / "results.md").read_text(encoding="utf-8")
     assert "## 01 — A tiny report" in results and "| 3 | 9 |" in results
     assert "```\nn squared = 9\n```" in results and "```python\nn = 3\n```" in results
+    assert "![01 — A tiny report, figure 1](results-figures/01_tiny-1.png)" in results
     assert "small sizes the tests use" in results
     html = (out / "01_tiny.html").read_text(encoding="utf-8")
     assert "n squared = 9" in html and "display(Markdown" not in html
