@@ -11,17 +11,16 @@ DTMC and :func:`analysis.storm.verify_learned` checks it.
 from __future__ import annotations
 
 import json
-import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
 from im_drake.design import (
-    PROBABILITY_SUM_TOLERANCE,
     Design,
     LearnedProbabilities,
     ReliabilitySource,
     evaluate_design,
+    normalised_probabilities,
 )
 from im_drake.hierarchy import KEYINGS, Hierarchy, Keying
 from im_drake.machine import Machine, Task
@@ -84,7 +83,9 @@ class Learned:
             missing = [a.name for a, p in zip(event.algorithms, given, strict=True) if p is None]
             if missing:
                 raise ValueError(f"automaton {label!r}: no probability for algorithm(s) {missing}")
-            result[(event_id, key)] = _normalise([float(p) for p in given], f"automaton {label!r}")
+            result[(event_id, key)] = normalised_probabilities(
+                [float(p) for p in given], f"automaton {label!r}"
+            )
         return result
 
     def occurrence_keys(
@@ -102,15 +103,6 @@ class Learned:
             context = machine.event(event_id).context
             keys.append("" if context is None else context.learned[value])
         return tuple(keys)
-
-
-def _normalise(probabilities: list[float], where: str) -> tuple[float, ...]:
-    if any(not 0.0 <= p <= 1.0 for p in probabilities):
-        raise ValueError(f"{where}: probabilities {probabilities} must lie in [0, 1]")
-    total = math.fsum(probabilities)
-    if abs(total - 1.0) > PROBABILITY_SUM_TOLERANCE:
-        raise ValueError(f"{where}: probabilities {probabilities} sum to {total!r}, not 1")
-    return tuple(p / total for p in probabilities)
 
 
 def as_learned(learned: Learned | LearnedProbabilities) -> Learned:

@@ -29,58 +29,11 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+from im_drake.synthetic import chain_of_choices, deep_chain, wide_task
+
 ROOT = Path(__file__).resolve().parent.parent
 RUNS, ITERATIONS = 5, 50
 MEMORY_TARGET_MB = 1024
-
-
-def chain_of_choices(levels: int) -> str:
-    """``N_i -> a_i N_i+1 | b_i N_i+1``: ``2**levels`` tasks of ``levels`` events (one algorithm
-    each, a0 more reliable and dearer than b0)."""
-    events, productions = [], []
-    for i in range(levels):
-        events.append(
-            f"[events.a{i}.algorithms.X]\ncost = 0.1\nreliability = [0.9]\n"
-            f"[events.b{i}.algorithms.Y]\ncost = 0.0\nreliability = [0.8]\n"
-        )
-        tail = f', "N{i + 1}"' if i + 1 < levels else ""
-        for event in (f"a{i}", f"b{i}"):
-            productions.append(f'  {{ lhs = "N{i}", rhs = ["{event}"{tail}], p = 0.5 }},')
-    return (
-        '[machine]\nname = "chain"\nrho = 1.0\n'
-        + "".join(events)
-        + '[grammar]\nstart = "N0"\nproductions = [\n'
-        + "\n".join(productions)
-        + "\n]\n"
-    )
-
-
-def wide_task(events: int, algorithms: int) -> str:
-    """One production of ``events`` events with ``algorithms`` algorithms each."""
-    body = "".join(
-        f"[events.e{i}.algorithms.A{j}]\ncost = {0.01 * (j % 7):.2f}\n"
-        f"reliability = [{0.99 - 0.9 * j / algorithms:.6f}]\n"
-        for i in range(events)
-        for j in range(algorithms)
-    )
-    rhs = ", ".join(f'"e{i}"' for i in range(events))
-    return (
-        '[machine]\nname = "wide"\nrho = 1.0\n'
-        + body
-        + f'[grammar]\nstart = "S"\nproductions = [ {{ lhs = "S", rhs = [{rhs}], p = 1.0 }} ]\n'
-    )
-
-
-def deep_chain(levels: int) -> str:
-    """``N0 -> e1 N1 -> ... -> e1``: one task of ``levels + 1`` occurrences of e1 (2 algorithms)."""
-    productions = [f'{{ lhs = "N{i}", rhs = ["e1", "N{i + 1}"], p = 1.0 }}' for i in range(levels)]
-    productions.append(f'{{ lhs = "N{levels}", rhs = ["e1"], p = 1.0 }}')
-    return (
-        '[machine]\nname = "deep"\nrho = 1.0\n'
-        "[events.e1.algorithms.A]\ncost = 0.1\nreliability = [0.9]\n"
-        "[events.e1.algorithms.B]\ncost = 0.1\nreliability = [0.8]\n"
-        '[grammar]\nstart = "N0"\nproductions = [\n' + ",\n".join(productions) + "\n]\n"
-    )
 
 
 @dataclass(frozen=True)

@@ -759,7 +759,7 @@ class LearnedProbabilities:
             missing = [names[i] for i, p in zip(members, given, strict=True) if p is None]
             if missing:
                 raise ValueError(f"conflict set {lhs!r}: no probability for {missing}")
-            normalised = _normalise(
+            normalised = normalised_probabilities(
                 [float(p) for p in given if p is not None], f"conflict set {lhs!r}"
             )
             for i, p in zip(members, normalised, strict=True):
@@ -780,13 +780,15 @@ class LearnedProbabilities:
             missing = [a.name for a, p in zip(event.algorithms, given, strict=True) if p is None]
             if missing:
                 raise ValueError(f"event {event.id!r}: no probability for algorithm(s) {missing}")
-            result[event.id] = _normalise(
+            result[event.id] = normalised_probabilities(
                 [float(p) for p in given if p is not None], f"event {event.id!r}"
             )
         return result
 
 
-def _normalise(probabilities: list[float], where: str) -> tuple[float, ...]:
+def normalised_probabilities(probabilities: list[float], where: str) -> tuple[float, ...]:
+    """``probabilities`` rescaled to sum to exactly 1; a :class:`ValueError` naming ``where`` if
+    one lies outside [0, 1] or they sum to more than :data:`PROBABILITY_SUM_TOLERANCE` off 1."""
     if any(not 0.0 <= p <= 1.0 for p in probabilities):
         raise ValueError(f"{where}: probabilities {probabilities} must lie in [0, 1]")
     total = math.fsum(probabilities)

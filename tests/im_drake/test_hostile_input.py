@@ -19,6 +19,7 @@ from im_drake.design import ENUMERATION_LIMIT, design_count, enumerate_designs, 
 from im_drake.figures import figure_file_names
 from im_drake.machine import MAX_RHO, MAX_TASKS, load_machine, parse_machine
 from im_drake.results import strict_json
+from im_drake.synthetic import chain_of_choices, wide_task
 
 MACHINE = """
 [machine]
@@ -478,52 +479,16 @@ def test_figures_of_a_machine_without_a_choice_and_of_one_with_many_decisions(
 # -- hostile size (rows 2, 3, 8, 13) ------------------------------------------------------------
 
 
-def _chain(levels: int) -> str:
-    """A chain of binary choices: 2**levels tasks."""
-    events, productions = [], []
-    for i in range(levels):
-        events.append(
-            f"[events.a{i}.algorithms.X]\ncost = 0.1\nreliability = [0.9]\n"
-            f"[events.b{i}.algorithms.Y]\ncost = 0.0\nreliability = [0.8]\n"
-        )
-        tail = f', "N{i + 1}"' if i + 1 < levels else ""
-        for event in (f"a{i}", f"b{i}"):
-            productions.append(f'  {{ lhs = "N{i}", rhs = ["{event}"{tail}], p = 0.5 }},')
-    return (
-        '[machine]\nname = "chain"\nrho = 1.0\n'
-        + "".join(events)
-        + '[grammar]\nstart = "N0"\nproductions = [\n'
-        + "\n".join(productions)
-        + "\n]\n"
-    )
-
-
-def _wide(events: int, algorithms: int) -> str:
-    """One production of ``events`` events with ``algorithms`` algorithms each."""
-    body = "".join(
-        f"[events.e{i}.algorithms.A{j}]\ncost = {0.01 * (j % 7):.2f}\n"
-        f"reliability = [{0.99 - 0.9 * j / algorithms:.6f}]\n"
-        for i in range(events)
-        for j in range(algorithms)
-    )
-    rhs = ", ".join(f'"e{i}"' for i in range(events))
-    return (
-        '[machine]\nname = "wide"\nrho = 1.0\n'
-        + body
-        + f'[grammar]\nstart = "S"\nproductions = [ {{ lhs = "S", rhs = [{rhs}], p = 1.0 }} ]\n'
-    )
-
-
 def test_row_02_a_grammar_beyond_the_task_limit_is_refused_naming_its_count(
     tmp_path: Path, capsys
 ) -> None:
     path = tmp_path / "chain20.toml"
-    path.write_text(_chain(20))
+    path.write_text(chain_of_choices(20))
     code, _, stderr = run(learn(path, tmp_path / "out"), capsys)
     assert_one_line_error(code, stderr, "derives 1048576 tasks", f"limit of {MAX_TASKS}")
     assert not (tmp_path / "out").exists()
     small = tmp_path / "chain10.toml"
-    small.write_text(_chain(10))
+    small.write_text(chain_of_choices(10))
     assert len(parse_machine(small.read_text()).grammar.tasks()) == 1024
     code, stdout, _ = run(learn(small, tmp_path / "out10"), capsys)
     assert code == 0 and "optimum" in stdout
@@ -532,7 +497,7 @@ def test_row_02_a_grammar_beyond_the_task_limit_is_refused_naming_its_count(
 def test_row_03_twenty_events_of_four_algorithms_find_their_optimum_without_listing(
     tmp_path: Path, capsys
 ) -> None:
-    machine = parse_machine(_wide(20, 4))
+    machine = parse_machine(wide_task(20, 4))
     assert design_count(machine) == 4**20 > ENUMERATION_LIMIT
     with pytest.raises(ValueError, match=r"has 1099511627776 designs, more than the 50000"):
         enumerate_designs(machine, 0)
@@ -542,7 +507,7 @@ def test_row_03_twenty_events_of_four_algorithms_find_their_optimum_without_list
         min(1 - (0.99 - 0.9 * j / 4) ** 20 + 20 * 0.01 * j for j in range(4))
     )
     path = tmp_path / "wide.toml"
-    path.write_text(_wide(20, 4))
+    path.write_text(wide_task(20, 4))
     code, stdout, _ = run(learn(path, tmp_path / "out"), capsys)
     assert code == 0 and f"J={best.objective:.3f}" in stdout
 
@@ -552,7 +517,11 @@ def test_the_front_search_equals_the_enumeration_with_and_without_contexts(
 ) -> None:
     import im_drake.design as design
 
-    machines = [load_machine(), load_machine("grab-strut-drake-table"), parse_machine(_wide(3, 3))]
+    machines = [
+        load_machine(),
+        load_machine("grab-strut-drake-table"),
+        parse_machine(wide_task(3, 3)),
+    ]
     expected = {
         (m.name, s, per): design.enumerate_designs(m, s, per=per)[0]
         for m in machines
@@ -569,7 +538,7 @@ def test_the_front_search_equals_the_enumeration_with_and_without_contexts(
 
 def test_row_13_ten_thousand_algorithms_on_one_event(tmp_path: Path, capsys) -> None:
     path = tmp_path / "many.toml"
-    path.write_text(_wide(1, 10_000))
+    path.write_text(wide_task(1, 10_000))
     machine = parse_machine(path.read_text())
     assert optimal_design(machine, 0).label == "e0(A0)"
     argv = ["learn", str(path), "--runs", "5", "--iterations", "20", "--no-progress"]
@@ -583,7 +552,7 @@ def test_row_08_an_event_with_many_algorithms_draws_its_best_and_says_what_is_le
     from im_drake import ExperimentSettings, run_experiment
     from im_drake.figures import MAX_LINES, plot_curves
 
-    machine = parse_machine(_wide(1, 30))
+    machine = parse_machine(wide_task(1, 30))
     result = run_experiment(machine, ExperimentSettings(runs=3, iterations=40, scheme="thompson"))
     figure = plot_curves(result)
     top = figure.axes[0]
@@ -602,7 +571,7 @@ def test_the_search_over_many_tasks_visits_only_those_whose_bound_can_win(
     # a0 gets a second algorithm, cheaper and less reliable: the 256 tasks through a0 have no
     # algorithm both most reliable and cheapest there, so they need the programme, but only
     # those whose lower bound of J is below the best J found are searched
-    text = _chain(9).replace(
+    text = chain_of_choices(9).replace(
         "[events.a0.algorithms.X]", "[events.a0.algorithms.W]\ncost = 0.0\nreliability = [0.5]\n"
         "[events.a0.algorithms.X]"
     )  # fmt: skip
