@@ -72,6 +72,25 @@ class _ChebyshevProgram:
 _CHEBYSHEV_PROGRAMS: dict[tuple[int, int], _ChebyshevProgram] = {}
 
 
+def _polytope_arguments(
+    mean: np.ndarray, covariance: np.ndarray, normals: np.ndarray, offsets: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The arguments of a bound over the polytope ``normals @ x <= offsets`` as float arrays of
+    consistent shapes (mean ``(n,)``, covariance ``(n, n)``, normals ``(m, n)``, offsets
+    ``(m,)``); a :class:`ValueError` naming the shapes otherwise."""
+    mean = np.atleast_1d(np.asarray(mean, dtype=float))
+    covariance = np.atleast_2d(np.asarray(covariance, dtype=float))
+    normals = np.atleast_2d(np.asarray(normals, dtype=float))
+    offsets = np.atleast_1d(np.asarray(offsets, dtype=float))
+    dimension = mean.size
+    if covariance.shape != (dimension, dimension) or normals.shape != (offsets.size, dimension):
+        raise ValueError(
+            f"inconsistent shapes: mean {mean.shape}, covariance {covariance.shape}, "
+            f"normals {normals.shape}, offsets {offsets.shape}"
+        )
+    return mean, covariance, normals, offsets
+
+
 def chebyshev_polyhedron_bound(
     mean: np.ndarray, covariance: np.ndarray, normals: np.ndarray, offsets: np.ndarray
 ) -> ChebyshevBound:
@@ -88,16 +107,7 @@ def chebyshev_polyhedron_bound(
     with unit-norm constraint rows, which makes it unit-free and well scaled. CLARABEL first, SCS
     if CLARABEL fails. Raises ``RuntimeError`` if neither reaches an optimal status.
     """
-    mean = np.atleast_1d(np.asarray(mean, dtype=float))
-    covariance = np.atleast_2d(np.asarray(covariance, dtype=float))
-    normals = np.atleast_2d(np.asarray(normals, dtype=float))
-    offsets = np.atleast_1d(np.asarray(offsets, dtype=float))
-    dimension = mean.size
-    if covariance.shape != (dimension, dimension) or normals.shape != (offsets.size, dimension):
-        raise ValueError(
-            f"inconsistent shapes: mean {mean.shape}, covariance {covariance.shape}, "
-            f"normals {normals.shape}, offsets {offsets.shape}"
-        )
+    mean, covariance, normals, offsets = _polytope_arguments(mean, covariance, normals, offsets)
     try:
         cholesky = linalg.cholesky(covariance, lower=True)
     except linalg.LinAlgError as error:
@@ -367,16 +377,8 @@ def gaussian_inscribed_box_bound(
     exactly at the chosen box). Three square roots L are tried, the best box kept. The bound is
     0 when the mean is not strictly inside. ``normals`` ``(m, n)``, ``offsets`` ``(m,)``.
     """
-    mean = np.atleast_1d(np.asarray(mean, dtype=float))
-    covariance = np.atleast_2d(np.asarray(covariance, dtype=float))
-    normals = np.atleast_2d(np.asarray(normals, dtype=float))
-    offsets = np.atleast_1d(np.asarray(offsets, dtype=float))
+    mean, covariance, normals, offsets = _polytope_arguments(mean, covariance, normals, offsets)
     dimension = mean.size
-    if covariance.shape != (dimension, dimension) or normals.shape != (offsets.size, dimension):
-        raise ValueError(
-            f"inconsistent shapes: mean {mean.shape}, covariance {covariance.shape}, "
-            f"normals {normals.shape}, offsets {offsets.shape}"
-        )
     slack = offsets - normals @ mean
     started = time.perf_counter()
     if np.any(slack <= 0.0):
