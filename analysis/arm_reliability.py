@@ -83,7 +83,7 @@ from pydrake.systems.framework import Context
 from scipy import linalg, stats
 
 from analysis.agreement import ModelPrediction
-from analysis.bounds import gaussian_ball_probability
+from analysis.bounds import gaussian_ball_probability, solve_in_order
 from analysis.path_feasibility import (
     PathFeasibility,
     path_feasibility,
@@ -112,8 +112,6 @@ DIFFERENCE_STEP = 1e-6
 
 WINDOW_STEP = 0.02
 """Time step (s) of the window simulation (first-order hold on the forcing)."""
-
-_SOLVERS = ((cp.CLARABEL, {}), (cp.SCS, {"eps_abs": 1e-9, "eps_rel": 1e-9}))
 
 
 def mass_factors(dynamics: ArmDynamicsSample) -> np.ndarray:
@@ -382,20 +380,16 @@ def largest_confidence_ellipsoid(
         ]
     )
     problem = cp.Problem(cp.Maximize(radius_scaled), [0.5 * (lmi + lmi.T) >> 0])
-    for solver, options in _SOLVERS:
-        started = time.perf_counter()
-        try:
-            problem.solve(solver=solver, **options)
-        except cp.SolverError:
-            continue
-        if problem.status == cp.OPTIMAL:
-            radius_sq = max(0.0, float(radius_scaled.value)) / largest
-            return EllipsoidBound(
-                radius_sq=radius_sq,
-                probability=float(stats.chi2(dimension).cdf(radius_sq)),
-                solver=solver,
-                solve_time_s=time.perf_counter() - started,
-            )
+    solved = solve_in_order(problem)
+    if solved is not None:
+        solver, seconds = solved
+        radius_sq = max(0.0, float(radius_scaled.value)) / largest
+        return EllipsoidBound(
+            radius_sq=radius_sq,
+            probability=float(stats.chi2(dimension).cdf(radius_sq)),
+            solver=solver,
+            solve_time_s=seconds,
+        )
     raise RuntimeError(f"the S-lemma SDP was not solved (last status {problem.status!r})")
 
 
@@ -427,16 +421,8 @@ class _LyapunovProblem:
     def solve(self, rate: float) -> tuple[np.ndarray, str] | None:
         """(P, solver) if the LMI is feasible at ``rate``, else None."""
         self.rate.value = rate
-        for solver, options in _SOLVERS:
-            try:
-                self.problem.solve(solver=solver, **options)
-            except cp.SolverError:
-                continue
-            if self.problem.status == cp.OPTIMAL:
-                return self.p.value, solver
-            if self.problem.status in (cp.INFEASIBLE, cp.INFEASIBLE_INACCURATE):
-                return None
-        return None
+        solved = solve_in_order(self.problem, give_up=(cp.INFEASIBLE, cp.INFEASIBLE_INACCURATE))
+        return None if solved is None else (self.p.value, solved[0])
 
 
 def common_lyapunov_rate(
@@ -555,15 +541,10 @@ class _MassBoxProgram:
     def solve(self, offset: np.ndarray, matrix: np.ndarray, radius: float) -> float:
         """The box's probability (0 if the program fails)."""
         self.offset.value, self.matrix.value, self.radius.value = offset, matrix, radius
-        for solver, options in _SOLVERS:
-            try:
-                self.problem.solve(solver=solver, **options)
-            except cp.SolverError:
-                continue
-            if self.problem.status == cp.OPTIMAL:
-                widths = np.clip(self.below.value + self.above.value, 0.0, 2.0) / 2.0
-                return float(np.prod(widths))
-        return 0.0
+        if solve_in_order(self.problem) is None:
+            return 0.0
+        widths = np.clip(self.below.value + self.above.value, 0.0, 2.0) / 2.0
+        return float(np.prod(widths))
 
 
 @dataclass(frozen=True)

@@ -36,6 +36,31 @@ from scipy import integrate, linalg, special, stats
 _DEGENERATE_EIGENVALUE_FRACTION = 1e-12
 
 
+SOLVERS = ((cp.CLARABEL, {}), (cp.SCS, {"eps_abs": 1e-9, "eps_rel": 1e-9}))
+"""The conic solvers tried in order: CLARABEL, then SCS at tight tolerances."""
+
+
+def solve_in_order(
+    problem: cp.Problem,
+    solvers: tuple[tuple[str, dict], ...] = SOLVERS,
+    give_up: tuple[str, ...] = (),
+) -> tuple[str, float] | None:
+    """Solve ``problem`` with each of ``solvers`` in turn until one reaches an optimal status:
+    that solver's name and the seconds its solve took. None if none does, or as soon as one ends
+    in a status of ``give_up`` (e.g. infeasible, which another solver would not change)."""
+    for solver, options in solvers:
+        started = time.perf_counter()
+        try:
+            problem.solve(solver=solver, **options)
+        except cp.SolverError:
+            continue
+        if problem.status == cp.OPTIMAL:
+            return solver, time.perf_counter() - started
+        if problem.status in give_up:
+            return None
+    return None
+
+
 @dataclass(frozen=True)
 class ChebyshevBound:
     """A distribution-free lower bound on ``P(x in C)`` over all laws with a given mean/covariance.
@@ -123,19 +148,14 @@ def chebyshev_polyhedron_bound(
     program.normals.value = whitened_normals
     program.offsets.value = whitened_offsets
     problem = program.problem
-    for solver, options in ((cp.CLARABEL, {}), (cp.SCS, {"eps_abs": 1e-9, "eps_rel": 1e-9})):
-        start = time.perf_counter()
-        try:
-            problem.solve(solver=solver, **options)
-        except cp.SolverError:
-            continue
-        if problem.status == cp.OPTIMAL:
-            escape_probability = float(problem.value)
-            return ChebyshevBound(
-                probability_lower_bound=float(np.clip(1.0 - escape_probability, 0.0, 1.0)),
-                solver=solver,
-                solve_time_s=time.perf_counter() - start,
-            )
+    solved = solve_in_order(problem)
+    if solved is not None:
+        solver, seconds = solved
+        return ChebyshevBound(
+            probability_lower_bound=float(np.clip(1.0 - float(problem.value), 0.0, 1.0)),
+            solver=solver,
+            solve_time_s=seconds,
+        )
     raise RuntimeError(f"the Chebyshev SDP was not solved (last status {problem.status!r})")
 
 
@@ -336,13 +356,9 @@ class _BoxProgram:
     def solve(self, coefficients: np.ndarray, offsets: np.ndarray) -> tuple[np.ndarray, str]:
         self.coefficients.value = coefficients
         self.offsets.value = offsets
-        for solver in (cp.CLARABEL, cp.SCS):
-            try:
-                self.problem.solve(solver=solver)
-            except cp.SolverError:
-                continue
-            if self.problem.status == cp.OPTIMAL:
-                return np.clip(np.asarray(self.t.value, dtype=float), 0.0, None), solver
+        solved = solve_in_order(self.problem, ((cp.CLARABEL, {}), (cp.SCS, {})))
+        if solved is not None:
+            return np.clip(np.asarray(self.t.value, dtype=float), 0.0, None), solved[0]
         raise RuntimeError(f"the inscribed-box LP was not solved ({self.problem.status!r})")
 
 
