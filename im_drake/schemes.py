@@ -390,6 +390,13 @@ class PosteriorScheme(Scheme):
         self._successes[q, k, j, runs] += z
         self._failures[q, k, j, runs] += 1.0 - z
 
+    def _toward_prior(self, q: int, gamma: float) -> None:
+        """Move every posterior of set ``q`` a fraction ``1 - gamma`` back toward its prior: the
+        outcomes' weight is multiplied by ``gamma`` (discounting)."""
+        prior_s, prior_f = self._prior_successes[q], self._prior_failures[q]
+        self._successes[q] = gamma * self._successes[q] + (1.0 - gamma) * prior_s
+        self._failures[q] = gamma * self._failures[q] + (1.0 - gamma) * prior_f
+
 
 @dataclass
 class Thompson(PosteriorScheme):
@@ -492,10 +499,7 @@ class DiscountedThompson(Thompson):
 
     def plan(self, q: int, rng: np.random.Generator) -> np.ndarray:
         if not self.per_arm:
-            gamma = self.discount
-            prior_s, prior_f = self._prior_successes[q], self._prior_failures[q]
-            self._successes[q] = gamma * self._successes[q] + (1.0 - gamma) * prior_s
-            self._failures[q] = gamma * self._failures[q] + (1.0 - gamma) * prior_f
+            self._toward_prior(q, self.discount)
         return super().plan(q, rng)
 
     def observe(self, seen: Observation) -> None:
@@ -526,11 +530,8 @@ class DiscountedKLUCB(KLUCB):
             raise ValueError(f"discounted-klucb: discount must be in (0, 1], got {self.discount!r}")
 
     def plan(self, q: int, rng: np.random.Generator) -> np.ndarray:
-        gamma = self.discount
-        prior_s, prior_f = self._prior_successes[q], self._prior_failures[q]
-        self._successes[q] = gamma * self._successes[q] + (1.0 - gamma) * prior_s
-        self._failures[q] = gamma * self._failures[q] + (1.0 - gamma) * prior_f
-        self._iterations[q] *= gamma
+        self._toward_prior(q, self.discount)
+        self._iterations[q] *= self.discount
         return super().plan(q, rng)
 
 
