@@ -285,19 +285,12 @@ class Hierarchy:
         task_r = np.ones((T, runs))
         task_c = np.zeros((T, runs))
         chosen = np.full((T, L, runs), -1)
-        tasks = np.arange(T)[:, None]
         columns = np.arange(runs)[None, :]
         for position in range(L):
             alive = self._alive[position]
             if alive is None:
                 break
-            source = self.source_position[:, position]
-            if self._static[position]:
-                k = np.broadcast_to(self.automaton_of[:, position, :1], (T, runs))
-            else:
-                source_slot = np.maximum(chosen[tasks, np.maximum(source, 0)[:, None], columns], 0)
-                source_slot[source < 0] = 0
-                k = self.automaton_of[tasks, position, source_slot]  # [task, run]
+            k = self._automaton_at(position, chosen)  # [task, run]
             slot = best[k, columns]
             chosen[:, position] = np.where(alive[:, None], slot, -1)
             if alive.all():
@@ -307,6 +300,38 @@ class Hierarchy:
                 task_r *= np.where(alive[:, None], event_r[k, columns], 1.0)
                 task_c += np.where(alive[:, None], event_c[k, columns], 0.0)
         return 1.0 - task_r + task_c, chosen
+
+    def _automaton_at(self, position: int, chosen: np.ndarray) -> np.ndarray:
+        """The automaton serving ``position`` of every task ``[task, run]``, given the slots
+        ``chosen[task, position, run]`` of the occurrences before it (read only where alive)."""
+        T, _, runs = chosen.shape
+        if self._static[position]:
+            return np.broadcast_to(self.automaton_of[:, position, :1], (T, runs))
+        tasks = np.arange(T)[:, None]
+        source = self.source_position[:, position]
+        source_slot = np.maximum(
+            chosen[tasks, np.maximum(source, 0)[:, None], np.arange(runs)[None, :]], 0
+        )
+        source_slot[source < 0] = 0
+        return self.automaton_of[tasks, position, source_slot]
+
+    def walk(self, best: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Every task walked with each automaton's slot ``best[automaton, run]``: the automaton
+        serving each occurrence and the slot it takes, both ``[task, position, run]`` (-1 after
+        the task's end); the slots are :meth:`propagate`'s for the same choices."""
+        T, L = self.event_of.shape
+        runs = best.shape[1]
+        automata = np.full((T, L, runs), -1)
+        chosen = np.full((T, L, runs), -1)
+        columns = np.arange(runs)[None, :]
+        for position in range(L):
+            alive = self._alive[position]
+            if alive is None:
+                break
+            serving = self._automaton_at(position, chosen)
+            automata[:, position] = np.where(alive[:, None], serving, -1)
+            chosen[:, position] = np.where(alive[:, None], best[serving, columns], -1)
+        return automata, chosen
 
     def production_costs(self, task_cost: np.ndarray) -> np.ndarray:
         """Each production's J ``[conflict set, slot, run]``: the least J of the tasks through it
