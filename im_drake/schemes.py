@@ -13,9 +13,10 @@ the alternative executed and its outcome, and the observation counts (the engine
 - Posterior schemes keep a Beta posterior per (state set, automaton, algorithm): :class:`Thompson`
   (sample reliabilities, take the task and algorithms of least sampled J through the same
   propagation), :class:`KLUCB` (the same with optimistic Kullback-Leibler upper confidence
-  reliabilities), :class:`DiscountedThompson` (posteriors discounted toward the prior every
-  iteration, for a state change the machine is not told of), :class:`DiscountedKLUCB` (the same
-  with KL-UCB's bounds) and :class:`ChangeDetectionThompson`
+  reliabilities), :class:`ESCB` (KL-UCB's algorithms, each task rated with one confidence bound
+  on its whole product of reliabilities), :class:`DiscountedThompson` (posteriors discounted
+  toward the prior every iteration, for a state change the machine is not told of),
+  :class:`DiscountedKLUCB` (the same with KL-UCB's bounds) and :class:`ChangeDetectionThompson`
   (a two-sided Bernoulli CUSUM per algorithm that restarts its posterior when it fires).
 
 What ``probability`` means for each (recorded in ``curves.csv``): for probability schemes the
@@ -28,6 +29,7 @@ over runs it estimates the posterior probability of being the least-J alternativ
 
 from __future__ import annotations
 
+import itertools
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, fields
 from typing import ClassVar
@@ -371,7 +373,7 @@ class PosteriorScheme(Scheme):
         choice = self._choice[q]
         choice[...] = 0.0
         np.put_along_axis(choice, self._best[:, None, :], 1.0, axis=1)
-        task_cost, _ = h.propagate(reliability)
+        task_cost = self.task_index(q, reliability)
         production_cost = h.production_costs(task_cost)
         production_choice = self._production_probability[q]
         production_choice[...] = 0.0
@@ -379,6 +381,11 @@ class PosteriorScheme(Scheme):
             production_choice, np.argmin(production_cost, axis=1)[:, None, :], 1.0, axis=1
         )
         return np.argmin(task_cost, axis=0)
+
+    def task_index(self, q: int, reliability: np.ndarray) -> np.ndarray:
+        """The J each task is rated with now ``[task, run]``, from the algorithms' index
+        reliabilities: by default their propagation (the product along the task)."""
+        return self.h.propagate(reliability)[0]
 
     def choose(
         self, q: int, automaton: np.ndarray, alive: np.ndarray, rng: np.random.Generator
@@ -458,24 +465,187 @@ class KLUCB(PosteriorScheme):
         if self.plus not in (0, 1):
             raise ValueError(f"klucb: plus must be 0 or 1, got {self.plus!r}")
 
-    def index(self, q: int, rng: np.random.Generator) -> np.ndarray:
-        t = max(self._iterations[q], 2.0)
-        valid = self.h.valid
+    def mean_count(self, q: int) -> tuple[np.ndarray, np.ndarray]:
+        """Posterior mean and number of (prior and real) observations of every algorithm
+        ``[automaton, slot, run]``; with a robust prior, the mixture's."""
         if self._mixed:
-            weight, a, b, a0, b0 = (part[valid] for part in self.posterior_parts(q))
+            weight, a, b, a0, b0 = self.posterior_parts(q)
             count = weight * (a + b) + (1.0 - weight) * (a0 + b0)
-            mean = weight * a / (a + b) + (1.0 - weight) * a0 / (a0 + b0)
-        else:
-            a, b = self._successes[q][valid], self._failures[q][valid]
-            count = a + b
-            mean = a / count
+            return weight * a / (a + b) + (1.0 - weight) * a0 / (a0 + b0), count
+        count = self._successes[q] + self._failures[q]
+        return self._successes[q] / count, count
+
+    def confidence_level(self, q: int, count: np.ndarray) -> np.ndarray:
+        """KL-UCB's ``log h + c log log h`` in set ``q`` for bounds over ``count`` observations."""
+        t = max(self._iterations[q], 2.0)
         horizon = np.maximum(t / count, 1.0) if self.plus else np.full_like(count, t)
         level = np.log(horizon)
         if self.c:
             level = level + self.c * np.log(np.maximum(level, 1.0))
+        return level
+
+    def index(self, q: int, rng: np.random.Generator) -> np.ndarray:
+        valid = self.h.valid
+        mean, count = (part[valid] for part in self.mean_count(q))
         index = np.zeros(self._successes.shape[1:])
-        index[valid] = kl_upper(mean, count, level)
+        index[valid] = kl_upper(mean, count, self.confidence_level(q, count))
         return index
+
+
+def _bound_parts(
+    s: np.ndarray,
+    p: np.ndarray,
+    log_p: np.ndarray,
+    share: np.ndarray,
+    log_share: np.ndarray,
+    weight: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Budget spent, its slope ``-d/ds`` and ``sum_i weight_i log x_i`` at the log multiplier
+    ``s``, for factors of ``share = count / weight`` observations per occurrence."""
+    log_u = s[..., None] + log_share
+    u = np.exp(log_u)
+    one_u = 1.0 + u
+    one_up = 1.0 + u * p
+    log_one_u = np.log(one_u)
+    log_x = np.log(one_up) - log_one_u
+    q = 1.0 - p
+    spent = weight * share
+    budget = (spent * (p * (log_p - log_x) + q * (log_one_u - log_u))).sum(axis=-1)
+    slope = (spent * q / (one_up * one_u)).sum(axis=-1)
+    return budget, slope, (weight * log_x).sum(axis=-1)
+
+
+def escb_upper(
+    mean: np.ndarray,
+    count: np.ndarray,
+    level: np.ndarray,
+    start: np.ndarray | None = None,
+    weight: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The largest ``sum_i weight_i log x_i`` subject to ``sum_i count_i KL(mean_i, x_i) <=
+    level``, the factors ``i`` along the last axis (``count_i = 0``: no factor; ``weight``: how
+    often factor ``i`` occurs, 1 by default): ESCB-KL's optimistic log reliability of a product
+    (Combes, Talebi, Proutiere and Lelarge, 2015), within ``1e-4`` above it. Returns it with the
+    log Lagrange multiplier ``s`` that attains it, the ``start`` of a nearby problem (the next
+    iteration's).
+
+    By Lagrange duality the bound is ``min over lambda >= 0`` of ``D(lambda) = lambda level +
+    sum_i max_x [weight_i log x - lambda count_i KL(mean_i, x)]``; each inner maximiser is ``x_i
+    = (1 + u_i mean_i) / (1 + u_i)`` with ``u_i = lambda count_i / weight_i``, and the budget
+    ``g`` it spends is decreasing and convex in ``s = log lambda``. Every ``D(lambda)`` is at or
+    above the bound (weak duality), by about ``(g - level)^2 lambda / (2 |dg/ds|)`` near the
+    optimum. From ``start`` (0 without one), Newton steps on ``s`` (each at most 2) on the
+    entries whose estimated excess is above ``2e-5`` (bisection over ``[-40, 40]`` for any left
+    after six), then the dual value. A level of 0 gives the means' product.
+    """
+    eps = 1e-12
+    factor = count > 0
+    weight = np.ones(count.shape) if weight is None else np.where(factor, weight, 1.0)
+    # A missing factor as a certain one (mean 1 - eps, one observation): it spends and adds ~0.
+    p = np.where(factor, np.clip(mean, eps, 1.0 - eps), 1.0 - eps)
+    share = np.where(factor, count, 1.0) / weight
+    factors = (p, np.log(p), share, np.log(share), weight)
+    level = np.asarray(level, dtype=float)
+    spends = level > 0.0
+    s = np.zeros(level.shape) if start is None else np.where(spends, start, 0.0)
+    budget, slope, log_r = _bound_parts(s, *factors)
+
+    def excess(at: tuple[np.ndarray, ...]) -> np.ndarray:
+        gap = budget[at] - level[at]
+        return gap * gap * np.exp(s[at]) / (2.0 * np.maximum(slope[at], eps)) > 2e-5
+
+    unsolved = spends.copy()
+    unsolved[spends] = excess(np.nonzero(spends))
+    for _ in range(6):
+        if not unsolved.any():
+            break
+        at = np.nonzero(unsolved)
+        s[at] += np.clip((budget[at] - level[at]) / np.maximum(slope[at], eps), -2.0, 2.0)
+        budget[at], slope[at], log_r[at] = _bound_parts(s[at], *(f[at] for f in factors))
+        unsolved[at] = excess(at)
+    if unsolved.any():
+        at = np.nonzero(unsolved)
+        low, high = np.full(len(at[0]), -40.0), np.full(len(at[0]), 40.0)
+        while (high - low).max() > 1e-6:
+            middle = 0.5 * (low + high)
+            over = _bound_parts(middle, *(f[at] for f in factors))[0] > level[at]
+            low, high = np.where(over, middle, low), np.where(over, high, middle)
+        s[at] = low
+        budget[at], slope[at], log_r[at] = _bound_parts(low, *(f[at] for f in factors))
+    dual = log_r + np.exp(s) * (level - budget)
+    return np.where(spends, dual, (weight * factors[1]).sum(axis=-1)), s
+
+
+@dataclass
+class ESCB(KLUCB):
+    """KL-UCB with a task-level confidence bound (ESCB-KL of Combes et al., 2015, for a product
+    of reliabilities): each automaton takes the algorithm of best KL-UCB index, as in
+    :class:`KLUCB`; each task is rated with the optimistic reliability of the design it would
+    execute, ``max prod x_i`` over its distinct (automaton, algorithm) factors subject to one
+    shared budget ``sum_i n_i KL(p_i, x_i) <= log h`` (``h = t / min_i n_i`` with ``plus = 1``),
+    instead of the product of one bound per factor. A task with several uncertain primitives is
+    then no more optimistic than one with a single primitive as uncertain as all of them."""
+
+    name: ClassVar[str] = "escb"
+
+    def _allocate(self, prior: Prior | None) -> None:
+        super()._allocate(prior)
+        h = self.h
+        self._choices = h.valid & (h.sizes > 1)[:, None]
+        self._multiplier = np.zeros((self.sets, h.event_of.shape[0], self.runs))
+        # Per position, the earlier positions that one automaton may serve with it in some task.
+        alive = np.broadcast_to((h.event_of >= 0)[:, :, None], h.automaton_of.shape)
+        position = np.broadcast_to(np.arange(h.length)[None, :, None], alive.shape)
+        served = np.unique(np.stack([h.automaton_of[alive], position[alive]]), axis=1)
+        earlier: list[set[int]] = [set() for _ in range(h.length)]
+        for automaton in np.unique(served[0]):
+            positions = served[1, served[0] == automaton].tolist()
+            for first, later in itertools.combinations(positions, 2):
+                earlier[later].add(first)
+        self._earlier = [
+            (later, np.array(sorted(before))) for later, before in enumerate(earlier) if before
+        ]
+
+    def index(self, q: int, rng: np.random.Generator) -> np.ndarray:
+        """KL-UCB's index where an automaton has a choice to make; elsewhere the mean (the
+        tasks are rated by :meth:`task_index`, not by these)."""
+        mean, count = self._posterior = self.mean_count(q)
+        index = np.where(self.h.valid[:, :, None], mean, 0.0)
+        choices = self._choices
+        index[choices] = kl_upper(
+            mean[choices], count[choices], self.confidence_level(q, count[choices])
+        )
+        return index
+
+    def task_index(self, q: int, reliability: np.ndarray) -> np.ndarray:
+        h = self.h
+        automata, chosen = h.walk(self._best)  # [task, position, run]
+        alive = automata >= 0
+        k = np.maximum(automata, 0)
+        slot = np.maximum(chosen, 0)
+        runs = np.arange(self.runs)[None, None, :]
+        mean, count = self._posterior  # this iteration's, from index()
+        # One factor per distinct automaton of the task (at its first occurrence), weighted by
+        # how often it occurs there.
+        factor = alive.copy()
+        weight = alive.astype(float)
+        for later, before in self._earlier:
+            # At most one of the earlier positions is the first occurrence of this automaton.
+            repeat = factor[:, before] & (automata[:, before] == automata[:, later, None])
+            weight[:, before] += repeat
+            factor[:, later] &= ~repeat.any(axis=1)
+        n = np.where(factor, count[k, slot, runs], 0.0)
+        least = np.where(factor, n, np.inf).min(axis=1)
+        level = self.confidence_level(q, np.where(np.isfinite(least), least, 1.0))
+        log_r, self._multiplier[q] = escb_upper(
+            np.moveaxis(mean[k, slot, runs], 1, -1),
+            np.moveaxis(n, 1, -1),
+            level,
+            self._multiplier[q],
+            np.moveaxis(weight, 1, -1),
+        )
+        cost = np.where(factor, weight * h.weighted_cost[k, slot], 0.0).sum(axis=1)
+        return 1.0 - np.exp(log_r) + cost
 
 
 @dataclass
@@ -602,6 +772,7 @@ SCHEMES: dict[str, type[Scheme]] = {
         Pursuit,
         Thompson,
         KLUCB,
+        ESCB,
         DiscountedThompson,
         DiscountedKLUCB,
         ChangeDetectionThompson,

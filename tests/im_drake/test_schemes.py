@@ -20,6 +20,7 @@ from im_drake.design import conditional_reliabilities, optimal_design
 from im_drake.learner import Learner
 from im_drake.machine import load_machine, parse_machine
 from im_drake.schemes import (
+    ESCB,
     KLUCB,
     SCHEMES,
     ChangeDetectionThompson,
@@ -30,6 +31,7 @@ from im_drake.schemes import (
     Pursuit,
     Scheme,
     Thompson,
+    escb_upper,
     kl_upper,
     parse_scheme,
 )
@@ -86,6 +88,7 @@ ALL = (
     "pursuit",
     "thompson",
     "klucb",
+    "escb",
     "discounted-thompson",
     "discounted-klucb",
     "cd-thompson",
@@ -246,6 +249,148 @@ def test_kl_upper_confidence_bound_solves_its_equation() -> None:
     kl = p * np.log(p / inside) + (1 - p) * np.log((1 - p) / (1 - inside))
     np.testing.assert_allclose(count[:3] * kl, level[:3], rtol=1e-4)
     assert upper[3] >= 1.0 - 1e-9
+
+
+def kl(p: np.ndarray, x: np.ndarray) -> np.ndarray:
+    return p * np.log(p / x) + (1 - p) * np.log((1 - p) / (1 - x))
+
+
+def reference_product_bound(mean: np.ndarray, count: np.ndarray, level: float) -> float:
+    """ESCB-KL's bound by brute force: bisection to machine precision on the shared multiplier
+    of the optimality conditions ``x_i = (1 + u_i p_i) / (1 + u_i)``, ``u_i = lambda n_i``."""
+    low, high = -60.0, 60.0
+    for _ in range(200):
+        middle = 0.5 * (low + high)
+        u = np.exp(middle) * count
+        x = (1 + u * mean) / (1 + u)
+        low, high = (middle, high) if (count * kl(mean, x)).sum() > level else (low, middle)
+    u = np.exp(high) * count
+    return float(np.log((1 + u * mean) / (1 + u)).sum())
+
+
+def test_escb_product_bound_spends_one_shared_budget() -> None:
+    rng = np.random.default_rng(3)
+    mean = rng.uniform(0.05, 0.99, (300, 3))
+    count = np.exp(rng.uniform(0.0, np.log(2000.0), (300, 3)))
+    level = np.exp(rng.uniform(np.log(0.01), np.log(8.0), 300))
+    exact = np.array(
+        [reference_product_bound(m, n, v) for m, n, v in zip(mean, count, level, strict=True)]
+    )
+    bound, multiplier = escb_upper(mean, count, level)
+    # The dual value is never below the bound and within its stated 1e-4 above it.
+    assert np.all(bound >= exact - 1e-9)
+    assert np.all(bound <= exact + 1e-4)
+    # Warm-started from the multipliers of a nearby problem: the same guarantee.
+    nearby, _ = escb_upper(mean, count * 1.01, level + 0.01, multiplier)
+    moved = [
+        reference_product_bound(m, 1.01 * n, v + 0.01)
+        for m, n, v in zip(mean, count, level, strict=True)
+    ]
+    assert np.all(nearby >= np.array(moved) - 1e-9)
+    assert np.all(nearby <= np.array(moved) + 1e-4)
+    # One budget for all the factors, not one per factor: below the product of KL-UCB bounds.
+    separate = np.log(kl_upper(mean, count, level[:, None] * np.ones((1, 3)))).sum(axis=1)
+    assert np.all(bound < separate - 1e-3)
+
+
+def test_escb_product_bound_special_cases() -> None:
+    mean = np.array([[0.7, 0.4]])
+    count = np.array([[30.0, 80.0]])
+    level = np.array([np.log(40.0)])
+    # One factor: KL-UCB's bound itself.
+    single, _ = escb_upper(mean[:, :1], count[:, :1], level)
+    np.testing.assert_allclose(
+        single, np.log(kl_upper(mean[0, :1], count[0, :1], level)), atol=1e-4
+    )
+    # A count of 0 is no factor.
+    padded, _ = escb_upper(np.array([[0.7, 0.5]]), np.array([[30.0, 0.0]]), level)
+    np.testing.assert_allclose(padded, single, atol=1e-9)
+    # A factor met twice with n observations is as two factors of n / 2 each.
+    twice, _ = escb_upper(mean, count, level, weight=np.array([[2.0, 1.0]]))
+    split, _ = escb_upper(np.array([[0.7, 0.7, 0.4]]), np.array([[15.0, 15.0, 80.0]]), level)
+    np.testing.assert_allclose(twice, split, atol=2e-4)
+    # No budget: the product of the means.
+    none, _ = escb_upper(mean, count, np.array([0.0]))
+    np.testing.assert_allclose(none, np.log(0.7 * 0.4))
+
+
+# A task of two uncertain primitives (a then b) against one of a single one (c), and a task that
+# executes its primitive twice (d d).
+PRODUCT = """
+[machine]
+name = "product"
+rho = 1.0
+[events.a.algorithms.A1]
+cost = 0.0
+reliability = [0.9]
+[events.a.algorithms.A2]
+cost = 0.0
+reliability = [0.6]
+[events.b.algorithms.B]
+cost = 0.05
+reliability = [0.9]
+[events.c.algorithms.C]
+cost = 0.1
+reliability = [0.8]
+[events.d.algorithms.D]
+cost = 0.0
+reliability = [0.85]
+[grammar]
+start = "S"
+productions = [
+  { lhs = "S", rhs = ["a", "b"], p = 0.4 },
+  { lhs = "S", rhs = ["c"], p = 0.3 },
+  { lhs = "S", rhs = ["d", "d"], p = 0.3 },
+]
+"""
+
+
+def test_escb_rates_each_task_by_one_bound_on_the_design_it_would_execute() -> None:
+    machine = parse_machine(PRODUCT)
+    learner = Learner(machine, 5, scheme=ESCB())
+    h, scheme = learner.hierarchy, learner.scheme
+    truth = h.truth(conditional_reliabilities(machine, 0))
+    rng, environment = np.random.default_rng(0), np.random.default_rng(1)
+    for _ in range(40):
+        learner.step_table(0, truth, rng, environment.random((h.length, 5)))
+    scheme.plan(0, rng)
+    task_cost = scheme.task_index(0, scheme.index(0, rng))
+    mean, count = scheme.mean_count(0)
+    t = scheme._iterations[0]
+    labels = [a.label for a in h.automata]
+    for run in range(5):
+        for task, events in enumerate(list(t.events) for t in machine.grammar.tasks()):
+            factors = sorted(set(events), key=events.index)
+            slots = [int(scheme._best[labels.index(e), run]) for e in factors]
+            k = [labels.index(e) for e in factors]
+            p = np.array([mean[a, s, run] for a, s in zip(k, slots, strict=True)])
+            n = np.array([count[a, s, run] for a, s in zip(k, slots, strict=True)])
+            times = np.array([events.count(e) for e in factors], dtype=float)
+            level = np.log(max(t / n.min(), 1.0))
+            # Each repeated primitive as that many factors sharing its observations equally.
+            log_r = reference_product_bound(
+                np.repeat(p, times.astype(int)), np.repeat(n / times, times.astype(int)), level
+            )
+            cost = sum(times[i] * h.weighted_cost[k[i], slots[i]] for i in range(len(k)))
+            assert task_cost[task, run] <= 1 - np.exp(log_r) + cost + 1e-9
+            assert task_cost[task, run] >= 1 - np.exp(log_r) + cost - 1e-4
+
+
+def test_walking_the_tasks_takes_the_slots_the_propagation_takes() -> None:
+    machine = load_machine("grab-strut-drake-table")  # contexts: e2's automaton follows e3
+    h = Learner(machine, 50, scheme=ESCB()).hierarchy
+    reliability = np.random.default_rng(0).random((*h.valid.shape, 50))
+    _, chosen = h.propagate(reliability)
+    best = np.argmin(1.0 - reliability + (h.weighted_cost + h.padding_cost)[:, :, None], axis=1)
+    automata, walked = h.walk(best)
+    np.testing.assert_array_equal(walked, chosen)
+    for position in range(h.length):
+        event, alive, automaton, _ = h.occurrence(
+            np.repeat(np.arange(len(automata))[:, None], 50, axis=1).ravel(),
+            position,
+            walked.transpose(1, 0, 2).reshape(h.length, -1),
+        )
+        np.testing.assert_array_equal(automata[:, position].ravel(), np.where(alive, automaton, -1))
 
 
 def test_change_detection_restarts_an_algorithm_whose_reliability_falls() -> None:
