@@ -281,18 +281,16 @@ class Hierarchy:
             columns = np.arange(runs)
             event_r = reliability[np.arange(len(self.automata))[:, None], best, columns]
             event_c = self.weighted_cost[np.arange(len(self.automata))[:, None], best]
-        T, L = self.event_of.shape
+        automata, chosen = self.walk(best)
+        T = self.event_of.shape[0]
         task_r = np.ones((T, runs))
         task_c = np.zeros((T, runs))
-        chosen = np.full((T, L, runs), -1)
         columns = np.arange(runs)[None, :]
-        for position in range(L):
+        for position in range(self.length):
             alive = self._alive[position]
             if alive is None:
                 break
-            k = self._automaton_at(position, chosen)  # [task, run]
-            slot = best[k, columns]
-            chosen[:, position] = np.where(alive[:, None], slot, -1)
+            k = np.maximum(automata[:, position], 0)  # [task, run]
             if alive.all():
                 task_r *= event_r[k, columns]
                 task_c += event_c[k, columns]
