@@ -22,9 +22,10 @@ sub-optimality (the expected J of e2's choice minus the best) <= 0.012 at 400 an
 Speed: every scheme 500 runs x 800 iterations on the conditional table in <= 2 s on one core.
 
 Each fraction is printed with its 95% Wilson interval. A target set at what a scheme reaches on
-average is met by one seed's 500 runs about half the time, so the chosen schemes are measured
-again on ``--confirm`` further seeds (default 4: seeds 11-14, never used to choose a scheme or a
-parameter), pooled: that figure tells whether the scheme reaches the target or only one seed did.
+average is met by one seed's 500 runs about half the time, so the two leading stationary schemes
+and the chosen tracking scheme are measured again on ``--confirm`` further seeds (default 4: seeds
+11-14, never used to choose a scheme or a parameter), pooled: that figure tells whether the scheme
+reaches the target or only one seed did.
 
 Run: ``python3 benchmarks/bench_learners.py`` (``--runs 100`` for a shorter run; ``--prior FILE``
 to pass an ``agreement.csv`` instead of computing the model, which needs pydrake).
@@ -59,6 +60,7 @@ SCHEMES = (
     "thompson",
     "klucb",
     "klucb:base=0.5",
+    "escb",
     "discounted-thompson:discount=0.996",
     "cd-thompson",
 )
@@ -228,12 +230,14 @@ def main() -> None:
             f"{within(off, scheme, 400):8.3f}"
         )
     contexts = [s for s in SCHEMES if "@" not in s]
-    best = max(
+    leaders = sorted(
         contexts,
         key=lambda s: min(
             within(on, s, 400) - 0.65, within(on, s, 1000) - 0.90, within(off, s, 400) - 0.75
         ),
-    )
+        reverse=True,
+    )[:2]
+    best = leaders[0]
     print(
         f"\nbest scheme with context keying (the largest least margin to the three targets): {best}"
     )
@@ -266,23 +270,26 @@ def main() -> None:
     if arguments.confirm:
         seeds = range(seed + 11, seed + 11 + arguments.confirm)
         print(
-            f"\nThe same figures of the two chosen schemes on seeds {seeds[0]}-{seeds[-1]} "
-            f"({arguments.confirm} x {runs} runs pooled: the fraction each scheme reaches, "
-            "measured more precisely than by one seed)"
+            f"\nThe two leading stationary schemes and the chosen tracking one on seeds "
+            f"{seeds[0]}-{seeds[-1]} ({arguments.confirm} x {runs} runs pooled: the fraction each "
+            "scheme reaches, measured more precisely than by one seed)"
         )
         pooled: dict[str, list[np.ndarray]] = {
-            k: [] for k in ("on400", "on1000", "off", "s400", "s800")
+            f"{scheme} {k}": [] for scheme in leaders for k in ("on400", "on1000", "off")
         }
+        pooled.update({"s400": [], "s800": []})
         with threadpool_limits(limits=1, user_api="blas"):
             for other in seeds:
                 on_more = compare(
                     TABLE,
-                    CompareSettings((best,), runs=runs, iterations=1000, observed=True, seed=other),
+                    CompareSettings(
+                        tuple(leaders), runs=runs, iterations=1000, observed=True, seed=other
+                    ),
                 )
                 off_more = compare(
                     TABLE,
                     CompareSettings(
-                        (best,),
+                        tuple(leaders),
                         runs=runs,
                         iterations=400,
                         schedule=((1, 1),),
@@ -300,16 +307,18 @@ def main() -> None:
                         seed=other,
                     ),
                 )
-                pooled["on400"].append(runs_within(on_more, best, 400))
-                pooled["on1000"].append(runs_within(on_more, best, 1000))
-                pooled["off"].append(runs_within(off_more, best, 400))
+                for scheme in leaders:
+                    pooled[f"{scheme} on400"].append(runs_within(on_more, scheme, 400))
+                    pooled[f"{scheme} on1000"].append(runs_within(on_more, scheme, 1000))
+                    pooled[f"{scheme} off"].append(runs_within(off_more, scheme, 400))
                 pooled["s400"].append(runs_within(switch_more, tracking, 400))
                 pooled["s800"].append(runs_within(switch_more, tracking, 800))
         joined = {k: np.concatenate(v) for k, v in pooled.items()}
-        print(f"  {best}, observed")
-        print(f"    lights on at 400:           {fraction(joined['on400'], 0.65)}")
-        print(f"    lights on at 1000:          {fraction(joined['on1000'], 0.90)}")
-        print(f"    lights off at 400:          {fraction(joined['off'], 0.75)}")
+        for scheme in leaders:
+            print(f"  {scheme}, observed")
+            print(f"    lights on at 400:           {fraction(joined[f'{scheme} on400'], 0.65)}")
+            print(f"    lights on at 1000:          {fraction(joined[f'{scheme} on1000'], 0.90)}")
+            print(f"    lights off at 400:          {fraction(joined[f'{scheme} off'], 0.75)}")
         print(f"  {tracking}, the switch not told")
         print(f"    lights on at 400:           {fraction(joined['s400'], 0.60)}")
         print(f"    lights-off optimum at 800:  {fraction(joined['s800'], 0.65)}")
