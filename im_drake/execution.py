@@ -29,8 +29,10 @@ from __future__ import annotations
 import multiprocessing
 import os
 import pickle
+import shutil
 import signal
 import sys
+import tempfile
 import threading
 from collections import OrderedDict
 from collections.abc import Callable, Iterator, Mapping, Sequence
@@ -243,16 +245,21 @@ class Backend:
     ) -> Iterator[tuple[int, Record]]:
         context = multiprocessing.get_context("fork" if os.name == "posix" else "spawn")
         ticks = context.SimpleQueue()
+        # The workers hand their records over in files and send only the file's name: a worker
+        # never holds the result pipe's lock for long, so that stopping the pool on an interrupt
+        # cannot wait forever behind a worker blocked writing a large record to a pipe nobody
+        # reads any more.
+        handover = tempfile.mkdtemp(prefix="im-drake-units-")
         pool = context.Pool(min(self.workers, len(pending)), _initialise_pool_worker, (ticks,))
         clean = False
         try:
             workers = _pool_processes(pool)
-            remaining = {i: pool.apply_async(_call, units[i]) for i in pending}
+            remaining = {i: pool.apply_async(_call_to_file, (handover, *units[i])) for i in pending}
             while remaining:
                 remaining[min(remaining)].wait(timeout=0.1)
                 _drain(ticks, bar)
                 for index in sorted(i for i, result in remaining.items() if result.ready()):
-                    yield index, remaining.pop(index).get()
+                    yield index, _collect(remaining.pop(index).get())
                 if _pool_processes(pool) != workers:
                     raise ExecutionError(
                         "a worker process died (killed, or out of memory) and took its unit "
@@ -266,6 +273,7 @@ class Backend:
             else:  # an error or an interrupt: stop at once, the running units are lost
                 pool.terminate()
             pool.join()
+            shutil.rmtree(handover, ignore_errors=True)
 
     def _dask(
         self, units: Sequence[Unit], pending: list[int], weights: list[int], bar: Any, name: str
@@ -325,6 +333,24 @@ def parse_cluster(text: str, workers: int) -> int:
 
 def _call(function: Callable[..., Record], arguments: tuple) -> Record:
     return function(*arguments)
+
+
+def _call_to_file(folder: str, function: Callable[..., Record], arguments: tuple) -> str:
+    """Run a unit in a pool worker and leave its record in a new file of ``folder``; returns
+    the file's path (see :meth:`Backend._pool`)."""
+    record = function(*arguments)
+    descriptor, path = tempfile.mkstemp(dir=folder, suffix=".pickle")
+    with os.fdopen(descriptor, "wb") as file:
+        pickle.dump(record, file, protocol=pickle.HIGHEST_PROTOCOL)
+    return path
+
+
+def _collect(path: str) -> Record:
+    """The record a pool worker left in ``path``, which is then removed."""
+    with open(path, "rb") as file:
+        record = pickle.load(file)
+    os.unlink(path)
+    return record
 
 
 def _advance(bar: Any, count: int) -> None:

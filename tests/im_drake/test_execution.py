@@ -291,9 +291,9 @@ SMALL_CHUNKS = (
     "import sys, im_drake.experiment as e; e.TABLE_CHUNK_RUNS = 20; "
     "from im_drake.cli import main; sys.exit(main(sys.argv[1:]))"
 )
-"""A learn command whose table runs come in chunks of 20: many units, each a fraction of a s."""
+"""A learn command whose table runs come in chunks of 20: 40 units, each a fraction of a s."""
 
-LEARN = ["learn", "grab-strut", "--runs", "200", "--iterations", "300", "--observed"]
+LEARN = ["learn", "grab-strut", "--runs", "800", "--iterations", "300", "--observed"]
 LEARN += ["--switch-at", "150", "--keep-runs", "--no-progress"]
 
 
@@ -367,14 +367,14 @@ def test_issue_11_row_10_learn_killed_with_sigkill_resumes_to_the_same_files(
     process = _start([*LEARN, "--workers", "2", "--out", str(out)])
     _wait_for_units(out / ".checkpoint", 3, process)
     if moment == "middle":
-        time.sleep(0.1)  # a unit takes about 0.3 s on a worker
+        time.sleep(0.02)  # a unit takes about 0.05 s on a worker
     process.kill()
     process.communicate()
     # What kill -9 leaves is never taken for a finished run: no summary.json, nothing beside.
     assert [p.name for p in tmp_path.iterdir()] == ["out"]
     assert [p.name for p in out.iterdir()] == [".checkpoint"]
     kept = len(list((out / ".checkpoint").glob("unit-*.npz")))
-    assert 3 <= kept < 10
+    assert 3 <= kept < 40
     done = _finish([*LEARN, "--workers", "2", "--out", str(out)])
     assert done.returncode == 0, done.stderr
     assert f"resumed: {kept} finished unit(s)" in done.stdout
@@ -535,3 +535,51 @@ def test_primitive_killed_with_sigkill_resumes_to_the_same_result(tmp_path: Path
     assert "resumed: " in resumed.stdout
     assert (out / "primitive.json").read_bytes() == (tmp_path / "whole/primitive.json").read_bytes()
     assert not (out / ".checkpoint").exists()
+
+
+INTERRUPTED_POOLS = """
+import sys
+import numpy as np
+from im_drake.execution import Backend
+
+def unit(i):
+    return {"x": np.ones(2_000_000)}  # 16 MB: more than a pipe holds
+
+def done(index, record):
+    raise KeyboardInterrupt
+
+for _ in range(10):
+    try:
+        Backend(workers=2).map([(unit, (i,)) for i in range(12)], done=done)
+    except KeyboardInterrupt:
+        pass
+print("stopped 10 times")
+"""
+
+
+def test_an_interrupt_stops_the_pool_while_workers_hand_over_large_records() -> None:
+    # Stopping a multiprocessing pool waits for the result pipe's lock; a worker that was writing
+    # a large record into the pipe when the pool stopped reading held it for ever (a hang about
+    # one interrupt in five). The records now travel in files: ten interrupts in a row stop.
+    process = subprocess.run(
+        [sys.executable, "-c", INTERRUPTED_POOLS],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        env={**os.environ, "PYTHONPATH": str(ROOT)},
+    )
+    assert process.returncode == 0, process.stderr
+    assert process.stdout.strip() == "stopped 10 times"
+
+
+def test_pool_records_travel_in_files_that_are_removed() -> None:
+    import tempfile
+
+    before = set(Path(tempfile.gettempdir()).glob("im-drake-units-*"))
+    records = Backend(workers=2).map([(_square, (i,)) for i in range(6)])
+    assert [float(r["x"][0]) for r in records] == [i * i for i in range(6)]
+    assert set(Path(tempfile.gettempdir()).glob("im-drake-units-*")) == before
+
+
+def _square(i: int) -> dict[str, np.ndarray]:
+    return {"x": np.array([float(i * i)])}
