@@ -583,8 +583,8 @@ class ESCB(KLUCB):
     :class:`KLUCB`; each task is rated with the optimistic reliability of the design it would
     execute, ``max prod x_i`` over its distinct (automaton, algorithm) factors subject to one
     shared budget ``sum_i n_i KL(p_i, x_i) <= log h`` (``h = t / min_i n_i`` with ``plus = 1``),
-    instead of the product of one bound per factor. A task with several uncertain primitives is
-    then no more optimistic than one with a single primitive as uncertain as all of them."""
+    instead of the product of one bound per factor: the uncertain primitives of a task share one
+    confidence budget instead of taking one each."""
 
     name: ClassVar[str] = "escb"
 
