@@ -484,11 +484,15 @@ class KLUCB(PosteriorScheme):
             level = level + self.c * np.log(np.maximum(level, 1.0))
         return level
 
+    def indexed(self) -> np.ndarray:
+        """The algorithms ``[automaton, slot]`` that :meth:`index` rates (the others get 0)."""
+        return self.h.valid
+
     def index(self, q: int, rng: np.random.Generator) -> np.ndarray:
-        valid = self.h.valid
-        mean, count = (part[valid] for part in self.mean_count(q))
+        rated = self.indexed()
+        mean, count = (part[rated] for part in self.mean_count(q))
         index = np.zeros(self._successes.shape[1:])
-        index[valid] = kl_upper(mean, count, self.confidence_level(q, count))
+        index[rated] = kl_upper(mean, count, self.confidence_level(q, count))
         return index
 
 
@@ -606,16 +610,10 @@ class ESCB(KLUCB):
             (later, np.array(sorted(before))) for later, before in enumerate(earlier) if before
         ]
 
-    def index(self, q: int, rng: np.random.Generator) -> np.ndarray:
-        """KL-UCB's index where an automaton has a choice to make; elsewhere the mean (the
-        tasks are rated by :meth:`task_index`, not by these)."""
-        mean, count = self._posterior = self.mean_count(q)
-        index = np.where(self.h.valid[:, :, None], mean, 0.0)
-        choices = self._choices
-        index[choices] = kl_upper(
-            mean[choices], count[choices], self.confidence_level(q, count[choices])
-        )
-        return index
+    def indexed(self) -> np.ndarray:
+        """Only where an automaton has a choice to make: the tasks are rated by
+        :meth:`task_index`, not by the indexes."""
+        return self._choices
 
     def task_index(self, q: int, reliability: np.ndarray) -> np.ndarray:
         h = self.h
@@ -624,7 +622,7 @@ class ESCB(KLUCB):
         k = np.maximum(automata, 0)
         slot = np.maximum(chosen, 0)
         runs = np.arange(self.runs)[None, None, :]
-        mean, count = self._posterior  # this iteration's, from index()
+        mean, count = self.mean_count(q)
         # One factor per distinct automaton of the task (at its first occurrence), weighted by
         # how often it occurs there.
         factor = alive.copy()
