@@ -289,7 +289,9 @@ class Encoding:
             conditions = [self.task_formula[key] for key in keys]
         else:
             variable = self.context_of[event_id]
-            learned = variable.context.learned
+            # The event's own pools: events with the same context values share one variable
+            # (``context_of``), each keeping its own learning pools.
+            learned = self.machine.event(event_id).context.learned
             conditions = [
                 variable.is_value([v for v in variable.values if learned[v] == key]) for key in keys
             ]

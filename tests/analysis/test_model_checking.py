@@ -544,6 +544,64 @@ def test_learned_dtmc_on_random_machines_with_contexts(
     assert check.objective_gap >= -1e-9
 
 
+SHARED_CONTEXT = """
+[machine]
+name = "random"
+rho = 0.0
+states = ["s0"]
+[events.e1.algorithms.PI]
+cost = 0.0
+reliability = [0.8]
+[events.move-arm.context]
+values = { a = ["e1:PI"], none = [] }
+learn = { pooled = ["a", "none"] }
+[events.move-arm.algorithms.PI]
+cost = 0.0
+reliability = { a = [0.9], none = [0.4] }
+[events."e.2".context]
+values = { a = ["e1:PI"], none = [] }
+[events."e.2".algorithms.PI]
+cost = 0.0
+reliability = { a = [0.9], none = [0.4] }
+[events."e.2".algorithms.M-0]
+cost = 0.0
+reliability = { a = [0.9], none = [0.4] }
+[grammar]
+start = "N0"
+productions = [
+  { lhs = "N0", rhs = ["N1"], p = 0.5 },
+  { lhs = "N0", rhs = ["e1", "N1"], p = 0.5 },
+  { lhs = "N1", rhs = ["move-arm", "e.2"], p = 1.0 },
+]
+"""
+"""Two events with the same context values (one PRISM variable) but their own learning pools: the
+first pools both values, the second keeps them apart (found by the test above)."""
+
+
+def test_learned_dtmc_of_events_sharing_a_context_variable_with_their_own_pools(
+    tmp_path: Path,
+) -> None:
+    path = tmp_path / "shared.toml"
+    path.write_text(SHARED_CONTEXT)
+    machine = load_machine(path)
+    learned = Learned(
+        {"N0 -> N1": 0.3, "N0 -> e1 N1": 0.7, "N1 -> move-arm e.2": 1.0},
+        {
+            ("e1", "", "PI"): 1.0,
+            ("move-arm", "pooled", "PI"): 1.0,
+            ("e.2", "a", "PI"): 0.8,
+            ("e.2", "a", "M-0"): 0.2,
+            ("e.2", "none", "PI"): 0.1,
+            ("e.2", "none", "M-0"): 0.9,
+        },
+        "context",
+    )
+    success, cost = _learned_by_enumeration(machine, 0, learned)
+    check = verify_learned(machine, 0, learned)
+    assert check.success_probability == pytest.approx(success, abs=1e-9)
+    assert check.expected_cost == pytest.approx(cost, abs=1e-9)
+
+
 @RANDOM
 @given(machine=context_machines(), data=st.data())
 def test_converged_learned_machine_on_random_machines(
