@@ -68,10 +68,13 @@ UNOBSERVED = (
     "thompson",
     "discounted-thompson:discount=0.996",
     "discounted-klucb:discount=0.996,base=0.75",
+    "sliding-klucb:window=300",
+    "sliding-klucb:window=350",
     "cd-thompson",
 )
 """discounted-klucb's parameters were chosen on seeds 1-6 (a grid of discount 0.995-0.997, base
-0.75-1), not on the benchmark's seeds."""
+0.75-1), sliding-klucb's windows on seeds 1-8 (250, 300, 350; 400, the benchmark's whole time
+after the switch, left out), not on the benchmark's seeds."""
 PRIOR_SCHEME = "thompson:trust=0.7"
 PRIOR_STRENGTH = 200.0
 

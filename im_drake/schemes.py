@@ -16,8 +16,9 @@ the alternative executed and its outcome, and the observation counts (the engine
   reliabilities), :class:`ESCB` (KL-UCB's algorithms, each task rated with one confidence bound
   on its whole product of reliabilities), :class:`DiscountedThompson` (posteriors discounted
   toward the prior every iteration, for a state change the machine is not told of),
-  :class:`DiscountedKLUCB` (the same with KL-UCB's bounds) and :class:`ChangeDetectionThompson`
-  (a two-sided Bernoulli CUSUM per algorithm that restarts its posterior when it fires).
+  :class:`DiscountedKLUCB` (the same with KL-UCB's bounds), :class:`SlidingKLUCB` (KL-UCB on the
+  outcomes of a sliding window of iterations) and :class:`ChangeDetectionThompson` (a two-sided
+  Bernoulli CUSUM per algorithm that restarts its posterior when it fires).
 
 What ``probability`` means for each (recorded in ``curves.csv``): for probability schemes the
 automaton's action probability; for posterior schemes the probability that the alternative is the
@@ -475,9 +476,13 @@ class KLUCB(PosteriorScheme):
         count = self._successes[q] + self._failures[q]
         return self._successes[q] / count, count
 
+    def elapsed(self, q: int) -> float:
+        """The iteration count ``t`` of the bound in set ``q``: the iterations so far."""
+        return float(self._iterations[q])
+
     def confidence_level(self, q: int, count: np.ndarray) -> np.ndarray:
         """KL-UCB's ``log h + c log log h`` in set ``q`` for bounds over ``count`` observations."""
-        t = max(self._iterations[q], 2.0)
+        t = max(self.elapsed(q), 2.0)
         horizon = np.maximum(t / count, 1.0) if self.plus else np.full_like(count, t)
         level = np.log(horizon)
         if self.c:
@@ -704,6 +709,57 @@ class DiscountedKLUCB(KLUCB):
 
 
 @dataclass
+class SlidingKLUCB(KLUCB):
+    """Sliding-window KL-UCB (SW-klUCB, Garivier and Moulines, 2011): the posteriors hold the
+    prior and the outcomes of the state set's last ``window`` iterations only, and the iteration
+    count ``t`` of the bound is at most ``window``. An outcome leaves the statistics entirely once
+    it is ``window`` iterations old, so ``window`` iterations after a change the machine is not
+    told of, every estimate is of the new state alone (discounting keeps a fading share of the old
+    one for ever). Memory: one 32-bit entry per (iteration of the window, position, run)."""
+
+    name: ClassVar[str] = "sliding-klucb"
+    window: int = 300
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if not 1 <= self.window <= 1_000_000:
+            raise ValueError(f"sliding-klucb: window must be in [1, 1000000], got {self.window!r}")
+
+    def _allocate(self, prior: Prior | None) -> None:
+        super()._allocate(prior)
+        # Every outcome in the window: 2 * (automaton * slots + slot) + success, -1 for none.
+        self._kept = np.full((self.sets, self.window, self.h.length, self.runs), -1, np.int32)
+        self._position = np.zeros(self.sets, dtype=int)
+
+    def plan(self, q: int, rng: np.random.Generator) -> np.ndarray:
+        row = self._kept[q, int(self._iterations[q]) % self.window]
+        slots = self.h.valid.shape[1]
+        for kept in row:  # the outcomes of iteration t - window, one position at a time
+            runs = np.flatnonzero(kept >= 0)
+            if runs.size == 0:
+                break
+            entry, success = np.divmod(kept[runs], 2)
+            automaton, slot = np.divmod(entry, slots)
+            self._successes[q, automaton, slot, runs] -= success
+            self._failures[q, automaton, slot, runs] -= 1 - success
+        row[...] = -1
+        self._position[q] = 0
+        return super().plan(q, rng)
+
+    def observe(self, seen: Observation) -> None:
+        q, k, j, z, runs = seen.executed()
+        row = (int(self._iterations[q]) - 1) % self.window
+        entry = 2 * (k * self.h.valid.shape[1] + j) + z.astype(np.int32)
+        self._kept[q, row, self._position[q], runs] = entry
+        self._position[q] += 1
+        super().observe(seen)
+
+    def elapsed(self, q: int) -> float:
+        """The iterations of set ``q`` the window holds."""
+        return float(min(self._iterations[q], self.window))
+
+
+@dataclass
 class ChangeDetectionThompson(Thompson):
     """Thompson sampling with change detection: each algorithm's outcomes since its last restart
     feed a two-sided Bernoulli CUSUM around the mean of its first ``warmup`` outcomes, with drift
@@ -773,6 +829,7 @@ SCHEMES: dict[str, type[Scheme]] = {
         ESCB,
         DiscountedThompson,
         DiscountedKLUCB,
+        SlidingKLUCB,
         ChangeDetectionThompson,
     )
 }

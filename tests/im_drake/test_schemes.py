@@ -30,6 +30,7 @@ from im_drake.schemes import (
     Observation,
     Pursuit,
     Scheme,
+    SlidingKLUCB,
     Thompson,
     escb_upper,
     kl_upper,
@@ -91,6 +92,7 @@ ALL = (
     "escb",
     "discounted-thompson",
     "discounted-klucb",
+    "sliding-klucb",
     "cd-thompson",
 )
 
@@ -409,7 +411,7 @@ def test_change_detection_restarts_an_algorithm_whose_reliability_falls() -> Non
     assert np.mean(learner.recommended(0)[1][0] == 1) >= 0.8  # now B (0.6)
 
 
-def test_an_unobserved_switch_is_tracked_by_discounting_and_not_without() -> None:
+def test_an_unobserved_switch_is_tracked_by_forgetting_and_not_without() -> None:
     machine = parse_machine(BANDIT)
     results = {}
     for scheme in (
@@ -417,6 +419,7 @@ def test_an_unobserved_switch_is_tracked_by_discounting_and_not_without() -> Non
         DiscountedThompson(discount=0.97),
         KLUCB(),
         DiscountedKLUCB(discount=0.97),
+        SlidingKLUCB(window=100),
     ):
         learner = Learner(machine, 100, scheme=scheme)
         h = learner.hierarchy
@@ -430,8 +433,46 @@ def test_an_unobserved_switch_is_tracked_by_discounting_and_not_without() -> Non
         results[scheme.name] = np.mean(learner.recommended(0)[1][0] == 1)
     assert results["discounted-thompson"] >= 0.8
     assert results["discounted-klucb"] >= 0.8
+    assert results["sliding-klucb"] >= 0.8
     assert results["thompson"] <= 0.5
     assert results["klucb"] <= 0.5
+
+
+def test_sliding_klucb_holds_exactly_the_outcomes_of_its_last_window_iterations() -> None:
+    """On a machine with tasks of one and two positions and a primitive executed twice in a task,
+    after 120 iterations the posteriors are the prior plus the outcomes of iterations 91-120, and
+    the bound's iteration count is 30."""
+    log: list[tuple[int, np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = []
+
+    @dataclass
+    class Logged(SlidingKLUCB):
+        name: ClassVar[str] = "logged"
+
+        def observe(self, seen: Observation) -> None:
+            q, k, j, z, runs = seen.executed()
+            log.append((int(self._iterations[q]), k, j, z, runs))
+            super().observe(seen)
+
+    machine = parse_machine(PRODUCT)
+    scheme = Logged(window=30)
+    learner = Learner(machine, 6, scheme=scheme)
+    h = learner.hierarchy
+    truth = h.truth(conditional_reliabilities(machine, 0))
+    rng, environment = np.random.default_rng(3), np.random.default_rng(4)
+    for _ in range(120):
+        learner.step_table(0, truth, rng, environment.random((h.length, 6)))
+    successes = np.zeros(scheme._successes.shape[1:])
+    failures = np.zeros_like(successes)
+    for iteration, k, j, z, runs in log:
+        if iteration > 90:
+            np.add.at(successes, (k, j, runs), z)
+            np.add.at(failures, (k, j, runs), 1.0 - z)
+    assert successes.sum() > 100 and failures.sum() > 10
+    np.testing.assert_allclose(scheme._successes[0] - scheme.base, successes)
+    np.testing.assert_allclose(scheme._failures[0] - scheme.base, failures)
+    assert scheme.elapsed(0) == 30.0
+    with pytest.raises(ValueError, match=r"sliding-klucb: window must be in \[1, 1000000\]"):
+        parse_scheme("sliding-klucb:window=0")
 
 
 def test_discounted_klucb_discounts_the_outcomes_and_the_iteration_count() -> None:
