@@ -18,7 +18,7 @@ from im_drake import ExperimentSettings, Schedule, run_experiment
 from im_drake.compare import CompareSettings, compare
 from im_drake.design import conditional_reliabilities, optimal_design
 from im_drake.learner import Learner
-from im_drake.machine import load_machine, parse_machine
+from im_drake.machine import Machine, load_machine, parse_machine
 from im_drake.schemes import (
     ESCB,
     KLUCB,
@@ -110,16 +110,26 @@ def inverted(cls: type[Scheme]) -> type[Scheme]:
     return Mutated
 
 
+def learn_stationary(
+    machine: Machine, scheme: Scheme, runs: int, iterations: int, seed: int, forgetting: float = 1.0
+) -> tuple[Learner, np.ndarray, np.random.Generator]:
+    """A learner after ``iterations`` in state 0 of ``machine``'s own table (the policy's stream
+    from ``seed``, the environment's from ``seed + 1``), the truth table and the policy's
+    generator."""
+    learner = Learner(machine, runs, scheme=scheme, forgetting=forgetting)
+    h = learner.hierarchy
+    truth = h.truth(conditional_reliabilities(machine, 0))
+    rng, environment = np.random.default_rng(seed), np.random.default_rng(seed + 1)
+    for _ in range(iterations):
+        learner.step_table(0, truth, rng, environment.random((h.length, runs)))
+    return learner, truth, rng
+
+
 def fraction_at_optimum(machine_text: str, scheme: Scheme, runs: int, iterations: int) -> float:
     """Fraction of runs whose recommended design is the optimum after ``iterations``."""
     machine = parse_machine(machine_text)
-    learner = Learner(machine, runs, scheme=scheme)
+    learner, truth, _ = learn_stationary(machine, scheme, runs, iterations, seed=1)
     h = learner.hierarchy
-    truth = h.truth(conditional_reliabilities(machine, 0))
-    rng = np.random.default_rng(1)
-    environment = np.random.default_rng(2)
-    for _ in range(iterations):
-        learner.step_table(0, truth, rng, environment.random((h.length, runs)))
     j_star = optimal_design(machine, 0).objective
     _, j = h.true_cost(truth, *learner.recommended(0))
     return float(np.mean(j <= j_star + 1e-9))
@@ -169,12 +179,7 @@ def test_fu_in_the_general_learner_matches_the_compiled_hlsa_in_distribution() -
         runs=400, iterations=200, forgetting=0.95, seed=5, scheme="pursuit:gain=1.0"
     )
     assert not machine_with_prior_engine.uses_paper_engine(machine)
-    learner = Learner(machine, 400, scheme=Fu(), forgetting=0.95)
-    h = learner.hierarchy
-    truth = h.truth(conditional_reliabilities(machine, 0))
-    rng, environment = np.random.default_rng(11), np.random.default_rng(12)
-    for _ in range(200):
-        learner.step_table(0, truth, rng, environment.random((h.length, 400)))
+    learner, _, _ = learn_stationary(machine, Fu(), 400, 200, seed=11, forgetting=0.95)
     final = learner.snapshot()  # [quantity, set, alternative, run]
     mean = final.mean(axis=-1)[:, 0]
     se = final.std(axis=-1, ddof=1)[:, 0] / np.sqrt(400)
@@ -349,12 +354,8 @@ productions = [
 
 def test_escb_rates_each_task_by_one_bound_on_the_design_it_would_execute() -> None:
     machine = parse_machine(PRODUCT)
-    learner = Learner(machine, 5, scheme=ESCB())
+    learner, _, rng = learn_stationary(machine, ESCB(), 5, 40, seed=0)
     h, scheme = learner.hierarchy, learner.scheme
-    truth = h.truth(conditional_reliabilities(machine, 0))
-    rng, environment = np.random.default_rng(0), np.random.default_rng(1)
-    for _ in range(40):
-        learner.step_table(0, truth, rng, environment.random((h.length, 5)))
     scheme.plan(0, rng)
     task_cost = scheme.task_index(0, scheme.index(0, rng))
     mean, count = scheme.mean_count(0)
@@ -455,12 +456,7 @@ def test_sliding_klucb_holds_exactly_the_outcomes_of_its_last_window_iterations(
 
     machine = parse_machine(PRODUCT)
     scheme = Logged(window=30)
-    learner = Learner(machine, 6, scheme=scheme)
-    h = learner.hierarchy
-    truth = h.truth(conditional_reliabilities(machine, 0))
-    rng, environment = np.random.default_rng(3), np.random.default_rng(4)
-    for _ in range(120):
-        learner.step_table(0, truth, rng, environment.random((h.length, 6)))
+    learn_stationary(machine, scheme, 6, 120, seed=3)
     successes = np.zeros(scheme._successes.shape[1:])
     failures = np.zeros_like(successes)
     for iteration, k, j, z, runs in log:
@@ -478,12 +474,8 @@ def test_sliding_klucb_holds_exactly_the_outcomes_of_its_last_window_iterations(
 def test_discounted_klucb_discounts_the_outcomes_and_the_iteration_count() -> None:
     machine = parse_machine(BANDIT)
     scheme = DiscountedKLUCB(discount=0.9)
-    learner = Learner(machine, 3, scheme=scheme)
+    learner, _, _ = learn_stationary(machine, scheme, 3, 200, seed=0)
     h = learner.hierarchy
-    truth = h.truth(conditional_reliabilities(machine, 0))
-    rng, environment = np.random.default_rng(0), np.random.default_rng(1)
-    for _ in range(200):
-        learner.step_table(0, truth, rng, environment.random((h.length, 3)))
     # t -> 1 / (1 - 0.9) = 10, and the observations (one a run per iteration) to the same sum.
     np.testing.assert_allclose(scheme._iterations[0], 10.0, rtol=1e-6)
     outcomes = scheme._successes[0] + scheme._failures[0] - 2.0 * scheme.base
