@@ -1,17 +1,19 @@
 """The learners' Drake-in-the-loop check: does each scheme's fraction of runs at the optimum in
 Drake lie in the binomial 95% range the table prediction gives for that many runs?
 
-Reads two ``im-drake compare`` folders, the Drake one and the table prediction (the same schemes
-on ``grab-strut-drake-table`` with many runs), and prints one row per scheme and iteration.
+Reads ``im-drake compare`` folders: one or more Drake ones, then the table prediction (the same
+schemes on ``grab-strut-drake-table`` with many runs), and prints one row per Drake folder, scheme
+and iteration. Each Drake folder's number of runs is read from its ``compare.json``.
 
-Run: ``python3 benchmarks/drake_vs_table.py DRAKE_DIR TABLE_DIR --at 400,800``
-(docs/drake-compare/ holds both folders from the run that measured them).
+Run: ``python3 benchmarks/drake_vs_table.py DRAKE_DIR [DRAKE_DIR ...] TABLE_DIR --at 400,800``
+(docs/drake-compare/ holds the folders from the runs that measured them).
 """
 
 from __future__ import annotations
 
 import argparse
 import csv
+import json
 from pathlib import Path
 
 from scipy import stats
@@ -25,29 +27,37 @@ def rows(folder: Path) -> dict[tuple[str, int], float]:
         }
 
 
+def runs_of(folder: Path) -> int:
+    return int(json.loads((folder / "compare.json").read_text())["settings"]["runs"])
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("drake", type=Path)
-    parser.add_argument("table", type=Path)
+    parser.add_argument("folders", type=Path, nargs="+", help="Drake folders, then the table's")
     parser.add_argument("--at", default="400,800")
-    parser.add_argument("--runs", type=int, default=16, help="Drake runs per scheme")
     arguments = parser.parse_args()
-    drake, table = rows(arguments.drake), rows(arguments.table)
+    if len(arguments.folders) < 2:
+        parser.error("give at least one Drake folder and the table prediction's folder")
+    *drake_folders, table_folder = arguments.folders
+    table = rows(table_folder)
     print(
         "| scheme | iteration | Drake: runs within 0.01 of J* | table prediction "
         "| 95% range | agrees |"
     )
     print("|---|---|---|---|---|---|")
-    for scheme in dict.fromkeys(s for s, _ in drake):
-        for at in (int(t) for t in arguments.at.split(",")):
-            k = round(drake[(scheme, at)] * arguments.runs)
-            p = table[(scheme, at)]
-            low, high = stats.binom.interval(0.95, arguments.runs, p)
-            agrees = "yes" if low <= k <= high else "no"
-            print(
-                f"| {scheme} | {at} | {k}/{arguments.runs} | {p:.3f} | {low:.0f}-{high:.0f} "
-                f"| {agrees} |"
-            )
+    for folder in drake_folders:
+        drake, runs = rows(folder), runs_of(folder)
+        for scheme in dict.fromkeys(s for s, _ in drake):
+            if (scheme, 1) not in table:
+                parser.error(f"{table_folder} has no scheme {scheme!r} of {folder}")
+            for at in (int(t) for t in arguments.at.split(",")):
+                k = round(drake[(scheme, at)] * runs)
+                p = table[(scheme, at)]
+                low, high = stats.binom.interval(0.95, runs, p)
+                agrees = "yes" if low <= k <= high else "no"
+                print(
+                    f"| {scheme} | {at} | {k}/{runs} | {p:.3f} | {low:.0f}-{high:.0f} | {agrees} |"
+                )
 
 
 if __name__ == "__main__":
