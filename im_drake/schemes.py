@@ -715,7 +715,7 @@ class SlidingKLUCB(KLUCB):
     count ``t`` of the bound is at most ``window``. An outcome leaves the statistics entirely once
     it is ``window`` iterations old, so ``window`` iterations after a change the machine is not
     told of, every estimate is of the new state alone (discounting keeps a fading share of the old
-    one for ever). Memory: one 32-bit entry per (iteration of the window, position, run)."""
+    one for ever). Memory: one 32-bit integer per (iteration of the window, position, run)."""
 
     name: ClassVar[str] = "sliding-klucb"
     window: int = 300
@@ -728,7 +728,9 @@ class SlidingKLUCB(KLUCB):
     def _allocate(self, prior: Prior | None) -> None:
         super()._allocate(prior)
         # Every outcome in the window: 2 * (automaton * slots + slot) + success, -1 for none.
-        self._kept = np.full((self.sets, self.window, self.h.length, self.runs), -1, np.int32)
+        entries = 2 * self.h.valid.size
+        dtype = np.int32 if entries < np.iinfo(np.int32).max else np.int64
+        self._kept = np.full((self.sets, self.window, self.h.length, self.runs), -1, dtype)
         self._position = np.zeros(self.sets, dtype=int)
 
     def plan(self, q: int, rng: np.random.Generator) -> np.ndarray:
@@ -749,7 +751,7 @@ class SlidingKLUCB(KLUCB):
     def observe(self, seen: Observation) -> None:
         q, k, j, z, runs = seen.executed()
         row = (int(self._iterations[q]) - 1) % self.window
-        entry = 2 * (k * self.h.valid.shape[1] + j) + z.astype(np.int32)
+        entry = 2 * (k * self.h.valid.shape[1] + j) + z.astype(self._kept.dtype)
         self._kept[q, row, self._position[q], runs] = entry
         self._position[q] += 1
         super().observe(seen)
