@@ -249,6 +249,11 @@ def main() -> None:
     print(f"  lights on, E[J] - J* at 400:           {verdict(gap(on, best, 400), 0.05, False)}")
     print(f"  lights on, regret over 400:            {verdict(regret(on, best, 400), 35, False)}")
     print(f"  lights off, within 0.01 of J* at 400:  {fraction(runs_within(off, best, 400), 0.75)}")
+    print("\nThe designs the two leading schemes' lights-on runs miss with at 1000 (share of runs)")
+    for scheme in leaders:
+        curves = next(c for c in on.curves if c.scheme == scheme)
+        for label, count in curves.final_counts(missed=True).items():
+            print(f"  {scheme:<16} {count / runs:.3f}  {label}")
 
     switch = compare(
         TABLE,
@@ -281,6 +286,7 @@ def main() -> None:
             f"{scheme} {k}": [] for scheme in leaders for k in ("on400", "on1000", "off")
         }
         pooled.update({"s400": [], "s800": []})
+        missed_more: dict[str, dict[str, int]] = {scheme: {} for scheme in leaders}
         with threadpool_limits(limits=1, user_api="blas"):
             for other in seeds:
                 on_more = compare(
@@ -311,6 +317,9 @@ def main() -> None:
                     ),
                 )
                 for scheme in leaders:
+                    curves = next(c for c in on_more.curves if c.scheme == scheme)
+                    for label, count in curves.final_counts(missed=True).items():
+                        missed_more[scheme][label] = missed_more[scheme].get(label, 0) + count
                     pooled[f"{scheme} on400"].append(runs_within(on_more, scheme, 400))
                     pooled[f"{scheme} on1000"].append(runs_within(on_more, scheme, 1000))
                     pooled[f"{scheme} off"].append(runs_within(off_more, scheme, 400))
@@ -322,6 +331,10 @@ def main() -> None:
             print(f"    lights on at 400:           {fraction(joined[f'{scheme} on400'], 0.65)}")
             print(f"    lights on at 1000:          {fraction(joined[f'{scheme} on1000'], 0.90)}")
             print(f"    lights off at 400:          {fraction(joined[f'{scheme} off'], 0.75)}")
+            print("    the designs its lights-on runs miss with at 1000 (share of all runs):")
+            total = runs * arguments.confirm
+            for label, count in sorted(missed_more[scheme].items(), key=lambda item: -item[1]):
+                print(f"      {count / total:.3f}  {label}")
         print(f"  {tracking}, the switch not told")
         print(f"    lights on at 400:           {fraction(joined['s400'], 0.60)}")
         print(f"    lights-off optimum at 800:  {fraction(joined['s800'], 0.65)}")

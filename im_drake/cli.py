@@ -701,6 +701,7 @@ def _compare(arguments: argparse.Namespace) -> int:
                 for s, d in result.optimum.items()
             },
             "seconds": {c.scheme: c.seconds for c in result.curves},
+            "final designs": {c.scheme: c.final_counts() for c in result.curves},
         }
         (scratch / "compare.json").write_text(json.dumps(summary, indent=2) + "\n")
         return [scratch / "compare.csv", scratch / "compare.png", scratch / "compare.json"]

@@ -33,7 +33,7 @@ from threadpoolctl import threadpool_limits
 from tqdm import tqdm
 
 from im_drake.checkpoint import run_units
-from im_drake.design import Design, conditional_reliabilities, optimal_design
+from im_drake.design import Design, conditional_reliabilities, design_label, optimal_design
 from im_drake.environment import Environment
 from im_drake.execution import (
     Backend,
@@ -99,16 +99,27 @@ class CompareSettings:
 
 @dataclass
 class SchemeCurves:
-    """One scheme's per-run records ``[iteration, run]``."""
+    """One scheme's per-run records ``[iteration, run]``, and the design each run recommends
+    after the last iteration (paper-style label, e.g. ``e3(M0) e4 e1(PI) e2(MSD4) e4 e1(PI)``)."""
 
     scheme: str
     within: np.ndarray
     gap: np.ndarray
     seconds: float
+    final_designs: tuple[str, ...]
 
     @property
     def regret(self) -> np.ndarray:
         return np.cumsum(self.gap, axis=0)
+
+    def final_counts(self, missed: bool = False) -> dict[str, int]:
+        """How many runs end recommending each design, most frequent first; with ``missed``, only
+        the runs whose design is not within the tolerance of J* then."""
+        counts: dict[str, int] = {}
+        for label, at_optimum in zip(self.final_designs, self.within[-1], strict=True):
+            if not (missed and at_optimum):
+                counts[label] = counts.get(label, 0) + 1
+        return dict(sorted(counts.items(), key=lambda item: (-item[1], item[0])))
 
 
 @dataclass
@@ -218,9 +229,9 @@ def compare(
     for index, spec in enumerate(settings.schemes):
         start = time.perf_counter()
         if environment is None:
-            within, gap = _table_scheme(machine, truth, settings, index, progress)
+            within, gap, final = _table_scheme(machine, truth, settings, index, progress)
         else:
-            within, gap = _episode_scheme(
+            within, gap, final = _episode_scheme(
                 machine,
                 truth,
                 settings,
@@ -229,7 +240,7 @@ def compare(
                 backend or default_backend(workers),
                 progress,
             )
-        curves.append(SchemeCurves(spec, within, gap, time.perf_counter() - start))
+        curves.append(SchemeCurves(spec, within, gap, time.perf_counter() - start, final))
     name = (
         "table"
         if environment is None
@@ -296,18 +307,33 @@ def measure(
     return within, gap
 
 
+def recommended_labels(learner: Learner, state: int) -> tuple[str, ...]:
+    """The paper-style label of the design each run recommends in ``state`` now."""
+    machine, h = learner.machine, learner.hierarchy
+    tasks, slots = learner.recommended(learner.state_set(state))
+    labels = []
+    for run, index in enumerate(tasks):
+        task = h.tasks[int(index)]
+        names = [
+            machine.event(event).algorithms[int(slots[position, run])].name
+            for position, event in enumerate(task.events)
+        ]
+        labels.append(design_label(machine, task, names))
+    return tuple(labels)
+
+
 def _table_scheme(
     machine: Machine,
     truth: Machine,
     settings: CompareSettings,
     scheme_index: int,
     progress: Callable[[int], None] | None,
-) -> tuple[np.ndarray, np.ndarray]:
+) -> tuple[np.ndarray, np.ndarray, tuple[str, ...]]:
     states = settings.states()
     j_star = optimum_costs(truth, states)
     sizes = _chunks(settings.runs)
     seeds = spawn_seeds(settings.seed, len(sizes))
-    within_parts, gap_parts = [], []
+    within_parts, gap_parts, final = [], [], []
     for size, seed in zip(sizes, seeds, strict=True):
         environment_seed, *scheme_seeds = spawn_seeds(seed, 1 + len(settings.schemes))
         environment_rng = generator(environment_seed)
@@ -329,7 +355,8 @@ def _table_scheme(
                     progress(1)
         within_parts.append(within)
         gap_parts.append(gap)
-    return np.concatenate(within_parts, axis=1), np.concatenate(gap_parts, axis=1)
+        final.extend(recommended_labels(learner, int(states[-1])))
+    return np.concatenate(within_parts, axis=1), np.concatenate(gap_parts, axis=1), tuple(final)
 
 
 def _episode_scheme(
@@ -340,7 +367,7 @@ def _episode_scheme(
     factory: Callable[[Machine], Environment],
     backend: Backend,
     progress: Callable[[int], None] | None,
-) -> tuple[np.ndarray, np.ndarray]:
+) -> tuple[np.ndarray, np.ndarray, tuple[str, ...]]:
     """One scheme of a comparison against an environment (Drake): each run its own sequence of
     episodes from its own generator (the same for every scheme), one unit on ``backend``."""
     seeds = spawn_seeds(settings.seed, settings.runs)
@@ -356,7 +383,7 @@ def _episode_scheme(
         )
     within = np.stack([r["within"] for r in records], axis=1)
     gap = np.stack([r["gap"] for r in records], axis=1)
-    return within, gap
+    return within, gap, tuple(str(r["final"]) for r in records)
 
 
 def _episode_run(
@@ -385,7 +412,8 @@ def _episode_run(
             for value in measure(learner, table, state, tasks, slots, j_star[t], settings.tolerance)
         )
         tick(1)
-    return {"within": within, "gap": gap}
+    final = recommended_labels(learner, int(states[-1]))[0]
+    return {"within": within, "gap": gap, "final": np.array(final)}
 
 
 # -- outputs --------------------------------------------------------------------------------------

@@ -12,6 +12,7 @@ import pytest
 
 from im_drake.cli import main
 from im_drake.compare import CSV_COLUMNS, CompareSettings, compare
+from im_drake.design import enumerate_designs
 from im_drake.environment import TableEnvironment
 from im_drake.machine import load_machine
 from im_drake.priors import MAX_STRENGTH, MIN_STRENGTH, load_prior, strength_from_bound
@@ -50,6 +51,7 @@ def test_compare_writes_its_csv_figure_and_summary_and_prints_a_table(
         assert regret == sorted(regret)
     summary = json.loads((out / "compare.json").read_text())
     assert summary["optimum"]["lights-on"]["J"] == pytest.approx(0.5698)
+    assert all(sum(c.values()) == 20 for c in summary["final designs"].values())
     assert (out / "compare.png").stat().st_size > 10_000
 
 
@@ -63,6 +65,31 @@ def test_every_scheme_sees_the_same_environment_numbers() -> None:
     assert not np.array_equal(alone.curves[0].gap, other_seed.curves[0].gap)
 
 
+def test_compare_records_the_design_each_run_ends_at() -> None:
+    machine = load_machine(TABLE)
+    settings = CompareSettings(
+        ("thompson", "fu@event"),
+        runs=40,
+        iterations=120,
+        schedule=((1, 0), (61, 1)),
+        observed=True,
+        seed=1,
+    )
+    result = compare(machine, settings)
+    objective = {d.label: d.objective for d in enumerate_designs(machine, 1)}  # the last state
+    j_star = result.optimum[1].objective
+    for curves in result.curves:
+        assert len(curves.final_designs) == 40
+        assert sum(curves.final_counts().values()) == 40
+        counts = list(curves.final_counts().values())
+        assert counts == sorted(counts, reverse=True)
+        missed = curves.final_counts(missed=True)
+        assert sum(missed.values()) == int((~curves.within[-1]).sum())
+        for label, at_optimum in zip(curves.final_designs, curves.within[-1], strict=True):
+            assert (objective[label] <= j_star + 0.01) == at_optimum
+    assert 0 < sum(result.curves[1].final_counts(missed=True).values()) < 40
+
+
 def test_a_comparison_against_an_environment_gives_the_same_numbers_on_any_worker_count() -> None:
     machine = load_machine()
     settings = CompareSettings(("fu", "thompson"), runs=4, iterations=40, seed=5)
@@ -70,7 +97,8 @@ def test_a_comparison_against_an_environment_gives_the_same_numbers_on_any_worke
     def curves(workers: int) -> list[np.ndarray]:
         result = compare(machine, settings, environment=TableEnvironment, workers=workers)
         assert result.environment == "TableEnvironment"
-        return [part for c in result.curves for part in (c.within, c.gap)]
+        assert all(len(c.final_designs) == 4 for c in result.curves)
+        return [part for c in result.curves for part in (c.within, c.gap, c.final_designs)]
 
     serial, pool = curves(1), curves(2)
     assert all(np.array_equal(a, b) for a, b in zip(serial, pool, strict=True))
