@@ -272,15 +272,17 @@ plt.show()
 # ## Learning schemes side by side in Drake
 #
 # The paper's Fu scheme with one Coordination automaton per event (`fu@event`) against KL-UCB+
-# with the machine's contexts (`klucb`: the grasps keyed by the pose source, prior or stereo), both
-# with Drake in the loop: state observed, lights on for the first half, off for the second. J* and
-# the true J of each recommended design come from the Drake Monte Carlo's conditional table
-# (`grab-strut-drake-table`). Beside it, the table prediction: the same comparison on that table
-# with many runs; the Drake fraction at the optimum at the end of each phase must lie in the
-# prediction's binomial 95% interval for that many runs.
+# (`klucb`) and ESCB (`escb`, the learners' benchmark's pick) with the machine's contexts (the
+# grasps keyed by the pose source, prior or stereo), all with Drake in the loop: state observed,
+# lights on for the first half, off for the second. J* and the true J of each recommended design
+# come from the Drake Monte Carlo's conditional table (`grab-strut-drake-table`). Beside it, the
+# table prediction: the same comparison on that table with many runs; the Drake fraction at the
+# optimum at the end of each phase must lie in the prediction's binomial 95% interval for that
+# many runs.
 
 # %%
 import json
+from dataclasses import replace
 
 from scipy import stats
 
@@ -288,7 +290,7 @@ from im_drake.compare import CompareSettings, compare, format_table
 from systems.environment import make_drake_environment
 
 drake_table = load_machine("grab-strut-drake-table")
-compare_schemes = ("fu@event", "klucb")
+compare_schemes = ("fu@event", "klucb", "escb")
 switch = iterations // 2
 compare_settings = CompareSettings(
     compare_schemes,
@@ -298,25 +300,39 @@ compare_settings = CompareSettings(
     observed=True,
     seed=seed,
 )
-compare_cache = cached("drake-compare.npz")
-fingerprint = json.dumps(compare_settings.as_dict(), sort_keys=True)
-if compare_cache is not None and compare_cache.exists():
-    stored = np.load(compare_cache, allow_pickle=False)
-    if str(stored["fingerprint"]) != fingerprint:
-        raise ValueError(f"{compare_cache} holds another comparison: delete it to measure again")
-    drake_within = {s: stored[f"within-{i}"] for i, s in enumerate(compare_schemes)}
-else:
+
+
+def scheme_settings(scheme: str) -> CompareSettings:
+    """The comparison of one scheme: each Drake run's episodes come from its own seed, whatever
+    the other schemes, so each scheme's runs are kept (and re-used) on their own."""
+    return replace(compare_settings, schemes=(scheme,))
+
+
+drake_within = {}
+for scheme in compare_schemes:
+    cache = cached(f"drake-compare-{scheme}.npz")
+    fingerprint = json.dumps(scheme_settings(scheme).as_dict(), sort_keys=True)
+    if cache is not None and cache.exists():
+        stored = np.load(cache, allow_pickle=False)
+        if str(stored["fingerprint"]) != fingerprint:
+            raise ValueError(f"{cache} holds another comparison: delete it to measure again")
+        drake_within[scheme] = stored["within"]
+missing = tuple(s for s in compare_schemes if s not in drake_within)
+if missing:
     drake_result = compare(
-        drake_machine, compare_settings, drake_table, make_drake_environment, workers=workers
+        drake_machine,
+        replace(compare_settings, schemes=missing),
+        drake_table,
+        make_drake_environment,
+        workers=workers,
     )
     print(format_table(drake_result, [switch, iterations]))
-    drake_within = {c.scheme: c.within for c in drake_result.curves}
-    if compare_cache is not None:
-        np.savez(
-            compare_cache,
-            fingerprint=np.array(fingerprint),
-            **{f"within-{i}": drake_within[s] for i, s in enumerate(compare_schemes)},
-        )
+    for curves in drake_result.curves:
+        drake_within[curves.scheme] = curves.within
+        cache = cached(f"drake-compare-{curves.scheme}.npz")
+        if cache is not None:
+            fingerprint = json.dumps(scheme_settings(curves.scheme).as_dict(), sort_keys=True)
+            np.savez(cache, fingerprint=np.array(fingerprint), within=curves.within)
 prediction = compare(
     drake_table,
     CompareSettings(

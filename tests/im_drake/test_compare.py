@@ -109,6 +109,14 @@ def test_a_comparison_against_an_environment_gives_the_same_numbers_on_any_worke
         environment=TableEnvironment,
     )
     assert not np.array_equal(other.curves[0].gap, serial[1])  # the seed drives the episodes
+    # A scheme's runs do not depend on the other schemes compared (notebook 03 caches each alone).
+    alone = compare(
+        machine,
+        CompareSettings(("thompson",), runs=4, iterations=40, seed=5),
+        environment=TableEnvironment,
+    )
+    np.testing.assert_array_equal(alone.curves[0].gap, serial[4])
+    assert alone.curves[0].final_designs == serial[5]
 
 
 @pytest.mark.parametrize(
