@@ -302,19 +302,18 @@ compare_settings = CompareSettings(
 )
 
 
-def scheme_settings(scheme: str) -> CompareSettings:
-    """The comparison of one scheme: each Drake run's episodes come from its own seed, whatever
-    the other schemes, so each scheme's runs are kept (and re-used) on their own."""
-    return replace(compare_settings, schemes=(scheme,))
+def fingerprint_of(scheme: str) -> str:
+    """The settings of one scheme's comparison: each Drake run's episodes come from its own seed,
+    whatever the other schemes, so each scheme's runs are kept (and re-used) on their own."""
+    return json.dumps(replace(compare_settings, schemes=(scheme,)).as_dict(), sort_keys=True)
 
 
 drake_within = {}
 for scheme in compare_schemes:
     cache = cached(f"drake-compare-{scheme}.npz")
-    fingerprint = json.dumps(scheme_settings(scheme).as_dict(), sort_keys=True)
     if cache is not None and cache.exists():
         stored = np.load(cache, allow_pickle=False)
-        if str(stored["fingerprint"]) != fingerprint:
+        if str(stored["fingerprint"]) != fingerprint_of(scheme):
             raise ValueError(f"{cache} holds another comparison: delete it to measure again")
         drake_within[scheme] = stored["within"]
 missing = tuple(s for s in compare_schemes if s not in drake_within)
@@ -331,8 +330,8 @@ if missing:
         drake_within[curves.scheme] = curves.within
         cache = cached(f"drake-compare-{curves.scheme}.npz")
         if cache is not None:
-            fingerprint = json.dumps(scheme_settings(curves.scheme).as_dict(), sort_keys=True)
-            np.savez(cache, fingerprint=np.array(fingerprint), within=curves.within)
+            fingerprint = np.array(fingerprint_of(curves.scheme))
+            np.savez(cache, fingerprint=fingerprint, within=curves.within)
 prediction = compare(
     drake_table,
     CompareSettings(
