@@ -22,7 +22,7 @@ sub-optimality (the expected J of e2's choice minus the best) <= 0.012 at 400 an
 Speed: every scheme 500 runs x 800 iterations on the conditional table in <= 2 s on one core.
 
 Each fraction is printed with its 95% Wilson interval. A target set at what a scheme reaches on
-average is met by one seed's 500 runs about half the time, so the two leading stationary schemes
+average is met by one seed's 500 runs about half the time, so the three leading stationary schemes
 and the chosen tracking scheme are measured again on ``--confirm`` further seeds (default 4: seeds
 11-14, never used to choose a scheme or a parameter), pooled: that figure tells whether the scheme
 reaches the target or only one seed did.
@@ -108,6 +108,13 @@ def fraction(values: np.ndarray, target: float) -> str:
 def runs_within(result, scheme: str, iteration: int) -> np.ndarray:
     curves = next(c for c in result.curves if c.scheme == scheme)
     return curves.within[iteration - 1]
+
+
+def mean_verdict(values: np.ndarray, target: float) -> str:
+    """The mean over runs of a figure that must stay at or below its target, with its standard
+    error."""
+    mean, error = float(values.mean()), float(values.std(ddof=1) / np.sqrt(values.size))
+    return f"{mean:7.3f} +- {error:.3f}  (<= {target:g}: {'met' if mean <= target else 'MISSED'})"
 
 
 def verdict(value: float, target: float, at_least: bool) -> str:
@@ -239,7 +246,7 @@ def main() -> None:
             within(on, s, 400) - 0.65, within(on, s, 1000) - 0.90, within(off, s, 400) - 0.75
         ),
         reverse=True,
-    )[:2]
+    )[:3]
     best = leaders[0]
     print(
         f"\nbest scheme with context keying (the largest least margin to the three targets): {best}"
@@ -249,7 +256,7 @@ def main() -> None:
     print(f"  lights on, E[J] - J* at 400:           {verdict(gap(on, best, 400), 0.05, False)}")
     print(f"  lights on, regret over 400:            {verdict(regret(on, best, 400), 35, False)}")
     print(f"  lights off, within 0.01 of J* at 400:  {fraction(runs_within(off, best, 400), 0.75)}")
-    print("\nThe designs the two leading schemes' lights-on runs miss with at 1000 (share of runs)")
+    print("\nThe designs the three leading schemes' lights-on runs miss with at 1000 (run shares)")
     for scheme in leaders:
         curves = next(c for c in on.curves if c.scheme == scheme)
         for label, count in curves.final_counts(missed=True).items():
@@ -278,12 +285,14 @@ def main() -> None:
     if arguments.confirm:
         seeds = range(seed + 11, seed + 11 + arguments.confirm)
         print(
-            f"\nThe two leading stationary schemes and the chosen tracking one on seeds "
+            f"\nThe three leading stationary schemes and the chosen tracking one on seeds "
             f"{seeds[0]}-{seeds[-1]} ({arguments.confirm} x {runs} runs pooled: the fraction each "
             "scheme reaches, measured more precisely than by one seed)"
         )
         pooled: dict[str, list[np.ndarray]] = {
-            f"{scheme} {k}": [] for scheme in leaders for k in ("on400", "on1000", "off")
+            f"{scheme} {k}": []
+            for scheme in leaders
+            for k in ("on400", "on1000", "off", "gap", "regret")
         }
         pooled.update({"s400": [], "s800": []})
         missed_more: dict[str, dict[str, int]] = {scheme: {} for scheme in leaders}
@@ -323,6 +332,8 @@ def main() -> None:
                     pooled[f"{scheme} on400"].append(runs_within(on_more, scheme, 400))
                     pooled[f"{scheme} on1000"].append(runs_within(on_more, scheme, 1000))
                     pooled[f"{scheme} off"].append(runs_within(off_more, scheme, 400))
+                    pooled[f"{scheme} gap"].append(curves.gap[399])
+                    pooled[f"{scheme} regret"].append(curves.regret[399])
                 pooled["s400"].append(runs_within(switch_more, tracking, 400))
                 pooled["s800"].append(runs_within(switch_more, tracking, 800))
         joined = {k: np.concatenate(v) for k, v in pooled.items()}
@@ -331,6 +342,8 @@ def main() -> None:
             print(f"    lights on at 400:           {fraction(joined[f'{scheme} on400'], 0.65)}")
             print(f"    lights on at 1000:          {fraction(joined[f'{scheme} on1000'], 0.90)}")
             print(f"    lights off at 400:          {fraction(joined[f'{scheme} off'], 0.75)}")
+            print(f"    lights on, E[J] - J* at 400: {mean_verdict(joined[f'{scheme} gap'], 0.05)}")
+            print(f"    lights on, regret over 400: {mean_verdict(joined[f'{scheme} regret'], 35)}")
             print("    the designs its lights-on runs miss with at 1000 (share of all runs):")
             total = runs * arguments.confirm
             for label, count in sorted(missed_more[scheme].items(), key=lambda item: -item[1]):
