@@ -79,19 +79,21 @@ PRIOR_SCHEME = "thompson:trust=0.7"
 PRIOR_STRENGTH = 200.0
 
 
+def curves_of(result, scheme: str):
+    """One scheme's curves in a comparison."""
+    return next(c for c in result.curves if c.scheme == scheme)
+
+
 def within(result, scheme: str, iteration: int) -> float:
-    curves = next(c for c in result.curves if c.scheme == scheme)
-    return float(curves.within[iteration - 1].mean())
+    return float(curves_of(result, scheme).within[iteration - 1].mean())
 
 
 def gap(result, scheme: str, iteration: int) -> float:
-    curves = next(c for c in result.curves if c.scheme == scheme)
-    return float(curves.gap[iteration - 1].mean())
+    return float(curves_of(result, scheme).gap[iteration - 1].mean())
 
 
 def regret(result, scheme: str, iteration: int) -> float:
-    curves = next(c for c in result.curves if c.scheme == scheme)
-    return float(curves.regret[iteration - 1].mean())
+    return float(curves_of(result, scheme).regret[iteration - 1].mean())
 
 
 def fraction(values: np.ndarray, target: float) -> str:
@@ -106,8 +108,7 @@ def fraction(values: np.ndarray, target: float) -> str:
 
 
 def runs_within(result, scheme: str, iteration: int) -> np.ndarray:
-    curves = next(c for c in result.curves if c.scheme == scheme)
-    return curves.within[iteration - 1]
+    return curves_of(result, scheme).within[iteration - 1]
 
 
 def mean_verdict(values: np.ndarray, target: float) -> str:
@@ -258,8 +259,7 @@ def main() -> None:
     print(f"  lights off, within 0.01 of J* at 400:  {fraction(runs_within(off, best, 400), 0.75)}")
     print("\nThe designs the three leading schemes' lights-on runs miss with at 1000 (run shares)")
     for scheme in leaders:
-        curves = next(c for c in on.curves if c.scheme == scheme)
-        for label, count in curves.final_counts(missed=True).items():
+        for label, count in curves_of(on, scheme).final_counts(missed=True).items():
             print(f"  {scheme:<16} {count / runs:.3f}  {label}")
 
     switch = compare(
@@ -326,7 +326,7 @@ def main() -> None:
                     ),
                 )
                 for scheme in leaders:
-                    curves = next(c for c in on_more.curves if c.scheme == scheme)
+                    curves = curves_of(on_more, scheme)
                     for label, count in curves.final_counts(missed=True).items():
                         missed_more[scheme][label] = missed_more[scheme].get(label, 0) + count
                     pooled[f"{scheme} on400"].append(runs_within(on_more, scheme, 400))
