@@ -9,6 +9,7 @@ import os
 import signal
 import subprocess
 import sys
+import tempfile
 import threading
 import time
 from pathlib import Path
@@ -573,8 +574,6 @@ def test_an_interrupt_stops_the_pool_while_workers_hand_over_large_records() -> 
 
 
 def test_pool_records_travel_in_files_that_are_removed() -> None:
-    import tempfile
-
     before = set(Path(tempfile.gettempdir()).glob("im-drake-units-*"))
     records = Backend(workers=2).map([(_square, (i,)) for i in range(6)])
     assert [float(r["x"][0]) for r in records] == [i * i for i in range(6)]
