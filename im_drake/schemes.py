@@ -848,18 +848,21 @@ def parse_scheme(spec: str) -> Scheme:
         raise ValueError(f"unknown scheme {name!r}: choose one of {', '.join(SCHEMES)}")
     cls = SCHEMES[name]
     known = {f.name: f for f in fields(cls)}  # type: ignore[arg-type]
-    public = {n: n for n in known}
     values: dict[str, object] = {}
     for item in filter(None, (part.strip() for part in rest.split(","))):
         key, equals, text = item.partition("=")
         key = key.strip()
-        if not equals or key not in public:
-            listed = ", ".join(public) or "none"
+        if key not in known:
+            listed = ", ".join(known) or "none"
             raise ValueError(
                 f"scheme {name!r}: unknown parameter {key!r} (parameters: {listed}); write "
                 f"{name}:PARAM=VALUE"
             )
-        field_type = known[public[key]].type
+        if not equals:
+            raise ValueError(
+                f"scheme {name!r}: parameter {key} has no value; write {name}:{key}=VALUE"
+            )
+        field_type = known[key].type
         try:
             value: object = int(text) if field_type in ("int", int) else float(text)
         except ValueError:
@@ -868,5 +871,5 @@ def parse_scheme(spec: str) -> Scheme:
             ) from None
         if isinstance(value, float) and not np.isfinite(value):
             raise ValueError(f"scheme {name!r}: parameter {key} must be finite, got {text!r}")
-        values[public[key]] = value
+        values[key] = value
     return cls(**values)  # type: ignore[call-arg]

@@ -227,6 +227,8 @@ def test_scheme_specs_name_their_errors() -> None:
         match=r"unknown parameter .gamma. \(parameters: base, trust, optimistic, discount, per_a",
     ):
         parse_scheme("discounted-thompson:gamma=0.9")
+    with pytest.raises(ValueError, match=r"parameter gain has no value; write pursuit:gain=VALUE"):
+        parse_scheme("pursuit:gain")
     with pytest.raises(ValueError, match=r"parameter gain must be a number, got 'fast'"):
         parse_scheme("pursuit:gain=fast")
     with pytest.raises(ValueError, match=r"gain must be in \(0, 1\]"):
