@@ -295,13 +295,15 @@ class PosteriorScheme(Scheme):
     trust) Beta(base, base)``; the posterior moves the weight to the uninformed part when the
     outcomes contradict the model (1: the model prior alone)."""
 
-    def _allocate(self, prior: Prior | None) -> None:
-        h, sets, runs = self.h, self.sets, self.runs
-        A, S = h.valid.shape
+    def __post_init__(self) -> None:
         if not 0.0 < self.base <= 100.0:
             raise ValueError(f"{self.name}: base must be in (0, 100], got {self.base!r}")
         if not 0.0 < self.trust <= 1.0:
             raise ValueError(f"{self.name}: trust must be in (0, 1], got {self.trust!r}")
+
+    def _allocate(self, prior: Prior | None) -> None:
+        h, sets, runs = self.h, self.sets, self.runs
+        A, S = h.valid.shape
         self._prior_successes = np.full((sets, A, S, 1), float(self.base))
         self._prior_failures = np.full((sets, A, S, 1), float(self.base))
         self._mixed = prior is not None and self.trust < 1.0 and bool((prior.strength > 0).any())
@@ -415,6 +417,11 @@ class Thompson(PosteriorScheme):
     name: ClassVar[str] = "thompson"
     optimistic: int = 0
 
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if self.optimistic not in (0, 1):
+            raise ValueError(f"{self.name}: optimistic must be 0 or 1, got {self.optimistic!r}")
+
     def index(self, q: int, rng: np.random.Generator) -> np.ndarray:
         sample = np.zeros(self._successes.shape[1:])
         valid = self.h.valid
@@ -461,10 +468,11 @@ class KLUCB(PosteriorScheme):
     plus: int = 1
 
     def __post_init__(self) -> None:
+        super().__post_init__()
         if not 0.0 <= self.c <= 10.0:
-            raise ValueError(f"klucb: c must be in [0, 10], got {self.c!r}")
+            raise ValueError(f"{self.name}: c must be in [0, 10], got {self.c!r}")
         if self.plus not in (0, 1):
-            raise ValueError(f"klucb: plus must be 0 or 1, got {self.plus!r}")
+            raise ValueError(f"{self.name}: plus must be 0 or 1, got {self.plus!r}")
 
     def mean_count(self, q: int) -> tuple[np.ndarray, np.ndarray]:
         """Posterior mean and number of (prior and real) observations of every algorithm
@@ -663,6 +671,7 @@ class DiscountedThompson(Thompson):
     per_arm: int = 0
 
     def __post_init__(self) -> None:
+        super().__post_init__()
         if not 0.0 < self.discount <= 1.0:
             raise ValueError(
                 f"discounted-thompson: discount must be in (0, 1], got {self.discount!r}"
@@ -774,6 +783,7 @@ class ChangeDetectionThompson(Thompson):
     threshold: float = 4.0
 
     def __post_init__(self) -> None:
+        super().__post_init__()
         if self.warmup < 1:
             raise ValueError(f"cd-thompson: warmup must be >= 1, got {self.warmup!r}")
         if not 0.0 <= self.drift < 1.0:
@@ -858,6 +868,8 @@ def parse_scheme(spec: str) -> Scheme:
                 f"scheme {name!r}: unknown parameter {key!r} (parameters: {listed}); write "
                 f"{name}:PARAM=VALUE"
             )
+        if key in values:
+            raise ValueError(f"scheme {name!r}: parameter {key} is given twice; give it once")
         if not equals:
             raise ValueError(
                 f"scheme {name!r}: parameter {key} has no value; write {name}:{key}=VALUE"

@@ -229,6 +229,20 @@ def test_scheme_specs_name_their_errors() -> None:
         parse_scheme("discounted-thompson:gamma=0.9")
     with pytest.raises(ValueError, match=r"parameter gain has no value; write pursuit:gain=VALUE"):
         parse_scheme("pursuit:gain")
+    with pytest.raises(ValueError, match=r"parameter base is given twice; give it once"):
+        parse_scheme("thompson:base=1,base=2")
+    # Every parameter is checked when the spec is read, before any run, naming its own scheme.
+    for spec, message in (
+        ("thompson:base=0", r"^thompson: base must be in \(0, 100\]"),
+        ("cd-thompson:trust=2", r"^cd-thompson: trust must be in \(0, 1\]"),
+        ("sliding-klucb:base=0", r"^sliding-klucb: base must be"),
+        ("escb:c=-1", r"^escb: c must be in \[0, 10\]"),
+        ("escb:plus=2", r"^escb: plus must be 0 or 1"),
+        ("thompson:optimistic=-1", r"^thompson: optimistic must be 0 or 1"),
+        ("discounted-thompson:optimistic=2", r"^discounted-thompson: optimistic must be 0 or 1"),
+    ):
+        with pytest.raises(ValueError, match=message):
+            parse_scheme(spec)
     with pytest.raises(ValueError, match=r"parameter gain must be a number, got 'fast'"):
         parse_scheme("pursuit:gain=fast")
     with pytest.raises(ValueError, match=r"gain must be in \(0, 1\]"):
