@@ -375,11 +375,13 @@ def _verify(arguments: argparse.Namespace) -> int:
     from analysis.pareto import pareto_front, plot_pareto_front
     from analysis.prism import prism_dtmc, prism_mdp
     from analysis.storm import storm_optimum, verify_learned
+    from im_drake.cli import check_output_folder
     from im_drake.design import TIE_TOLERANCE, enumerate_designs
     from im_drake.machine import MachineError, load_machine
     from im_drake.results import strict_json
 
     machine = load_machine(arguments.machine)
+    check_output_folder(arguments.out)
     missing = machine.missing_reliabilities
     if missing:
         raise ValueError(

@@ -164,6 +164,10 @@ def read_learned(
         raise ValueError(f"{where}: cannot read it ({error.strerror})") from None
     except json.JSONDecodeError as error:
         raise ValueError(f"{where}: not valid JSON ({error.msg}, line {error.lineno})") from None
+    except UnicodeDecodeError as error:
+        raise ValueError(
+            f"{where}: not UTF-8 text (byte {error.start}); give an `im-drake learn` summary.json"
+        ) from None
     try:
         learned_on = summary["machine"]["name"]
         final = summary["final"]

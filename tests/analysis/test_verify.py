@@ -158,5 +158,16 @@ def test_bad_input_is_one_clear_line_and_nothing_is_written(
     broken.mkdir()
     (broken / "summary.json").write_text("{")
     _fails(["verify", "grab-strut", "--learned", str(broken)], "not valid JSON", out, capsys)
+    (broken / "summary.json").write_bytes(b"\xff\xfe{}")
+    _fails(
+        ["verify", "grab-strut", "--learned", str(broken)], "summary.json: not UTF-8", out, capsys
+    )
+    # An --out that cannot be a folder is refused before the model checking, not after it.
+    a_file = tmp_path / "a-file"
+    a_file.write_text("mine")
+    for target, message in ((a_file, "exists and is not a folder"), (a_file / "sub", "is a file")):
+        code, printed, error = _run(["verify", "grab-strut", "--out", str(target)], capsys)
+        assert code == 2 and printed == "" and error.count("\n") == 1 and message in error, error
+    assert a_file.read_text() == "mine"
     other = ["verify", "grab-strut-drake-table", "--learned", str(learned_folder)]
     _fails(other, "learned on machine 'grab-strut', not 'grab-strut-drake-table'", out, capsys)
