@@ -447,13 +447,12 @@ def check_keep_runs(machine: Machine, settings: ExperimentSettings) -> None:
     quantities, sets, width = settings.make_learner(machine, 1).snapshot().shape[:3]
     size = settings.iterations * quantities * sets * width * settings.runs * 8
     needed = 2 * size
-    available = _available_memory()
     sizes = f"{settings.runs} runs x {settings.iterations} iterations"
-    if available is not None and needed > available:
-        raise UsageError(
-            f"--keep-runs: the trajectories of {sizes} need about {_gb(needed)} of memory and "
-            f"{_gb(available)} is available: fewer --runs or --iterations, or leave out --keep-runs"
-        )
+    check_memory(
+        needed,
+        f"--keep-runs: the trajectories of {sizes}",
+        "fewer --runs or --iterations, or leave out --keep-runs",
+    )
     if size > KEEP_RUNS_WARNING_BYTES:
         print(
             f"im-drake: warning: --keep-runs: the trajectories of {sizes} take {_gb(size)} "
@@ -461,6 +460,26 @@ def check_keep_runs(machine: Machine, settings: ExperimentSettings) -> None:
             f"{_gb(size)} each on disk)",
             file=sys.stderr,
         )
+
+
+def check_memory(needed: int, what: str, fix: str) -> None:
+    """Fail before any work (:class:`UsageError`) when ``what`` needs more memory (bytes) than
+    is available: it says how much each, and ``fix``."""
+    available = _available_memory()
+    if available is not None and needed > available:
+        raise UsageError(
+            f"{what} need about {_gb(needed)} of memory and {_gb(available)} is available: {fix}"
+        )
+
+
+def check_record_memory(machine: Machine, settings: ExperimentSettings, episodes: bool) -> None:
+    """Before a learning run: the memory its per-iteration records take
+    (:meth:`ExperimentSettings.record_bytes`) must be available."""
+    check_memory(
+        settings.record_bytes(machine, episodes),
+        f"the records of {settings.runs} runs x {settings.iterations} iterations",
+        "give fewer --runs or --iterations",
+    )
 
 
 def _available_memory() -> int | None:
@@ -540,6 +559,7 @@ def _reproduce(arguments: argparse.Namespace) -> int:
     machine = load_machine()
     settings = ExperimentSettings.paper(arguments.runs, arguments.iterations, arguments.seed)
     check_output_folder(arguments.out)
+    check_record_memory(machine, settings, episodes=False)
     kept = checkpoint(arguments, arguments.out)
     result = run_experiment(
         machine,
@@ -580,6 +600,7 @@ def _learn(arguments: argparse.Namespace) -> int:
     check_output_folder(arguments.out)
     if arguments.keep_runs:
         check_keep_runs(machine, settings)
+    check_record_memory(machine, settings, episodes=factory is not None)
     kept = checkpoint(arguments, arguments.out)
     result = run_experiment(
         machine,
@@ -666,6 +687,12 @@ def _compare(arguments: argparse.Namespace) -> int:
 
     check_truth(machine, truth)
     check_output_folder(arguments.out)
+    check_memory(
+        COMPARE_BYTES_PER_ITERATION * len(specs) * arguments.runs * arguments.iterations,
+        f"the records of {len(specs)} scheme(s) x {arguments.runs} runs x "
+        f"{arguments.iterations} iterations",
+        "give fewer --runs or --iterations",
+    )
     chosen = backend(arguments)
     total = len(specs) * arguments.runs * arguments.iterations
     with tqdm(total=total, disable=arguments.no_progress, desc="iterations", leave=False) as bar:
@@ -713,6 +740,11 @@ def _compare(arguments: argparse.Namespace) -> int:
     return 0
 
 
+COMPARE_BYTES_PER_ITERATION = 32
+"""Memory ``compare`` takes per (scheme, run, iteration): the at-the-optimum flag and the gap it
+records (9 bytes), and the curves computed from them, with room."""
+
+
 def _compare_entry(entry: str) -> str:
     """``NAME[:P=V;...][@KEYING]`` of ``--schemes`` in its canonical form."""
     spec, at, keying = entry.partition("@")
@@ -720,6 +752,18 @@ def _compare_entry(entry: str) -> str:
         raise UsageError(
             f"--schemes: {entry!r}: unknown keying {keying.strip()!r} after '@' (keyings: "
             f"{', '.join(KEYINGS)})"
+        )
+    name, colon, _ = spec.partition(":")
+    if not colon and "=" in name:
+        head, semicolon, _ = name.partition(";")
+        raise UsageError(
+            f"--schemes: {entry!r}: "
+            + (
+                f"write ':' after the scheme name ({head.strip()}:{name[len(head) + 1 :].strip()})"
+                if semicolon
+                else "is a parameter, not a scheme: in --schemes the parameters of one scheme "
+                "are separated by ';' (e.g. thompson:base=1;trust=0.5)"
+            )
         )
     canonical = _scheme(spec.replace(";", ","), "--schemes")
     return canonical + (f"@{keying.strip()}" if at else "")

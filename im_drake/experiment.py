@@ -133,6 +133,21 @@ class ExperimentSettings:
             and max(len(e.algorithms) for e in machine.events) <= PAPER_ENGINE_MAX_ALGORITHMS
         )
 
+    def record_bytes(self, machine: Machine, episodes: bool = False) -> int:
+        """Memory (bytes) that the records of every iteration take before they are combined:
+        each unit's record (:class:`_Recorder`: the raw state of its runs, or the sums over them)
+        plus the combined curves. ``episodes``: one unit per run (an episode environment, whose
+        units keep their raw state), else chunks of table runs."""
+        probe = self.make_learner(machine, 1)
+        per_run = self.iterations * sum(a.nbytes for a in probe.state_arrays())
+        quantities, sets, width, _ = probe.snapshot().shape
+        moments = self.iterations * 2 * quantities * sets * width * 8
+        if episodes:
+            return self.runs * per_run + moments
+        units = -(-self.runs // TABLE_CHUNK_RUNS)
+        raw = per_run * -(-self.runs // units)
+        return units * (raw if raw <= _Recorder.RAW_LIMIT_BYTES else moments) + moments
+
     def learning_config(self) -> LearningConfig:
         return LearningConfig(
             observed=self.observed,

@@ -6,6 +6,7 @@ import csv
 import json
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from im_drake.cli import main
@@ -101,6 +102,8 @@ productions = [{ lhs = "S", rhs = ["e1"], p = 1.0 }]
         (["DEFAULT", "--forgetting", "1.5"], "--forgetting must be in (0, 1]"),
         (["DEFAULT", "--env", "moon"], "unknown environment 'moon'"),
         (["DEFAULT", "--switch-to", "1"], "--switch-to needs --switch-at K"),
+        (["DEFAULT", "--iterations", "10000000000"], "10000000000 iterations need about"),
+        (["DEFAULT", "--runs", "99999999999999999999"], "99999999999999999999 runs x 800"),
     ],
 )
 def test_bad_input_is_one_clear_line_and_nothing_is_written(
@@ -139,3 +142,29 @@ def test_help_explains_every_option(capsys) -> None:
         "--keep-runs",
     ):
         assert option in text
+
+
+def test_the_records_are_sized_before_the_work(tmp_path: Path, capsys, monkeypatch) -> None:
+    """A run whose per-iteration records do not fit in the memory available is refused before
+    any work, saying how much it needs; the estimate is the records' actual size."""
+    from im_drake.experiment import TABLE_CHUNK_RUNS, ExperimentSettings, _Recorder
+    from im_drake.machine import load_machine
+
+    machine = load_machine()
+    settings = ExperimentSettings(runs=TABLE_CHUNK_RUNS + 1, iterations=300)
+    learner = settings.make_learner(machine, TABLE_CHUNK_RUNS // 2 + 1)
+    unit = _Recorder(learner, settings.iterations, keep=False)
+    held = unit.moments.nbytes if unit.raw is None else sum(a.nbytes for a in unit.raw)
+    combined = _Recorder(settings.make_learner(machine, 1), settings.iterations, keep=False)
+    assert combined.raw is not None  # one run's raw state is small; the sums are what combine
+    moments = settings.iterations * 2 * np.prod(learner.snapshot().shape[:3]) * 8
+    assert settings.record_bytes(machine) == 2 * held + moments
+    episodes = ExperimentSettings(runs=3, iterations=300).record_bytes(machine, episodes=True)
+    assert episodes == 3 * sum(a.nbytes for a in combined.raw) + moments
+    monkeypatch.setattr("im_drake.cli._available_memory", lambda: settings.record_bytes(machine))
+    out = tmp_path / "out"
+    argv = ["learn", "grab-strut", "--runs", str(TABLE_CHUNK_RUNS + 1), "--iterations"]
+    code, _, stderr = run([*argv, "301", "--out", str(out), "--no-progress"], capsys)
+    assert code == 2 and stderr.count("\n") == 1, stderr
+    assert f"the records of {TABLE_CHUNK_RUNS + 1} runs x 301 iterations need about" in stderr
+    assert "give fewer --runs or --iterations" in stderr and not out.exists()
