@@ -861,9 +861,14 @@ def _grammar(table: Mapping[str, Any], events: set[str], where: _Where) -> Gramm
     lhs_set = {p.lhs for p in productions}
     label = {i: f"production {i} ({p})" for i, p in enumerate(productions)}
 
+    # Left-hand sides first: an event there would pass for a non-terminal on right-hand sides.
     for i, p in enumerate(productions):
         if p.lhs in events:
-            raise place.error(f"{label[i]}: left-hand side {p.lhs!r} is an event (a terminal)")
+            raise place.error(
+                f"{label[i]}: left-hand side {p.lhs!r} is an event (a terminal); use a "
+                f"non-terminal (a name that is not in [events])"
+            )
+    for i, p in enumerate(productions):
         for position, symbol in enumerate(p.rhs):
             if symbol not in events and symbol not in lhs_set:
                 raise place.error(

@@ -132,6 +132,14 @@ INVALID = {
         ),
         r"production 3 \(B -> e2\) repeats production 2",
     ),
+    "event as a left-hand side": (
+        edit(
+            '{ lhs = "B", rhs = ["e2"], p = 1.0 },',
+            '{ lhs = "B", rhs = ["e2"], p = 1.0 },\n  { lhs = "e2", rhs = ["e1"], p = 1.0 },',
+        ),
+        r"production 3 \(e2 -> e1\): left-hand side 'e2' is an event \(a terminal\); use a "
+        r"non-terminal",
+    ),
     "missing start production": (
         edit('start = "S"', 'start = "T"'),
         r"start symbol 'T' has no production",
