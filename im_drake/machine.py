@@ -887,6 +887,11 @@ def _grammar(table: Mapping[str, Any], events: set[str], where: _Where) -> Gramm
             raise place.error(
                 f"{label[i]} repeats production {first}: merge them into one production"
             )
+    if start in events:
+        raise place.error(
+            f"start symbol {start!r} is an event (a terminal); start must be a non-terminal, "
+            f"a left-hand side such as {productions[0].lhs!r}"
+        )
     if start not in lhs_set:
         raise place.error(f"start symbol {start!r} has no production: add one with lhs = {start!r}")
 

@@ -144,6 +144,10 @@ INVALID = {
         edit('start = "S"', 'start = "T"'),
         r"start symbol 'T' has no production",
     ),
+    "event as the start symbol": (
+        edit('start = "S"', 'start = "e1"'),
+        r"start symbol 'e1' is an event \(a terminal\); start must be a non-terminal",
+    ),
     "missing grammar": (VALID.split("[grammar]")[0], r"missing table \[grammar\]"),
 }
 
