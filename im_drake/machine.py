@@ -689,10 +689,15 @@ def _context(table: Any, where: _Where) -> Context:
     pools = table.get("learn", {})
     if not isinstance(pools, Mapping):
         raise where.error('\'learn\' must be a table such as { stereo = ["M0", "M1"] }')
+    pooled: dict[str, str] = {}  # value -> the pool that lists it
     for pool, members in pools.items():
         _context_name(pool, where)
         if not isinstance(members, list) or not all(isinstance(m, str) for m in members):
             raise where.error(f"learn.{pool} must be a list of context value names")
+        if not members:
+            raise where.error(
+                f"learn.{pool} is empty: list the context values it pools, or remove it"
+            )
         if pool in values and pool not in members:
             raise where.error(
                 f"learn.{pool}: the pool's name is the name of another context value: rename it"
@@ -702,11 +707,13 @@ def _context(table: Any, where: _Where) -> Context:
                 raise where.error(
                     f"learn.{pool}: {member!r} is not a context value (values: {', '.join(values)})"
                 )
-            if learned[member] != member:
+            if pooled.get(member) == pool:
+                raise where.error(f"learn.{pool}: value {member!r} is listed twice: list it once")
+            if member in pooled:
                 raise where.error(
-                    f"learn: value {member!r} is in two pools ({learned[member]!r}, {pool!r})"
+                    f"learn: value {member!r} is in two pools ({pooled[member]!r}, {pool!r})"
                 )
-            learned[member] = pool
+            pooled[member] = learned[member] = pool
     return Context(values=values, learned=learned)
 
 

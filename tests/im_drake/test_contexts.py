@@ -111,6 +111,19 @@ def test_a_value_with_an_empty_list_applies_when_no_source_ran() -> None:
             'learn = { p = ["x"], r = ["x"] }',
             r"value 'x' is in two pools",
         ),
+        (
+            '[events.g.context]\nvalues = { x = ["a"], y = ["b"] }\n'
+            'learn = { x = ["x", "y"], r = ["x"] }',
+            r"value 'x' is in two pools \('x', 'r'\)",
+        ),
+        (
+            '[events.g.context]\nvalues = { x = ["a"], y = ["b"] }\nlearn = { p = ["x", "x"] }',
+            r"learn\.p: value 'x' is listed twice",
+        ),
+        (
+            '[events.g.context]\nvalues = { x = ["a"], y = ["b"] }\nlearn = { p = [] }',
+            r"learn\.p is empty",
+        ),
     ],
 )
 def test_a_bad_context_is_one_clear_error(context: str, message: str) -> None:
