@@ -571,9 +571,14 @@ class _Where:
 
 
 def _table(document: Mapping[str, Any], key: str, where: _Where) -> Mapping[str, Any]:
-    value = document.get(key)
-    if not isinstance(value, Mapping):
+    if key not in document:
         raise where.error(f"missing table [{key}]: add it (see docs/machine-file.md)")
+    value = document[key]
+    if not isinstance(value, Mapping):
+        raise where.key(key).error(
+            f"must be a table, got {value!r}: replace '{key} = ...' by the table "
+            f"(see docs/machine-file.md)"
+        )
     return value
 
 

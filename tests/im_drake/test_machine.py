@@ -149,6 +149,14 @@ INVALID = {
         r"start symbol 'e1' is an event \(a terminal\); start must be a non-terminal",
     ),
     "missing grammar": (VALID.split("[grammar]")[0], r"missing table \[grammar\]"),
+    "machine not a table": (
+        'machine = "x"\n[events.e1]' + VALID.split("[events.e1]")[1],
+        r"\[machine\] must be a table, got 'x': replace 'machine = \.\.\.' by the table",
+    ),
+    "grammar not a table": (
+        "grammar = 3\n" + VALID.split("[grammar]")[0],
+        r"\[grammar\] must be a table",
+    ),
 }
 
 
