@@ -515,9 +515,15 @@ def _known(table: Mapping[str, Any], kind: str, where: _Where, prefix: str = "")
     allowed = KNOWN_KEYS[kind]
     for key in table:
         if key not in allowed:
-            close = difflib.get_close_matches(key, allowed, n=1)
-            hint = f"did you mean {close[0]!r}? " if close else ""
+            hint = did_you_mean(key, allowed)
             raise where.error(f"{prefix}unknown key {key!r}: {hint}(known: {', '.join(allowed)})")
+
+
+def did_you_mean(key: str, known: Sequence[str]) -> str:
+    """``"did you mean 'x'? "`` naming the known key closest to the unknown ``key`` (a typo), or
+    ``""`` when none is close."""
+    close = difflib.get_close_matches(key, known, n=1)
+    return f"did you mean {close[0]!r}? " if close else ""
 
 
 def _check_names(machine: Machine, where: _Where) -> None:

@@ -33,12 +33,14 @@ from pathlib import Path
 from typing import Any
 
 from im_drake.learner import PriorBelief
-from im_drake.machine import Machine, MachineError
+from im_drake.machine import Machine, MachineError, did_you_mean
 
 DEFAULT_STRENGTH = 20.0
 """Pseudo-observations per reliability when neither the file nor a bound says otherwise."""
 MIN_STRENGTH = 2.0
 MAX_STRENGTH = 100.0
+PRIOR_KEYS = ("reliability", "strength")
+"""The keys of an algorithm's table in a TOML prior file."""
 
 
 def strength_from_bound(point: float, bound: float) -> float:
@@ -155,14 +157,19 @@ def _from_toml(text: str, path: Path, machine: Machine) -> dict:
             raise MachineError(f"{path}: [{event_id}] must be a table of algorithms")
         for algorithm, body in algorithms.items():
             where = f"[{event_id}.{algorithm}]"
-            if not isinstance(body, Mapping) or "reliability" not in body:
-                raise MachineError(f"{path}: {where} needs 'reliability' (a list per state)")
-            unknown = sorted(set(body) - {"reliability", "strength"})
+            if not isinstance(body, Mapping):
+                raise MachineError(
+                    f"{path}: {where} must be a table with 'reliability' (a list per state), "
+                    f"got {body!r}"
+                )
+            unknown = sorted(set(body) - set(PRIOR_KEYS))
             if unknown:
                 raise MachineError(
-                    f"{path}: {where}: unknown key(s) {', '.join(unknown)} (keys: reliability, "
-                    f"strength)"
+                    f"{path}: {where}: unknown key(s) {', '.join(unknown)}: "
+                    f"{did_you_mean(unknown[0], PRIOR_KEYS)}(keys: {', '.join(PRIOR_KEYS)})"
                 )
+            if "reliability" not in body:
+                raise MachineError(f"{path}: {where} needs 'reliability' (a list per state)")
             strength = _strength(body.get("strength", default), path, where + " strength")
             given = body["reliability"]
             _check(machine, path, where, event_id, algorithm, None)

@@ -222,6 +222,11 @@ def test_strength_from_a_bound_is_clipped_and_shrinks_with_the_gap() -> None:
         ("[e2.MSD9]\nreliability = [0.5, 0.5]\n", "p.toml", "has no algorithm 'MSD9'"),
         ("[e1.PD]\nreliability = [0.5]\n", "p.toml", "give a list of 2 reliabilities"),
         ("[e1.PD]\nreliability = [0.5, 0.5]\nweight = 2\n", "p.toml", "unknown key(s) weight"),
+        (
+            "[e1.PD]\nreliabilty = [0.5, 0.5]\n",
+            "p.toml",
+            "unknown key(s) reliabilty: did you mean 'reliability'?",
+        ),
         ("strength = -1\n", "p.toml", "strength must be a number >= 0"),
         ("[e1.PD\n", "p.toml", "not valid TOML"),
     ],
