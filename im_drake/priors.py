@@ -15,6 +15,9 @@
       [e1.PI]
       reliability = [1.0, 1.0]           # one per state; the same in every context value
 
+  ``reliability`` is a list of one value per state or, for an event with a context only, a table
+  of such lists per context value.
+
 The **strength** is the number of pseudo-observations the model is worth: given on the command
 line (``--prior-strength N``), in the TOML file, or, for a CSV row with a bound below the model
 point, derived from the bound width: the model is taken as a Beta whose standard deviation is half
@@ -174,6 +177,12 @@ def _from_toml(text: str, path: Path, machine: Machine) -> dict:
             given = body["reliability"]
             _check(machine, path, where, event_id, algorithm, None)
             event = machine.event(event_id)
+            if isinstance(given, Mapping) and event.context is None:
+                raise MachineError(
+                    f"{path}: {where}: {event_id} has no context in {machine.name!r}, so give "
+                    f"its reliability as one list of {states} reliabilities, one per state "
+                    f"({', '.join(machine.states)}), not a table per context value"
+                )
             per_context = (
                 given if isinstance(given, Mapping) else {v: given for v in event.context_values}
             )

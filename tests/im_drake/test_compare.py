@@ -227,6 +227,12 @@ def test_strength_from_a_bound_is_clipped_and_shrinks_with_the_gap() -> None:
             "p.toml",
             "unknown key(s) reliabilty: did you mean 'reliability'?",
         ),
+        (
+            "[e1.PD]\nreliability = { prior = [0.5, 0.5] }\n",
+            "p.toml",
+            "e1 has no context in 'grab-strut-drake-table', so give its reliability as one list "
+            "of 2 reliabilities",
+        ),
         ("strength = -1\n", "p.toml", "strength must be a number >= 0"),
         ("[e1.PD\n", "p.toml", "not valid TOML"),
     ],
