@@ -562,8 +562,12 @@ def _learn(arguments: argparse.Namespace) -> int:
         raise UsageError(f"--forgetting must be in (0, 1], got {arguments.forgetting}")
     factory = with_scenario(environment_factory(arguments.env), arguments.scenario, arguments.env)
     if factory is None and not machine.has_reliabilities:
+        simulated = ", ".join(_environment_names())
         raise UsageError(
-            f"{arguments.machine}: the table environment needs a 'reliability' for every algorithm"
+            f"{arguments.machine}: the table environment needs a 'reliability' for every "
+            f"algorithm; missing at {machine.missing_reliabilities_listed()}: add "
+            f"'reliability = [...]' to each (docs/machine-file.md)"
+            + (f", or run a simulated environment (--env {simulated})" if simulated else "")
         )
     settings = ExperimentSettings(
         runs=arguments.runs,

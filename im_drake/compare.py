@@ -181,7 +181,8 @@ def check_truth(machine: Machine, truth: Machine) -> None:
     if not truth.has_reliabilities:
         raise MachineError(
             f"{truth.name}: J* needs a reliability for every algorithm (and context value); "
-            f"give --truth a machine file with a table"
+            f"missing at {truth.missing_reliabilities_listed()}: give --truth a machine file "
+            f"with a table (e.g. grab-strut-drake-table for grab-strut-drake)"
         )
     if truth.states != machine.states:
         raise MachineError(

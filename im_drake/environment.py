@@ -56,7 +56,7 @@ class TableEnvironment:
         if not machine.has_reliabilities:
             raise MachineError(
                 f"the table environment needs a 'reliability' for every algorithm; missing at "
-                f"{', '.join(machine.missing_reliabilities)}"
+                f"{machine.missing_reliabilities_listed()}"
             )
         self.machine = machine
 

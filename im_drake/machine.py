@@ -397,6 +397,13 @@ class Machine:
             if a.reliability is None and a.conditional is None
         ]
 
+    def missing_reliabilities_listed(self, shown: int = 3) -> str:
+        """The first ``shown`` keys of :attr:`missing_reliabilities` and how many more: a message
+        of one line however many algorithms lack reliabilities."""
+        missing = self.missing_reliabilities
+        listed = ", ".join(missing[:shown])
+        return listed if len(missing) <= shown else f"{listed} and {len(missing) - shown} more"
+
     @property
     def has_contexts(self) -> bool:
         """True when some event declares a context."""

@@ -101,6 +101,12 @@ productions = [{ lhs = "S", rhs = ["e1"], p = 1.0 }]
         (["DEFAULT", "--forgetting", "1.5"], "--forgetting must be in (0, 1]"),
         (["DEFAULT", "--env", "moon"], "unknown environment 'moon'"),
         (["DEFAULT", "--switch-to", "1"], "--switch-to needs --switch-at K"),
+        (
+            ["DRAKE"],
+            "the table environment needs a 'reliability' for every algorithm; missing at "
+            "events.e0.algorithms.rough-prior, events.e1.algorithms.PD, events.e1.algorithms.PI "
+            "and 8 more: add 'reliability = [...]' to each",
+        ),
     ],
 )
 def test_bad_input_is_one_clear_line_and_nothing_is_written(
@@ -112,6 +118,7 @@ def test_bad_input_is_one_clear_line_and_nothing_is_written(
         "MISSING": str(tmp_path / "none.toml"),
         "BAD": str(bad),
         "DEFAULT": str(default_machine_path()),
+        "DRAKE": "grab-strut-drake",
     }
     argv = ["learn", paths[arguments[0]], *arguments[1:], "--out", str(tmp_path / "out")]
     code, stdout, stderr = run(argv, capsys)

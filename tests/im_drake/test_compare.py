@@ -14,7 +14,7 @@ from im_drake.cli import main
 from im_drake.compare import CSV_COLUMNS, CompareSettings, compare
 from im_drake.design import enumerate_designs
 from im_drake.environment import TableEnvironment
-from im_drake.machine import load_machine
+from im_drake.machine import MachineError, load_machine
 from im_drake.priors import MAX_STRENGTH, MIN_STRENGTH, load_prior, strength_from_bound
 
 TABLE = "grab-strut-drake-table"
@@ -128,6 +128,12 @@ def test_a_comparison_against_an_environment_gives_the_same_numbers_on_any_worke
         (["--schemes", "thompson,thompson"], "a scheme is named twice"),
         (["--switch-at", "50"], "--switch-at 50 must be below --iterations 50"),
         (["--truth", "grab-strut"], "must have the same events, algorithms, contexts and grammar"),
+        (
+            ["--truth", "grab-strut-drake"],
+            "J* needs a reliability for every algorithm (and context value); missing at "
+            "events.e0.algorithms.rough-prior, events.e1.algorithms.PD, events.e1.algorithms.PI "
+            "and 8 more",
+        ),
         (["--prior-strength", "5"], "--prior-strength needs --prior FILE"),
         (["--at", "x"], "--at: give iterations as T1,T2,..."),
     ],
@@ -142,6 +148,13 @@ def test_compare_refuses_bad_input_in_one_line_and_writes_nothing(
     assert message in error
     assert error.count("\n") == 1
     assert not out.exists()
+
+
+def test_the_table_environment_names_the_first_algorithms_without_reliabilities() -> None:
+    with pytest.raises(
+        MachineError, match=r"missing at events\.e0\.algorithms\.rough-prior, .* and 8 more$"
+    ):
+        TableEnvironment(load_machine("grab-strut-drake"))
 
 
 def test_learn_takes_a_scheme_and_a_prior_and_records_context_keyed_automata(
