@@ -397,6 +397,13 @@ class Machine:
             if a.reliability is None and a.conditional is None
         ]
 
+    def missing_reliabilities_listed(self, shown: int = 3) -> str:
+        """The first ``shown`` keys of :attr:`missing_reliabilities` and how many more: a message
+        of one line however many algorithms lack reliabilities."""
+        missing = self.missing_reliabilities
+        listed = ", ".join(missing[:shown])
+        return listed if len(missing) <= shown else f"{listed} and {len(missing) - shown} more"
+
     @property
     def has_contexts(self) -> bool:
         """True when some event declares a context."""
@@ -515,9 +522,15 @@ def _known(table: Mapping[str, Any], kind: str, where: _Where, prefix: str = "")
     allowed = KNOWN_KEYS[kind]
     for key in table:
         if key not in allowed:
-            close = difflib.get_close_matches(key, allowed, n=1)
-            hint = f"did you mean {close[0]!r}? " if close else ""
+            hint = did_you_mean(key, allowed)
             raise where.error(f"{prefix}unknown key {key!r}: {hint}(known: {', '.join(allowed)})")
+
+
+def did_you_mean(key: str, known: Sequence[str]) -> str:
+    """``"did you mean 'x'? "`` naming the known key closest to the unknown ``key`` (a typo), or
+    ``""`` when none is close."""
+    close = difflib.get_close_matches(key, known, n=1)
+    return f"did you mean {close[0]!r}? " if close else ""
 
 
 def _check_names(machine: Machine, where: _Where) -> None:
@@ -571,9 +584,14 @@ class _Where:
 
 
 def _table(document: Mapping[str, Any], key: str, where: _Where) -> Mapping[str, Any]:
-    value = document.get(key)
-    if not isinstance(value, Mapping):
+    if key not in document:
         raise where.error(f"missing table [{key}]: add it (see docs/machine-file.md)")
+    value = document[key]
+    if not isinstance(value, Mapping):
+        raise where.key(key).error(
+            f"must be a table, got {value!r}: replace '{key} = ...' by the table "
+            f"(see docs/machine-file.md)"
+        )
     return value
 
 
@@ -689,10 +707,15 @@ def _context(table: Any, where: _Where) -> Context:
     pools = table.get("learn", {})
     if not isinstance(pools, Mapping):
         raise where.error('\'learn\' must be a table such as { stereo = ["M0", "M1"] }')
+    pooled: dict[str, str] = {}  # value -> the pool that lists it
     for pool, members in pools.items():
         _context_name(pool, where)
         if not isinstance(members, list) or not all(isinstance(m, str) for m in members):
             raise where.error(f"learn.{pool} must be a list of context value names")
+        if not members:
+            raise where.error(
+                f"learn.{pool} is empty: list the context values it pools, or remove it"
+            )
         if pool in values and pool not in members:
             raise where.error(
                 f"learn.{pool}: the pool's name is the name of another context value: rename it"
@@ -702,11 +725,13 @@ def _context(table: Any, where: _Where) -> Context:
                 raise where.error(
                     f"learn.{pool}: {member!r} is not a context value (values: {', '.join(values)})"
                 )
-            if learned[member] != member:
+            if pooled.get(member) == pool:
+                raise where.error(f"learn.{pool}: value {member!r} is listed twice: list it once")
+            if member in pooled:
                 raise where.error(
-                    f"learn: value {member!r} is in two pools ({learned[member]!r}, {pool!r})"
+                    f"learn: value {member!r} is in two pools ({pooled[member]!r}, {pool!r})"
                 )
-            learned[member] = pool
+            pooled[member] = learned[member] = pool
     return Context(values=values, learned=learned)
 
 
@@ -861,9 +886,14 @@ def _grammar(table: Mapping[str, Any], events: set[str], where: _Where) -> Gramm
     lhs_set = {p.lhs for p in productions}
     label = {i: f"production {i} ({p})" for i, p in enumerate(productions)}
 
+    # Left-hand sides first: an event there would pass for a non-terminal on right-hand sides.
     for i, p in enumerate(productions):
         if p.lhs in events:
-            raise place.error(f"{label[i]}: left-hand side {p.lhs!r} is an event (a terminal)")
+            raise place.error(
+                f"{label[i]}: left-hand side {p.lhs!r} is an event (a terminal); use a "
+                f"non-terminal (a name that is not in [events])"
+            )
+    for i, p in enumerate(productions):
         for position, symbol in enumerate(p.rhs):
             if symbol not in events and symbol not in lhs_set:
                 raise place.error(
@@ -882,6 +912,11 @@ def _grammar(table: Mapping[str, Any], events: set[str], where: _Where) -> Gramm
             raise place.error(
                 f"{label[i]} repeats production {first}: merge them into one production"
             )
+    if start in events:
+        raise place.error(
+            f"start symbol {start!r} is an event (a terminal); start must be a non-terminal, "
+            f"a left-hand side such as {productions[0].lhs!r}"
+        )
     if start not in lhs_set:
         raise place.error(f"start symbol {start!r} has no production: add one with lhs = {start!r}")
 

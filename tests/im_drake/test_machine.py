@@ -132,11 +132,31 @@ INVALID = {
         ),
         r"production 3 \(B -> e2\) repeats production 2",
     ),
+    "event as a left-hand side": (
+        edit(
+            '{ lhs = "B", rhs = ["e2"], p = 1.0 },',
+            '{ lhs = "B", rhs = ["e2"], p = 1.0 },\n  { lhs = "e2", rhs = ["e1"], p = 1.0 },',
+        ),
+        r"production 3 \(e2 -> e1\): left-hand side 'e2' is an event \(a terminal\); use a "
+        r"non-terminal",
+    ),
     "missing start production": (
         edit('start = "S"', 'start = "T"'),
         r"start symbol 'T' has no production",
     ),
+    "event as the start symbol": (
+        edit('start = "S"', 'start = "e1"'),
+        r"start symbol 'e1' is an event \(a terminal\); start must be a non-terminal",
+    ),
     "missing grammar": (VALID.split("[grammar]")[0], r"missing table \[grammar\]"),
+    "machine not a table": (
+        'machine = "x"\n[events.e1]' + VALID.split("[events.e1]")[1],
+        r"\[machine\] must be a table, got 'x': replace 'machine = \.\.\.' by the table",
+    ),
+    "grammar not a table": (
+        "grammar = 3\n" + VALID.split("[grammar]")[0],
+        r"\[grammar\] must be a table",
+    ),
 }
 
 
