@@ -273,6 +273,7 @@ def _analyze(arguments: argparse.Namespace) -> int:
     )
     from analysis.prism import write_prism
     from analysis.storm import storm_optimum
+    from im_drake.checkpoint import OUTPUT
     from im_drake.cli import (
         backend,
         check_output_file,
@@ -314,7 +315,7 @@ def _analyze(arguments: argparse.Namespace) -> int:
     rows = agreement_rows(models, measured, learned)
     best = optima(machine, models, measured)
     # Written beside the checkpoint, then renamed in (optimum.json last): never half a table.
-    scratch = kept.folder / "output"
+    scratch = kept.folder / OUTPUT
     shutil.rmtree(scratch, ignore_errors=True)
     scratch.mkdir(parents=True)
     write_csv(rows, scratch / "agreement.csv")

@@ -7,8 +7,10 @@ pickles). Every file is written under a temporary name, flushed to disk and rena
 any moment leaves only whole files. A command started again with the same arguments re-uses the
 finished units and runs the others; the results are the same as an uninterrupted run's because
 every unit draws from its own seeded generator. With different arguments the checkpoint is refused
-(:class:`CheckpointError`, naming what differs) unless ``restart`` discards it. The folder is
-removed when the command's outputs are written.
+(:class:`CheckpointError`, naming what differs) unless ``restart`` discards it; so is, before any
+work, a folder that cannot be a checkpoint (a file where a folder belongs, or the other way round).
+A command writes its outputs into the checkpoint's folder :data:`OUTPUT` first; the checkpoint is
+removed when they are in place.
 """
 
 from __future__ import annotations
@@ -29,9 +31,12 @@ from im_drake.execution import Backend, Interrupted, Record, Terminated, Unit
 FORMAT = 1
 """Version of the checkpoint layout; part of the fingerprint."""
 
+OUTPUT = "output"
+"""The folder in a checkpoint where a command writes its outputs before renaming them in."""
+
 
 class CheckpointError(ValueError):
-    """A checkpoint belongs to another run (different arguments or settings)."""
+    """A checkpoint belongs to another run (different arguments or settings) or is damaged."""
 
 
 def canonical(value: Any) -> Any:
@@ -66,15 +71,26 @@ class Checkpoint:
     def open(self, fingerprint: Mapping[str, Any]) -> dict[int, Record]:
         """Check the folder against ``fingerprint`` and return the finished units by index.
 
-        Raises :class:`CheckpointError` when the folder holds another run's checkpoint (unless
-        ``restart``). Nothing is written until the first :meth:`save`.
+        Raises :class:`CheckpointError` when the folder holds another run's checkpoint or a file
+        where :data:`OUTPUT` belongs (unless ``restart``), or is a file itself. Nothing is written
+        until the first :meth:`save`.
         """
         self.fingerprint = canonical({"format": FORMAT, **self.context, **fingerprint})
         self.resumed = 0
         stored_path = self.folder / "fingerprint.json"
+        if self.folder.exists() and not self.folder.is_dir():
+            raise CheckpointError(
+                f"{self.folder}: exists and is not a checkpoint folder; remove it"
+            )
         if self.restart and self.folder.exists():
             shutil.rmtree(self.folder)
-        if not stored_path.is_file():
+        output = self.folder / OUTPUT
+        if output.exists() and not output.is_dir():
+            raise CheckpointError(
+                f"{output}: is a file where the checkpoint's output folder belongs; add --restart "
+                "to discard the checkpoint, or remove the file"
+            )
+        if not stored_path.exists():  # not is_file(): a folder there is an unreadable fingerprint
             return {}
         try:
             stored = json.loads(stored_path.read_text(encoding="utf-8"))

@@ -23,7 +23,7 @@ from typing import NoReturn
 
 from tqdm import tqdm
 
-from im_drake.checkpoint import Checkpoint
+from im_drake.checkpoint import OUTPUT, Checkpoint
 from im_drake.execution import (
     SCHEDULER_VARIABLE,
     Backend,
@@ -789,7 +789,7 @@ def write_outputs(result: ExperimentResult, out: Path, machine_file: str) -> lis
     from im_drake.figures import save_figures
     from im_drake.results import save
 
-    scratch = out / CHECKPOINT_FOLDER / "output"
+    scratch = out / CHECKPOINT_FOLDER / OUTPUT
     shutil.rmtree(scratch, ignore_errors=True)
     scratch.mkdir(parents=True)
     try:

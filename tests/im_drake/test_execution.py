@@ -245,6 +245,42 @@ def test_a_checkpoint_keeps_data_and_refuses_another_run(tmp_path: Path) -> None
     assert Checkpoint(folder, restart=True).open({"seed": 1}) == {}
 
 
+@pytest.mark.parametrize("restart", [[], ["--restart"]])
+def test_a_checkpoint_path_that_is_a_file_is_one_error_line(
+    tmp_path: Path, capsys, restart: list[str]
+) -> None:
+    (tmp_path / ".checkpoint").write_text("x")
+    learn = ["learn", "grab-strut", "--runs", "4", "--iterations", "5", "--no-progress"]
+    assert main([*learn, "--out", str(tmp_path), *restart]) == 2
+    error = capsys.readouterr().err
+    assert error.count("\n") == 1 and "exists and is not a checkpoint folder; remove it" in error
+    assert f"{tmp_path / '.checkpoint'}:" in error
+    assert sorted(p.name for p in tmp_path.iterdir()) == [".checkpoint"]
+
+
+def test_a_fingerprint_that_is_a_folder_is_refused_unless_restart(tmp_path: Path) -> None:
+    folder = tmp_path / ".checkpoint"
+    (folder / "fingerprint.json").mkdir(parents=True)
+    with pytest.raises(CheckpointError, match="unreadable fingerprint.json.*--restart"):
+        Checkpoint(folder).open({"seed": 1})
+    assert Checkpoint(folder, restart=True).open({"seed": 1}) == {}
+
+
+def _must_not_run(index: int) -> dict[str, np.ndarray]:
+    raise AssertionError(f"unit {index} ran")
+
+
+def test_an_output_path_that_is_a_file_is_refused_before_any_unit_runs(tmp_path: Path) -> None:
+    folder = tmp_path / ".checkpoint"
+    folder.mkdir()
+    (folder / "output").write_text("x")
+    with pytest.raises(CheckpointError, match=r"/output: is a file.*--restart.*remove the file"):
+        run_units(Backend(), [(_must_not_run, (0,))], checkpoint=Checkpoint(folder), fingerprint={})
+    units = [(_stop_at_two, (0,))]
+    assert run_units(Backend(), units, checkpoint=Checkpoint(folder, restart=True), fingerprint={})
+    assert sorted(p.name for p in folder.iterdir()) == ["fingerprint.json", "unit-000000.npz"]
+
+
 def _stop_at_two(index: int) -> dict[str, np.ndarray]:
     if index == 2:
         raise KeyboardInterrupt
