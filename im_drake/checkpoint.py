@@ -5,12 +5,12 @@ determines the numbers: the command, machine, settings, environment, sizes) and 
 ``unit-NNNNNN.npz`` per finished unit (a :data:`~im_drake.execution.Record`: numpy arrays, never
 pickles). Every file is written under a temporary name, flushed to disk and renamed, so SIGKILL at
 any moment leaves only whole files. A command started again with the same arguments re-uses the
-finished units and runs the others; the results are the same as an uninterrupted run's because
-every unit draws from its own seeded generator. With different arguments the checkpoint is refused
-(:class:`CheckpointError`, naming what differs) unless ``restart`` discards it; so is, before any
-work, a folder that cannot be a checkpoint (a file where a folder belongs, or the other way round).
-A command writes its outputs into the checkpoint's folder :data:`OUTPUT` first; the checkpoint is
-removed when they are in place.
+finished units and runs the others (and those whose file cannot be used, which it removes); the
+results are the same as an uninterrupted run's because every unit draws from its own seeded
+generator. With different arguments the checkpoint is refused (:class:`CheckpointError`, naming
+what differs) unless ``restart`` discards it; so is, before any work, a folder that cannot be a
+checkpoint (a file where a folder belongs, or the other way round). A command writes its outputs
+into the checkpoint's folder :data:`OUTPUT` first; the checkpoint is removed when they are in place.
 """
 
 from __future__ import annotations
@@ -19,7 +19,6 @@ import json
 import os
 import shutil
 import tempfile
-import zipfile
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -68,12 +67,14 @@ class Checkpoint:
         self.fingerprint: dict[str, Any] | None = None
         self.resumed = 0  # units re-used by the last open()
 
-    def open(self, fingerprint: Mapping[str, Any]) -> dict[int, Record]:
-        """Check the folder against ``fingerprint`` and return the finished units by index.
+    def open(self, fingerprint: Mapping[str, Any], units: int) -> dict[int, Record]:
+        """Check the folder against ``fingerprint`` and return the finished units (of the run's
+        ``units``) by index.
 
         Raises :class:`CheckpointError` when the folder holds another run's checkpoint or a file
-        where :data:`OUTPUT` belongs (unless ``restart``), or is a file itself. Nothing is written
-        until the first :meth:`save`.
+        where :data:`OUTPUT` belongs (unless ``restart``), or is a file itself. A unit file that
+        cannot be used (unreadable, or not named after one of the ``units``) is removed: that unit
+        runs again. Nothing else is written until the first :meth:`save`.
         """
         self.fingerprint = canonical({"format": FORMAT, **self.context, **fingerprint})
         self.resumed = 0
@@ -105,13 +106,16 @@ class Checkpoint:
                 f"{_differences(stored, self.fingerprint)}): run the same command as before to "
                 "resume it, or add --restart to discard it"
             )
-        units = {}
+        indices = {_unit_name(index): index for index in range(units)}
+        finished = {}
         for path in sorted(self.folder.glob("unit-*.npz")):
-            record = _load(path)
-            if record is not None:
-                units[int(path.stem.removeprefix("unit-"))] = record
-        self.resumed = len(units)
-        return units
+            record = _load(path) if path.name in indices else None
+            if record is None:
+                _discard(path)
+            else:
+                finished[indices[path.name]] = record
+        self.resumed = len(finished)
+        return finished
 
     def save(self, index: int, record: Record) -> None:
         """Keep finished unit ``index`` (atomically; the fingerprint first)."""
@@ -121,9 +125,7 @@ class Checkpoint:
             self.folder.mkdir(parents=True, exist_ok=True)
             text = json.dumps(self.fingerprint, indent=1, sort_keys=True) + "\n"
             _write_atomically(stored_path, lambda file: file.write(text.encode("utf-8")))
-        _write_atomically(
-            self.folder / f"unit-{index:06d}.npz", lambda file: np.savez(file, **record)
-        )
+        _write_atomically(self.folder / _unit_name(index), lambda file: np.savez(file, **record))
 
     def remove(self) -> None:
         """Discard the checkpoint (the command's outputs are written)."""
@@ -133,13 +135,30 @@ class Checkpoint:
         return len(list(self.folder.glob("unit-*.npz"))) if self.folder.is_dir() else 0
 
 
+def _unit_name(index: int) -> str:
+    return f"unit-{index:06d}.npz"
+
+
 def _load(path: Path) -> Record | None:
-    """A unit's record, or None when the file cannot be read (it is then run again)."""
+    """A unit's record, or None when the file is not an .npz of arrays (it is then run again).
+
+    Whatever numpy raises on a damaged file means the same (OSError for a folder, TypeError for a
+    .npy file, ValueError, zipfile.BadZipFile, EOFError, tokenize errors in a garbled header...).
+    """
     try:
         with np.load(path, allow_pickle=False) as data:
-            return {name: data[name] for name in data.files}
-    except (OSError, ValueError, zipfile.BadZipFile, EOFError):
+            record = {name: data[name] for name in data.files}
+    except Exception:
         return None
+    return record if all(isinstance(array, np.ndarray) for array in record.values()) else None
+
+
+def _discard(path: Path) -> None:
+    """Remove an unusable unit file (or the folder that took a unit's name)."""
+    if path.is_dir():
+        shutil.rmtree(path)
+    else:
+        path.unlink()
 
 
 def _write_atomically(path: Path, write: Any) -> None:
@@ -196,7 +215,7 @@ def run_units(
     if checkpoint is not None:
         if fingerprint is None:
             raise ValueError("run_units: a checkpoint needs the run's fingerprint")
-        finished = checkpoint.open(fingerprint)
+        finished = checkpoint.open(fingerprint, len(units))
     try:
         return backend.map(
             units,

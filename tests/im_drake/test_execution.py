@@ -1,6 +1,7 @@
 """The execution backend: the same numbers serial, on the pool and on a real Dask cluster; a Dask
 worker killed mid-job; an unreachable scheduler; worker start-up errors; checkpoints and resume
-after SIGKILL; stale checkpoints; interrupts (and the issue-11 rows of this machinery)."""
+after SIGKILL; stale and damaged checkpoints; interrupts (and the issue-11 rows of this
+machinery)."""
 
 from __future__ import annotations
 
@@ -12,6 +13,7 @@ import sys
 import tempfile
 import threading
 import time
+import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -228,21 +230,21 @@ def test_issue_11_row_1_unknown_drake_algorithm_with_two_workers_stops(tmp_path:
 def test_a_checkpoint_keeps_data_and_refuses_another_run(tmp_path: Path) -> None:
     folder = tmp_path / ".checkpoint"
     kept = Checkpoint(folder)
-    assert kept.open({"seed": 1}) == {}
+    assert kept.open({"seed": 1}, 4) == {}
     assert not folder.exists()  # nothing written before the first unit
     kept.save(3, {"x": np.arange(4.0), "text": np.array("é", dtype=np.str_)})
     assert sorted(p.name for p in folder.iterdir()) == ["fingerprint.json", "unit-000003.npz"]
     with np.load(folder / "unit-000003.npz", allow_pickle=False) as data:
         assert data["text"][()] == "é"
-    units = Checkpoint(folder).open({"seed": 1})
+    units = Checkpoint(folder).open({"seed": 1}, 4)
     assert list(units) == [3] and np.array_equal(units[3]["x"], np.arange(4.0))
     with pytest.raises(CheckpointError, match="differs in seed.*--restart"):
-        Checkpoint(folder).open({"seed": 2})
-    assert Checkpoint(folder, discard_stale=True).open({"seed": 2}) == {}
+        Checkpoint(folder).open({"seed": 2}, 4)
+    assert Checkpoint(folder, discard_stale=True).open({"seed": 2}, 4) == {}
     kept = Checkpoint(folder)
-    kept.open({"seed": 1})
+    kept.open({"seed": 1}, 4)
     kept.save(0, {"x": np.zeros(1)})
-    assert Checkpoint(folder, restart=True).open({"seed": 1}) == {}
+    assert Checkpoint(folder, restart=True).open({"seed": 1}, 4) == {}
 
 
 @pytest.mark.parametrize("restart", [[], ["--restart"]])
@@ -262,8 +264,8 @@ def test_a_fingerprint_that_is_a_folder_is_refused_unless_restart(tmp_path: Path
     folder = tmp_path / ".checkpoint"
     (folder / "fingerprint.json").mkdir(parents=True)
     with pytest.raises(CheckpointError, match="unreadable fingerprint.json.*--restart"):
-        Checkpoint(folder).open({"seed": 1})
-    assert Checkpoint(folder, restart=True).open({"seed": 1}) == {}
+        Checkpoint(folder).open({"seed": 1}, 4)
+    assert Checkpoint(folder, restart=True).open({"seed": 1}, 4) == {}
 
 
 def _must_not_run(index: int) -> dict[str, np.ndarray]:
@@ -292,12 +294,31 @@ def test_run_units_keeps_the_finished_units_and_says_so_when_interrupted(tmp_pat
     kept = Checkpoint(tmp_path / ".checkpoint")
     with pytest.raises(Interrupted, match=r"^interrupted; 2 of 4 units are kept in .*resume$"):
         run_units(Backend(), units, checkpoint=kept, fingerprint={"run": 1})
-    assert sorted(Checkpoint(tmp_path / ".checkpoint").open({"run": 1})) == [0, 1]
+    assert sorted(Checkpoint(tmp_path / ".checkpoint").open({"run": 1}, 4)) == [0, 1]
     with pytest.raises(Interrupted, match=r"^interrupted; nothing was written$"):
         run_units(Backend(), units)
     with pytest.raises(ValueError, match="fingerprint"):
         run_units(Backend(), units[:1], checkpoint=Checkpoint(tmp_path / "other"))
     assert not (tmp_path / "other").exists()
+
+
+def test_unusable_unit_files_are_removed_and_their_units_run_again(tmp_path: Path) -> None:
+    folder = tmp_path / ".checkpoint"
+    units = [(_square, (i,)) for i in range(4)]
+    run_units(Backend(), units, checkpoint=Checkpoint(folder), fingerprint={"run": 1})
+    (folder / "unit-000000.npz").unlink()
+    (folder / "unit-000000.npz").mkdir()  # a folder under a unit's name
+    np.save(folder / "unit-000001.npy", np.zeros(1))  # a .npy file, not an .npz
+    (folder / "unit-000001.npy").replace(folder / "unit-000001.npz")
+    with zipfile.ZipFile(folder / "unit-000002.npz", "w") as archive:
+        archive.writestr("x.npy", b"not an array")
+    for name in ["unit-000007.npz", "unit-abc.npz", "unit-3.npz"]:  # no unit of the run's
+        (folder / name).write_bytes((folder / "unit-000003.npz").read_bytes())
+    again = Checkpoint(folder)
+    records = run_units(Backend(), units, checkpoint=again, fingerprint={"run": 1})
+    assert [float(r["x"][0]) for r in records] == [0, 1, 4, 9] and again.resumed == 1
+    names = ["fingerprint.json", *(f"unit-00000{i}.npz" for i in range(4))]
+    assert sorted(p.name for p in folder.iterdir()) == names
 
 
 def test_unit_seeds_are_the_children_of_the_seed() -> None:
