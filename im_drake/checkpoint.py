@@ -19,7 +19,7 @@ import json
 import os
 import shutil
 import tempfile
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -67,14 +67,20 @@ class Checkpoint:
         self.fingerprint: dict[str, Any] | None = None
         self.resumed = 0  # units re-used by the last open()
 
-    def open(self, fingerprint: Mapping[str, Any], units: int) -> dict[int, Record]:
+    def open(
+        self,
+        fingerprint: Mapping[str, Any],
+        units: int,
+        usable: Callable[[int, Record], bool] | None = None,
+    ) -> dict[int, Record]:
         """Check the folder against ``fingerprint`` and return the finished units (of the run's
         ``units``) by index.
 
         Raises :class:`CheckpointError` when the folder holds another run's checkpoint or a file
         where :data:`OUTPUT` belongs (unless ``restart``), or is a file itself. A unit file that
-        cannot be used (unreadable, or not named after one of the ``units``) is removed: that unit
-        runs again. Nothing else is written until the first :meth:`save`.
+        cannot be used (unreadable, not named after one of the ``units``, or a record that
+        ``usable(index, record)`` refuses) is removed: that unit runs again. Nothing else is
+        written until the first :meth:`save`.
         """
         self.fingerprint = canonical({"format": FORMAT, **self.context, **fingerprint})
         self.resumed = 0
@@ -109,11 +115,12 @@ class Checkpoint:
         indices = {_unit_name(index): index for index in range(units)}
         finished = {}
         for path in sorted(self.folder.glob("unit-*.npz")):
-            record = _load(path) if path.name in indices else None
-            if record is None:
+            index = indices.get(path.name)
+            record = _load(path) if index is not None else None
+            if record is None or (usable is not None and not usable(index, record)):
                 _discard(path)
             else:
-                finished[indices[path.name]] = record
+                finished[index] = record
         self.resumed = len(finished)
         return finished
 
@@ -198,6 +205,7 @@ def run_units(
     *,
     checkpoint: Checkpoint | None = None,
     fingerprint: Mapping[str, Any] | None = None,
+    usable: Callable[[int, Record], bool] | None = None,
     weights: Sequence[int] | None = None,
     bar: Any = None,
     name: str = "unit",
@@ -207,15 +215,15 @@ def run_units(
     parallel work.
 
     With ``checkpoint`` (and the run's ``fingerprint``, see :meth:`Checkpoint.open`) the units an
-    earlier run of the same fingerprint finished are re-used and each new one is kept as it
-    finishes. Ctrl-C or SIGTERM stop the workers and raise
+    earlier run of the same fingerprint finished are re-used (those ``usable`` accepts, when given)
+    and each new one is kept as it finishes. Ctrl-C or SIGTERM stop the workers and raise
     :class:`~im_drake.execution.Interrupted` with :func:`interrupted_message`'s line.
     """
     finished: dict[int, Record] = {}
     if checkpoint is not None:
         if fingerprint is None:
             raise ValueError("run_units: a checkpoint needs the run's fingerprint")
-        finished = checkpoint.open(fingerprint, len(units))
+        finished = checkpoint.open(fingerprint, len(units), usable)
     try:
         return backend.map(
             units,

@@ -314,6 +314,7 @@ def run_experiment(
         ]
         name = "table"
     else:
+        sizes = [1] * settings.runs
         seeds = spawn_seeds(settings.seed, settings.runs)
         jobs = [
             (_episode_run, (machine, settings, run, seeds[run])) for run in range(settings.runs)
@@ -328,10 +329,14 @@ def run_experiment(
         "keep_trajectories": keep_trajectories,
         "units": len(jobs),
     }
+    trajectories = keep_trajectories or environment is not None  # every episode run keeps them
+    usable = _usable(machine, settings, sizes, trajectories) if checkpoint is not None else None
     start = time.perf_counter()
     total = settings.iterations * len(jobs)
     with tqdm(total=total, disable=not progress, desc="iterations", leave=False) as bar:
-        outputs = _execute(jobs, machine, environment, backend, bar, checkpoint, fingerprint)
+        outputs = _execute(
+            jobs, machine, environment, backend, bar, checkpoint, fingerprint, usable
+        )
     seconds = time.perf_counter() - start
 
     moments = sum(o.moments for o in outputs)
@@ -487,6 +492,7 @@ def _execute(
     bar: tqdm,
     checkpoint: Checkpoint | None = None,
     fingerprint: dict[str, object] | None = None,
+    usable: Callable[[int, Record], bool] | None = None,
 ) -> list[_Output]:
     units = [(_unit, (function, arguments, machine, factory)) for function, arguments in jobs]
     records = run_units(
@@ -494,6 +500,7 @@ def _execute(
         units,
         checkpoint=checkpoint,
         fingerprint=fingerprint,
+        usable=usable,
         weights=[bar.total // len(jobs)] * len(jobs),
         bar=bar,
         name="run" if factory is not None else "chunk",
@@ -539,6 +546,41 @@ def _decode(record: Record) -> _Output:
         trajectories=record.get("trajectories"),
         executions=executions,
     )
+
+
+def _usable(
+    machine: Machine, settings: ExperimentSettings, sizes: Sequence[int], trajectories: bool
+) -> Callable[[int, Record], bool]:
+    """Whether a record kept in a checkpoint (perhaps damaged) can be unit ``index``'s, of
+    ``sizes[index]`` runs: the arrays :func:`_encode` writes (``trajectories`` among them or not),
+    floats of the shapes the engine gives, and executions that decode."""
+    learner = settings.make_learner(machine, 1)
+    *cells, _ = learner.snapshot().shape
+    *algorithms, _ = learner.learned()[0].shape
+
+    def usable(index: int, record: Record) -> bool:
+        runs = sizes[index]
+        shapes = {
+            "moments": (settings.iterations, 2, *cells),
+            "final": (*cells, runs),
+            "reliability": (*algorithms, runs),
+            "observations": (*algorithms, runs),
+            **({"trajectories": (settings.iterations, *cells, runs)} if trajectories else {}),
+        }
+        if record.keys() != {*shapes, "executions"} or record["executions"].shape != ():
+            return False
+        if any(
+            record[key].shape != shape or record[key].dtype.kind != "f"
+            for key, shape in shapes.items()
+        ):
+            return False
+        try:
+            _decode(record)
+        except (ValueError, TypeError):
+            return False
+        return True
+
+    return usable
 
 
 def _plain(value: object) -> object:

@@ -321,6 +321,27 @@ def test_unusable_unit_files_are_removed_and_their_units_run_again(tmp_path: Pat
     assert sorted(p.name for p in folder.iterdir()) == names
 
 
+def test_kept_experiment_units_of_other_arrays_are_run_again(tmp_path: Path, monkeypatch) -> None:
+    monkeypatch.setattr("im_drake.experiment.TABLE_CHUNK_RUNS", 2)
+    settings = ExperimentSettings.paper(runs=10, iterations=6, seed=3)
+    whole = run_experiment(MACHINE, settings)
+    folder = tmp_path / ".checkpoint"
+    run_experiment(MACHINE, settings, checkpoint=Checkpoint(folder))
+    with np.load(folder / "unit-000000.npz") as data:
+        good = dict(data)
+    damaged = [
+        {name: array for name, array in good.items() if name != "executions"},
+        {**good, "final": good["final"][..., :1]},  # one run where the unit has two
+        {**good, "moments": good["moments"].astype(np.int64)},
+        {**good, "executions": np.array("[[1]]")},  # not executions
+    ]
+    for index, record in enumerate(damaged):
+        np.savez(folder / f"unit-{index:06d}.npz", **record)
+    again = Checkpoint(folder)
+    _same(whole, run_experiment(MACHINE, settings, checkpoint=again))
+    assert again.resumed == 1
+
+
 def test_unit_seeds_are_the_children_of_the_seed() -> None:
     def states(seeds: list[np.random.SeedSequence]) -> list[list[int]]:
         return [seed.generate_state(2).tolist() for seed in seeds]
