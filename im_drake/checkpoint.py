@@ -5,10 +5,12 @@ determines the numbers: the command, machine, settings, environment, sizes) and 
 ``unit-NNNNNN.npz`` per finished unit (a :data:`~im_drake.execution.Record`: numpy arrays, never
 pickles). Every file is written under a temporary name, flushed to disk and renamed, so SIGKILL at
 any moment leaves only whole files. A command started again with the same arguments re-uses the
-finished units and runs the others; the results are the same as an uninterrupted run's because
-every unit draws from its own seeded generator. With different arguments the checkpoint is refused
-(:class:`CheckpointError`, naming what differs) unless ``restart`` discards it. The folder is
-removed when the command's outputs are written.
+finished units and runs the others (and those whose file cannot be used, which it removes); the
+results are the same as an uninterrupted run's because every unit draws from its own seeded
+generator. With different arguments the checkpoint is refused (:class:`CheckpointError`, naming
+what differs) unless ``restart`` discards it; so is, before any work, a folder that cannot be a
+checkpoint (a file where a folder belongs, or the other way round). A command writes its outputs
+into the checkpoint's folder :data:`OUTPUT` first; the checkpoint is removed when they are in place.
 """
 
 from __future__ import annotations
@@ -17,8 +19,7 @@ import json
 import os
 import shutil
 import tempfile
-import zipfile
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -29,9 +30,12 @@ from im_drake.execution import Backend, Interrupted, Record, Terminated, Unit
 FORMAT = 1
 """Version of the checkpoint layout; part of the fingerprint."""
 
+OUTPUT = "output"
+"""The folder in a checkpoint where a command writes its outputs before renaming them in."""
+
 
 class CheckpointError(ValueError):
-    """A checkpoint belongs to another run (different arguments or settings)."""
+    """A checkpoint belongs to another run (different arguments or settings) or is damaged."""
 
 
 def canonical(value: Any) -> Any:
@@ -63,18 +67,37 @@ class Checkpoint:
         self.fingerprint: dict[str, Any] | None = None
         self.resumed = 0  # units re-used by the last open()
 
-    def open(self, fingerprint: Mapping[str, Any]) -> dict[int, Record]:
-        """Check the folder against ``fingerprint`` and return the finished units by index.
+    def open(
+        self,
+        fingerprint: Mapping[str, Any],
+        units: int,
+        usable: Callable[[int, Record], bool] | None = None,
+    ) -> dict[int, Record]:
+        """Check the folder against ``fingerprint`` and return the finished units (of the run's
+        ``units``) by index.
 
-        Raises :class:`CheckpointError` when the folder holds another run's checkpoint (unless
-        ``restart``). Nothing is written until the first :meth:`save`.
+        Raises :class:`CheckpointError` when the folder holds another run's checkpoint or a file
+        where :data:`OUTPUT` belongs (unless ``restart``), or is a file itself. A unit file that
+        cannot be used (unreadable, not named after one of the ``units``, or a record that
+        ``usable(index, record)`` refuses) is removed: that unit runs again. Nothing else is
+        written until the first :meth:`save`.
         """
         self.fingerprint = canonical({"format": FORMAT, **self.context, **fingerprint})
         self.resumed = 0
         stored_path = self.folder / "fingerprint.json"
+        if self.folder.exists() and not self.folder.is_dir():
+            raise CheckpointError(
+                f"{self.folder}: exists and is not a checkpoint folder; remove it"
+            )
         if self.restart and self.folder.exists():
             shutil.rmtree(self.folder)
-        if not stored_path.is_file():
+        output = self.folder / OUTPUT
+        if output.exists() and not output.is_dir():
+            raise CheckpointError(
+                f"{output}: is a file where the checkpoint's output folder belongs; add --restart "
+                "to discard the checkpoint, or remove the file"
+            )
+        if not stored_path.exists():  # not is_file(): a folder there is an unreadable fingerprint
             return {}
         try:
             stored = json.loads(stored_path.read_text(encoding="utf-8"))
@@ -89,13 +112,17 @@ class Checkpoint:
                 f"{_differences(stored, self.fingerprint)}): run the same command as before to "
                 "resume it, or add --restart to discard it"
             )
-        units = {}
+        indices = {_unit_name(index): index for index in range(units)}
+        finished = {}
         for path in sorted(self.folder.glob("unit-*.npz")):
-            record = _load(path)
-            if record is not None:
-                units[int(path.stem.removeprefix("unit-"))] = record
-        self.resumed = len(units)
-        return units
+            index = indices.get(path.name)
+            record = _load(path) if index is not None else None
+            if record is None or (usable is not None and not usable(index, record)):
+                _discard(path)
+            else:
+                finished[index] = record
+        self.resumed = len(finished)
+        return finished
 
     def save(self, index: int, record: Record) -> None:
         """Keep finished unit ``index`` (atomically; the fingerprint first)."""
@@ -105,9 +132,7 @@ class Checkpoint:
             self.folder.mkdir(parents=True, exist_ok=True)
             text = json.dumps(self.fingerprint, indent=1, sort_keys=True) + "\n"
             _write_atomically(stored_path, lambda file: file.write(text.encode("utf-8")))
-        _write_atomically(
-            self.folder / f"unit-{index:06d}.npz", lambda file: np.savez(file, **record)
-        )
+        _write_atomically(self.folder / _unit_name(index), lambda file: np.savez(file, **record))
 
     def remove(self) -> None:
         """Discard the checkpoint (the command's outputs are written)."""
@@ -117,13 +142,30 @@ class Checkpoint:
         return len(list(self.folder.glob("unit-*.npz"))) if self.folder.is_dir() else 0
 
 
+def _unit_name(index: int) -> str:
+    return f"unit-{index:06d}.npz"
+
+
 def _load(path: Path) -> Record | None:
-    """A unit's record, or None when the file cannot be read (it is then run again)."""
+    """A unit's record, or None when the file is not an .npz of arrays (it is then run again).
+
+    Whatever numpy raises on a damaged file means the same (OSError for a folder, TypeError for a
+    .npy file, ValueError, zipfile.BadZipFile, EOFError, tokenize errors in a garbled header...).
+    """
     try:
         with np.load(path, allow_pickle=False) as data:
-            return {name: data[name] for name in data.files}
-    except (OSError, ValueError, zipfile.BadZipFile, EOFError):
+            record = {name: data[name] for name in data.files}
+    except Exception:
         return None
+    return record if all(isinstance(array, np.ndarray) for array in record.values()) else None
+
+
+def _discard(path: Path) -> None:
+    """Remove an unusable unit file (or the folder that took a unit's name)."""
+    if path.is_dir():
+        shutil.rmtree(path)
+    else:
+        path.unlink()
 
 
 def _write_atomically(path: Path, write: Any) -> None:
@@ -163,6 +205,7 @@ def run_units(
     *,
     checkpoint: Checkpoint | None = None,
     fingerprint: Mapping[str, Any] | None = None,
+    usable: Callable[[int, Record], bool] | None = None,
     weights: Sequence[int] | None = None,
     bar: Any = None,
     name: str = "unit",
@@ -172,15 +215,15 @@ def run_units(
     parallel work.
 
     With ``checkpoint`` (and the run's ``fingerprint``, see :meth:`Checkpoint.open`) the units an
-    earlier run of the same fingerprint finished are re-used and each new one is kept as it
-    finishes. Ctrl-C or SIGTERM stop the workers and raise
+    earlier run of the same fingerprint finished are re-used (those ``usable`` accepts, when given)
+    and each new one is kept as it finishes. Ctrl-C or SIGTERM stop the workers and raise
     :class:`~im_drake.execution.Interrupted` with :func:`interrupted_message`'s line.
     """
     finished: dict[int, Record] = {}
     if checkpoint is not None:
         if fingerprint is None:
             raise ValueError("run_units: a checkpoint needs the run's fingerprint")
-        finished = checkpoint.open(fingerprint)
+        finished = checkpoint.open(fingerprint, len(units), usable)
     try:
         return backend.map(
             units,

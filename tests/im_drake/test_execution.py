@@ -1,6 +1,7 @@
 """The execution backend: the same numbers serial, on the pool and on a real Dask cluster; a Dask
 worker killed mid-job; an unreachable scheduler; worker start-up errors; checkpoints and resume
-after SIGKILL; stale checkpoints; interrupts (and the issue-11 rows of this machinery)."""
+after SIGKILL; stale and damaged checkpoints; interrupts (and the issue-11 rows of this
+machinery)."""
 
 from __future__ import annotations
 
@@ -12,6 +13,7 @@ import sys
 import tempfile
 import threading
 import time
+import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -228,21 +230,57 @@ def test_issue_11_row_1_unknown_drake_algorithm_with_two_workers_stops(tmp_path:
 def test_a_checkpoint_keeps_data_and_refuses_another_run(tmp_path: Path) -> None:
     folder = tmp_path / ".checkpoint"
     kept = Checkpoint(folder)
-    assert kept.open({"seed": 1}) == {}
+    assert kept.open({"seed": 1}, 4) == {}
     assert not folder.exists()  # nothing written before the first unit
     kept.save(3, {"x": np.arange(4.0), "text": np.array("é", dtype=np.str_)})
     assert sorted(p.name for p in folder.iterdir()) == ["fingerprint.json", "unit-000003.npz"]
     with np.load(folder / "unit-000003.npz", allow_pickle=False) as data:
         assert data["text"][()] == "é"
-    units = Checkpoint(folder).open({"seed": 1})
+    units = Checkpoint(folder).open({"seed": 1}, 4)
     assert list(units) == [3] and np.array_equal(units[3]["x"], np.arange(4.0))
     with pytest.raises(CheckpointError, match="differs in seed.*--restart"):
-        Checkpoint(folder).open({"seed": 2})
-    assert Checkpoint(folder, discard_stale=True).open({"seed": 2}) == {}
+        Checkpoint(folder).open({"seed": 2}, 4)
+    assert Checkpoint(folder, discard_stale=True).open({"seed": 2}, 4) == {}
     kept = Checkpoint(folder)
-    kept.open({"seed": 1})
+    kept.open({"seed": 1}, 4)
     kept.save(0, {"x": np.zeros(1)})
-    assert Checkpoint(folder, restart=True).open({"seed": 1}) == {}
+    assert Checkpoint(folder, restart=True).open({"seed": 1}, 4) == {}
+
+
+@pytest.mark.parametrize("restart", [[], ["--restart"]])
+def test_a_checkpoint_path_that_is_a_file_is_one_error_line(
+    tmp_path: Path, capsys, restart: list[str]
+) -> None:
+    (tmp_path / ".checkpoint").write_text("x")
+    learn = ["learn", "grab-strut", "--runs", "4", "--iterations", "5", "--no-progress"]
+    assert main([*learn, "--out", str(tmp_path), *restart]) == 2
+    error = capsys.readouterr().err
+    assert error.count("\n") == 1 and "exists and is not a checkpoint folder; remove it" in error
+    assert f"{tmp_path / '.checkpoint'}:" in error
+    assert sorted(p.name for p in tmp_path.iterdir()) == [".checkpoint"]
+
+
+def test_a_fingerprint_that_is_a_folder_is_refused_unless_restart(tmp_path: Path) -> None:
+    folder = tmp_path / ".checkpoint"
+    (folder / "fingerprint.json").mkdir(parents=True)
+    with pytest.raises(CheckpointError, match="unreadable fingerprint.json.*--restart"):
+        Checkpoint(folder).open({"seed": 1}, 4)
+    assert Checkpoint(folder, restart=True).open({"seed": 1}, 4) == {}
+
+
+def _must_not_run(index: int) -> dict[str, np.ndarray]:
+    raise AssertionError(f"unit {index} ran")
+
+
+def test_an_output_path_that_is_a_file_is_refused_before_any_unit_runs(tmp_path: Path) -> None:
+    folder = tmp_path / ".checkpoint"
+    folder.mkdir()
+    (folder / "output").write_text("x")
+    with pytest.raises(CheckpointError, match=r"/output: is a file.*--restart.*remove the file"):
+        run_units(Backend(), [(_must_not_run, (0,))], checkpoint=Checkpoint(folder), fingerprint={})
+    units = [(_stop_at_two, (0,))]
+    assert run_units(Backend(), units, checkpoint=Checkpoint(folder, restart=True), fingerprint={})
+    assert sorted(p.name for p in folder.iterdir()) == ["fingerprint.json", "unit-000000.npz"]
 
 
 def _stop_at_two(index: int) -> dict[str, np.ndarray]:
@@ -256,12 +294,52 @@ def test_run_units_keeps_the_finished_units_and_says_so_when_interrupted(tmp_pat
     kept = Checkpoint(tmp_path / ".checkpoint")
     with pytest.raises(Interrupted, match=r"^interrupted; 2 of 4 units are kept in .*resume$"):
         run_units(Backend(), units, checkpoint=kept, fingerprint={"run": 1})
-    assert sorted(Checkpoint(tmp_path / ".checkpoint").open({"run": 1})) == [0, 1]
+    assert sorted(Checkpoint(tmp_path / ".checkpoint").open({"run": 1}, 4)) == [0, 1]
     with pytest.raises(Interrupted, match=r"^interrupted; nothing was written$"):
         run_units(Backend(), units)
     with pytest.raises(ValueError, match="fingerprint"):
         run_units(Backend(), units[:1], checkpoint=Checkpoint(tmp_path / "other"))
     assert not (tmp_path / "other").exists()
+
+
+def test_unusable_unit_files_are_removed_and_their_units_run_again(tmp_path: Path) -> None:
+    folder = tmp_path / ".checkpoint"
+    units = [(_square, (i,)) for i in range(4)]
+    run_units(Backend(), units, checkpoint=Checkpoint(folder), fingerprint={"run": 1})
+    (folder / "unit-000000.npz").unlink()
+    (folder / "unit-000000.npz").mkdir()  # a folder under a unit's name
+    np.save(folder / "unit-000001.npy", np.zeros(1))  # a .npy file, not an .npz
+    (folder / "unit-000001.npy").replace(folder / "unit-000001.npz")
+    with zipfile.ZipFile(folder / "unit-000002.npz", "w") as archive:
+        archive.writestr("x.npy", b"not an array")
+    for name in ["unit-000007.npz", "unit-abc.npz", "unit-3.npz"]:  # no unit of the run's
+        (folder / name).write_bytes((folder / "unit-000003.npz").read_bytes())
+    again = Checkpoint(folder)
+    records = run_units(Backend(), units, checkpoint=again, fingerprint={"run": 1})
+    assert [float(r["x"][0]) for r in records] == [0, 1, 4, 9] and again.resumed == 1
+    names = ["fingerprint.json", *(f"unit-00000{i}.npz" for i in range(4))]
+    assert sorted(p.name for p in folder.iterdir()) == names
+
+
+def test_kept_experiment_units_of_other_arrays_are_run_again(tmp_path: Path, monkeypatch) -> None:
+    monkeypatch.setattr("im_drake.experiment.TABLE_CHUNK_RUNS", 2)
+    settings = ExperimentSettings.paper(runs=10, iterations=6, seed=3)
+    whole = run_experiment(MACHINE, settings)
+    folder = tmp_path / ".checkpoint"
+    run_experiment(MACHINE, settings, checkpoint=Checkpoint(folder))
+    with np.load(folder / "unit-000000.npz") as data:
+        good = dict(data)
+    damaged = [
+        {name: array for name, array in good.items() if name != "executions"},
+        {**good, "final": good["final"][..., :1]},  # one run where the unit has two
+        {**good, "moments": good["moments"].astype(np.int64)},
+        {**good, "executions": np.array("[[1]]")},  # not executions
+    ]
+    for index, record in enumerate(damaged):
+        np.savez(folder / f"unit-{index:06d}.npz", **record)
+    again = Checkpoint(folder)
+    _same(whole, run_experiment(MACHINE, settings, checkpoint=again))
+    assert again.resumed == 1
 
 
 def test_unit_seeds_are_the_children_of_the_seed() -> None:
