@@ -144,8 +144,8 @@ class ExperimentSettings:
         moments = self.iterations * 2 * quantities * sets * width * 8
         if episodes:
             return self.runs * per_run + moments
-        units = -(-self.runs // TABLE_CHUNK_RUNS)
-        raw = per_run * -(-self.runs // units)
+        units = _chunk_count(self.runs)
+        raw = per_run * -(-self.runs // units)  # the largest chunk's
         return units * (raw if raw <= _Recorder.RAW_LIMIT_BYTES else moments) + moments
 
     def learning_config(self) -> LearningConfig:
@@ -380,9 +380,13 @@ def run_experiment(
     )
 
 
+def _chunk_count(runs: int) -> int:
+    """How many chunks of at most :data:`TABLE_CHUNK_RUNS` runs advance ``runs`` table runs."""
+    return -(-runs // TABLE_CHUNK_RUNS)
+
+
 def _chunk_sizes(runs: int) -> list[int]:
-    chunks = -(-runs // TABLE_CHUNK_RUNS)
-    return [len(part) for part in np.array_split(np.arange(runs), chunks)]
+    return [len(part) for part in np.array_split(np.arange(runs), _chunk_count(runs))]
 
 
 @dataclass
