@@ -383,13 +383,12 @@ def _verify(arguments: argparse.Namespace) -> int:
 
     machine = load_machine(arguments.machine)
     check_output_folder(arguments.out)
-    missing = machine.missing_reliabilities
-    if missing:
+    if not machine.has_reliabilities:
         raise ValueError(
-            f"{arguments.machine}: machine {machine.name!r} has no reliability for {missing[0]}"
-            + (f" and {len(missing) - 1} more" if len(missing) > 1 else "")
-            + ": verify needs 'reliability = [...]' for every algorithm (per context value where "
-            "the event has a context), e.g. the shipped grab-strut-drake-table"
+            f"{arguments.machine}: machine {machine.name!r} has no reliability for "
+            f"{machine.missing_reliabilities_listed()}: verify needs 'reliability = [...]' for "
+            "every algorithm (per context value where the event has a context), e.g. the shipped "
+            "grab-strut-drake-table"
         )
     if arguments.state is None:
         states = list(range(len(machine.states)))

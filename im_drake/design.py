@@ -86,10 +86,10 @@ def table_reliability(machine: Machine) -> dict[tuple, float]:
 
 def _check_table(machine: Machine) -> None:
     """Raise :class:`MachineError` naming the algorithms without reliabilities, if any."""
-    missing = machine.missing_reliabilities
-    if missing:
+    if not machine.has_reliabilities:
         raise MachineError(
-            f"machine {machine.name!r} gives no reliability for {', '.join(missing)}: add "
+            f"machine {machine.name!r} gives no reliability for "
+            f"{machine.missing_reliabilities_listed()}: add "
             f"'reliability = [...]' there, or pass another reliability source"
         )
 
