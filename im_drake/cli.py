@@ -692,7 +692,7 @@ def _compare(arguments: argparse.Namespace) -> int:
     check_truth(machine, truth)
     check_output_folder(arguments.out)
     check_memory(
-        COMPARE_BYTES_PER_ITERATION * len(specs) * arguments.runs * arguments.iterations,
+        settings.record_bytes(),
         f"the records of {len(specs)} scheme(s) x {arguments.runs} runs x "
         f"{arguments.iterations} iterations",
         "give fewer --runs or --iterations",
@@ -742,11 +742,6 @@ def _compare(arguments: argparse.Namespace) -> int:
     for path in written:
         print(f"wrote {path}")
     return 0
-
-
-COMPARE_BYTES_PER_ITERATION = 32
-"""Memory ``compare`` takes per (scheme, run, iteration): the at-the-optimum flag and the gap it
-records (9 bytes), and the curves computed from them, with room."""
 
 
 def _compare_entry(entry: str) -> str:

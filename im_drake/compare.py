@@ -55,6 +55,10 @@ TOLERANCE = 0.01
 CHUNK_RUNS = 2500
 """Table runs are advanced in chunks of at most this many, each with its own streams."""
 
+RECORD_BYTES = 32
+"""Memory a comparison takes per (scheme, run, iteration): the at-the-optimum flag and the gap it
+records (9 bytes), and the regret and curves computed from them, with room."""
+
 
 @dataclass(frozen=True)
 class CompareSettings:
@@ -81,6 +85,10 @@ class CompareSettings:
         ):
             states[first - 1 : nxt[0] - 1] = state
         return states
+
+    def record_bytes(self) -> int:
+        """Memory (bytes) that the per-iteration records of every scheme and run take."""
+        return RECORD_BYTES * len(self.schemes) * self.runs * self.iterations
 
     def as_dict(self) -> dict:
         return {
