@@ -754,15 +754,15 @@ def _compare_entry(entry: str) -> str:
         )
     name, colon, _ = spec.partition(":")
     if not colon and "=" in name:
-        head, semicolon, _ = name.partition(";")
-        raise UsageError(
-            f"--schemes: {entry!r}: "
-            + (
-                f"write ':' after the scheme name ({head.strip()}:{name[len(head) + 1 :].strip()})"
-                if semicolon
-                else "is a parameter, not a scheme: in --schemes the parameters of one scheme "
-                "are separated by ';' (e.g. thompson:base=1;trust=0.5)"
+        head, semicolon, parameters = name.partition(";")
+        if semicolon:
+            raise UsageError(
+                f"--schemes: {entry!r}: write ':' after the scheme name "
+                f"({head.strip()}:{parameters.strip()})"
             )
+        raise UsageError(
+            f"--schemes: {entry!r}: is a parameter, not a scheme: in --schemes the parameters of "
+            "one scheme are separated by ';' (e.g. thompson:base=1;trust=0.5)"
         )
     canonical = _scheme(spec.replace(";", ","), "--schemes")
     return canonical + (f"@{keying.strip()}" if at else "")
