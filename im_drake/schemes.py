@@ -170,6 +170,13 @@ class Scheme(ABC):
         ]
         return self.name + (":" + ",".join(values) if values else "")
 
+    def _require(self, parameter: str, valid: bool, rule: str) -> None:
+        """Raise :class:`ValueError` naming the scheme, ``parameter`` and its ``rule`` unless the
+        value is ``valid`` (the parameters are checked when the scheme is made)."""
+        if not valid:
+            value = getattr(self, parameter)
+            raise ValueError(f"{self.name}: {parameter} must be {rule}, got {value!r}")
+
 
 def _least(cost: np.ndarray, axis: int) -> np.ndarray:
     """1 on every least entry along ``axis`` (ties all marked), shared equally: Fu's lambda."""
@@ -271,8 +278,7 @@ class Pursuit(ProbabilityScheme):
     gain: float = 0.05
 
     def __post_init__(self) -> None:
-        if not 0.0 < self.gain <= 1.0:
-            raise ValueError(f"pursuit: gain must be in (0, 1], got {self.gain!r}")
+        self._require("gain", 0.0 < self.gain <= 1.0, "in (0, 1]")
 
     def step(self, updates: np.ndarray) -> np.ndarray:
         return np.full_like(updates, self.gain)
@@ -296,10 +302,8 @@ class PosteriorScheme(Scheme):
     outcomes contradict the model (1: the model prior alone)."""
 
     def __post_init__(self) -> None:
-        if not 0.0 < self.base <= 100.0:
-            raise ValueError(f"{self.name}: base must be in (0, 100], got {self.base!r}")
-        if not 0.0 < self.trust <= 1.0:
-            raise ValueError(f"{self.name}: trust must be in (0, 1], got {self.trust!r}")
+        self._require("base", 0.0 < self.base <= 100.0, "in (0, 100]")
+        self._require("trust", 0.0 < self.trust <= 1.0, "in (0, 1]")
 
     def _allocate(self, prior: Prior | None) -> None:
         h, sets, runs = self.h, self.sets, self.runs
@@ -419,8 +423,7 @@ class Thompson(PosteriorScheme):
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        if self.optimistic not in (0, 1):
-            raise ValueError(f"{self.name}: optimistic must be 0 or 1, got {self.optimistic!r}")
+        self._require("optimistic", self.optimistic in (0, 1), "0 or 1")
 
     def index(self, q: int, rng: np.random.Generator) -> np.ndarray:
         sample = np.zeros(self._successes.shape[1:])
@@ -469,10 +472,8 @@ class KLUCB(PosteriorScheme):
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        if not 0.0 <= self.c <= 10.0:
-            raise ValueError(f"{self.name}: c must be in [0, 10], got {self.c!r}")
-        if self.plus not in (0, 1):
-            raise ValueError(f"{self.name}: plus must be 0 or 1, got {self.plus!r}")
+        self._require("c", 0.0 <= self.c <= 10.0, "in [0, 10]")
+        self._require("plus", self.plus in (0, 1), "0 or 1")
 
     def mean_count(self, q: int) -> tuple[np.ndarray, np.ndarray]:
         """Posterior mean and number of (prior and real) observations of every algorithm
@@ -672,12 +673,8 @@ class DiscountedThompson(Thompson):
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        if not 0.0 < self.discount <= 1.0:
-            raise ValueError(
-                f"discounted-thompson: discount must be in (0, 1], got {self.discount!r}"
-            )
-        if self.per_arm not in (0, 1):
-            raise ValueError(f"discounted-thompson: per_arm must be 0 or 1, got {self.per_arm!r}")
+        self._require("discount", 0.0 < self.discount <= 1.0, "in (0, 1]")
+        self._require("per_arm", self.per_arm in (0, 1), "0 or 1")
 
     def plan(self, q: int, rng: np.random.Generator) -> np.ndarray:
         if not self.per_arm:
@@ -708,8 +705,7 @@ class DiscountedKLUCB(KLUCB):
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        if not 0.0 < self.discount <= 1.0:
-            raise ValueError(f"discounted-klucb: discount must be in (0, 1], got {self.discount!r}")
+        self._require("discount", 0.0 < self.discount <= 1.0, "in (0, 1]")
 
     def plan(self, q: int, rng: np.random.Generator) -> np.ndarray:
         self._toward_prior(q, self.discount)
@@ -731,8 +727,7 @@ class SlidingKLUCB(KLUCB):
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        if not 1 <= self.window <= 1_000_000:
-            raise ValueError(f"sliding-klucb: window must be in [1, 1000000], got {self.window!r}")
+        self._require("window", 1 <= self.window <= 1_000_000, "in [1, 1000000]")
 
     def _allocate(self, prior: Prior | None) -> None:
         super()._allocate(prior)
@@ -784,12 +779,9 @@ class ChangeDetectionThompson(Thompson):
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        if self.warmup < 1:
-            raise ValueError(f"cd-thompson: warmup must be >= 1, got {self.warmup!r}")
-        if not 0.0 <= self.drift < 1.0:
-            raise ValueError(f"cd-thompson: drift must be in [0, 1), got {self.drift!r}")
-        if self.threshold <= 0.0:
-            raise ValueError(f"cd-thompson: threshold must be > 0, got {self.threshold!r}")
+        self._require("warmup", self.warmup >= 1, ">= 1")
+        self._require("drift", 0.0 <= self.drift < 1.0, "in [0, 1)")
+        self._require("threshold", self.threshold > 0.0, "> 0")
 
     def _allocate(self, prior: Prior | None) -> None:
         super()._allocate(prior)
