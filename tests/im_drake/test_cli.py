@@ -162,12 +162,12 @@ def test_the_records_are_sized_before_the_work(tmp_path: Path, capsys, monkeypat
     learner = settings.make_learner(machine, TABLE_CHUNK_RUNS // 2 + 1)
     unit = _Recorder(learner, settings.iterations, keep=False)
     held = unit.moments.nbytes if unit.raw is None else sum(a.nbytes for a in unit.raw)
-    combined = _Recorder(settings.make_learner(machine, 1), settings.iterations, keep=False)
-    assert combined.raw is not None  # one run's raw state is small; the sums are what combine
+    one_run = _Recorder(settings.make_learner(machine, 1), settings.iterations, keep=False)
+    assert one_run.raw is not None  # an episode unit keeps its raw state
     moments = settings.iterations * 2 * np.prod(learner.snapshot().shape[:3]) * 8
     assert settings.record_bytes(machine) == 2 * held + moments
     episodes = ExperimentSettings(runs=3, iterations=300).record_bytes(machine, episodes=True)
-    assert episodes == 3 * sum(a.nbytes for a in combined.raw) + moments
+    assert episodes == 3 * sum(a.nbytes for a in one_run.raw) + moments
     monkeypatch.setattr("im_drake.cli._available_memory", lambda: settings.record_bytes(machine))
     out = tmp_path / "out"
     argv = ["learn", "grab-strut", "--runs", str(TABLE_CHUNK_RUNS + 1), "--iterations"]
