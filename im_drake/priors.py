@@ -88,20 +88,26 @@ def _check(
     events = {e.id: e for e in machine.events}
     if event_id not in events:
         raise MachineError(
-            f"{path}: {where}: unknown event {event_id!r} (events of {machine.name!r}: "
-            f"{', '.join(events)})"
+            f"{path}: {where}: unknown event {event_id!r}: {did_you_mean(event_id, list(events))}"
+            f"(events of {machine.name!r}: {', '.join(events)})"
         )
     event = events[event_id]
     names = [a.name for a in event.algorithms]
     if algorithm not in names:
         raise MachineError(
-            f"{path}: {where}: event {event_id!r} has no algorithm {algorithm!r} (algorithms: "
-            f"{', '.join(names)})"
+            f"{path}: {where}: event {event_id!r} has no algorithm {algorithm!r}: "
+            f"{did_you_mean(algorithm, names)}(algorithms: {', '.join(names)})"
+        )
+    if context and event.context is None:
+        raise MachineError(
+            f"{path}: {where}: {event_id} has no context in {machine.name!r}, so its condition "
+            f"must be empty, got {context!r}"
         )
     if context is not None and context not in event.context_values:
         known = ", ".join(repr(v) for v in event.context_values)
         raise MachineError(
-            f"{path}: {where}: {event_id} has no context value {context!r} (values: {known})"
+            f"{path}: {where}: {event_id} has no context value {context!r}: "
+            f"{did_you_mean(context, list(event.context_values))}(values: {known})"
         )
 
 
@@ -157,7 +163,11 @@ def _from_toml(text: str, path: Path, machine: Machine) -> dict:
     states = len(machine.states)
     for event_id, algorithms in document.items():
         if not isinstance(algorithms, Mapping):
-            raise MachineError(f"{path}: [{event_id}] must be a table of algorithms")
+            hint = did_you_mean(event_id, ["strength", *(e.id for e in machine.events)])
+            raise MachineError(
+                f"{path}: {event_id!r} is not a table: {hint}(a prior file holds 'strength' and "
+                f"one table [EVENT.ALGORITHM] per algorithm)"
+            )
         for algorithm, body in algorithms.items():
             where = f"[{event_id}.{algorithm}]"
             if not isinstance(body, Mapping):

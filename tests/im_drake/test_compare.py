@@ -250,6 +250,24 @@ def test_strength_from_a_bound_is_clipped_and_shrinks_with_the_gap() -> None:
             "e1 has no context in 'grab-strut-drake-table', so give its reliability as one list "
             "of 2 reliabilities",
         ),
+        (
+            "event,algorithm,state,condition,model_point\ne1,PI,lights-on,M0,0.9\n",
+            "a.csv",
+            "line 2: e1 has no context in 'grab-strut-drake-table', so its condition must be "
+            "empty, got 'M0'",
+        ),
+        (
+            "event,algorithm,state,condition,model_point\ne2,MSD4,lights-on,prio,0.4\n",
+            "a.csv",
+            "e2 has no context value 'prio': did you mean 'prior'?",
+        ),
+        ("[e22.PD]\nreliability = [0.5, 0.5]\n", "p.toml", "unknown event 'e22': did you mean"),
+        (
+            "[e2.MSD5]\nreliability = [0.5, 0.5]\n",
+            "p.toml",
+            "has no algorithm 'MSD5': did you mean 'MSD4'?",
+        ),
+        ("strenght = 4\n", "p.toml", "'strenght' is not a table: did you mean 'strength'?"),
         ("strength = -1\n", "p.toml", "strength must be a number >= 0"),
         ("[e1.PD\n", "p.toml", "not valid TOML"),
     ],
