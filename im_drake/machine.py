@@ -432,8 +432,9 @@ SHIPPED_MACHINES = {
     "grab-strut-drake": "grab_strut_drake.toml",
     "grab-strut-drake-table": "grab_strut_drake_table.toml",
 }
-"""Machines shipped in the package, by name: the paper's (Table 1) and its Drake twin (no
-reliabilities, ``rho = 0.5``)."""
+"""Machines shipped in the package, by name: the paper's (Table 1), its Drake twin (no
+reliabilities, ``rho = 0.5``) and the Drake twin with the Drake Monte Carlo's reliabilities as its
+table."""
 
 
 def default_machine_path() -> Path:
@@ -457,6 +458,12 @@ def load_machine(path: str | Path | None = None) -> Machine:
     path = Path(path)
     try:
         text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        shipped = list(SHIPPED_MACHINES)
+        raise MachineError(
+            f"{path}: no such machine file, nor a shipped machine of that name: "
+            f"{did_you_mean(str(path), shipped)}(shipped machines: {', '.join(shipped)})"
+        ) from None
     except OSError as error:
         raise MachineError(f"{path}: cannot read the machine file ({error.strerror})") from None
     except UnicodeDecodeError as error:

@@ -151,7 +151,7 @@ def test_bad_input_is_one_clear_line_and_nothing_is_written(
     _fails(["verify", "grab-strut-drake"], "has no reliability for events.e0", out, capsys)
     _fails(["verify", "grab-strut", "--state", "dusk"], "--state: unknown environment", out, capsys)
     _fails(["verify", "grab-strut", "--state", "7"], "--state: unknown environment", out, capsys)
-    _fails(["verify", str(tmp_path / "absent.toml")], "cannot read the machine file", out, capsys)
+    _fails(["verify", str(tmp_path / "absent.toml")], "no such machine file", out, capsys)
     missing = tmp_path / "no-such-folder"
     _fails(["verify", "grab-strut", "--learned", str(missing)], "no summary.json in", out, capsys)
     broken = tmp_path / "broken"

@@ -96,7 +96,13 @@ productions = [{ lhs = "S", rhs = ["e1"], p = 1.0 }]
 @pytest.mark.parametrize(
     ("arguments", "message"),
     [
-        (["MISSING"], "cannot read the machine file"),
+        (["MISSING"], "none.toml: no such machine file, nor a shipped machine of that name"),
+        (
+            ["TYPO"],
+            "grab-strutt: no such machine file, nor a shipped machine of that name: did you mean "
+            "'grab-strut'? (shipped machines: grab-strut, grab-strut-drake, "
+            "grab-strut-drake-table)",
+        ),
         (["BAD"], "[events.e1.algorithms.A.reliability] reliability 1.5 for state 0 is outside"),
         (["DEFAULT", "--state", "dark"], "--state: unknown environment state 'dark'"),
         (["DEFAULT", "--forgetting", "1.5"], "--forgetting must be in (0, 1]"),
@@ -122,6 +128,7 @@ def test_bad_input_is_one_clear_line_and_nothing_is_written(
         "BAD": str(bad),
         "DEFAULT": str(default_machine_path()),
         "DRAKE": "grab-strut-drake",
+        "TYPO": "grab-strutt",
     }
     argv = ["learn", paths[arguments[0]], *arguments[1:], "--out", str(tmp_path / "out")]
     code, stdout, stderr = run(argv, capsys)
