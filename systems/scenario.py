@@ -49,7 +49,6 @@ estimate more than about 8.5 mm off lets MSD1 slide off the strut's flank (no fo
 from __future__ import annotations
 
 import dataclasses
-import difflib
 import math
 import tomllib
 from collections.abc import Mapping
@@ -57,6 +56,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from im_drake.machine import did_you_mean
 from systems.scene import PriorPoseError, SceneParameters, StrutPlacement
 from systems.station_parameters import (
     EpisodeRandomness,
@@ -145,10 +145,9 @@ def _overridden(instance: Any, overrides: Mapping[str, Any], source: str, prefix
     for key, value in overrides.items():
         place = f"{prefix}{key}"
         if key not in fields:
-            close = difflib.get_close_matches(key, fields, n=1)
-            hint = f"did you mean {close[0]!r}? " if close else ""
             raise ScenarioError(
-                f"{source}: unknown field {place!r} of {type(instance).__name__}: {hint}"
+                f"{source}: unknown field {place!r} of {type(instance).__name__}: "
+                f"{did_you_mean(key, fields)}"
                 f"(known: {', '.join(fields)})"
             )
         current = getattr(instance, key)
