@@ -10,7 +10,7 @@ import os
 import shutil
 from pathlib import Path
 
-from im_drake.cli import execution_options, positive_int, seed_int
+from im_drake.cli import execution_options, path_argument, positive_int, seed_int
 from systems.cli import scenario_option
 
 
@@ -30,7 +30,10 @@ def register(commands: argparse._SubParsersAction) -> None:
         ),
     )
     analyze.add_argument(
-        "--out", type=Path, default=Path("out/analyze"), help="output folder (default: out/analyze)"
+        "--out",
+        type=path_argument,
+        default=Path("out/analyze"),
+        help="output folder (default: out/analyze)",
     )
     analyze.add_argument(
         "--episodes",
@@ -40,14 +43,14 @@ def register(commands: argparse._SubParsersAction) -> None:
     )
     analyze.add_argument(
         "--learned",
-        type=Path,
+        type=path_argument,
         default=None,
         help="a learning run's output folder (its summary.json)",
     )
     analyze.add_argument("--seed", type=seed_int, default=0, help="seed, >= 0 (default: 0)")
     analyze.add_argument(
         "--cache",
-        type=Path,
+        type=path_argument,
         default=None,
         help="a Monte Carlo cache file (JSON; `im-drake report` keeps one as monte-carlo.json in "
         "its --out): read when it holds this very measurement (episodes, seed, cases, "
@@ -86,7 +89,7 @@ def register(commands: argparse._SubParsersAction) -> None:
     scenario_option(primitive)
     primitive.add_argument(
         "--out",
-        type=Path,
+        type=path_argument,
         default=None,
         help="folder for primitive.json (the result) and, while it runs, the checkpoint of its "
         "finished batches of episodes: a run killed at any moment resumes (default: print only)",
@@ -107,12 +110,15 @@ def register(commands: argparse._SubParsersAction) -> None:
         ),
     )
     report.add_argument(
-        "--out", type=Path, default=Path("out/report"), help="output folder (default: out/report)"
+        "--out",
+        type=path_argument,
+        default=Path("out/report"),
+        help="output folder (default: out/report)",
     )
     report.add_argument("--small", action="store_true", help="run at the small sizes the tests use")
     report.add_argument(
         "--notebooks",
-        type=Path,
+        type=path_argument,
         default=None,
         help="folder of the notebooks (default: ./notebooks, else the source checkout's)",
     )
@@ -138,7 +144,7 @@ def register(commands: argparse._SubParsersAction) -> None:
     )
     verify.add_argument(
         "--learned",
-        type=Path,
+        type=path_argument,
         default=None,
         help="an `im-drake learn` output folder: its summary.json's final probabilities",
     )
@@ -146,7 +152,10 @@ def register(commands: argparse._SubParsersAction) -> None:
         "--state", default=None, help="only this environment state, by index or name"
     )
     verify.add_argument(
-        "--out", type=Path, default=Path("out/verify"), help="output folder (default: out/verify)"
+        "--out",
+        type=path_argument,
+        default=Path("out/verify"),
+        help="output folder (default: out/verify)",
     )
     verify.set_defaults(handler=_verify)
 

@@ -112,7 +112,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     reproduce.add_argument(
         "--out",
-        type=Path,
+        type=path_argument,
         default=Path("out/reproduce"),
         help=f"{OUT_HELP} (default: out/reproduce)",
     )
@@ -142,7 +142,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     learn.add_argument(
         "machine",
-        type=Path,
+        type=path_argument,
         metavar="MACHINE.toml",
         help="machine file (docs/machine-file.md), or a shipped machine: grab-strut (Table 1) "
         "or grab-strut-drake (for --env drake)",
@@ -198,7 +198,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     learn.add_argument(
         "--scenario",
-        type=Path,
+        type=path_argument,
         default=None,
         metavar="FILE",
         help="TOML file of overrides of the simulated environment's scenario (--env drake: "
@@ -208,7 +208,7 @@ def build_parser() -> argparse.ArgumentParser:
     learn.add_argument(
         "--keep-runs", action="store_true", help="also write every run's trajectories to runs.npz"
     )
-    learn.add_argument("--out", type=Path, required=True, help=OUT_HELP)
+    learn.add_argument("--out", type=path_argument, required=True, help=OUT_HELP)
     _progress_option(learn)
     execution_options(learn)
     learn.set_defaults(handler=_learn)
@@ -225,7 +225,10 @@ def build_parser() -> argparse.ArgumentParser:
         ),
     )
     compare.add_argument(
-        "machine", type=Path, metavar="MACHINE.toml", help="machine file or shipped machine"
+        "machine",
+        type=path_argument,
+        metavar="MACHINE.toml",
+        help="machine file or shipped machine",
     )
     compare.add_argument(
         "--schemes",
@@ -254,7 +257,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     compare.add_argument(
         "--truth",
-        type=Path,
+        type=path_argument,
         default=None,
         metavar="MACHINE.toml",
         help="machine file whose reliabilities give J* and the table outcomes (default: the "
@@ -273,7 +276,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="environment: table (Bernoulli draws from the truth table) or a registered one "
         f"({', '.join(_environment_names()) or 'none installed'})",
     )
-    compare.add_argument("--out", type=Path, required=True, help="output folder")
+    compare.add_argument("--out", type=path_argument, required=True, help="output folder")
     _progress_option(compare)
     execution_options(compare, resumable=False)
     compare.set_defaults(handler=_compare)
@@ -321,7 +324,7 @@ def _learning_options(
         )
     parser.add_argument(
         "--prior",
-        type=Path,
+        type=path_argument,
         default=None,
         metavar="FILE",
         help="model-based reliabilities as Beta priors: the agreement.csv of `im-drake analyze` "
@@ -529,6 +532,16 @@ def _reproduce_iterations(text: str) -> int:
 def positive_int(text: str) -> int:
     """argparse type: a whole number >= 1."""
     return _whole_number(text, 1, "must be")
+
+
+def path_argument(text: str) -> Path:
+    """argparse type: a file or folder path. An empty one (an unset shell variable, say) is an
+    error: ``Path("")`` would be the current folder."""
+    if not text:
+        raise argparse.ArgumentTypeError(
+            "the path is empty; give a file or folder path ('.' for the current folder)"
+        )
+    return Path(text)
 
 
 def _version() -> str:

@@ -9,7 +9,7 @@ import argparse
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from im_drake.cli import check_output_file, seed_int
+from im_drake.cli import check_output_file, path_argument, seed_int
 from im_drake.machine import MachineError
 
 if TYPE_CHECKING:
@@ -26,7 +26,10 @@ def register(commands: argparse._SubParsersAction) -> None:
         ),
     )
     replay.add_argument(
-        "--out", type=Path, default=Path("episode.html"), help="HTML file (default: episode.html)"
+        "--out",
+        type=path_argument,
+        default=Path("episode.html"),
+        help="HTML file (default: episode.html)",
     )
     replay.add_argument("--seed", type=seed_int, default=0, help="episode seed, >= 0 (default: 0)")
     scenario_option(replay)
@@ -45,7 +48,7 @@ def register(commands: argparse._SubParsersAction) -> None:
 def scenario_option(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--scenario",
-        type=Path,
+        type=path_argument,
         default=None,
         metavar="FILE",
         help="TOML file of overrides of the Grab-Strut scenario (fields of "

@@ -543,6 +543,30 @@ def test_issue_11_row_5_learn_out_is_checked_before_any_work(
     assert sorted(p.name for p in tmp_path.iterdir()) == ["file"]
 
 
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["learn", "grab-strut", "--out", ""],
+        ["reproduce", "--out", ""],
+        ["compare", "grab-strut", "--schemes", "fu", "--out", ""],
+        ["verify", "grab-strut", "--out", ""],
+        ["analyze", "--out", ""],
+        ["report", "--out", ""],
+        ["replay", "--out", ""],
+        ["learn", "", "--out", "run"],
+    ],
+)
+def test_an_empty_path_is_an_error_not_the_current_folder(
+    tmp_path: Path, capsys, monkeypatch, argv: list[str]
+) -> None:
+    monkeypatch.chdir(tmp_path)
+    code = main(argv)
+    error = capsys.readouterr().err
+    assert code == 2 and error.count("\n") == 1
+    assert "the path is empty; give a file or folder path ('.' for the current folder)" in error
+    assert list(tmp_path.iterdir()) == []
+
+
 @pytest.mark.drake
 def test_issue_11_row_5_replay_out_is_checked_before_any_work(tmp_path: Path, capsys) -> None:
     code = main(["replay", "--out", str(tmp_path)])
