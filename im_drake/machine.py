@@ -495,6 +495,7 @@ def machine_from_dict(document: Mapping[str, Any], source: str = "<machine>") ->
     events = _events(_table(document, "events", where), len(states), where)
     grammar = _grammar(_table(document, "grammar", where), {e.id for e in events}, where)
     machine = Machine(name=name, rho=rho, states=states, events=events, grammar=grammar)
+    _check_events_used(machine, where)
     _check_names(machine, where)
     _check_contexts(machine, where)
     return machine
@@ -538,6 +539,18 @@ def did_you_mean(key: str, known: Sequence[str]) -> str:
     ``""`` when none is close."""
     close = difflib.get_close_matches(key, known, n=1)
     return f"did you mean {close[0]!r}? " if close else ""
+
+
+def _check_events_used(machine: Machine, where: _Where) -> None:
+    """Raise naming the first declared event that no production uses (it would never run, and a
+    grammar that misspells it would go unnoticed)."""
+    used = {symbol for production in machine.grammar.productions for symbol in production.rhs}
+    unused = [event.id for event in machine.events if event.id not in used]
+    if unused:
+        raise where.key(f"events.{unused[0]}").error(
+            f"event(s) {', '.join(map(repr, unused))} declared but used by no production of the "
+            f"grammar: use each in a production or remove its [events.ID] table"
+        )
 
 
 def _check_names(machine: Machine, where: _Where) -> None:

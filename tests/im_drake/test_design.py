@@ -78,6 +78,8 @@ def machines(draw: st.DrawFn, max_nonterminals: int = 3) -> Machine:
         productions += [
             {"lhs": lhs, "rhs": rhs, "p": 1.0 / len(alternatives)} for rhs in alternatives
         ]
+    used = {symbol for production in productions for symbol in production["rhs"]}
+    events = {event_id: body for event_id, body in events.items() if event_id in used}
     document = {
         "machine": {
             "name": "random",

@@ -147,6 +147,9 @@ def machines(draw: st.DrawFn, broken: bool) -> dict[str, Any]:
         for rhs in alternatives:
             p = draw(number) if broken else 1.0 / len(alternatives)
             productions.append({"lhs": lhs, "rhs": list(rhs), "p": p})
+    if not broken:  # a valid machine uses every event it declares
+        used = {symbol for production in productions for symbol in production["rhs"]}
+        events = {event_id: body for event_id, body in events.items() if event_id in used}
     document: dict[str, Any] = {
         "machine": {"name": name, "rho": draw(number) if broken else 1.0, "states": states},
         "events": events,

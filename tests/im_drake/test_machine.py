@@ -106,6 +106,15 @@ INVALID = {
         VALID + '\n[events.e7]\ndescription = "idle"\n',
         r"\[events\.e7\] event 'e7' has no algorithm",
     ),
+    "event used by no production": (
+        VALID.replace(
+            "[grammar]",
+            '[events.e7]\ndescription = "idle"\n'
+            "[events.e7.algorithms.A]\ncost = 0.0\nreliability = [1.0, 1.0]\n\n[grammar]",
+        ),
+        r"\[events\.e7\] event\(s\) 'e7' declared but used by no production of the grammar: "
+        r"use each in a production or remove its \[events\.ID\] table",
+    ),
     "unreachable non-terminal": (
         edit("productions = [", 'productions = [\n  { lhs = "Z", rhs = ["e1"], p = 1.0 },'),
         r"non-terminal\(s\) 'Z' cannot be reached from the start symbol 'S'",
