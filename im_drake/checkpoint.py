@@ -76,11 +76,11 @@ class Checkpoint:
         """Check the folder against ``fingerprint`` and return the finished units (of the run's
         ``units``) by index.
 
-        Raises :class:`CheckpointError` when the folder holds another run's checkpoint or a file
-        where :data:`OUTPUT` belongs (unless ``restart``), or is a file itself. A unit file that
-        cannot be used (unreadable, not named after one of the ``units``, or a record that
-        ``usable(index, record)`` refuses) is removed: that unit runs again. Nothing else is
-        written until the first :meth:`save`.
+        Raises :class:`CheckpointError` when the folder holds another run's checkpoint, a folder
+        where ``fingerprint.json`` belongs or a file where :data:`OUTPUT` belongs (unless
+        ``restart``), or is a file itself. A unit file that cannot be used (unreadable, not named
+        after one of the ``units``, or a record that ``usable(index, record)`` refuses) is
+        removed: that unit runs again. Nothing else is written until the first :meth:`save`.
         """
         self.fingerprint = canonical({"format": FORMAT, **self.context, **fingerprint})
         self.resumed = 0
@@ -97,8 +97,13 @@ class Checkpoint:
                 f"{output}: is a file where the checkpoint's output folder belongs; add --restart "
                 "to discard the checkpoint, or remove the file"
             )
-        if not stored_path.exists():  # not is_file(): a folder there is an unreadable fingerprint
+        if not stored_path.exists():
             return {}
+        if stored_path.is_dir() and not self.discard_stale:
+            raise CheckpointError(
+                f"{stored_path}: is a folder, not the file the checkpoint writes; remove it (or "
+                "add --restart to discard the checkpoint), or give another --out"
+            )
         try:
             stored = json.loads(stored_path.read_text(encoding="utf-8"))
         except (OSError, ValueError):

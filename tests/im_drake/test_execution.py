@@ -260,11 +260,21 @@ def test_a_checkpoint_path_that_is_a_file_is_one_error_line(
     assert sorted(p.name for p in tmp_path.iterdir()) == [".checkpoint"]
 
 
-def test_a_fingerprint_that_is_a_folder_is_refused_unless_restart(tmp_path: Path) -> None:
+def test_a_fingerprint_that_is_a_folder_is_refused_unless_restart(tmp_path: Path, capsys) -> None:
     folder = tmp_path / ".checkpoint"
     (folder / "fingerprint.json").mkdir(parents=True)
-    with pytest.raises(CheckpointError, match="unreadable fingerprint.json.*--restart"):
-        Checkpoint(folder).open({"seed": 1}, 4)
+    learn = ["learn", "grab-strut", "--runs", "4", "--iterations", "5", "--no-progress"]
+    assert main([*learn, "--out", str(tmp_path)]) == 2
+    error = capsys.readouterr().err
+    assert error.count("\n") == 1 and "another run" not in error
+    assert (
+        f"{folder / 'fingerprint.json'}: is a folder, not the file the checkpoint writes; remove "
+        "it (or add --restart to discard the checkpoint), or give another --out"
+    ) in error
+    assert sorted(p.name for p in tmp_path.iterdir()) == [".checkpoint"]
+    assert [p.name for p in folder.iterdir()] == ["fingerprint.json"]
+    assert Checkpoint(folder, discard_stale=True).open({"seed": 1}, 4) == {}  # a cache's: discarded
+    (folder / "fingerprint.json").mkdir(parents=True)
     assert Checkpoint(folder, restart=True).open({"seed": 1}, 4) == {}
 
 
