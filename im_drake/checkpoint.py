@@ -147,6 +147,16 @@ class Checkpoint:
         return len(list(self.folder.glob("unit-*.npz"))) if self.folder.is_dir() else 0
 
 
+def holds_arrays(record: Record, arrays: Mapping[str, tuple[tuple[int, ...], str]]) -> bool:
+    """Whether ``record`` holds exactly the ``arrays`` named, each of its (shape, dtype kind):
+    numpy's one-letter ``dtype.kind``, e.g. ``"f"`` floats, ``"b"`` booleans, ``"U"`` text. The
+    check of a kept unit's arrays, for a ``usable`` of :meth:`Checkpoint.open`."""
+    return record.keys() == arrays.keys() and all(
+        record[name].shape == shape and record[name].dtype.kind == kind
+        for name, (shape, kind) in arrays.items()
+    )
+
+
 def _unit_name(index: int) -> str:
     return f"unit-{index:06d}.npz"
 

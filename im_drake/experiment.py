@@ -20,7 +20,7 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 from tqdm import tqdm
 
-from im_drake.checkpoint import Checkpoint, run_units
+from im_drake.checkpoint import Checkpoint, holds_arrays, run_units
 from im_drake.design import Design, conditional_reliabilities, optimal_design
 from im_drake.environment import Environment, Outcome, TableEnvironment
 from im_drake.execution import (
@@ -572,7 +572,7 @@ def _usable(
 ) -> Callable[[int, Record], bool]:
     """Whether a record kept in a checkpoint (perhaps damaged) can be unit ``index``'s, of
     ``sizes[index]`` runs: the arrays :func:`_encode` writes (``trajectories`` among them or not),
-    floats of the shapes the engine gives, and executions that decode."""
+    floats of the shapes the engine gives, and executions as text that decodes."""
     learner = settings.make_learner(machine, 1)
     *cells, _ = learner.snapshot().shape
     *algorithms, _ = learner.learned()[0].shape
@@ -586,12 +586,8 @@ def _usable(
             "observations": (*algorithms, runs),
             **({"trajectories": (settings.iterations, *cells, runs)} if trajectories else {}),
         }
-        if record.keys() != {*shapes, "executions"} or record["executions"].shape != ():
-            return False
-        if any(
-            record[key].shape != shape or record[key].dtype.kind != "f"
-            for key, shape in shapes.items()
-        ):
+        arrays = {key: (shape, "f") for key, shape in shapes.items()}
+        if not holds_arrays(record, {**arrays, "executions": ((), "U")}):
             return False
         try:
             _decode(record)
