@@ -16,7 +16,7 @@ import numpy as np
 from scipy.stats import binomtest
 from tqdm import tqdm
 
-from im_drake.checkpoint import Checkpoint, run_units
+from im_drake.checkpoint import Checkpoint, holds_arrays, run_units
 from im_drake.environment import Outcome
 from im_drake.execution import (
     Backend,
@@ -83,6 +83,19 @@ def _run_chunk(
     }
 
 
+def _usable(sizes: Sequence[int]) -> Callable[[int, Record], bool]:
+    """Whether a record kept in a checkpoint (perhaps damaged) can be batch ``index``'s, of
+    ``sizes[index]`` trials: the arrays :func:`_run_chunk` writes, one entry per trial."""
+
+    def usable(index: int, record: Record) -> bool:
+        trials = (sizes[index],)
+        return holds_arrays(
+            record, {"success": (trials, "b"), "error": (trials, "f"), "fault": (trials, "U")}
+        )
+
+    return usable
+
+
 def _summarise(records: Sequence[Record]) -> Proportion:
     success = np.concatenate([r["success"] for r in records])
     errors = np.concatenate([r["error"] for r in records])
@@ -110,7 +123,8 @@ def monte_carlo(
     """Run ``trials`` trials of every case, in batches of ``chunk`` on ``backend`` (default:
     ``workers`` local processes, or the Dask scheduler of the environment variable
     :data:`~im_drake.execution.SCHEDULER_VARIABLE`). With ``checkpoint`` every finished batch is
-    kept there, and a checkpoint of the same Monte Carlo is resumed."""
+    kept there, and a checkpoint of the same Monte Carlo is resumed (a kept batch whose arrays are
+    not a batch's of its size is run again)."""
     if trials < 1:
         raise ValueError(f"trials must be >= 1, got {trials}")
     backend = backend or default_backend(workers)
@@ -121,6 +135,7 @@ def monte_carlo(
         for start in range(0, trials, chunk)
     ]
     units = [(_run_chunk, (factory, cases[c], seeds[c][first:last])) for c, first, last in jobs]
+    sizes = [last - first for _, first, last in jobs]
     fingerprint = {
         "command": "monte_carlo",
         "trials_of": f"{_named(factory).__module__}.{_named(factory).__qualname__}",
@@ -135,7 +150,8 @@ def monte_carlo(
             units,
             checkpoint=checkpoint,
             fingerprint=fingerprint,
-            weights=[last - first for _, first, last in jobs],
+            usable=_usable(sizes),
+            weights=sizes,
             bar=bar,
             name="trials",
         )

@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from analysis.monte_carlo import monte_carlo
+from analysis.monte_carlo import _usable, monte_carlo
 from im_drake.checkpoint import Checkpoint, CheckpointError, run_units
 from im_drake.cli import check_keep_runs, main
 from im_drake.environment import Outcome
@@ -376,6 +376,31 @@ def test_a_monte_carlo_resumes_from_its_checkpoint(tmp_path: Path) -> None:
         monte_carlo(bernoulli_trials, cases, 60, 5, chunk=10, checkpoint=Checkpoint(folder))
 
 
+def test_kept_monte_carlo_batches_of_other_arrays_are_run_again(tmp_path: Path) -> None:
+    # analyze and primitive keep their Drake episodes as these batches
+    cases = ["low", "high"]
+    whole = monte_carlo(bernoulli_trials, cases, trials=30, seed=4, chunk=10)
+    folder = tmp_path / ".checkpoint"
+    monte_carlo(bernoulli_trials, cases, trials=30, seed=4, chunk=10, checkpoint=Checkpoint(folder))
+    with np.load(folder / "unit-000000.npz") as data:
+        good = dict(data)
+    damaged = [
+        {name: array for name, array in good.items() if name != "fault"},
+        {name: array[:5] for name, array in good.items()},  # 5 trials where the batch has 10
+        {**good, "error": good["error"][:, None]},
+        {**good, "success": good["success"].astype(float)},
+        {**good, "fault": np.zeros(10)},
+        {**good, "extra": np.zeros(10)},
+    ]
+    for index, record in enumerate(damaged):
+        np.savez(folder / f"unit-{index:06d}.npz", **record)
+    again = Checkpoint(folder)
+    assert monte_carlo(bernoulli_trials, cases, 30, 4, chunk=10, checkpoint=again) == whole
+    assert again.resumed == 0
+    usable = _usable([10, 3])
+    assert usable(0, good) and not usable(1, good)
+
+
 SMALL_CHUNKS = (
     "import sys, im_drake.experiment as e; e.TABLE_CHUNK_RUNS = 20; "
     "from im_drake.cli import main; sys.exit(main(sys.argv[1:]))"
@@ -622,6 +647,27 @@ def test_primitive_killed_with_sigkill_resumes_to_the_same_result(tmp_path: Path
     resumed = _cli([*argv, "--out", str(out)], timeout=300)
     assert resumed.returncode == 0, resumed.stderr
     assert "resumed: " in resumed.stdout
+    assert (out / "primitive.json").read_bytes() == (tmp_path / "whole/primitive.json").read_bytes()
+    assert not (out / ".checkpoint").exists()
+
+
+@pytest.mark.drake
+def test_primitive_runs_a_kept_batch_of_other_arrays_again(
+    tmp_path: Path, monkeypatch, capsys
+) -> None:
+    argv = ["primitive", "e2", "MSD4", "--episodes", "30", "--no-progress"]
+    assert main([*argv, "--out", str(tmp_path / "whole")]) == 0
+    out = tmp_path / "out"
+    with monkeypatch.context() as keep:
+        keep.setattr(Checkpoint, "remove", lambda self: None)
+        assert main([*argv, "--out", str(out)]) == 0
+    (out / "primitive.json").unlink()
+    unit = out / ".checkpoint/unit-000000.npz"
+    with np.load(unit) as data:
+        np.savez(unit, **{name: data[name] for name in data.files if name != "fault"})
+    capsys.readouterr()
+    assert main([*argv, "--out", str(out)]) == 0
+    assert "resumed: 1 finished unit(s)" in capsys.readouterr().out  # the damaged one ran again
     assert (out / "primitive.json").read_bytes() == (tmp_path / "whole/primitive.json").read_bytes()
     assert not (out / ".checkpoint").exists()
 
