@@ -80,7 +80,8 @@ class Checkpoint:
         where ``fingerprint.json`` belongs or a file where :data:`OUTPUT` belongs (unless
         ``restart``), or is a file itself. A unit file that cannot be used (unreadable, not named
         after one of the ``units``, or a record that ``usable(index, record)`` refuses) is
-        removed: that unit runs again. Nothing else is written until the first :meth:`save`.
+        removed: that unit runs again (one that cannot be removed is a :class:`CheckpointError`).
+        Nothing else is written until the first :meth:`save`.
         """
         self.fingerprint = canonical({"format": FORMAT, **self.context, **fingerprint})
         self.resumed = 0
@@ -176,11 +177,18 @@ def _load(path: Path) -> Record | None:
 
 
 def _discard(path: Path) -> None:
-    """Remove an unusable unit file (or the folder that took a unit's name)."""
-    if path.is_dir():
-        shutil.rmtree(path)
-    else:
-        path.unlink()
+    """Remove an unusable unit file (or the folder that took a unit's name); one that cannot be
+    removed is a :class:`CheckpointError`."""
+    try:
+        if path.is_dir():
+            shutil.rmtree(path)
+        else:
+            path.unlink()
+    except OSError as error:
+        raise CheckpointError(
+            f"{path}: an unusable unit file of the checkpoint, and it cannot be removed "
+            f"({error.strerror or error}); remove it by hand, or give another --out"
+        ) from None
 
 
 def _write_atomically(path: Path, write: Any) -> None:

@@ -5,6 +5,7 @@ machinery)."""
 
 from __future__ import annotations
 
+import errno
 import json
 import os
 import signal
@@ -329,6 +330,38 @@ def test_unusable_unit_files_are_removed_and_their_units_run_again(tmp_path: Pat
     assert [float(r["x"][0]) for r in records] == [0, 1, 4, 9] and again.resumed == 1
     names = ["fingerprint.json", *(f"unit-00000{i}.npz" for i in range(4))]
     assert sorted(p.name for p in folder.iterdir()) == names
+
+
+@pytest.mark.parametrize("kind", ["file", "folder"])
+def test_an_unusable_unit_file_that_cannot_be_removed_is_one_error_line(
+    tmp_path: Path, monkeypatch, capsys, kind: str
+) -> None:
+    learn = ["learn", "grab-strut", "--runs", "4", "--iterations", "5", "--no-progress"]
+    with monkeypatch.context() as keep:
+        keep.setattr(Checkpoint, "remove", lambda self: None)
+        assert main([*learn, "--out", str(tmp_path)]) == 0
+    unit = tmp_path / ".checkpoint/unit-000000.npz"
+    if kind == "folder":  # a folder under a unit's name, not empty
+        unit.unlink()
+        (unit / "inside").mkdir(parents=True)
+    else:
+        unit.write_bytes(b"damaged")
+    before = {path: path.read_bytes() for path in tmp_path.rglob("*") if path.is_file()}
+
+    def refuse(path: Path, *arguments: object, **keywords: object) -> None:
+        raise PermissionError(errno.EACCES, "Permission denied", str(path))
+
+    monkeypatch.setattr("im_drake.checkpoint.shutil.rmtree", refuse)
+    monkeypatch.setattr(Path, "unlink", refuse)
+    capsys.readouterr()
+    assert main([*learn, "--out", str(tmp_path)]) == 2
+    error = capsys.readouterr().err
+    assert error.count("\n") == 1 and "Traceback" not in error
+    assert (
+        f"{unit}: an unusable unit file of the checkpoint, and it cannot be removed (Permission "
+        "denied); remove it by hand, or give another --out"
+    ) in error
+    assert {path: path.read_bytes() for path in tmp_path.rglob("*") if path.is_file()} == before
 
 
 def test_kept_experiment_units_of_other_arrays_are_run_again(tmp_path: Path, monkeypatch) -> None:
