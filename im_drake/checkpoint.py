@@ -76,11 +76,12 @@ class Checkpoint:
         """Check the folder against ``fingerprint`` and return the finished units (of the run's
         ``units``) by index.
 
-        Raises :class:`CheckpointError` when the folder holds another run's checkpoint or a file
-        where :data:`OUTPUT` belongs (unless ``restart``), or is a file itself. A unit file that
-        cannot be used (unreadable, not named after one of the ``units``, or a record that
-        ``usable(index, record)`` refuses) is removed: that unit runs again. Nothing else is
-        written until the first :meth:`save`.
+        Raises :class:`CheckpointError` when the folder holds another run's checkpoint, a folder
+        where ``fingerprint.json`` belongs or a file where :data:`OUTPUT` belongs (unless
+        ``restart``), or is a file itself. A unit file that cannot be used (unreadable, not named
+        after one of the ``units``, or a record that ``usable(index, record)`` refuses) is
+        removed: that unit runs again (one that cannot be removed is a :class:`CheckpointError`).
+        Nothing else is written until the first :meth:`save`.
         """
         self.fingerprint = canonical({"format": FORMAT, **self.context, **fingerprint})
         self.resumed = 0
@@ -97,8 +98,13 @@ class Checkpoint:
                 f"{output}: is a file where the checkpoint's output folder belongs; add --restart "
                 "to discard the checkpoint, or remove the file"
             )
-        if not stored_path.exists():  # not is_file(): a folder there is an unreadable fingerprint
+        if not stored_path.exists():
             return {}
+        if stored_path.is_dir() and not self.discard_stale:
+            raise CheckpointError(
+                f"{stored_path}: is a folder, not the file the checkpoint writes; remove it (or "
+                "add --restart to discard the checkpoint), or give another --out"
+            )
         try:
             stored = json.loads(stored_path.read_text(encoding="utf-8"))
         except (OSError, ValueError):
@@ -142,6 +148,16 @@ class Checkpoint:
         return len(list(self.folder.glob("unit-*.npz"))) if self.folder.is_dir() else 0
 
 
+def holds_arrays(record: Record, arrays: Mapping[str, tuple[tuple[int, ...], str]]) -> bool:
+    """Whether ``record`` holds exactly the ``arrays`` named, each of its (shape, dtype kind):
+    numpy's one-letter ``dtype.kind``, e.g. ``"f"`` floats, ``"b"`` booleans, ``"U"`` text. The
+    check of a kept unit's arrays, for a ``usable`` of :meth:`Checkpoint.open`."""
+    return record.keys() == arrays.keys() and all(
+        record[name].shape == shape and record[name].dtype.kind == kind
+        for name, (shape, kind) in arrays.items()
+    )
+
+
 def _unit_name(index: int) -> str:
     return f"unit-{index:06d}.npz"
 
@@ -161,11 +177,18 @@ def _load(path: Path) -> Record | None:
 
 
 def _discard(path: Path) -> None:
-    """Remove an unusable unit file (or the folder that took a unit's name)."""
-    if path.is_dir():
-        shutil.rmtree(path)
-    else:
-        path.unlink()
+    """Remove an unusable unit file (or the folder that took a unit's name); one that cannot be
+    removed is a :class:`CheckpointError`."""
+    try:
+        if path.is_dir():
+            shutil.rmtree(path)
+        else:
+            path.unlink()
+    except OSError as error:
+        raise CheckpointError(
+            f"{path}: an unusable unit file of the checkpoint, and it cannot be removed "
+            f"({error.strerror or error}); remove it by hand, or give another --out"
+        ) from None
 
 
 def _write_atomically(path: Path, write: Any) -> None:

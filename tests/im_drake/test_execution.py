@@ -5,6 +5,7 @@ machinery)."""
 
 from __future__ import annotations
 
+import errno
 import json
 import os
 import signal
@@ -19,7 +20,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from analysis.monte_carlo import monte_carlo
+from analysis.monte_carlo import _usable, monte_carlo
 from im_drake.checkpoint import Checkpoint, CheckpointError, run_units
 from im_drake.cli import check_keep_runs, main
 from im_drake.environment import Outcome
@@ -260,11 +261,21 @@ def test_a_checkpoint_path_that_is_a_file_is_one_error_line(
     assert sorted(p.name for p in tmp_path.iterdir()) == [".checkpoint"]
 
 
-def test_a_fingerprint_that_is_a_folder_is_refused_unless_restart(tmp_path: Path) -> None:
+def test_a_fingerprint_that_is_a_folder_is_refused_unless_restart(tmp_path: Path, capsys) -> None:
     folder = tmp_path / ".checkpoint"
     (folder / "fingerprint.json").mkdir(parents=True)
-    with pytest.raises(CheckpointError, match="unreadable fingerprint.json.*--restart"):
-        Checkpoint(folder).open({"seed": 1}, 4)
+    learn = ["learn", "grab-strut", "--runs", "4", "--iterations", "5", "--no-progress"]
+    assert main([*learn, "--out", str(tmp_path)]) == 2
+    error = capsys.readouterr().err
+    assert error.count("\n") == 1 and "another run" not in error
+    assert (
+        f"{folder / 'fingerprint.json'}: is a folder, not the file the checkpoint writes; remove "
+        "it (or add --restart to discard the checkpoint), or give another --out"
+    ) in error
+    assert sorted(p.name for p in tmp_path.iterdir()) == [".checkpoint"]
+    assert [p.name for p in folder.iterdir()] == ["fingerprint.json"]
+    assert Checkpoint(folder, discard_stale=True).open({"seed": 1}, 4) == {}  # a cache's: discarded
+    (folder / "fingerprint.json").mkdir(parents=True)
     assert Checkpoint(folder, restart=True).open({"seed": 1}, 4) == {}
 
 
@@ -321,6 +332,38 @@ def test_unusable_unit_files_are_removed_and_their_units_run_again(tmp_path: Pat
     assert sorted(p.name for p in folder.iterdir()) == names
 
 
+@pytest.mark.parametrize("kind", ["file", "folder"])
+def test_an_unusable_unit_file_that_cannot_be_removed_is_one_error_line(
+    tmp_path: Path, monkeypatch, capsys, kind: str
+) -> None:
+    learn = ["learn", "grab-strut", "--runs", "4", "--iterations", "5", "--no-progress"]
+    with monkeypatch.context() as keep:
+        keep.setattr(Checkpoint, "remove", lambda self: None)
+        assert main([*learn, "--out", str(tmp_path)]) == 0
+    unit = tmp_path / ".checkpoint/unit-000000.npz"
+    if kind == "folder":  # a folder under a unit's name, not empty
+        unit.unlink()
+        (unit / "inside").mkdir(parents=True)
+    else:
+        unit.write_bytes(b"damaged")
+    before = {path: path.read_bytes() for path in tmp_path.rglob("*") if path.is_file()}
+
+    def refuse(path: Path, *arguments: object, **keywords: object) -> None:
+        raise PermissionError(errno.EACCES, "Permission denied", str(path))
+
+    monkeypatch.setattr("im_drake.checkpoint.shutil.rmtree", refuse)
+    monkeypatch.setattr(Path, "unlink", refuse)
+    capsys.readouterr()
+    assert main([*learn, "--out", str(tmp_path)]) == 2
+    error = capsys.readouterr().err
+    assert error.count("\n") == 1 and "Traceback" not in error
+    assert (
+        f"{unit}: an unusable unit file of the checkpoint, and it cannot be removed (Permission "
+        "denied); remove it by hand, or give another --out"
+    ) in error
+    assert {path: path.read_bytes() for path in tmp_path.rglob("*") if path.is_file()} == before
+
+
 def test_kept_experiment_units_of_other_arrays_are_run_again(tmp_path: Path, monkeypatch) -> None:
     monkeypatch.setattr("im_drake.experiment.TABLE_CHUNK_RUNS", 2)
     settings = ExperimentSettings.paper(runs=10, iterations=6, seed=3)
@@ -364,6 +407,31 @@ def test_a_monte_carlo_resumes_from_its_checkpoint(tmp_path: Path) -> None:
     assert again.resumed == 6
     with pytest.raises(CheckpointError):
         monte_carlo(bernoulli_trials, cases, 60, 5, chunk=10, checkpoint=Checkpoint(folder))
+
+
+def test_kept_monte_carlo_batches_of_other_arrays_are_run_again(tmp_path: Path) -> None:
+    # analyze and primitive keep their Drake episodes as these batches
+    cases = ["low", "high"]
+    whole = monte_carlo(bernoulli_trials, cases, trials=30, seed=4, chunk=10)
+    folder = tmp_path / ".checkpoint"
+    monte_carlo(bernoulli_trials, cases, trials=30, seed=4, chunk=10, checkpoint=Checkpoint(folder))
+    with np.load(folder / "unit-000000.npz") as data:
+        good = dict(data)
+    damaged = [
+        {name: array for name, array in good.items() if name != "fault"},
+        {name: array[:5] for name, array in good.items()},  # 5 trials where the batch has 10
+        {**good, "error": good["error"][:, None]},
+        {**good, "success": good["success"].astype(float)},
+        {**good, "fault": np.zeros(10)},
+        {**good, "extra": np.zeros(10)},
+    ]
+    for index, record in enumerate(damaged):
+        np.savez(folder / f"unit-{index:06d}.npz", **record)
+    again = Checkpoint(folder)
+    assert monte_carlo(bernoulli_trials, cases, 30, 4, chunk=10, checkpoint=again) == whole
+    assert again.resumed == 0
+    usable = _usable([10, 3])
+    assert usable(0, good) and not usable(1, good)
 
 
 SMALL_CHUNKS = (
@@ -636,6 +704,27 @@ def test_primitive_killed_with_sigkill_resumes_to_the_same_result(tmp_path: Path
     resumed = _cli([*argv, "--out", str(out)], timeout=300)
     assert resumed.returncode == 0, resumed.stderr
     assert "resumed: " in resumed.stdout
+    assert (out / "primitive.json").read_bytes() == (tmp_path / "whole/primitive.json").read_bytes()
+    assert not (out / ".checkpoint").exists()
+
+
+@pytest.mark.drake
+def test_primitive_runs_a_kept_batch_of_other_arrays_again(
+    tmp_path: Path, monkeypatch, capsys
+) -> None:
+    argv = ["primitive", "e2", "MSD4", "--episodes", "30", "--no-progress"]
+    assert main([*argv, "--out", str(tmp_path / "whole")]) == 0
+    out = tmp_path / "out"
+    with monkeypatch.context() as keep:
+        keep.setattr(Checkpoint, "remove", lambda self: None)
+        assert main([*argv, "--out", str(out)]) == 0
+    (out / "primitive.json").unlink()
+    unit = out / ".checkpoint/unit-000000.npz"
+    with np.load(unit) as data:
+        np.savez(unit, **{name: data[name] for name in data.files if name != "fault"})
+    capsys.readouterr()
+    assert main([*argv, "--out", str(out)]) == 0
+    assert "resumed: 1 finished unit(s)" in capsys.readouterr().out  # the damaged one ran again
     assert (out / "primitive.json").read_bytes() == (tmp_path / "whole/primitive.json").read_bytes()
     assert not (out / ".checkpoint").exists()
 
