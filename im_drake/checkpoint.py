@@ -91,7 +91,7 @@ class Checkpoint:
                 f"{self.folder}: exists and is not a checkpoint folder; remove it"
             )
         if self.restart and self.folder.exists():
-            shutil.rmtree(self.folder)
+            _remove(self.folder, "the checkpoint to discard (--restart)")
         output = self.folder / OUTPUT
         if output.exists() and not output.is_dir():
             raise CheckpointError(
@@ -110,7 +110,7 @@ class Checkpoint:
         except (OSError, ValueError):
             stored = None
         if stored != self.fingerprint and self.discard_stale:
-            shutil.rmtree(self.folder)
+            _remove(self.folder, "the checkpoint of another run, to discard")
             return {}
         if stored != self.fingerprint:
             raise CheckpointError(
@@ -124,7 +124,7 @@ class Checkpoint:
             index = indices.get(path.name)
             record = _load(path) if index is not None else None
             if record is None or (usable is not None and not usable(index, record)):
-                _discard(path)
+                _remove(path, "an unusable unit file of the checkpoint")
             else:
                 finished[index] = record
         self.resumed = len(finished)
@@ -176,9 +176,9 @@ def _load(path: Path) -> Record | None:
     return record if all(isinstance(array, np.ndarray) for array in record.values()) else None
 
 
-def _discard(path: Path) -> None:
-    """Remove an unusable unit file (or the folder that took a unit's name); one that cannot be
-    removed is a :class:`CheckpointError`."""
+def _remove(path: Path, what: str) -> None:
+    """Remove ``path`` (a file, or a folder and all it holds), which is ``what`` (for the error:
+    one that cannot be removed is a :class:`CheckpointError` naming it and the fix)."""
     try:
         if path.is_dir():
             shutil.rmtree(path)
@@ -186,8 +186,8 @@ def _discard(path: Path) -> None:
             path.unlink()
     except OSError as error:
         raise CheckpointError(
-            f"{path}: an unusable unit file of the checkpoint, and it cannot be removed "
-            f"({error.strerror or error}); remove it by hand, or give another --out"
+            f"{path}: {what}, and it cannot be removed ({error.strerror or error}); remove it "
+            "by hand, or give another --out"
         ) from None
 
 

@@ -364,6 +364,34 @@ def test_an_unusable_unit_file_that_cannot_be_removed_is_one_error_line(
     assert {path: path.read_bytes() for path in tmp_path.rglob("*") if path.is_file()} == before
 
 
+def test_a_checkpoint_that_cannot_be_discarded_is_one_error_line(
+    tmp_path: Path, monkeypatch, capsys
+) -> None:
+    learn = ["learn", "grab-strut", "--runs", "4", "--iterations", "5", "--no-progress"]
+    with monkeypatch.context() as keep:
+        keep.setattr(Checkpoint, "remove", lambda self: None)
+        assert main([*learn, "--out", str(tmp_path)]) == 0
+    folder = tmp_path / ".checkpoint"
+    before = {path: path.read_bytes() for path in tmp_path.rglob("*") if path.is_file()}
+
+    def refuse(path: Path, *arguments: object, **keywords: object) -> None:
+        raise PermissionError(errno.EACCES, "Permission denied", str(path))
+
+    monkeypatch.setattr("im_drake.checkpoint.shutil.rmtree", refuse)
+    capsys.readouterr()
+    assert main([*learn, "--out", str(tmp_path), "--restart"]) == 2
+    error = capsys.readouterr().err
+    assert error.count("\n") == 1 and "Traceback" not in error
+    assert (
+        f"{folder}: the checkpoint to discard (--restart), and it cannot be removed (Permission "
+        "denied); remove it by hand, or give another --out"
+    ) in error
+    assert {path: path.read_bytes() for path in tmp_path.rglob("*") if path.is_file()} == before
+    stale = Checkpoint(folder, discard_stale=True)  # a cache's, after its inputs changed
+    with pytest.raises(CheckpointError, match="the checkpoint of another run, to discard, and it"):
+        stale.open({"command": "another"}, units=1)
+
+
 def test_kept_experiment_units_of_other_arrays_are_run_again(tmp_path: Path, monkeypatch) -> None:
     monkeypatch.setattr("im_drake.experiment.TABLE_CHUNK_RUNS", 2)
     settings = ExperimentSettings.paper(runs=10, iterations=6, seed=3)
