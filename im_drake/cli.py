@@ -203,7 +203,7 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="FILE",
         help="TOML file of overrides of the simulated environment's scenario (--env drake: "
         "fields of systems.scenario.GrabStrutScenario, e.g. [station.contact] "
-        "stiffness_range = [1e9, 1e9]; see the README)",
+        "stiffness_range = [1e9, 1e9]; see docs/drake-station.md)",
     )
     learn.add_argument(
         "--keep-runs", action="store_true", help="also write every run's trajectories to runs.npz"
@@ -619,6 +619,8 @@ def _learn(arguments: argparse.Namespace) -> int:
         check_keep_runs(machine, settings)
     check_record_memory(machine, settings, episodes=factory is not None)
     kept = checkpoint(arguments, arguments.out)
+    if arguments.scenario is not None:  # a run resumed with another scenario is another run
+        kept.context["scenario"] = repr(factory.keywords["scenario"])
     result = run_experiment(
         machine,
         settings,
@@ -807,7 +809,8 @@ def with_scenario(
     factory: EnvironmentFactory | None, scenario: Path | None, env: str
 ) -> EnvironmentFactory | None:
     """``factory`` bound to the scenario read from ``scenario`` (when given), read here, before
-    any work, by the environment's ``load_scenario`` (which raises naming the file and field)."""
+    any work, by the environment's ``load_scenario`` (which raises naming the file and field): a
+    :func:`functools.partial` whose ``keywords["scenario"]`` is the scenario."""
     if scenario is None:
         return factory
     load = getattr(factory, "load_scenario", None)

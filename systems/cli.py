@@ -53,7 +53,7 @@ def scenario_option(parser: argparse.ArgumentParser) -> None:
         metavar="FILE",
         help="TOML file of overrides of the Grab-Strut scenario (fields of "
         "systems.scenario.GrabStrutScenario, e.g. [station.contact] stiffness_range = "
-        "[1e9, 1e9]; see the README) (default: the shipped scenario)",
+        "[1e9, 1e9]; see docs/drake-station.md) (default: the shipped scenario)",
     )
 
 

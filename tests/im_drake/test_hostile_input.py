@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from im_drake.checkpoint import Checkpoint
 from im_drake.cli import main
 from im_drake.design import ENUMERATION_LIMIT, design_count, enumerate_designs, optimal_design
 from im_drake.figures import figure_file_names
@@ -441,6 +442,30 @@ def test_a_drake_fault_from_a_scenario_is_the_primitives_failure_and_the_run_goe
     assert grasps and all(r["estimate"] == 0.0 for r in grasps)
     moves = [r for r in rows if r["event"] == "e4" and r["observations"] > 0]
     assert moves and any(r["estimate"] > 0.0 for r in moves)  # the rest of the task still ran
+
+
+@pytest.mark.drake
+def test_a_drake_run_is_not_resumed_with_another_scenario(
+    tmp_path: Path, capsys, monkeypatch
+) -> None:
+    pytest.importorskip("pydrake")
+    scenario = tmp_path / "stiff.toml"
+    scenario.write_text(STIFF)
+    out = tmp_path / "learn"
+    argv = learn(Path("grab-strut-drake"), out, "--env", "drake", "--runs", "1")
+    argv += ["--iterations", "1"]
+    with monkeypatch.context() as keep:
+        keep.setattr(Checkpoint, "remove", lambda self: None)  # as if interrupted at the end
+        code, _, stderr = run([*argv, "--scenario", str(scenario)], capsys)
+    assert code == 0, stderr
+    looser = tmp_path / "looser.toml"
+    looser.write_text("[grasp]\neps2 = 1.0\n")
+    for other in ([], ["--scenario", str(looser)]):
+        code, _, stderr = run([*argv, *other], capsys)
+        assert_one_line_error(code, stderr, "holds the checkpoint of another run")
+        assert "scenario" in stderr
+    code, stdout, _ = run([*argv, "--scenario", str(scenario)], capsys)
+    assert code == 0 and "resumed: 1 finished unit(s)" in stdout
 
 
 # -- figures of machines without a choice, or with many ---------------------------------------
