@@ -1,6 +1,6 @@
 """Benchmark of the HLSA on the paper's experiment, measured side by side in one process.
 
-Targets (issue 2): the paper's experiment (50 runs x 800 iterations) in at most 0.1 s of learning
+Targets: the paper's experiment (50 runs x 800 iterations) in at most 0.1 s of learning
 time and at least 50x faster than a plain per-step Python loop of the same algorithm; 10,000 runs
 x 800 iterations in at most 5 s.
 

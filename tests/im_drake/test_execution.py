@@ -210,7 +210,7 @@ def test_a_pool_worker_that_dies_stops_the_call_instead_of_hanging() -> None:
 
 
 @pytest.mark.drake
-def test_issue_11_row_1_unknown_drake_algorithm_with_two_workers_stops(tmp_path: Path) -> None:
+def test_an_unknown_drake_algorithm_with_two_workers_stops(tmp_path: Path) -> None:
     text = (ROOT / "im_drake" / "data" / "grab_strut_drake.toml").read_text()
     machine = tmp_path / "bad.toml"
     machine.write_text(text.replace("MSD4", "MSD5"))
@@ -535,7 +535,7 @@ def uninterrupted(tmp_path_factory) -> dict[str, object]:
 
 
 @pytest.mark.parametrize("moment", ["boundary", "middle"])
-def test_issue_11_row_10_learn_killed_with_sigkill_resumes_to_the_same_files(
+def test_learn_killed_with_sigkill_resumes_to_the_same_files(
     tmp_path: Path, uninterrupted, moment: str
 ) -> None:
     out = tmp_path / "out"
@@ -582,7 +582,7 @@ def test_a_stale_checkpoint_is_refused_and_restart_starts_afresh(tmp_path: Path,
         (signal.SIGINT, ["--cluster", "local:2"]),
     ],
 )
-def test_issue_11_row_10_interrupts_print_one_line_saying_how_to_resume(
+def test_interrupts_print_one_line_saying_how_to_resume(
     tmp_path: Path, sent: signal.Signals, where: list[str]
 ) -> None:
     out = tmp_path / "out"
@@ -602,7 +602,7 @@ def test_issue_11_row_10_interrupts_print_one_line_saying_how_to_resume(
 
 
 @pytest.mark.drake
-def test_issue_11_row_11_ctrl_c_during_primitive_with_two_workers_is_one_line() -> None:
+def test_ctrl_c_during_primitive_with_two_workers_is_one_line() -> None:
     process = subprocess.Popen(
         [sys.executable, "-m", "im_drake.cli", "primitive", "e2", "MSD4", "--episodes", "600"]
         + ["--workers", "2", "--no-progress"],
@@ -620,13 +620,11 @@ def test_issue_11_row_11_ctrl_c_during_primitive_with_two_workers_is_one_line() 
     assert stderr == "im-drake: interrupted; nothing was written\n"
 
 
-# -- output folders (issue 11) ------------------------------------------------------------------
+# -- output folders ----------------------------------------------------------------------------
 
 
 @pytest.mark.parametrize("case", ["file", "below-a-file", "unwritable"])
-def test_issue_11_row_5_learn_out_is_checked_before_any_work(
-    tmp_path: Path, capsys, case: str
-) -> None:
+def test_learn_out_is_checked_before_any_work(tmp_path: Path, capsys, case: str) -> None:
     a_file = tmp_path / "file"
     a_file.write_text("x")
     out = {"file": a_file, "below-a-file": a_file / "out", "unwritable": Path("/proc/im-drake")}
@@ -664,7 +662,7 @@ def test_an_empty_path_is_an_error_not_the_current_folder(
 
 
 @pytest.mark.drake
-def test_issue_11_row_5_replay_out_is_checked_before_any_work(tmp_path: Path, capsys) -> None:
+def test_replay_out_is_checked_before_any_work(tmp_path: Path, capsys) -> None:
     code = main(["replay", "--out", str(tmp_path)])
     error = capsys.readouterr().err
     assert (
@@ -672,7 +670,7 @@ def test_issue_11_row_5_replay_out_is_checked_before_any_work(tmp_path: Path, ca
     )
 
 
-def test_issue_11_row_7_a_run_replaces_exactly_its_own_files(tmp_path: Path, capsys) -> None:
+def test_a_run_replaces_exactly_its_own_files(tmp_path: Path, capsys) -> None:
     out = tmp_path / "out"
     small = ["--runs", "4", "--iterations", "20", "--no-progress", "--out", str(out)]
     assert main(["learn", "grab-strut", *small, "--observed", "--keep-runs"]) == 0
@@ -691,9 +689,7 @@ def test_issue_11_row_7_a_run_replaces_exactly_its_own_files(tmp_path: Path, cap
     assert not json.loads((out / "summary.json").read_text())["settings"]["observed"]
 
 
-def test_issue_11_row_17_keep_runs_at_a_huge_size_is_sized_before_work(
-    tmp_path: Path, capsys
-) -> None:
+def test_keep_runs_at_a_huge_size_is_sized_before_work(tmp_path: Path, capsys) -> None:
     check_keep_runs(MACHINE, ExperimentSettings(runs=10_000, iterations=800))
     warning = capsys.readouterr().err
     assert warning.startswith("im-drake: warning: --keep-runs: the trajectories of 10000 runs")

@@ -1,5 +1,5 @@
-"""Hostile input (issue "Hostile input and hostile size"): one regression test per row of its
-table that this file covers; each runs the CLI in-process and checks the one-line error (exit 2,
+"""Hostile input and hostile size: malformed machine, prior and scenario files, bad options and
+grammars of extreme size; each test runs the CLI in-process and checks the one-line error (exit 2,
 nothing written) or that the command works."""
 
 from __future__ import annotations
