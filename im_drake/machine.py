@@ -536,7 +536,9 @@ def _known(table: Mapping[str, Any], kind: str, where: _Where, prefix: str = "")
 
 def did_you_mean(key: str, known: Sequence[str]) -> str:
     """``"did you mean 'x'? "`` naming the known key closest to the unknown ``key`` (a typo), or
-    ``""`` when none is close."""
+    ``""`` when none is close or ``key`` is known (a right name in the wrong place)."""
+    if key in known:
+        return ""
     close = difflib.get_close_matches(key, known, n=1)
     return f"did you mean {close[0]!r}? " if close else ""
 

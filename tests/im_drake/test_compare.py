@@ -268,6 +268,7 @@ def test_strength_from_a_bound_is_clipped_and_shrinks_with_the_gap() -> None:
             "has no algorithm 'MSD5': did you mean 'MSD4'?",
         ),
         ("strenght = 4\n", "p.toml", "'strenght' is not a table: did you mean 'strength'?"),
+        ("e1 = 0.5\n", "p.toml", "'e1' is not a table: (a prior file holds 'strength' and one"),
         ("strength = -1\n", "p.toml", "strength must be a number >= 0"),
         ("[e1.PD\n", "p.toml", "not valid TOML"),
     ],
