@@ -140,7 +140,10 @@ def register(commands: argparse._SubParsersAction) -> None:
         ),
     )
     verify.add_argument(
-        "machine", metavar="MACHINE", help="machine file, or a shipped machine's name"
+        "machine",
+        type=path_argument,
+        metavar="MACHINE",
+        help="machine file, or a shipped machine's name",
     )
     verify.add_argument(
         "--learned",
@@ -189,8 +192,7 @@ def _primitive(arguments: argparse.Namespace) -> int:
     kept = None
     if arguments.out is not None:
         check_output_folder(arguments.out)
-        kept = checkpoint(arguments, arguments.out)
-        kept.context["scenario"] = repr(scenario)
+        kept = checkpoint(arguments, arguments.out, {"scenario": repr(scenario)})
     result = monte_carlo(
         functools.partial(PrimitiveTrials, scenario),
         [case],
@@ -352,6 +354,9 @@ def _analyze(arguments: argparse.Namespace) -> int:
             "R": storm.design.reliability,
         }
     (scratch / "optimum.json").write_text(strict_json(optimum) + "\n", encoding="utf-8")
+    # An earlier run's optimum.json goes first: killed while the files move in, the folder holds
+    # no optimum.json beside the checkpoint that resumes it, never one beside other files.
+    (arguments.out / "optimum.json").unlink(missing_ok=True)
     for name in sorted(written, key=lambda name: name == "optimum.json"):
         os.replace(scratch / name, arguments.out / name)
     kept.remove()

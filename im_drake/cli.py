@@ -144,8 +144,8 @@ def build_parser() -> argparse.ArgumentParser:
         "machine",
         type=path_argument,
         metavar="MACHINE.toml",
-        help="machine file (docs/machine-file.md), or a shipped machine: grab-strut (Table 1) "
-        "or grab-strut-drake (for --env drake)",
+        help="machine file (docs/machine-file.md), or a shipped machine: grab-strut (Table 1), "
+        "grab-strut-drake (for --env drake) or grab-strut-drake-table (its Monte Carlo table)",
     )
     learn.add_argument(
         "--runs", type=positive_int, default=50, help="independent runs (default: 50)"
@@ -394,9 +394,12 @@ def backend(arguments: argparse.Namespace) -> Backend:
     return chosen
 
 
-def checkpoint(arguments: argparse.Namespace, out: Path) -> Checkpoint:
-    """The checkpoint of a resumable command writing into ``out``."""
-    return Checkpoint(out / CHECKPOINT_FOLDER, restart=arguments.restart)
+def checkpoint(
+    arguments: argparse.Namespace, out: Path, context: dict[str, object] | None = None
+) -> Checkpoint:
+    """The checkpoint of a resumable command writing into ``out``; ``context`` joins its
+    fingerprint (what else makes the run this run, e.g. its scenario)."""
+    return Checkpoint(out / CHECKPOINT_FOLDER, restart=arguments.restart, context=context)
 
 
 def print_resumed(kept: Checkpoint) -> None:
@@ -593,7 +596,9 @@ def _learn(arguments: argparse.Namespace) -> int:
     schedule = _schedule(machine, arguments)
     if not 0.0 < arguments.forgetting <= 1.0:
         raise UsageError(f"--forgetting must be in (0, 1], got {arguments.forgetting}")
-    factory = with_scenario(environment_factory(arguments.env), arguments.scenario, arguments.env)
+    factory, scenario = with_scenario(
+        environment_factory(arguments.env), arguments.scenario, arguments.env
+    )
     if factory is None and not machine.has_reliabilities:
         simulated = ", ".join(_environment_names())
         raise UsageError(
@@ -618,9 +623,10 @@ def _learn(arguments: argparse.Namespace) -> int:
     if arguments.keep_runs:
         check_keep_runs(machine, settings)
     check_record_memory(machine, settings, episodes=factory is not None)
-    kept = checkpoint(arguments, arguments.out)
-    if arguments.scenario is not None:  # a run resumed with another scenario is another run
-        kept.context["scenario"] = repr(factory.keywords["scenario"])
+    # A run resumed with another scenario would be another run.
+    kept = checkpoint(
+        arguments, arguments.out, {} if scenario is None else {"scenario": repr(scenario)}
+    )
     result = run_experiment(
         machine,
         settings,
@@ -807,18 +813,19 @@ def _write_folder(out: Path, write: Callable[[Path], list[Path]]) -> list[Path]:
 
 def with_scenario(
     factory: EnvironmentFactory | None, scenario: Path | None, env: str
-) -> EnvironmentFactory | None:
+) -> tuple[EnvironmentFactory | None, object | None]:
     """``factory`` bound to the scenario read from ``scenario`` (when given), read here, before
-    any work, by the environment's ``load_scenario`` (which raises naming the file and field): a
-    :func:`functools.partial` whose ``keywords["scenario"]`` is the scenario."""
+    any work, by the environment's ``load_scenario`` (which raises naming the file and field),
+    and that scenario (None without ``scenario``)."""
     if scenario is None:
-        return factory
+        return factory, None
     load = getattr(factory, "load_scenario", None)
     if load is None:
         raise UsageError(f"--scenario: the {env} environment takes no scenario (use --env drake)")
-    bound = functools.partial(factory, scenario=load(scenario))
+    loaded = load(scenario)
+    bound = functools.partial(factory, scenario=loaded)
     bound.name = getattr(factory, "name", env)  # type: ignore[attr-defined]
-    return bound
+    return bound, loaded
 
 
 def _state(machine: Machine, text: str, option: str) -> int:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import csv
 import json
 import math
+import os
 
 import numpy as np
 import pytest
@@ -48,7 +49,9 @@ def test_missing_model_and_bad_values_are_errors() -> None:
 
 
 @pytest.mark.drake
-def test_analyze_writes_the_table_the_optima_and_the_storm_models(tmp_path, capsys) -> None:
+def test_analyze_writes_the_table_the_optima_and_the_storm_models(
+    tmp_path, capsys, monkeypatch
+) -> None:
     pytest.importorskip("pydrake")
     import stormpy
 
@@ -56,6 +59,7 @@ def test_analyze_writes_the_table_the_optima_and_the_storm_models(tmp_path, caps
 
     out = tmp_path / "analyze"
     argv = ["analyze", "--episodes", "2", "--workers", "2", "--out", str(out), "--no-progress"]
+    argv += ["--cache", str(tmp_path / "monte-carlo.npz")]
     assert main(argv) == 0
     stdout = capsys.readouterr().out
     assert "rows agree; the bound holds in" in stdout
@@ -77,6 +81,21 @@ def test_analyze_writes_the_table_the_optima_and_the_storm_models(tmp_path, caps
         text = (out / f"grab-strut-drake-{state}.prism").read_text()
         assert "R_e2_MSD4_prior" in text and text.startswith("// MDP")
         stormpy.parse_prism_program(str(out / f"grab-strut-drake-{state}.prism"))
+
+    # Run again (from the cache) and killed while its files move in: the earlier optimum.json,
+    # the mark of a finished run, is gone before any new file lands beside it.
+    moves: list[str] = []
+    replace = os.replace
+
+    def killed_at_the_second_move(source, target) -> None:
+        moves.append(str(target))
+        if len(moves) == 2:
+            raise KeyboardInterrupt
+        replace(source, target)
+
+    monkeypatch.setattr(os, "replace", killed_at_the_second_move)
+    assert main(argv) != 0
+    assert len(moves) == 2 and not (out / "optimum.json").exists()
 
 
 @pytest.mark.drake

@@ -1,7 +1,6 @@
 """The execution backend: the same numbers serial, on the pool and on a real Dask cluster; a Dask
 worker killed mid-job; an unreachable scheduler; worker start-up errors; checkpoints and resume
-after SIGKILL; stale and damaged checkpoints; interrupts (and the issue-11 rows of this
-machinery)."""
+after SIGKILL; stale and damaged checkpoints; interrupts; output folders and paths."""
 
 from __future__ import annotations
 
@@ -640,14 +639,23 @@ def test_learn_out_is_checked_before_any_work(tmp_path: Path, capsys, case: str)
 @pytest.mark.parametrize(
     "argv",
     [
-        ["learn", "grab-strut", "--out", ""],
         ["reproduce", "--out", ""],
-        ["compare", "grab-strut", "--schemes", "fu", "--out", ""],
-        ["verify", "grab-strut", "--out", ""],
-        ["analyze", "--out", ""],
-        ["report", "--out", ""],
-        ["replay", "--out", ""],
         ["learn", "", "--out", "run"],
+        *(
+            ["learn", "grab-strut", "--out", "run", option, ""]
+            for option in ("--prior", "--scenario", "--out")
+        ),
+        ["compare", "", "--out", "run"],
+        *(
+            ["compare", "grab-strut", "--schemes", "fu", "--out", "run", option, ""]
+            for option in ("--truth", "--prior", "--out")
+        ),
+        *(["analyze", option, ""] for option in ("--out", "--learned", "--cache")),
+        *(["primitive", "e1", "PI", option, ""] for option in ("--scenario", "--out")),
+        *(["report", option, ""] for option in ("--out", "--notebooks")),
+        ["verify", ""],
+        *(["verify", "grab-strut", option, ""] for option in ("--learned", "--out")),
+        *(["replay", option, ""] for option in ("--out", "--scenario")),
     ],
 )
 def test_an_empty_path_is_an_error_not_the_current_folder(
