@@ -106,14 +106,14 @@ INVALID = {
         VALID + '\n[events.e7]\ndescription = "idle"\n',
         r"\[events\.e7\] event 'e7' has no algorithm",
     ),
-    "event used by no production": (
+    "events used by no production": (
         VALID.replace(
             "[grammar]",
-            '[events.e7]\ndescription = "idle"\n'
-            "[events.e7.algorithms.A]\ncost = 0.0\nreliability = [1.0, 1.0]\n\n[grammar]",
+            "[events.e7.algorithms.A]\ncost = 0.0\nreliability = [1.0, 1.0]\n"
+            "[events.e8.algorithms.A]\ncost = 0.0\nreliability = [1.0, 1.0]\n\n[grammar]",
         ),
-        r"\[events\.e7\] event\(s\) 'e7' declared but used by no production of the grammar: "
-        r"use each in a production or remove its \[events\.ID\] table",
+        r"\[events\.e7\] event\(s\) 'e7', 'e8' declared but used by no production of the "
+        r"grammar: use each in a production or remove its \[events\.ID\] table",
     ),
     "unreachable non-terminal": (
         edit("productions = [", 'productions = [\n  { lhs = "Z", rhs = ["e1"], p = 1.0 },'),
