@@ -2,7 +2,7 @@
 (certified and distribution-free; all algorithms, both lights states, every pose source), the
 off-line optimal designs, and Storm's checks.
 
-Target (issues 4 and 12): under 30 s in all on one core, judged on the process's CPU time (the
+Target: under 30 s in all on one core, judged on the process's CPU time (the
 wall time is printed beside it: on a loaded machine it is the larger). Run:
 ``OMP_NUM_THREADS=1 python3 benchmarks/bench_analysis.py``.
 """

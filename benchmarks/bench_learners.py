@@ -1,4 +1,4 @@
-"""Benchmark of the learning schemes: each figure of the learners' issue beside its target.
+"""Benchmark of the learning schemes: each learning target beside its figure.
 
 On the shipped conditional table of the Drake machine (``grab-strut-drake-table``: the Drake Monte
 Carlo's reliabilities, grasps conditional on the pose source), every scheme with context keying

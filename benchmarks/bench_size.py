@@ -4,7 +4,7 @@ Each machine is generated into a temporary folder and learned as a user would ru
 per machine: ``python3 -m im_drake.cli learn MACHINE --runs 5 --iterations 50 --out DIR`` (load,
 learn, write curves.csv, summary.json and the figures, print the optimum). Its wall time, CPU time
 (user + system, of that process alone: ``os.wait4``) and peak resident memory (``ru_maxrss``) are
-printed beside the targets of the hostile-input issue:
+printed beside their targets:
 
 - a grammar of 10^5 tasks (a chain of 17 binary choices: 2^17 = 131,072 tasks, each of 17 events),
   and one task of 20 events with 4 algorithms each (4^20 designs): <= 10 s and <= 1 GB each;

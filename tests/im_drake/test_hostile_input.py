@@ -83,7 +83,7 @@ def strict_loads(text: str) -> object:
     return json.loads(text, parse_constant=refuse)
 
 
-# -- row 4 ------------------------------------------------------------------------------------
+# -- deep grammars -----------------------------------------------------------------------------
 
 
 def chain(levels: int, cyclic: bool = False) -> str:
@@ -101,7 +101,7 @@ def chain(levels: int, cyclic: bool = False) -> str:
     )
 
 
-def test_row_04_deep_grammar_loads(tmp_path: Path, capsys) -> None:
+def test_deep_grammar_loads(tmp_path: Path, capsys) -> None:
     assert sys.getrecursionlimit() <= 1000 * 3  # so a recursive derivation would fail here
     machine = parse_machine(chain(3000))
     (task,) = machine.grammar.tasks()
@@ -114,10 +114,10 @@ def test_row_04_deep_grammar_loads(tmp_path: Path, capsys) -> None:
     assert code == 0 and (tmp_path / "out" / "summary.json").is_file()
 
 
-# -- row 6 ------------------------------------------------------------------------------------
+# -- state names unsafe in file names ----------------------------------------------------------
 
 
-def test_row_06_state_names_unsafe_in_file_names_give_distinct_safe_figures(
+def test_state_names_unsafe_in_file_names_give_distinct_safe_figures(
     tmp_path: Path, capsys
 ) -> None:
     assert figure_file_names(["lights-on", "lights-off"]) == [
@@ -146,7 +146,7 @@ def test_row_06_state_names_unsafe_in_file_names_give_distinct_safe_figures(
     assert not (tmp_path / "nul").exists()
 
 
-# -- row 9 ------------------------------------------------------------------------------------
+# -- reserved separators in names --------------------------------------------------------------
 
 
 @pytest.mark.parametrize(
@@ -163,7 +163,7 @@ def test_row_06_state_names_unsafe_in_file_names_give_distinct_safe_figures(
         ({"start": "S\\tT"}, "non-terminal 'S\\tT' holds white space"),
     ],
 )
-def test_row_09_reserved_separators_in_names_are_refused_at_load(
+def test_reserved_separators_in_names_are_refused_at_load(
     tmp_path: Path, capsys, overrides: dict[str, str], fragment: str
 ) -> None:
     path = tmp_path / "m.toml"
@@ -177,7 +177,7 @@ def test_row_09_reserved_separators_in_names_are_refused_at_load(
     assert not (tmp_path / "deep").exists()
 
 
-# -- row 12 -----------------------------------------------------------------------------------
+# -- malformed learning summaries --------------------------------------------------------------
 
 
 @pytest.mark.drake
@@ -194,7 +194,7 @@ def test_row_09_reserved_separators_in_names_are_refused_at_load(
         ),
     ],
 )
-def test_row_12_analyze_learned_with_a_malformed_summary_is_one_line(
+def test_analyze_learned_with_a_malformed_summary_is_one_line(
     tmp_path: Path, capsys, summary: str, fragment: str
 ) -> None:
     pytest.importorskip("pydrake")
@@ -207,7 +207,7 @@ def test_row_12_analyze_learned_with_a_malformed_summary_is_one_line(
     assert not out.exists()
 
 
-# -- row 14 -----------------------------------------------------------------------------------
+# -- numbers that overflow J; strict JSON ------------------------------------------------------
 
 
 @pytest.mark.parametrize(
@@ -218,7 +218,7 @@ def test_row_12_analyze_learned_with_a_malformed_summary_is_one_line(
         ({"cost": "1e300"}, "[events.e1.algorithms.A.cost] must be <= 1e+06"),
     ],
 )
-def test_row_14_numbers_that_overflow_J_are_refused_naming_the_limit(
+def test_numbers_that_overflow_J_are_refused_naming_the_limit(
     tmp_path: Path, capsys, overrides: dict[str, str], fragment: str
 ) -> None:
     path = tmp_path / "m.toml"
@@ -228,7 +228,7 @@ def test_row_14_numbers_that_overflow_J_are_refused_naming_the_limit(
     assert not (tmp_path / "out").exists()
 
 
-def test_row_14_json_outputs_are_strict(tmp_path: Path, capsys) -> None:
+def test_json_outputs_are_strict(tmp_path: Path, capsys) -> None:
     document = {"a": math.nan, "b": [math.inf, -math.inf, 1.5], "c": {"d": 2, "e": True}}
     assert strict_loads(strict_json(document)) == {
         "a": None,
@@ -246,10 +246,10 @@ def test_row_14_json_outputs_are_strict(tmp_path: Path, capsys) -> None:
     assert all(row["cost_se"] is None for row in summary["final"]["shared"])
 
 
-# -- row 15 -----------------------------------------------------------------------------------
+# -- binary files and argument errors ----------------------------------------------------------
 
 
-def test_row_15_a_binary_machine_file_is_named(tmp_path: Path, capsys) -> None:
+def test_a_binary_machine_file_is_named(tmp_path: Path, capsys) -> None:
     path = tmp_path / "latin1.toml"
     path.write_bytes(machine_text().replace('"move"', '"d\xe9placer"').encode("latin-1"))
     code, _, stderr = run(learn(path, tmp_path / "out"), capsys)
@@ -276,7 +276,7 @@ def test_row_15_a_binary_machine_file_is_named(tmp_path: Path, capsys) -> None:
         (["replay", "--seed", "x"], "argument --seed: expected a whole number"),
     ],
 )
-def test_row_15_argument_errors_are_one_line_naming_the_option(
+def test_argument_errors_are_one_line_naming_the_option(
     capsys, argv: list[str], fragment: str
 ) -> None:
     code, stdout, stderr = run(argv, capsys)
@@ -284,17 +284,17 @@ def test_row_15_argument_errors_are_one_line_naming_the_option(
     assert "usage:" not in stderr and " learn: error" not in stderr and not stdout
 
 
-# -- row 16 -----------------------------------------------------------------------------------
+# -- options, state names, unknown keys, designs -----------------------------------------------
 
 
-def test_row_16_switch_at_beyond_iterations_is_an_error(tmp_path: Path, capsys) -> None:
+def test_switch_at_beyond_iterations_is_an_error(tmp_path: Path, capsys) -> None:
     argv = learn(Path("grab-strut"), tmp_path / "out", "--switch-at", "4")
     code, _, stderr = run(argv, capsys)
     assert_one_line_error(code, stderr, "--switch-at 4 must be below --iterations 4")
     assert not (tmp_path / "out").exists()
 
 
-def test_row_16_a_state_named_like_an_index_is_picked_by_name(tmp_path: Path, capsys) -> None:
+def test_a_state_named_like_an_index_is_picked_by_name(tmp_path: Path, capsys) -> None:
     path = tmp_path / "m.toml"
     path.write_text(machine_text(states='["1", "0"]'))
     for state, expected in (("1", "1"), ("0", "0")):
@@ -321,7 +321,7 @@ def test_row_16_a_state_named_like_an_index_is_picked_by_name(tmp_path: Path, ca
         ("[machin]", "unknown key 'machin': did you mean 'machine'?"),
     ],
 )
-def test_row_16_unknown_keys_are_errors_with_a_suggestion(
+def test_unknown_keys_are_errors_with_a_suggestion(
     tmp_path: Path, capsys, extra: str, fragment: str
 ) -> None:
     path = tmp_path / "m.toml"
@@ -331,7 +331,7 @@ def test_row_16_unknown_keys_are_errors_with_a_suggestion(
     assert not (tmp_path / "out").exists()
 
 
-def test_row_16_every_known_key_is_accepted() -> None:
+def test_every_known_key_is_accepted() -> None:
     assert parse_machine(machine_text()).event("e1").algorithms[0].name == "A"
     assert load_machine().name == "grab-strut" and load_machine("grab-strut-drake").rho == 0.5
     assert load_machine("grab-strut-drake-table").event("e2").context is not None
@@ -339,7 +339,7 @@ def test_row_16_every_known_key_is_accepted() -> None:
 
 @pytest.mark.drake
 @pytest.mark.parametrize("design", ["", "   "])
-def test_row_16_replay_refuses_an_empty_design(tmp_path: Path, capsys, design: str) -> None:
+def test_replay_refuses_an_empty_design(tmp_path: Path, capsys, design: str) -> None:
     pytest.importorskip("pydrake")
     out = tmp_path / "episode.html"
     code, _, stderr = run(["replay", "--design", design, "--out", str(out)], capsys)
@@ -347,7 +347,7 @@ def test_row_16_replay_refuses_an_empty_design(tmp_path: Path, capsys, design: s
     assert not out.exists()
 
 
-# -- row 18 -----------------------------------------------------------------------------------
+# -- learning caches are data ------------------------------------------------------------------
 
 
 class _Planted:
@@ -361,7 +361,7 @@ class _Planted:
 
 
 @pytest.mark.drake
-def test_row_18_learning_caches_are_data_never_code(tmp_path: Path) -> None:
+def test_learning_caches_are_data_never_code(tmp_path: Path) -> None:
     pytest.importorskip("pydrake")
     from analysis import drake_learning
 
@@ -377,7 +377,7 @@ def test_row_18_learning_caches_are_data_never_code(tmp_path: Path) -> None:
         drake_learning.drake_learning("event", 1, 2, cache=corrupt)
 
 
-# -- Drake faults from a scenario file ------------------------------------------------------------
+# -- Drake faults from a scenario file ---------------------------------------------------------
 
 STIFF = "[station.contact]\nstiffness_range = [1e12, 1e12]\n"
 """A pad stiffness so high that the grasp's error-controlled integrator fails (step below its
@@ -468,7 +468,7 @@ def test_a_drake_run_is_not_resumed_with_another_scenario(
     assert code == 0 and "resumed: 1 finished unit(s)" in stdout
 
 
-# -- figures of machines without a choice, or with many ---------------------------------------
+# -- figures of machines without a choice, or with many ----------------------------------------
 
 
 def wide(events: int, algorithms: int) -> str:
@@ -501,10 +501,10 @@ def test_figures_of_a_machine_without_a_choice_and_of_one_with_many_decisions(
     assert "(the first 12 decisions; 3 more in curves.csv)" in figure.texts[0].get_text()
 
 
-# -- hostile size (rows 2, 3, 8, 13) ------------------------------------------------------------
+# -- hostile size ------------------------------------------------------------------------------
 
 
-def test_row_02_a_grammar_beyond_the_task_limit_is_refused_naming_its_count(
+def test_a_grammar_beyond_the_task_limit_is_refused_naming_its_count(
     tmp_path: Path, capsys
 ) -> None:
     path = tmp_path / "chain20.toml"
@@ -519,7 +519,7 @@ def test_row_02_a_grammar_beyond_the_task_limit_is_refused_naming_its_count(
     assert code == 0 and "optimum" in stdout
 
 
-def test_row_03_twenty_events_of_four_algorithms_find_their_optimum_without_listing(
+def test_twenty_events_of_four_algorithms_find_their_optimum_without_listing(
     tmp_path: Path, capsys
 ) -> None:
     machine = parse_machine(wide_task(20, 4))
@@ -561,7 +561,7 @@ def test_the_front_search_equals_the_enumeration_with_and_without_contexts(
         assert found.label == optimum.label
 
 
-def test_row_13_ten_thousand_algorithms_on_one_event(tmp_path: Path, capsys) -> None:
+def test_ten_thousand_algorithms_on_one_event(tmp_path: Path, capsys) -> None:
     path = tmp_path / "many.toml"
     path.write_text(wide_task(1, 10_000))
     machine = parse_machine(path.read_text())
@@ -571,7 +571,7 @@ def test_row_13_ten_thousand_algorithms_on_one_event(tmp_path: Path, capsys) -> 
     assert code == 0 and "e0(A0)" in stdout
 
 
-def test_row_08_an_event_with_many_algorithms_draws_its_best_and_says_what_is_left_out(
+def test_an_event_with_many_algorithms_draws_its_best_and_says_what_is_left_out(
     tmp_path: Path,
 ) -> None:
     from im_drake import ExperimentSettings, run_experiment
