@@ -331,19 +331,20 @@ def test_unusable_unit_files_are_removed_and_their_units_run_again(tmp_path: Pat
     assert sorted(p.name for p in folder.iterdir()) == names
 
 
-@pytest.mark.parametrize("kind", ["file", "folder"])
-def test_an_unusable_unit_file_that_cannot_be_removed_is_one_error_line(
-    tmp_path: Path, monkeypatch, capsys, kind: str
+@pytest.mark.parametrize("case", ["unit file", "unit folder", "restart"])
+def test_a_checkpoint_part_that_cannot_be_removed_is_one_error_line(
+    tmp_path: Path, monkeypatch, capsys, case: str
 ) -> None:
     learn = ["learn", "grab-strut", "--runs", "4", "--iterations", "5", "--no-progress"]
     with monkeypatch.context() as keep:
         keep.setattr(Checkpoint, "remove", lambda self: None)
         assert main([*learn, "--out", str(tmp_path)]) == 0
-    unit = tmp_path / ".checkpoint/unit-000000.npz"
-    if kind == "folder":  # a folder under a unit's name, not empty
+    folder = tmp_path / ".checkpoint"
+    unit = folder / "unit-000000.npz"
+    if case == "unit folder":  # a folder under a unit's name, not empty
         unit.unlink()
         (unit / "inside").mkdir(parents=True)
-    else:
+    elif case == "unit file":
         unit.write_bytes(b"damaged")
     before = {path: path.read_bytes() for path in tmp_path.rglob("*") if path.is_file()}
 
@@ -353,42 +354,24 @@ def test_an_unusable_unit_file_that_cannot_be_removed_is_one_error_line(
     monkeypatch.setattr("im_drake.checkpoint.shutil.rmtree", refuse)
     monkeypatch.setattr(Path, "unlink", refuse)
     capsys.readouterr()
-    assert main([*learn, "--out", str(tmp_path)]) == 2
+    restart = ["--restart"] if case == "restart" else []
+    assert main([*learn, "--out", str(tmp_path), *restart]) == 2
     error = capsys.readouterr().err
     assert error.count("\n") == 1 and "Traceback" not in error
+    what = (
+        f"{folder}: the checkpoint to discard (--restart)"
+        if case == "restart"
+        else f"{unit}: an unusable unit file of the checkpoint"
+    )
     assert (
-        f"{unit}: an unusable unit file of the checkpoint, and it cannot be removed (Permission "
-        "denied); remove it by hand, or give another --out"
+        f"{what}, and it cannot be removed (Permission denied); remove it by hand, or give "
+        "another --out"
     ) in error
     assert {path: path.read_bytes() for path in tmp_path.rglob("*") if path.is_file()} == before
-
-
-def test_a_checkpoint_that_cannot_be_discarded_is_one_error_line(
-    tmp_path: Path, monkeypatch, capsys
-) -> None:
-    learn = ["learn", "grab-strut", "--runs", "4", "--iterations", "5", "--no-progress"]
-    with monkeypatch.context() as keep:
-        keep.setattr(Checkpoint, "remove", lambda self: None)
-        assert main([*learn, "--out", str(tmp_path)]) == 0
-    folder = tmp_path / ".checkpoint"
-    before = {path: path.read_bytes() for path in tmp_path.rglob("*") if path.is_file()}
-
-    def refuse(path: Path, *arguments: object, **keywords: object) -> None:
-        raise PermissionError(errno.EACCES, "Permission denied", str(path))
-
-    monkeypatch.setattr("im_drake.checkpoint.shutil.rmtree", refuse)
-    capsys.readouterr()
-    assert main([*learn, "--out", str(tmp_path), "--restart"]) == 2
-    error = capsys.readouterr().err
-    assert error.count("\n") == 1 and "Traceback" not in error
-    assert (
-        f"{folder}: the checkpoint to discard (--restart), and it cannot be removed (Permission "
-        "denied); remove it by hand, or give another --out"
-    ) in error
-    assert {path: path.read_bytes() for path in tmp_path.rglob("*") if path.is_file()} == before
-    stale = Checkpoint(folder, discard_stale=True)  # a cache's, after its inputs changed
-    with pytest.raises(CheckpointError, match="the checkpoint of another run, to discard, and it"):
-        stale.open({"command": "another"}, units=1)
+    if case == "restart":
+        stale = Checkpoint(folder, discard_stale=True)  # a cache's, after its inputs changed
+        with pytest.raises(CheckpointError, match="the checkpoint of another run, to discard, and"):
+            stale.open({"command": "another"}, units=1)
 
 
 def test_kept_experiment_units_of_other_arrays_are_run_again(tmp_path: Path, monkeypatch) -> None:
