@@ -544,8 +544,8 @@ def did_you_mean(key: str, known: Sequence[str]) -> str:
 
 
 def _check_events_used(machine: Machine, where: _Where) -> None:
-    """Raise naming the first declared event that no production uses (it would never run, and a
-    grammar that misspells it would go unnoticed)."""
+    """Raise naming every declared event that no production uses (placed at the first one's
+    table): such an event would never run."""
     used = {symbol for production in machine.grammar.productions for symbol in production.rhs}
     unused = [event.id for event in machine.events if event.id not in used]
     if unused:
