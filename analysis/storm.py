@@ -170,7 +170,10 @@ class LearnedVerification:
 
     @property
     def objective_gap(self) -> float:
-        """Expected J of the learned machine minus the optimal design's J (>= 0 up to rounding)."""
+        """Expected J of the learned machine minus the optimal design's J: >= 0 up to rounding,
+        except where a task holds an event with a context twice, whose occurrences the learned
+        machine may translate by different algorithms (a design per event cannot); it is never
+        below the optimum per occurrence."""
         return self.expected_objective - self.optimum.objective
 
 
@@ -185,8 +188,9 @@ def verify_learned(
 ) -> LearnedVerification:
     """Check the learned machine's DTMC with Storm: success probability, expected cost and J, and
     the given PCTL properties, next to the learned machine's most probable design
-    (:func:`most_probable_design`) and the enumeration's optimum per event (what the HLSA can
-    reach); every occurrence is scored in its own context."""
+    (:func:`most_probable_design`) and the enumeration's optimum per event (what the HLSA
+    converges to, but for an event with a context that occurs twice in a task: see
+    :attr:`LearnedVerification.objective_gap`); every occurrence is scored in its own context."""
     weight = check_rho(machine, rho)
     state_index = machine.state_index(state)
     reliabilities = conditional_reliabilities(machine, state_index, source)

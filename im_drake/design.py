@@ -12,9 +12,12 @@ independently given their contexts, so
 Two readings of the design space (the ``per`` argument):
 
 - ``per="event"`` (default): one algorithm per event, the same at each of its occurrences. These
-  are exactly the designs the HLSA can converge to: its Coordination level has one learning
-  automaton per event, so an event that occurs twice in a task (``e1`` and ``e4`` in Grab-Strut)
-  is translated by the algorithm that automaton settles on, at both occurrences.
+  are the designs the HLSA can converge to: its Coordination level has one learning automaton
+  per event, so an event that occurs twice in a task (``e1`` and ``e4`` in Grab-Strut) is
+  translated by the algorithm that automaton settles on, at both occurrences. (Keyed by
+  context, it has one automaton per learning key: an event with a context that occurs twice in
+  a task, in two keys, may be translated by two algorithms there. No shipped machine has such a
+  task.)
 - ``per="occurrence"``: an algorithm per occurrence (``e1(PD) ... e1(PI)`` allowed). A superset
   of the above, so its optimum is never worse; it is what a planner free of the HLSA's structure
   could choose.

@@ -6,6 +6,7 @@ import itertools
 import json
 import math
 import re
+import tomllib
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -541,7 +542,53 @@ def test_learned_dtmc_on_random_machines_with_contexts(
     assert check.expected_cost == pytest.approx(cost, abs=1e-9)
     assert check.expected_objective == pytest.approx(1 - success + machine.rho * cost, abs=1e-9)
     assert check.optimum.choice == optimal_design(machine, state).choice
-    assert check.objective_gap >= -1e-9
+    # A learned machine is a mixture of designs per occurrence, so never better than their best;
+    # it is never better than the best design per event unless an event with a context occurs
+    # twice in a task (see the next test).
+    per_occurrence = optimal_design(machine, state, per="occurrence")
+    assert check.expected_objective >= per_occurrence.objective - 1e-9
+    if not _repeats_an_event_with_a_context(machine):
+        assert check.objective_gap >= -1e-9
+
+
+def _repeats_an_event_with_a_context(machine: Machine) -> bool:
+    """Whether some task holds an event with a context twice: its occurrences may be scored in
+    two contexts, where a learned machine may translate them by two algorithms and a design per
+    event cannot."""
+    with_context = [e.id for e in machine.events if e.context is not None]
+    return any(t.events.count(e) > 1 for t in machine.grammar.tasks() for e in with_context)
+
+
+REPEATED_IN_TWO_CONTEXTS = """
+[machine]
+name = "repeated"
+rho = 0.0
+[events.e1.context]
+values = { after = ["m"], first = [] }
+[events.e1.algorithms.A]
+cost = 0.0
+reliability = { first = [1.0], after = [0.0] }
+[events.e1.algorithms.B]
+cost = 0.0
+reliability = { first = [0.0], after = [1.0] }
+[events.m.algorithms.X]
+cost = 0.0
+reliability = [1.0]
+[grammar]
+start = "S"
+productions = [{ lhs = "S", rhs = ["e1", "m", "e1"], p = 1.0 }]
+"""
+"""e1 before and after m: A succeeds only first, B only after, so every design per event fails."""
+
+
+def test_a_learned_machine_beats_the_design_per_event_when_an_event_repeats_in_two_contexts():
+    machine = machine_from_dict(tomllib.loads(REPEATED_IN_TWO_CONTEXTS))
+    assert optimal_design(machine, 0).objective == pytest.approx(1.0)
+    assert optimal_design(machine, 0, per="occurrence").objective == pytest.approx(0.0)
+    algorithms = {("e1", "", "A"): 0.5, ("e1", "", "B"): 0.5, ("m", "", "X"): 1.0}
+    check = verify_learned(machine, 0, Learned({"S -> e1 m e1": 1.0}, algorithms, "event"))
+    assert check.success_probability == pytest.approx(0.25)  # A first, then B
+    assert check.objective_gap == pytest.approx(-0.25)
 
 
 SHARED_CONTEXT = """
