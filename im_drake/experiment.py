@@ -572,13 +572,18 @@ def _usable(
 ) -> Callable[[int, Record], bool]:
     """Whether a record kept in a checkpoint (perhaps damaged) can be unit ``index``'s, of
     ``sizes[index]`` runs: the arrays :func:`_encode` writes (``trajectories`` among them or not),
-    floats of the shapes the engine gives, and executions as text that decodes."""
-    learner = settings.make_learner(machine, 1)
-    *cells, _ = learner.snapshot().shape
-    *algorithms, _ = learner.learned()[0].shape
+    floats of the shapes the engine gives, and executions as text that decodes. The engine's
+    shapes come from a one-run learner built at the first kept unit (a fresh run has none)."""
+
+    @functools.cache
+    def engine_shapes() -> tuple[tuple[int, ...], tuple[int, ...]]:
+        """The engine's cells and algorithms, without the runs axis."""
+        learner = settings.make_learner(machine, 1)
+        return learner.snapshot().shape[:-1], learner.learned()[0].shape[:-1]
 
     def usable(index: int, record: Record) -> bool:
         runs = sizes[index]
+        cells, algorithms = engine_shapes()
         shapes = {
             "moments": (settings.iterations, 2, *cells),
             "final": (*cells, runs),
