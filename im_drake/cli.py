@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import functools
+import gc
 import json
 import os
 import re
@@ -66,6 +67,7 @@ class Parser(argparse.ArgumentParser):
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    unraisable = sys.unraisablehook
     try:
         arguments = build_parser().parse_args(argv)
         with stop_on_sigterm():
@@ -74,12 +76,26 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"im-drake: error: {one_line(str(error))}", file=sys.stderr)
         return 2
     except Interrupted as stop:
+        sys.unraisablehook = _ignore_unraisable
         print(f"im-drake: {stop}", file=sys.stderr)
         return 130
     except KeyboardInterrupt as stop:
+        sys.unraisablehook = _ignore_unraisable
         how = "terminated" if isinstance(stop, Terminated) else "interrupted"
         print(f"im-drake: {how}; nothing was written", file=sys.stderr)
         return 130
+    finally:
+        if sys.unraisablehook is _ignore_unraisable:
+            # The interrupt's traceback held the frames it stopped; they are freed on leaving the
+            # handler (and here, those in reference cycles) before the hook is put back.
+            gc.collect()
+            sys.unraisablehook = unraisable
+
+
+def _ignore_unraisable(_: object) -> None:
+    """After an interrupt, the errors of objects it left half-built as they are freed: an
+    interrupt inside ``zipfile.ZipFile.__init__`` (numpy writing a unit or an output) leaves one
+    whose ``__del__`` fails, which Python would print after the command's one line."""
 
 
 def one_line(message: str) -> str:

@@ -583,6 +583,43 @@ def test_interrupts_print_one_line_saying_how_to_resume(
     assert [p.name for p in out.iterdir()] == [".checkpoint"]
 
 
+INTERRUPTED_IN_ZIPFILE = (
+    "import sys, zipfile, im_drake.experiment as e; e.TABLE_CHUNK_RUNS = 20\n"
+    "original, calls = zipfile.ZipFile.__init__, []\n"
+    "def stopped(self, file, *args, **kwargs):\n"
+    "    calls.extend([file] if kwargs.get('mode') == 'w' else [])  # numpy writing an .npz\n"
+    "    if len(calls) == 3:  # the third unit: Ctrl-C arrives once the file is open\n"
+    "        self.fp = file\n"
+    "        raise KeyboardInterrupt\n"
+    "    original(self, file, *args, **kwargs)\n"
+    "zipfile.ZipFile.__init__ = stopped\n"
+    "from im_drake.cli import main; sys.exit(main(sys.argv[1:]))"
+)
+"""A learn command that Ctrl-C stops inside ``zipfile.ZipFile.__init__`` while numpy writes its
+third unit, as a signal can: the half-built ZipFile fails in ``__del__`` when it is freed."""
+
+
+def test_an_interrupt_inside_a_unit_write_is_still_one_line(tmp_path: Path) -> None:
+    out = tmp_path / "out"
+    stopped = subprocess.run(
+        [sys.executable, "-c", INTERRUPTED_IN_ZIPFILE, *LEARN, "--out", str(out)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        env={**os.environ, "PYTHONPATH": str(ROOT)},
+    )
+    assert stopped.returncode == 130
+    assert stopped.stderr.count("\n") == 1, stopped.stderr
+    assert stopped.stderr.startswith("im-drake: interrupted; 2 of 40 units are kept")
+    assert sorted(p.name for p in (out / ".checkpoint").glob("unit-*")) == [
+        "unit-000000.npz",
+        "unit-000001.npz",
+    ]
+    resumed = _finish([*LEARN, "--out", str(out)])
+    assert resumed.returncode == 0, resumed.stderr
+    assert "resumed: 2 finished unit(s)" in resumed.stdout
+
+
 @pytest.mark.drake
 def test_ctrl_c_during_primitive_with_two_workers_is_one_line() -> None:
     process = subprocess.Popen(
