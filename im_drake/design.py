@@ -44,6 +44,7 @@ from typing import Literal
 
 import numpy as np
 
+from im_drake.hierarchy import VALUE_KEYING, Hierarchy
 from im_drake.machine import Event, Machine, MachineError, Task
 
 Per = Literal["event", "occurrence"]
@@ -360,7 +361,17 @@ def optimal_design(
 ) -> Design:
     """The least-J design in ``state`` (the first in file order among ties).
 
-    Up to :data:`ENUMERATION_LIMIT` designs: every design is scored in numpy (the same design as
+    ``per="event"``: the design the HLSA's decision rule takes on the true reliabilities
+    (:meth:`Hierarchy.decide <im_drake.hierarchy.Hierarchy.decide>`, the one function the
+    learners apply to their estimates; docs/design.md, "Decisions for what follows"): the tasks
+    and the algorithms of the context sources are searched, every other event takes its
+    algorithm of least ``1 - R + rho C`` in its context. It is the least J of
+    :func:`enumerate_designs` except where an event outside the context sources trades
+    reliability for cost so that another of its algorithms gives its task a lower J (the rule,
+    as the paper's, rates an event by its own J); :func:`enumerate_designs` ranks every design.
+
+    ``per="occurrence"``: the least J over every design, an algorithm per occurrence. Up to
+    :data:`ENUMERATION_LIMIT` designs every design is scored in numpy (the same design as
     ``enumerate_designs(...)[0]``, with the same numbers). Beyond it, each task's optimum without
     listing its designs: in numpy for the tasks whose every event has an algorithm of both the
     highest reliability and the least cost (and no context), else by dynamic programming over
@@ -371,12 +382,37 @@ def optimal_design(
     rule)."""
     reliabilities = conditional_reliabilities(machine, state, source)
     weight = machine.rho if rho is None else rho
+    if per == "event":
+        return _decided_optimum(machine, reliabilities, weight)
     scoring = _Scoring(machine, reliabilities)
     sizes = _unit_sizes(machine, per)
     counts = _task_design_counts(sizes)
     if sum(counts) <= ENUMERATION_LIMIT:
         return scoring.first_least(sizes, counts, per, weight)
     return scoring.best_over_tasks(per, weight)
+
+
+def _decided_optimum(
+    machine: Machine, reliabilities: Mapping[tuple[str, str, str], float], rho: float
+) -> Design:
+    """The decision rule on the true reliabilities: one automaton per (event, context value),
+    every design row rated, the first row in file order within :data:`TIE_TOLERANCE` of the
+    least J."""
+    hierarchy = Hierarchy(machine, VALUE_KEYING, rho=rho)
+    values = np.zeros((*hierarchy.valid.shape, 1))
+    for i, automaton in enumerate(hierarchy.automata):
+        event = machine.events[automaton.event]
+        for j, algorithm in enumerate(event.algorithms):
+            values[i, j, 0] = reliabilities[(event.id, algorithm.name, automaton.key)]
+    decisions = hierarchy.decide(values)
+    row_cost = decisions.row_cost[:, 0]
+    winner = int(np.flatnonzero(row_cost <= row_cost.min() + TIE_TOLERANCE)[0])
+    slots = decisions.slots(np.array([winner]))[:, 0]
+    task = machine.grammar.tasks()[hierarchy.row_task[winner]]
+    names = tuple(
+        machine.event(e).algorithms[int(j)].name for e, j in zip(task.events, slots, strict=False)
+    )
+    return _score(machine, task, names, reliabilities, rho)
 
 
 class _Scoring:

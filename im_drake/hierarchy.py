@@ -15,18 +15,29 @@ docs/design.md, "Contexts".
 
 from __future__ import annotations
 
+import itertools
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
 
-from im_drake.machine import NO_CONTEXT, Machine, Task
+from im_drake.machine import NO_CONTEXT, Machine, MachineError, Task
 
 Keying = Literal["event", "task", "context"]
 """What the Coordination automata (and their reliability statistics) are keyed by."""
 
 KEYINGS: tuple[str, ...] = ("event", "task", "context")
+
+VALUE_KEYING = "value"
+"""One automaton per (event, context value), the learning pools ignored: the keying of the
+off-line optimum (:func:`im_drake.design.optimal_design`), whose reliabilities are given per
+value."""
+
+MAX_DESIGN_ROWS = 1 << 22
+"""The most design rows (a task with an algorithm fixed at each of its decision sources) a
+hierarchy lists; a machine with more is refused when its hierarchy is built."""
 
 
 @dataclass(frozen=True)
@@ -43,11 +54,15 @@ class Automaton:
 class Hierarchy:
     """Index arrays of a machine for the batched schemes (built once per machine and keying)."""
 
-    def __init__(self, machine: Machine, keying: Keying = "context") -> None:
-        if keying not in KEYINGS:
+    def __init__(
+        self, machine: Machine, keying: Keying = "context", *, rho: float | None = None
+    ) -> None:
+        if keying not in (*KEYINGS, VALUE_KEYING):
             raise ValueError(f"keying must be one of {', '.join(KEYINGS)}, got {keying!r}")
         self.machine = machine
         self.keying = keying
+        self.rho = machine.rho if rho is None else float(rho)
+        """The weight of the cost in ``J = 1 - R + rho C`` (the machine's unless given)."""
         grammar = machine.grammar
         self.tasks: tuple[Task, ...] = grammar.tasks()
         events = machine.events
@@ -81,6 +96,10 @@ class Hierarchy:
             for k, event in enumerate(events):
                 for key in event.context.learned_keys if event.context else ("",):
                     automaton(k, key)
+        elif keying == VALUE_KEYING:
+            for k, event in enumerate(events):
+                for key in event.context_values if event.context else ("",):
+                    automaton(k, key)
 
         self.fine_contexts = max(len(e.context_values) for e in events)
         """The largest number of context values of an event (the truth table's width)."""
@@ -99,7 +118,7 @@ class Hierarchy:
                 cost[i, j] = algorithm.cost
         self.cost = cost
         """Algorithm cost ``C`` per ``[automaton, slot]`` (0 on padding)."""
-        self.weighted_cost = machine.rho * cost
+        self.weighted_cost = self.rho * cost
         """``rho C`` per ``[automaton, slot]``."""
         self.padding_cost = np.where(self.valid, 0.0, np.inf)
         """0 on real slots, +inf on padding: added to a J so that padding is never least."""
@@ -140,15 +159,7 @@ class Hierarchy:
         self.passes[task, self.production_set[production]] = True
         self.through[self.production_set[production], self.production_slot[production], task] = True
 
-        self._alive: list[np.ndarray | None] = [
-            (self.event_of[:, p] >= 0) if (self.event_of[:, p] >= 0).any() else None
-            for p in range(L)
-        ]
-        self._static = [
-            bool((self.automaton_of[:, p, :] == self.automaton_of[:, p, :1]).all())
-            for p in range(L)
-        ]
-        """Positions whose automaton does not depend on an earlier choice in any task."""
+        self._list_designs()
 
     def _by_event_or_context(self, automata: dict[tuple[int, str], int]) -> None:
         """``event_of``, ``source_position``, ``automaton_of`` and ``context_of`` in numpy from
@@ -179,9 +190,12 @@ class Hierarchy:
         by_value = np.zeros((len(events), self.fine_contexts), dtype=np.int64)
         for k, e in enumerate(events):
             for c, value in enumerate(e.context_values):
-                key = (
-                    "" if self.keying == "event" or e.context is None else e.context.learned[value]
-                )
+                if self.keying == "event" or e.context is None:
+                    key = ""
+                elif self.keying == VALUE_KEYING:
+                    key = value
+                else:
+                    key = e.context.learned[value]
                 by_value[k, c] = automata[(k, key)]
         self.automaton_of = np.where(alive, by_value[event[:, :, None], self.context_of], 0)
         """Automaton serving ``(task, position)`` given the slot chosen at the source position."""
@@ -256,80 +270,153 @@ class Hierarchy:
                     table[k, c, j] = reliability[(event.id, algorithm.name, value)]
         return table
 
-    # -- propagation event -> task -> production -----------------------------------------------
+    # -- the designs decisions choose among ----------------------------------------------------
 
-    def propagate(
-        self, reliability: np.ndarray, weights: np.ndarray | None = None
-    ) -> tuple[np.ndarray, np.ndarray]:
-        """Estimated J of every task ``[task, run]`` and the slot each occurrence takes
-        ``[task, position, run]`` (-1 after the end), from ``reliability[automaton, slot, run]``.
+    def _list_designs(self) -> None:
+        """The *design rows*: every task once per assignment of algorithms to its decision
+        sources (docs/design.md, "Decisions for what follows").
 
-        ``weights`` None: each automaton's algorithm of least ``1 - R + rho C`` (ties: first in
-        file order; docs/design.md's "best" rule), walking each task in order so that an occurrence
-        whose automaton depends on an earlier choice is rated with the automaton that choice
-        selects. ``weights[automaton, slot, run]`` (probabilities): the weighted means of R and C
-        instead (the "expected" rule); contexts then follow the most probable source slot.
+        A position *decides* when the algorithm run there selects the automaton of a later
+        occurrence of the task (its context's source, in a keying that tells the values apart).
+        A row fixes a slot at every deciding position; every other occurrence of the row is then
+        served by one known automaton, which takes its own least-J algorithm (or the fixed slot,
+        when the automaton is one of the row's deciding ones). Rows are in file order: tasks in
+        order, then the deciding slots in order, the earliest position varying slowest. Without
+        deciding positions there is one row per task, with nothing fixed.
         """
-        runs = reliability.shape[-1]
-        J = 1.0 - reliability + (self.weighted_cost + self.padding_cost)[:, :, None]
-        best = np.argmin(J, axis=1)  # [automaton, run]
+        T, L = self.event_of.shape
+        S = self.slots
+        alive = self.event_of >= 0
+        sizes = np.array([len(e.algorithms) for e in self.machine.events])
+        size_at = np.where(alive, sizes[np.maximum(self.event_of, 0)], 1)  # [task, position]
+        source = self.source_position
+        source_size = np.take_along_axis(size_at, np.maximum(source, 0), axis=1)
+        real = np.arange(S)[None, None, :] < source_size[:, :, None]
+        varies = ((self.automaton_of != self.automaton_of[:, :, :1]) & real).any(axis=2)
+        varies &= (source >= 0) & alive
+        decides = np.zeros((T, L), dtype=bool)
+        task, position = np.nonzero(varies)
+        decides[task, source[task, position]] = True
+        self.decides = decides
+        """``[task, position]``: the algorithm run there selects a later occurrence's automaton."""
+        base = np.where(alive, self.automaton_of[:, :, 0], -1)
+        branching = np.flatnonzero(decides.any(axis=1))
+        if branching.size == 0:
+            self.row_task = np.arange(T)
+            self.row_automaton = base
+            self.row_fixed = np.full((T, L), -1)
+            self.task_rows = np.arange(T)[:, None]
+        else:
+            self._branch(decides, size_at, base)
+        self._fixed_at = (self.row_fixed >= 0).any(axis=0)
+        # (row, automaton, slot) of every automaton a row fixes, grouped by (automaton, slot)
+        row, position = np.nonzero(self.row_fixed >= 0)
+        key = self.row_automaton[row, position] * S + self.row_fixed[row, position]
+        pairs = np.unique(np.stack([key, row]), axis=1)  # sorted by key, then row
+        keys, starts = np.unique(pairs[0], return_index=True)
+        self._pair_rows = pairs[1]
+        self._pair_starts = starts
+        self._pair_automaton, self._pair_slot = np.divmod(keys, S)
+        self.deciding = np.zeros(len(self.automata), dtype=bool)
+        """``[automaton]``: the automaton serves a deciding position of some task."""
+        self.deciding[self._pair_automaton] = True
+        self.deciding_automata = np.flatnonzero(self.deciding)
+        """The deciding automata, in order (the rows of :meth:`Decisions.alternative_cost`)."""
+
+    def _branch(self, decides: np.ndarray, size_at: np.ndarray, base: np.ndarray) -> None:
+        """The design rows of a machine with deciding positions (:meth:`_list_designs`)."""
+        T, L = self.event_of.shape
+        source = self.source_position
+        lengths = (self.event_of >= 0).sum(axis=1)
+        task_of: list[int] = []
+        automata_of: list[np.ndarray] = []
+        fixed_of: list[np.ndarray] = []
+        rows_of_task: list[list[int]] = []
+        unfixed = np.full(L, -1)
+        for d in range(T):
+            if not decides[d].any():
+                rows_of_task.append([len(task_of)])
+                task_of.append(d)
+                automata_of.append(base[d])
+                fixed_of.append(unfixed)
+                continue
+            positions = np.flatnonzero(decides[d]).tolist()
+            n = int(lengths[d])
+            mine = []
+            for branch in itertools.product(*(range(size_at[d, p]) for p in positions)):
+                chosen = dict(zip(positions, branch, strict=True))
+                automata = np.full(L, -1)
+                for p in range(n):
+                    automata[p] = self.automaton_of[d, p, chosen.get(int(source[d, p]), 0)]
+                slot_of: dict[int, int] = {}
+                if any(slot_of.setdefault(int(automata[p]), j) != j for p, j in chosen.items()):
+                    continue  # one automaton at two deciding positions with two slots
+                fixed = np.full(L, -1)
+                for p in range(n):
+                    fixed[p] = slot_of.get(int(automata[p]), -1)
+                mine.append(len(task_of))
+                task_of.append(d)
+                automata_of.append(automata)
+                fixed_of.append(fixed)
+                if len(task_of) > MAX_DESIGN_ROWS:
+                    raise MachineError(
+                        f"machine {self.machine.name!r}: its tasks have more than "
+                        f"{MAX_DESIGN_ROWS} assignments of their context sources (task "
+                        f"'{self.tasks[d]}' has {math.prod(size_at[d, p] for p in positions)}); "
+                        f"declare fewer contexts, or pool their values under 'learn'"
+                    )
+            rows_of_task.append(mine)
+        self.row_task = np.array(task_of)
+        self.row_automaton = np.array(automata_of)
+        self.row_fixed = np.array(fixed_of)
+        width = max(len(rows) for rows in rows_of_task)
+        self.task_rows = np.full((T, width), -1)
+        """``[task, branch]``: the task's design rows in order (-1 after the last)."""
+        for d, rows in enumerate(rows_of_task):
+            self.task_rows[d, : len(rows)] = rows
+
+    def decide(self, values: np.ndarray, weights: np.ndarray | None = None) -> Decisions:
+        """Every design row rated with ``values[automaton, slot, run]`` (index reliabilities: a
+        draw, an optimistic value, a point estimate or the truth), as :class:`Decisions`.
+
+        An occurrence a row does not fix takes its automaton's algorithm of least
+        ``1 - R + rho C`` (ties: the first in file order; docs/design.md's "best" rule), or with
+        ``weights[automaton, slot, run]`` (probabilities) the weighted means of R and C (the
+        "expected" rule; the walk then follows the most probable slot). A row's ``R`` is the
+        product of its occurrences' R in task order, its ``C`` their sum, its J ``1 - R + C``.
+        """
+        runs = values.shape[-1]
+        local = 1.0 - values + (self.weighted_cost + self.padding_cost)[:, :, None]
+        best = np.argmin(local, axis=1)  # [automaton, run]
         if weights is not None:
-            event_r = (weights * reliability).sum(axis=1)
+            event_r = (weights * values).sum(axis=1)
             event_c = (weights * self.weighted_cost[:, :, None]).sum(axis=1)
             best = np.argmax(np.where(self.valid[:, :, None], weights, -1.0), axis=1)
         else:
             columns = np.arange(runs)
-            event_r = reliability[np.arange(len(self.automata))[:, None], best, columns]
+            event_r = values[np.arange(len(self.automata))[:, None], best, columns]
             event_c = self.weighted_cost[np.arange(len(self.automata))[:, None], best]
-        automata, chosen = self.walk(best)
-        T = self.event_of.shape[0]
-        task_r = np.ones((T, runs))
-        task_c = np.zeros((T, runs))
-        columns = np.arange(runs)[None, :]
+        rows = len(self.row_task)
+        row_r = np.ones((rows, runs))
+        row_c = np.zeros((rows, runs))
         for position in range(self.length):
-            alive = self._alive[position]
-            if alive is None:
-                break
-            k = np.maximum(automata[:, position], 0)  # [task, run]
-            if alive.all():
-                task_r *= event_r[k, columns]
-                task_c += event_c[k, columns]
+            automata = self.row_automaton[:, position]
+            live = automata >= 0
+            k = np.maximum(automata, 0)
+            here_r, here_c = event_r[k], event_c[k]
+            if self._fixed_at[position]:
+                fixed = self.row_fixed[:, position]
+                held = (fixed >= 0)[:, None]
+                slot = np.maximum(fixed, 0)
+                here_r = np.where(held, values[k, slot], here_r)
+                here_c = np.where(held, self.weighted_cost[k, slot][:, None], here_c)
+            if live.all():
+                row_r *= here_r
+                row_c += here_c
             else:
-                task_r *= np.where(alive[:, None], event_r[k, columns], 1.0)
-                task_c += np.where(alive[:, None], event_c[k, columns], 0.0)
-        return 1.0 - task_r + task_c, chosen
-
-    def _automaton_at(self, position: int, chosen: np.ndarray) -> np.ndarray:
-        """The automaton serving ``position`` of every task ``[task, run]``, given the slots
-        ``chosen[task, position, run]`` of the occurrences before it (read only where alive)."""
-        T, _, runs = chosen.shape
-        if self._static[position]:
-            return np.broadcast_to(self.automaton_of[:, position, :1], (T, runs))
-        tasks = np.arange(T)[:, None]
-        source = self.source_position[:, position]
-        source_slot = np.maximum(
-            chosen[tasks, np.maximum(source, 0)[:, None], np.arange(runs)[None, :]], 0
-        )
-        source_slot[source < 0] = 0
-        return self.automaton_of[tasks, position, source_slot]
-
-    def walk(self, best: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Every task walked with each automaton's slot ``best[automaton, run]``: the automaton
-        serving each occurrence and the slot it takes, both ``[task, position, run]`` (-1 after
-        the task's end); the slots are :meth:`propagate`'s for the same choices."""
-        T, L = self.event_of.shape
-        runs = best.shape[1]
-        automata = np.full((T, L, runs), -1)
-        chosen = np.full((T, L, runs), -1)
-        columns = np.arange(runs)[None, :]
-        for position in range(L):
-            alive = self._alive[position]
-            if alive is None:
-                break
-            serving = self._automaton_at(position, chosen)
-            automata[:, position] = np.where(alive[:, None], serving, -1)
-            chosen[:, position] = np.where(alive[:, None], best[serving, columns], -1)
-        return automata, chosen
+                row_r *= np.where(live[:, None], here_r, 1.0)
+                row_c += np.where(live[:, None], here_c, 0.0)
+        return Decisions(self, values, best, 1.0 - row_r + row_c)
 
     def production_costs(self, task_cost: np.ndarray) -> np.ndarray:
         """Each production's J ``[conflict set, slot, run]``: the least J of the tasks through it
@@ -380,5 +467,83 @@ class Hierarchy:
             slot = np.maximum(slots[position], 0)
             k = np.maximum(event, 0)
             reliability *= np.where(alive, truth[k, context, slot], 1.0)
-            cost += np.where(alive, self.machine.rho * self.event_cost[k, slot], 0.0)
+            cost += np.where(alive, self.rho * self.event_cost[k, slot], 0.0)
         return reliability, 1.0 - reliability + cost
+
+
+class Decisions:
+    """The design rows of a :class:`Hierarchy` rated with one set of values (:meth:`Hierarchy.
+    decide`): every decision the rule of docs/design.md ("Decisions for what follows") makes.
+
+    A task's J is the least J of its rows, a production's the least J of the tasks through it, an
+    algorithm of a deciding automaton's the least J of the rows that fix it there (the best design
+    through it), any other algorithm's its own ``1 - R + rho C``. Ties go to the first in file
+    order.
+    """
+
+    def __init__(
+        self, hierarchy: Hierarchy, values: np.ndarray, best: np.ndarray, row_cost: np.ndarray
+    ) -> None:
+        self.hierarchy = hierarchy
+        self.values = values
+        self.best = best
+        """``[automaton, run]``: each automaton's least-J slot (the slot of the rows not fixing
+        it)."""
+        self.row_cost = row_cost
+        """``[row, run]``: the J of every design row."""
+        h = hierarchy
+        if h.task_rows.shape[1] == 1:
+            self.task_cost = row_cost
+            self.task_row = np.broadcast_to(h.task_rows, row_cost.shape)
+        else:
+            dense = np.where(
+                (h.task_rows >= 0)[:, :, None], row_cost[np.maximum(h.task_rows, 0)], np.inf
+            )
+            branch = np.argmin(dense, axis=1)  # [task, run]
+            self.task_cost = np.take_along_axis(dense, branch[:, None, :], axis=1)[:, 0]
+            self.task_row = h.task_rows[np.arange(len(h.task_rows))[:, None], branch]
+        # task_cost: [task, run], the least J of the task's rows; task_row: the first such row
+
+    def alternative_cost(self) -> np.ndarray:
+        """``[deciding automaton, slot, run]`` (:attr:`Hierarchy.deciding_automata`): the least
+        J of the rows that fix the automaton at the slot; an automaton's own ``1 - R + rho C``
+        at a slot no row fixes."""
+        h = self.hierarchy
+        runs = self.row_cost.shape[1]
+        local = (
+            1.0
+            - self.values[h.deciding_automata]
+            + h.weighted_cost[h.deciding_automata][:, :, None]
+        )
+        cost = np.where(h.valid[h.deciding_automata][:, :, None], local, np.inf)
+        if len(h._pair_rows):
+            least = np.minimum.reduceat(self.row_cost[h._pair_rows], h._pair_starts, axis=0)
+            index = np.searchsorted(h.deciding_automata, h._pair_automaton)
+            cost[index, h._pair_slot] = least.reshape(-1, runs)
+        return cost
+
+    def slots(self, rows: np.ndarray) -> np.ndarray:
+        """The slot each occurrence of design row ``rows[run]`` takes, ``[position, run]`` (-1
+        after the task's end)."""
+        h = self.hierarchy
+        automata = h.row_automaton[rows].T  # [position, run]
+        fixed = h.row_fixed[rows].T
+        free = self.best[np.maximum(automata, 0), np.arange(len(rows))[None, :]]
+        return np.where(automata >= 0, np.where(fixed >= 0, fixed, free), -1)
+
+    def row_slots(self) -> np.ndarray:
+        """The slot of every occurrence of every row ``[row, position, run]`` (-1 after the end)."""
+        h = self.hierarchy
+        runs = self.best.shape[1]
+        free = self.best[np.maximum(h.row_automaton, 0), :]  # [row, position, run]
+        slots = np.where((h.row_fixed >= 0)[:, :, None], h.row_fixed[:, :, None], free)
+        return np.where((h.row_automaton >= 0)[:, :, None], slots, -1).reshape(
+            len(h.row_task), h.length, runs
+        )
+
+    def recommended(self) -> tuple[np.ndarray, np.ndarray]:
+        """The design of least J of every run: ``(task [run], slot [position, run])``, the first
+        task of least J and its first row of least J."""
+        tasks = np.argmin(self.task_cost, axis=0)
+        columns = np.arange(len(tasks))
+        return tasks, self.slots(self.task_row[tasks, columns])

@@ -113,7 +113,7 @@ class Learner:
             event, alive, automaton, context = h.occurrence(tasks, position, slots)
             if not alive.any():
                 break
-            slot = scheme.choose(q, automaton, alive, rng)
+            slot = scheme.choose(q, position, automaton, alive, rng)
             success = uniforms[position] < truth[np.maximum(event, 0), context, slot]
             slots[position] = np.where(alive, slot, -1)
             self._observe(q, automaton, slot, success, alive)
@@ -159,7 +159,7 @@ class Learner:
             event, alive, automaton, _ = h.occurrence(tasks, position, slots)
             if not alive.any():
                 break
-            slot = scheme.choose(q, automaton, alive, rng)
+            slot = scheme.choose(q, position, automaton, alive, rng)
             success = np.zeros(self.runs, dtype=bool)
             for run in np.flatnonzero(alive):
                 spec = events[event[run]]
@@ -182,6 +182,7 @@ class Learner:
             scheme.estimate(),
             scheme.production_probability(),
             scheme.production_cost(),
+            scheme.alternative_cost(),
         )
 
     def arrange(
@@ -190,10 +191,15 @@ class Learner:
         estimate: np.ndarray,
         production_probability: np.ndarray,
         production_cost: np.ndarray,
+        alternative_cost: np.ndarray,
     ) -> np.ndarray:
         """Stack state arrays into ``[..., quantity, set, alternative, run]``: quantity 0 the
         probability, 1 the estimated J; alternatives every automaton's algorithms in file order,
-        then every production in file order (:meth:`Hierarchy.alternatives`)."""
+        then every production in file order (:meth:`Hierarchy.alternatives`).
+
+        An algorithm's estimated J is its own ``1 - R + rho C``, except for an algorithm of a
+        deciding automaton: the least estimated J of the designs through it (``alternative_cost``
+        ``[..., set, deciding automaton, slot, run]``, docs/design.md)."""
         h = self.hierarchy
         automaton, slot = h.flat_index()
         offset = (1.0 + h.weighted_cost[automaton, slot])[:, None]
@@ -202,10 +208,12 @@ class Learner:
             [probability[..., automaton, slot, :], production_probability[..., ps, pk, :]],
             axis=-2,
         )
-        j = np.concatenate(
-            [offset - estimate[..., automaton, slot, :], production_cost[..., ps, pk, :]],
-            axis=-2,
-        )
+        own = offset - estimate[..., automaton, slot, :]
+        deciding = np.flatnonzero(h.deciding[automaton])
+        if deciding.size:
+            index = np.searchsorted(h.deciding_automata, automaton[deciding])
+            own[..., deciding, :] = alternative_cost[..., index, slot[deciding], :]
+        j = np.concatenate([own, production_cost[..., ps, pk, :]], axis=-2)
         return np.stack([p, j], axis=-4)
 
     def snapshot(self) -> np.ndarray:
@@ -227,12 +235,10 @@ class Learner:
         )
 
     def recommended(self, q: int) -> tuple[np.ndarray, np.ndarray]:
-        """The design each run recommends in set ``q``: the task of least estimated J and its
-        algorithms of least estimated J through the propagation (point estimates), as ``(task
-        [run], slot [position, run])``."""
-        task_cost, chosen = self.scheme.estimated_tasks(q)
-        tasks = np.argmin(task_cost, axis=0)
-        return tasks, chosen[tasks, :, self._columns].T
+        """The design each run recommends in set ``q``: the design of least estimated J by the
+        rule of docs/design.md ("Decisions for what follows"), point estimates, as ``(task [run],
+        slot [position, run])``."""
+        return self.scheme.estimated(q).recommended()
 
 
 def prior_arrays(hierarchy: Hierarchy, prior: PriorBelief, states: list[int]) -> Prior:

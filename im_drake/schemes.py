@@ -30,7 +30,6 @@ over runs it estimates the posterior probability of being the least-J alternativ
 
 from __future__ import annotations
 
-import itertools
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, fields
 from typing import ClassVar
@@ -38,7 +37,7 @@ from typing import ClassVar
 import numpy as np
 from scipy.special import betaln, expit
 
-from im_drake.hierarchy import Hierarchy
+from im_drake.hierarchy import Decisions, Hierarchy
 
 
 @dataclass(frozen=True)
@@ -100,7 +99,7 @@ class Scheme(ABC):
         self._production_probability = np.empty((sets, N, M, runs))
         self._production_probability[...] = hierarchy.initial_production_probability[:, :, None]
         self._production_cost = np.zeros((sets, N, M, runs))
-        self._tasks: list[tuple[np.ndarray, np.ndarray] | None] = [None] * sets
+        self._decisions: list[Decisions | None] = [None] * sets
         self._stale = np.ones(sets, dtype=bool)
         self._allocate(prior)
         for q in range(sets):
@@ -115,9 +114,15 @@ class Scheme(ABC):
 
     @abstractmethod
     def choose(
-        self, q: int, automaton: np.ndarray, alive: np.ndarray, rng: np.random.Generator
+        self,
+        q: int,
+        position: int,
+        automaton: np.ndarray,
+        alive: np.ndarray,
+        rng: np.random.Generator,
     ) -> np.ndarray:
-        """The slot each run executes for ``automaton[run]`` (read only where ``alive``)."""
+        """The slot each run executes at ``position`` of its task, served by ``automaton[run]``
+        (read only where ``alive``)."""
 
     @abstractmethod
     def observe(self, seen: Observation) -> None:
@@ -146,18 +151,30 @@ class Scheme(ABC):
             self._update_production_cost(int(q))
         return self._production_cost
 
-    def estimated_tasks(self, q: int) -> tuple[np.ndarray, np.ndarray]:
-        """Estimated J of every task ``[task, run]`` and the slot of each occurrence ``[task,
-        position, run]``, by the propagation of the point estimates (cached per iteration)."""
-        if self._stale[q] or self._tasks[q] is None:
+    def estimated(self, q: int) -> Decisions:
+        """The decisions of the point estimates in set ``q`` (cached until the next outcome):
+        every task's, production's and deciding algorithm's estimated J, and the design each run
+        recommends."""
+        if self._stale[q] or self._decisions[q] is None:
             self._update_production_cost(q)
-        return self._tasks[q]
+        return self._decisions[q]
+
+    def alternative_cost(self) -> np.ndarray:
+        """Estimated J of every algorithm of a deciding automaton ``[set, deciding automaton,
+        slot, run]``: the least estimated J of the designs through it
+        (:meth:`Decisions.alternative_cost`)."""
+        return np.stack([self.estimated(q).alternative_cost() for q in range(self.sets)])
 
     def _update_production_cost(self, q: int) -> None:
-        weights = self.probability()[q] if self.propagation == "expected" else None
-        self._tasks[q] = self.h.propagate(self.estimate()[q], weights)
-        self._production_cost[q] = self.h.production_costs(self._tasks[q][0])
+        self._decisions[q] = decisions = self._decide(q, self.estimate()[q])
+        self._production_cost[q] = self.h.production_costs(decisions.task_cost)
         self._stale[q] = False
+
+    def _decide(self, q: int, values: np.ndarray) -> Decisions:
+        """The decisions of ``values[automaton, slot, run]`` (the point estimates, or a scheme's
+        index) in set ``q``, by the scheme's propagation rule."""
+        weights = self.probability()[q] if self.propagation == "expected" else None
+        return self.h.decide(values, weights)
 
     @property
     def spec(self) -> str:
@@ -224,7 +241,12 @@ class ProbabilityScheme(Scheme):
         return np.minimum((u * cumulative[-1] >= cumulative).sum(axis=0), len(cumulative) - 1)
 
     def choose(
-        self, q: int, automaton: np.ndarray, alive: np.ndarray, rng: np.random.Generator
+        self,
+        q: int,
+        position: int,
+        automaton: np.ndarray,
+        alive: np.ndarray,
+        rng: np.random.Generator,
     ) -> np.ndarray:
         p = self._probability[q, automaton, :, self._columns]  # [run, slot]
         cumulative = np.cumsum(p, axis=1)
@@ -238,10 +260,16 @@ class ProbabilityScheme(Scheme):
         self._weight[q, k, j, runs] = weight
         estimate = self._estimate[q, k, j, runs]
         self._estimate[q, k, j, runs] = estimate + (z - estimate) / weight
+        self._stale[q] = True
         h = self.h
         cost = (
             1.0 - self._estimate[q, k, :, runs] + (h.weighted_cost + h.padding_cost)[k]
         )  # [run, slot]
+        deciding = h.deciding[k]
+        if deciding.any():  # rated by the best design through each of its algorithms
+            through = self._decide(q, self._estimate[q]).alternative_cost()
+            index = np.searchsorted(h.deciding_automata, k[deciding])
+            cost[deciding] = through[index, :, runs[deciding]]
         p = self._probability[q, k, :, runs]
         step = self.step(self._updates[q, k, runs])[:, None]
         self._probability[q, k, :, runs] = p + step * (_least(cost, 1) - p)
@@ -329,7 +357,7 @@ class PosteriorScheme(Scheme):
         self._failures = np.repeat(self._prior_failures, runs, axis=-1)
         self._choice = np.zeros((sets, A, S, runs))
         self._choice[...] = (h.valid / h.sizes[:, None])[None, :, :, None]
-        self._best = np.zeros((A, runs), dtype=int)
+        self._planned = np.zeros((h.length, runs), dtype=int)
         self._iterations = np.zeros(sets)
 
     @abstractmethod
@@ -374,30 +402,36 @@ class PosteriorScheme(Scheme):
     def plan(self, q: int, rng: np.random.Generator) -> np.ndarray:
         self._iterations[q] += 1
         h = self.h
-        reliability = self.index(q, rng)
-        J = 1.0 - reliability + (h.weighted_cost + h.padding_cost)[:, :, None]
-        self._best = np.argmin(J, axis=1)
+        decisions = self.rate(q, self._decide(q, self.index(q, rng)))
+        best = decisions.best.copy()
+        if len(h.deciding_automata):  # a deciding automaton's least-J algorithm: by its designs
+            best[h.deciding_automata] = np.argmin(decisions.alternative_cost(), axis=1)
         choice = self._choice[q]
         choice[...] = 0.0
-        np.put_along_axis(choice, self._best[:, None, :], 1.0, axis=1)
-        task_cost = self.task_index(q, reliability)
-        production_cost = h.production_costs(task_cost)
+        np.put_along_axis(choice, best[:, None, :], 1.0, axis=1)
+        production_cost = h.production_costs(decisions.task_cost)
         production_choice = self._production_probability[q]
         production_choice[...] = 0.0
         np.put_along_axis(
             production_choice, np.argmin(production_cost, axis=1)[:, None, :], 1.0, axis=1
         )
-        return np.argmin(task_cost, axis=0)
+        tasks, self._planned = decisions.recommended()
+        return tasks
 
-    def task_index(self, q: int, reliability: np.ndarray) -> np.ndarray:
-        """The J each task is rated with now ``[task, run]``, from the algorithms' index
-        reliabilities: by default their propagation (the product along the task)."""
-        return self.h.propagate(reliability)[0]
+    def rate(self, q: int, decisions: Decisions) -> Decisions:
+        """The decisions the plan takes, from those of the algorithms' index reliabilities: by
+        default each design rated with the product of its indexes."""
+        return decisions
 
     def choose(
-        self, q: int, automaton: np.ndarray, alive: np.ndarray, rng: np.random.Generator
+        self,
+        q: int,
+        position: int,
+        automaton: np.ndarray,
+        alive: np.ndarray,
+        rng: np.random.Generator,
     ) -> np.ndarray:
-        return self._best[automaton, self._columns]
+        return self._planned[position]
 
     def observe(self, seen: Observation) -> None:
         q, k, j, z, runs = seen.executed()
@@ -610,54 +644,44 @@ class ESCB(KLUCB):
         super()._allocate(prior)
         h = self.h
         self._choices = h.valid & (h.sizes > 1)[:, None]
-        self._multiplier = np.zeros((self.sets, h.event_of.shape[0], self.runs))
-        # Per position, the earlier positions that one automaton may serve with it in some task.
-        alive = np.broadcast_to((h.event_of >= 0)[:, :, None], h.automaton_of.shape)
-        position = np.broadcast_to(np.arange(h.length)[None, :, None], alive.shape)
-        served = np.unique(np.stack([h.automaton_of[alive], position[alive]]), axis=1)
-        earlier: list[set[int]] = [set() for _ in range(h.length)]
-        for automaton in np.unique(served[0]):
-            positions = served[1, served[0] == automaton].tolist()
-            for first, later in itertools.combinations(positions, 2):
-                earlier[later].add(first)
-        self._earlier = [
-            (later, np.array(sorted(before))) for later, before in enumerate(earlier) if before
-        ]
+        rows = len(h.row_task)
+        self._multiplier = np.zeros((self.sets, rows, self.runs))
+        # One factor per distinct automaton of a design row (at its first occurrence), weighted
+        # by how often it occurs there: a row's automata do not depend on the run.
+        automata = h.row_automaton
+        self._factor = automata >= 0
+        self._weight = self._factor.astype(float)
+        for later in range(1, h.length):
+            repeat = self._factor[:, :later] & (automata[:, :later] == automata[:, later, None])
+            self._weight[:, :later] += repeat
+            self._factor[:, later] &= ~repeat.any(axis=1)
+        self._weight *= self._factor
 
     def indexed(self) -> np.ndarray:
-        """Only where an automaton has a choice to make: the tasks are rated by
-        :meth:`task_index`, not by the indexes."""
+        """Only where an automaton has a choice to make: the designs are rated by :meth:`rate`,
+        not by the indexes."""
         return self._choices
 
-    def task_index(self, q: int, reliability: np.ndarray) -> np.ndarray:
+    def rate(self, q: int, decisions: Decisions) -> Decisions:
         h = self.h
-        automata, chosen = h.walk(self._best)  # [task, position, run]
-        alive = automata >= 0
-        k = np.maximum(automata, 0)
-        slot = np.maximum(chosen, 0)
+        slot = np.maximum(decisions.row_slots(), 0)  # [row, position, run]
+        k = np.maximum(h.row_automaton, 0)[:, :, None]
         runs = np.arange(self.runs)[None, None, :]
         mean, count = self.mean_count(q)
-        # One factor per distinct automaton of the task (at its first occurrence), weighted by
-        # how often it occurs there.
-        factor = alive.copy()
-        weight = alive.astype(float)
-        for later, before in self._earlier:
-            # At most one of the earlier positions is the first occurrence of this automaton.
-            repeat = factor[:, before] & (automata[:, before] == automata[:, later, None])
-            weight[:, before] += repeat
-            factor[:, later] &= ~repeat.any(axis=1)
+        factor = self._factor[:, :, None]
         n = np.where(factor, count[k, slot, runs], 0.0)
         least = np.where(factor, n, np.inf).min(axis=1)
         level = self.confidence_level(q, np.where(np.isfinite(least), least, 1.0))
+        weight = np.broadcast_to(self._weight[:, None, :], (*least.shape, h.length))
         log_r, self._multiplier[q] = escb_upper(
             np.moveaxis(mean[k, slot, runs], 1, -1),
             np.moveaxis(n, 1, -1),
             level,
             self._multiplier[q],
-            np.moveaxis(weight, 1, -1),
+            weight,
         )
-        cost = np.where(factor, weight * h.weighted_cost[k, slot], 0.0).sum(axis=1)
-        return 1.0 - np.exp(log_r) + cost
+        cost = (self._weight[:, :, None] * h.weighted_cost[k, slot]).sum(axis=1)
+        return Decisions(h, decisions.values, decisions.best, 1.0 - np.exp(log_r) + cost)
 
 
 @dataclass

@@ -44,7 +44,7 @@ from im_drake.machine import Machine, load_machine, machine_from_dict
 from systems.primitive_specs import LIGHTS_OFF, LIGHTS_ON
 from systems.primitives import all_cases
 from systems.scenario import GrabStrutScenario
-from tests.im_drake.test_design import machines, unit
+from tests.strategies import context_machines, machines
 
 pytestmark = pytest.mark.drake
 
@@ -151,103 +151,6 @@ def _learned_by_enumeration(
             success += p * design.reliability
             cost += p * design.cost
     return success, cost
-
-
-# ---------------------------------------------------------------------------------------------
-# Random machines with contexts
-
-VALUE_NAMES = ("a", "b-1", "b_1")
-
-
-@st.composite
-def context_machines(draw: st.DrawFn) -> Machine:
-    """Random small machines (test_design.machines, two events or more) where events declare a
-    context (the first that can, and others at random): sources
-    drawn among the events that precede them in some task (no cycle), each source or each of its
-    algorithms giving a value, an empty value where an occurrence can come before every source,
-    and sometimes two values pooled for learning; reliabilities per value and state."""
-    base = draw(machines().filter(lambda m: len(m.events) >= 2))
-    tasks = base.grammar.tasks()
-    document: dict[str, Any] = {
-        "machine": {"name": base.name, "rho": base.rho, "states": list(base.states)},
-        "events": {
-            e.id: {
-                "description": e.description,
-                "algorithms": {a.name: {"cost": a.cost} for a in e.algorithms},
-            }
-            for e in base.events
-        },
-        "grammar": {
-            "start": base.grammar.start,
-            "productions": [
-                {"lhs": p.lhs, "rhs": list(p.rhs), "p": p.p} for p in base.grammar.productions
-            ],
-        },
-    }
-    depends: dict[str, set[str]] = {e.id: set() for e in base.events}
-
-    def reaches(start: str, goal: str) -> bool:
-        frontier, seen = [start], set()
-        while frontier:
-            node = frontier.pop()
-            if node == goal:
-                return True
-            if node not in seen:
-                seen.add(node)
-                frontier.extend(depends[node])
-        return False
-
-    n_states = len(base.states)
-    for event in base.events:
-        candidates = [
-            s.id
-            for s in base.events
-            if s.id != event.id
-            and not reaches(s.id, event.id)
-            and any(
-                s.id in task.events[:position]
-                for task in tasks
-                for position, e in enumerate(task.events)
-                if e == event.id
-            )
-        ]
-        body = document["events"][event.id]
-        first = not any("context" in b for b in document["events"].values())
-        if not candidates or not (first or draw(st.booleans())):
-            for algorithm in event.algorithms:
-                body["algorithms"][algorithm.name]["reliability"] = draw(
-                    st.lists(unit, min_size=n_states, max_size=n_states)
-                )
-            continue
-        sources = draw(st.lists(st.sampled_from(candidates), min_size=1, unique=True))
-        depends[event.id] = set(sources)
-        values: dict[str, list[str]] = {}
-        for source in sources:
-            algorithms = [a.name for a in base.event(source).algorithms]
-            if draw(st.booleans()):
-                values.setdefault(draw(st.sampled_from(VALUE_NAMES)), []).append(source)
-            else:
-                for algorithm in algorithms:
-                    name = draw(st.sampled_from(VALUE_NAMES))
-                    values.setdefault(name, []).append(f"{source}:{algorithm}")
-        uncovered = any(
-            not set(sources) & set(task.events[:position])
-            for task in tasks
-            for position, e in enumerate(task.events)
-            if e == event.id
-        )
-        if uncovered or draw(st.booleans()):
-            values["none"] = []
-        context: dict[str, Any] = {"values": values}
-        if len(values) >= 2 and draw(st.booleans()):
-            context["learn"] = {"pooled": draw(st.sampled_from([list(values)[:2], list(values)]))}
-        body["context"] = context
-        for algorithm in event.algorithms:
-            body["algorithms"][algorithm.name]["reliability"] = {
-                value: draw(st.lists(unit, min_size=n_states, max_size=n_states))
-                for value in values
-            }
-    return machine_from_dict(document, source="<hypothesis contexts>")
 
 
 @st.composite

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-from typing import Any
 from unittest.mock import patch
 
 import pytest
@@ -23,73 +22,9 @@ from im_drake.design import (
     table_reliability,
 )
 from im_drake.machine import Machine, MachineError, load_machine, machine_from_dict
+from tests.strategies import machines
 
 LIGHTS_ON, LIGHTS_OFF = 0, 1
-
-# Names with characters PRISM identifiers cannot hold, and pairs that sanitise alike ("e.2",
-# "e_2"), so that the model-checking tests exercise the identifier mapping too.
-EVENT_NAMES = ("e1", "move-arm", "e.2", "e_2")
-ALGORITHM_NAMES = ("PI", "M-0", "a.b", "a_b")
-
-unit = st.floats(min_value=0.0, max_value=1.0, allow_nan=False)
-
-
-@st.composite
-def machines(draw: st.DrawFn, max_nonterminals: int = 3) -> Machine:
-    """Random small machines: 1-3 events with 1-3 algorithms, 1-2 states, and an acyclic
-    right-linear grammar whose non-terminal N_i only derives later ones (N_i -> N_i+1 first, so
-    every non-terminal is reachable and productive)."""
-    n_states = draw(st.integers(1, 2))
-    event_ids = draw(st.lists(st.sampled_from(EVENT_NAMES), min_size=1, max_size=3, unique=True))
-    events: dict[str, Any] = {}
-    for event_id in event_ids:
-        names = draw(
-            st.lists(st.sampled_from(ALGORITHM_NAMES), min_size=1, max_size=3, unique=True)
-        )
-        events[event_id] = {
-            "description": f"random event {event_id}",
-            "algorithms": {
-                name: {
-                    "cost": draw(unit),
-                    "reliability": draw(st.lists(unit, min_size=n_states, max_size=n_states)),
-                }
-                for name in names
-            },
-        }
-    n_nonterminals = draw(st.integers(1, max_nonterminals))
-    symbols = [f"N{i}" for i in range(n_nonterminals)]
-    productions = []
-    for i, lhs in enumerate(symbols):
-        later = symbols[i + 1 :]
-        alternatives: list[list[str]] = []
-        for m in range(draw(st.integers(1, 3))):
-            if m == 0 and later:
-                tail: str | None = later[0]
-            elif later:
-                tail = draw(st.none() | st.sampled_from(later))
-            else:
-                tail = None
-            words = draw(
-                st.lists(st.sampled_from(event_ids), min_size=0 if tail else 1, max_size=2)
-            )
-            rhs = words + ([tail] if tail else [])
-            if rhs not in alternatives:  # a duplicate production would be ambiguous
-                alternatives.append(rhs)
-        productions += [
-            {"lhs": lhs, "rhs": rhs, "p": 1.0 / len(alternatives)} for rhs in alternatives
-        ]
-    used = {symbol for production in productions for symbol in production["rhs"]}
-    events = {event_id: body for event_id, body in events.items() if event_id in used}
-    document = {
-        "machine": {
-            "name": "random",
-            "rho": draw(st.floats(0.0, 2.0, allow_nan=False)),
-            "states": [f"s{i}" for i in range(n_states)],
-        },
-        "events": events,
-        "grammar": {"start": "N0", "productions": productions},
-    }
-    return machine_from_dict(document, source="<hypothesis>")
 
 
 @pytest.fixture(scope="module")
@@ -403,8 +338,12 @@ def test_the_array_search_equals_the_enumeration(machine: Machine, data: st.Data
     for per in ("event", "occurrence"):
         designs = enumerate_designs(machine, state, per=per)
         assert design.design_count(machine, per) == len(designs)
-        assert optimal_design(machine, state, per=per) == designs[0]  # the same numbers too
-        with patch.object(design, "ENUMERATION_LIMIT", 0):
-            searched = optimal_design(machine, state, per=per)
-        assert searched.objective == pytest.approx(designs[0].objective, abs=1e-12)
-        assert searched.task == designs[0].task  # the first task in file order among ties
+    # per event, the decision rule (tests/im_drake/test_decisions.py): never below the least J
+    least = enumerate_designs(machine, state)[0].objective
+    assert optimal_design(machine, state).objective >= least - 1e-12
+    per_occurrence = enumerate_designs(machine, state, per="occurrence")
+    assert optimal_design(machine, state, per="occurrence") == per_occurrence[0]  # same numbers
+    with patch.object(design, "ENUMERATION_LIMIT", 0):
+        searched = optimal_design(machine, state, per="occurrence")
+    assert searched.objective == pytest.approx(per_occurrence[0].objective, abs=1e-12)
+    assert searched.task == per_occurrence[0].task  # the first task in file order among ties

@@ -14,7 +14,7 @@ from im_drake.hlsa import HLSA
 from im_drake.learning import FuScheme, LearningConfig, RecursiveMean
 from im_drake.machine import load_machine
 from im_drake.reference import ReferenceHLSA
-from tests.im_drake.test_design import machines
+from tests.strategies import machines
 
 MACHINE = load_machine()
 ALTERNATIVES = alternatives(MACHINE)

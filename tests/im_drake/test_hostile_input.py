@@ -601,7 +601,7 @@ def test_the_search_over_many_tasks_visits_only_those_whose_bound_can_win(
         "[events.a0.algorithms.X]"
     )  # fmt: skip
     machine = parse_machine(text)
-    expected = design.enumerate_designs(machine, 0)[0]
+    expected = design.enumerate_designs(machine, 0, per="occurrence")[0]
     searched = []
     search = design._best_in_task
     monkeypatch.setattr(design, "ENUMERATION_LIMIT", 0)
@@ -610,7 +610,7 @@ def test_the_search_over_many_tasks_visits_only_those_whose_bound_can_win(
         "_best_in_task",
         lambda m, task, *rest: searched.append(task) or search(m, task, *rest),
     )
-    found = design.optimal_design(machine, 0)
+    found = design.optimal_design(machine, 0, per="occurrence")
     assert found.objective == pytest.approx(expected.objective, abs=1e-12)
     assert found.task == expected.task
     assert 0 < len(searched) < len(machine.grammar.tasks()) // 2

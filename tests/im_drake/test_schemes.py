@@ -373,14 +373,15 @@ def test_escb_rates_each_task_by_one_bound_on_the_design_it_would_execute() -> N
     learner, _, rng = learn_stationary(machine, ESCB(), 5, 40, seed=0)
     h, scheme = learner.hierarchy, learner.scheme
     scheme.plan(0, rng)
-    task_cost = scheme.task_index(0, scheme.index(0, rng))
+    decisions = scheme.rate(0, scheme._decide(0, scheme.index(0, rng)))
+    task_cost = decisions.task_cost
     mean, count = scheme.mean_count(0)
     t = scheme._iterations[0]
     labels = [a.label for a in h.automata]
     for run in range(5):
         for task, events in enumerate(list(t.events) for t in machine.grammar.tasks()):
             factors = sorted(set(events), key=events.index)
-            slots = [int(scheme._best[labels.index(e), run]) for e in factors]
+            slots = [int(decisions.best[labels.index(e), run]) for e in factors]
             k = [labels.index(e) for e in factors]
             p = np.array([mean[a, s, run] for a, s in zip(k, slots, strict=True)])
             n = np.array([count[a, s, run] for a, s in zip(k, slots, strict=True)])
@@ -395,21 +396,21 @@ def test_escb_rates_each_task_by_one_bound_on_the_design_it_would_execute() -> N
             assert task_cost[task, run] >= 1 - np.exp(log_r) + cost - 1e-4
 
 
-def test_walking_the_tasks_takes_the_slots_the_propagation_takes() -> None:
+def test_every_design_row_is_served_by_the_automata_its_slots_select() -> None:
     machine = load_machine("grab-strut-drake-table")  # contexts: e2's automaton follows e3
     h = Learner(machine, 50, scheme=ESCB()).hierarchy
-    reliability = np.random.default_rng(0).random((*h.valid.shape, 50))
-    _, chosen = h.propagate(reliability)
-    best = np.argmin(1.0 - reliability + (h.weighted_cost + h.padding_cost)[:, :, None], axis=1)
-    automata, walked = h.walk(best)
-    np.testing.assert_array_equal(walked, chosen)
+    decisions = h.decide(np.random.default_rng(0).random((*h.valid.shape, 50)))
+    slots = decisions.row_slots()  # [row, position, run]
+    rows = len(h.row_task)
+    tasks = np.repeat(h.row_task[:, None], 50, axis=1).ravel()
     for position in range(h.length):
-        event, alive, automaton, _ = h.occurrence(
-            np.repeat(np.arange(len(automata))[:, None], 50, axis=1).ravel(),
-            position,
-            walked.transpose(1, 0, 2).reshape(h.length, -1),
+        _, alive, automaton, _ = h.occurrence(
+            tasks, position, slots.transpose(1, 0, 2).reshape(h.length, -1)
         )
-        np.testing.assert_array_equal(automata[:, position].ravel(), np.where(alive, automaton, -1))
+        expected = np.where(alive, automaton, -1).reshape(rows, 50)
+        np.testing.assert_array_equal(
+            np.broadcast_to(h.row_automaton[:, position, None], (rows, 50)), expected
+        )
 
 
 def test_change_detection_restarts_an_algorithm_whose_reliability_falls() -> None:
