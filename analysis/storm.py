@@ -170,10 +170,11 @@ class LearnedVerification:
 
     @property
     def objective_gap(self) -> float:
-        """Expected J of the learned machine minus the optimal design's J: >= 0 up to rounding,
-        except where a task holds an event with a context twice, whose occurrences the learned
-        machine may translate by different algorithms (a design per event cannot); it is never
-        below the optimum per occurrence."""
+        """Expected J of the learned machine minus the optimal design's J (the decision rule's,
+        :func:`im_drake.design.optimal_design`): >= 0 up to rounding, except where an event
+        outside the context sources trades reliability for cost so that a design the rule does
+        not take has a lower J (the rule rates such an event by its own J); it is never below
+        the optimum per occurrence."""
         return self.expected_objective - self.optimum.objective
 
 

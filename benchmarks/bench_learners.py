@@ -19,6 +19,12 @@ On the paper's Table 1 machine (the paper's protocol, unobserved, lights off aft
 sub-optimality (the expected J of e2's choice minus the best) <= 0.012 at 400 and <= 0.002 at 2000
 (stationary, lights on), <= 0.05 at 800 (400 after the unobserved switch).
 
+On the shipped coupled machine (``sense-filter-control``: the sensor decides which filter works;
+with the plant quiet the optimum takes the sensor whose own J is 0.01 worse), state observed, each
+state from its start, the decision rule (docs/design.md, "Decisions for what follows") beside the
+previous local rule (``local=1``): the best posterior scheme >= 0.65 within 0.01 of J* at 400
+and >= 0.85 at 1000 in every state, and in no state below the local rule.
+
 Speed: every scheme 500 runs x 800 iterations on the conditional table in <= 2 s on one core.
 
 Each fraction is printed with its 95% Wilson interval. A target set at what a scheme reaches on
@@ -53,6 +59,8 @@ from im_drake.schemes import parse_scheme
 
 TABLE = load_machine("grab-strut-drake-table")
 PAPER = load_machine()
+COUPLED = load_machine("sense-filter-control")
+COUPLED_SCHEMES = ("thompson", "klucb", "escb")
 SCHEMES = (
     "fu@event",
     "fu",
@@ -186,6 +194,58 @@ def speed(scheme: str, runs: int, iterations: int) -> tuple[float, float]:
     return min(t[0] for t in times), min(t[1] for t in times)
 
 
+def print_coupled(runs: int, seed: int) -> None:
+    """The coupled machine: every posterior scheme with the decision rule and with the local
+    rule, each state from its start, the targets of the best scheme."""
+    schemes = tuple(s for name in COUPLED_SCHEMES for s in (name, f"{name}:local=1"))
+    print(
+        f"\nCoupled machine ({COUPLED.name}), state observed, each state from its start, "
+        f"{runs} runs, seed {seed}: within 0.01 of J* at 400 / 1000, the rule beside local=1"
+    )
+    results = {}
+    with threadpool_limits(limits=1, user_api="blas"):
+        for state, name in enumerate(COUPLED.states):
+            results[name] = compare(
+                COUPLED,
+                CompareSettings(
+                    schemes,
+                    runs=runs,
+                    iterations=1000,
+                    schedule=((1, state),),
+                    observed=True,
+                    seed=seed,
+                ),
+            )
+    print(f"{'scheme':<12}" + "".join(f" {n + ' rule':>17} {n + ' local':>17}" for n in results))
+    for scheme in COUPLED_SCHEMES:
+        cells = ""
+        for result in results.values():
+            for spec in (scheme, f"{scheme}:local=1"):
+                cells += f" {within(result, spec, 400):8.3f}/{within(result, spec, 1000):.3f}"
+        print(f"{scheme:<12}{cells}")
+    best = max(
+        COUPLED_SCHEMES,
+        key=lambda s: min(
+            min(within(r, s, 400) - 0.65, within(r, s, 1000) - 0.85) for r in results.values()
+        ),
+    )
+    print(f"best posterior scheme (the largest least margin to the targets): {best}")
+    for name, result in results.items():
+        for at, target in ((400, 0.65), (1000, 0.85)):
+            figure = fraction(runs_within(result, best, at), target)
+            print(f"  {name}, within 0.01 of J* at {at}: {figure}")
+        for at in (400, 1000):
+            rule, local = within(result, best, at), within(result, f"{best}:local=1", at)
+            print(
+                f"  {name}, at {at} the rule {rule:.3f} against local {local:.3f}: "
+                f"{'met' if rule >= local else 'MISSED'} (no state below the local rule)"
+            )
+        missed = curves_of(result, f"{best}:local=1").final_counts(missed=True)
+        if missed:
+            label, count = next(iter(missed.items()))
+            print(f"  {name}, the local rule's runs most often end on {label} ({count} of {runs})")
+
+
 def print_speed() -> None:
     """Every scheme of the benchmark (stationary and unobserved), 500 x 800, against 2 s."""
     print(
@@ -211,9 +271,15 @@ def main() -> None:
         help="further seeds on which the chosen schemes' figures are measured again (0: none)",
     )
     parser.add_argument("--speed-only", action="store_true", help="only the speed figures")
+    parser.add_argument(
+        "--coupled-only", action="store_true", help="only the coupled machine's section"
+    )
     arguments = parser.parse_args()
     if arguments.speed_only:
         print_speed()
+        return
+    if arguments.coupled_only:
+        print_coupled(arguments.runs, arguments.seed)
         return
     runs, seed = arguments.runs, arguments.seed
     print(f"load average at start: {os.getloadavg()[0]:.1f}; {runs} runs per figure, seed {seed}")
@@ -415,6 +481,7 @@ def main() -> None:
     print(f"  best after the unobserved switch: {switch_best}")
     print(f"    e2 sub-optimality at 800: {verdict(paper_figures[switch_best][2], 0.05, False)}")
 
+    print_coupled(runs, seed)
     print_speed()
 
 

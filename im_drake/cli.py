@@ -161,7 +161,8 @@ def build_parser() -> argparse.ArgumentParser:
         type=path_argument,
         metavar="MACHINE.toml",
         help="machine file (docs/machine-file.md), or a shipped machine: grab-strut (Table 1), "
-        "grab-strut-drake (for --env drake) or grab-strut-drake-table (its Monte Carlo table)",
+        "grab-strut-drake (for --env drake), grab-strut-drake-table (its Monte Carlo table) or "
+        "sense-filter-control (a sensor that decides which filter works)",
     )
     learn.add_argument(
         "--runs", type=positive_int, default=50, help="independent runs (default: 50)"

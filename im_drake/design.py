@@ -17,7 +17,9 @@ Two readings of the design space (the ``per`` argument):
   translated by the algorithm that automaton settles on, at both occurrences. (Keyed by
   context, it has one automaton per learning key: an event with a context that occurs twice in
   a task, in two keys, may be translated by two algorithms there. No shipped machine has such a
-  task.)
+  task.) :func:`optimal_design` takes here the HLSA's decision rule on the true reliabilities,
+  one automaton per (event, context value) (docs/design.md, "Decisions for what follows");
+  :func:`enumerate_designs` ranks every design.
 - ``per="occurrence"``: an algorithm per occurrence (``e1(PD) ... e1(PI)`` allowed). A superset
   of the above, so its optimum is never worse; it is what a planner free of the HLSA's structure
   could choose.

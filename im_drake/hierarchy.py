@@ -15,6 +15,7 @@ docs/design.md, "Contexts".
 
 from __future__ import annotations
 
+import copy
 import itertools
 import math
 from collections.abc import Callable
@@ -63,6 +64,8 @@ class Hierarchy:
         self.keying = keying
         self.rho = machine.rho if rho is None else float(rho)
         """The weight of the cost in ``J = 1 - R + rho C`` (the machine's unless given)."""
+        self.local = False
+        """True for :meth:`without_decisions`'s hierarchy (the previous rule)."""
         grammar = machine.grammar
         self.tasks: tuple[Task, ...] = grammar.tasks()
         events = machine.events
@@ -323,6 +326,17 @@ class Hierarchy:
         self.deciding_automata = np.flatnonzero(self.deciding)
         """The deciding automata, in order (the rows of :meth:`Decisions.alternative_cost`)."""
 
+    def without_decisions(self) -> Hierarchy:
+        """This hierarchy with the previous, local rule: every automaton, a context source too,
+        takes its own least-J algorithm as the task is walked, so that each task is rated by the
+        one row whose fixed slots are those algorithms (a scheme's ``local=1``, for
+        comparison)."""
+        local = copy.copy(self)
+        local.local = True
+        local.deciding = np.zeros(len(self.automata), dtype=bool)
+        local.deciding_automata = np.zeros(0, dtype=np.int64)
+        return local
+
     def _branch(self, decides: np.ndarray, size_at: np.ndarray, base: np.ndarray) -> None:
         """The design rows of a machine with deciding positions (:meth:`_list_designs`)."""
         T, L = self.event_of.shape
@@ -492,6 +506,12 @@ class Decisions:
         self.row_cost = row_cost
         """``[row, run]``: the J of every design row."""
         h = hierarchy
+        if h.local:  # the previous rule: only the row whose sources run their own best
+            for position in np.flatnonzero(h._fixed_at):
+                fixed = h.row_fixed[:, position, None]
+                own = best[np.maximum(h.row_automaton[:, position], 0)]
+                row_cost = np.where((fixed < 0) | (fixed == own), row_cost, np.inf)
+            self.row_cost = row_cost
         if h.task_rows.shape[1] == 1:
             self.task_cost = row_cost
             self.task_row = np.broadcast_to(h.task_rows, row_cost.shape)

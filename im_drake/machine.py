@@ -431,10 +431,12 @@ SHIPPED_MACHINES = {
     "grab-strut": "grab_strut.toml",
     "grab-strut-drake": "grab_strut_drake.toml",
     "grab-strut-drake-table": "grab_strut_drake_table.toml",
+    "sense-filter-control": "sense_filter_control.toml",
 }
 """Machines shipped in the package, by name: the paper's (Table 1), its Drake twin (no
-reliabilities, ``rho = 0.5``) and the Drake twin with the Drake Monte Carlo's reliabilities as its
-table."""
+reliabilities, ``rho = 0.5``), the Drake twin with the Drake Monte Carlo's reliabilities as its
+table, and a small process-control machine whose sensor decides which filter works (the decision
+rule's example, docs/design.md)."""
 
 
 def default_machine_path() -> Path:

@@ -319,8 +319,8 @@ class Pursuit(ProbabilityScheme):
 @dataclass
 class PosteriorScheme(Scheme):
     """Beta posteriors per (set, automaton, algorithm); each iteration an *index* reliability per
-    algorithm (a sample, or an upper confidence bound) is propagated to choose the task of least
-    J and, per automaton, its algorithm of least J."""
+    algorithm (a sample, or an upper confidence bound) rates every design (docs/design.md,
+    "Decisions for what follows") and the policy executes the design of least J."""
 
     base: float = 1.0
     """Pseudo-successes and pseudo-failures of the uninformed prior, ``Beta(base, base)``."""
@@ -328,10 +328,18 @@ class PosteriorScheme(Scheme):
     """With a model-informed prior: its weight in the robust prior ``trust Beta(model) + (1 -
     trust) Beta(base, base)``; the posterior moves the weight to the uninformed part when the
     outcomes contradict the model (1: the model prior alone)."""
+    local: int = 0
+    """1: the previous, local rule (every automaton, a context source too, at its own least J as
+    the task is walked), for comparison: ``benchmarks/bench_learners.py`` prints it beside the
+    rule."""
 
     def __post_init__(self) -> None:
         self._require("base", 0.0 < self.base <= 100.0, "in (0, 100]")
         self._require("trust", 0.0 < self.trust <= 1.0, "in (0, 1]")
+        self._require("local", self.local in (0, 1), "0 or 1")
+
+    def bind(self, hierarchy: Hierarchy, *args, **kwargs) -> None:
+        super().bind(hierarchy.without_decisions() if self.local else hierarchy, *args, **kwargs)
 
     def _allocate(self, prior: Prior | None) -> None:
         h, sets, runs = self.h, self.sets, self.runs

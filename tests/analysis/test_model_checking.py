@@ -484,14 +484,19 @@ productions = [{ lhs = "S", rhs = ["e1", "m", "e1"], p = 1.0 }]
 """e1 before and after m: A succeeds only first, B only after, so every design per event fails."""
 
 
-def test_a_learned_machine_beats_the_design_per_event_when_an_event_repeats_in_two_contexts():
+def test_the_optimum_takes_an_algorithm_per_context_value_of_a_repeated_event():
+    """e1 first and after m are two automata (one per context value) to the decision rule: the
+    optimum runs A first and B after, which no design with one algorithm per event can."""
     machine = machine_from_dict(tomllib.loads(REPEATED_IN_TWO_CONTEXTS))
-    assert optimal_design(machine, 0).objective == pytest.approx(1.0)
+    best = optimal_design(machine, 0)
+    assert best.objective == pytest.approx(0.0)
+    assert best.algorithms == ("A", "X", "B")
+    assert min(d.objective for d in enumerate_designs(machine, 0)) == pytest.approx(1.0)
     assert optimal_design(machine, 0, per="occurrence").objective == pytest.approx(0.0)
     algorithms = {("e1", "", "A"): 0.5, ("e1", "", "B"): 0.5, ("m", "", "X"): 1.0}
     check = verify_learned(machine, 0, Learned({"S -> e1 m e1": 1.0}, algorithms, "event"))
     assert check.success_probability == pytest.approx(0.25)  # A first, then B
-    assert check.objective_gap == pytest.approx(-0.25)
+    assert check.objective_gap == pytest.approx(0.75)
 
 
 SHARED_CONTEXT = """
@@ -563,7 +568,9 @@ def test_converged_learned_machine_on_random_machines(
     check = verify_learned(machine, state, LearnedProbabilities.converged_on(machine, design))
     assert check.expected_objective == pytest.approx(design.objective, abs=1e-9)
     assert check.success_probability == pytest.approx(design.reliability, abs=1e-9)
-    assert check.objective_gap >= -1e-9
+    # the gap is to the decision rule's optimum, which may lie above the least J of every design
+    assert check.objective_gap == pytest.approx(design.objective - check.optimum.objective)
+    assert check.optimum.objective >= designs[0].objective - 1e-9
 
 
 def test_learned_probabilities_are_validated(drake_table: Machine) -> None:

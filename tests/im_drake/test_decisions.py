@@ -373,31 +373,12 @@ def _random_context_machine() -> Machine:
     return found[0]
 
 
-def test_the_previous_rule_fails_the_reference_test() -> None:
-    """Replacing the rule by the local one (every automaton at its own least J) fails the test
+@pytest.mark.parametrize("name", ["thompson", "klucb"])
+def test_the_previous_rule_fails_the_reference_test(name: str) -> None:
+    """The previous, local rule (``local=1``: every automaton at its own least J) fails the test
     above on the coupled machine: the test can fail."""
-    import im_drake.hierarchy as hierarchy
-
-    original = hierarchy.Hierarchy._list_designs
-
-    def local(self) -> None:
-        original(self)
-        self.decides[...] = False
-        T, L = self.event_of.shape
-        base = np.where(self.event_of >= 0, self.automaton_of[:, :, 0], -1)
-        self.row_task, self.row_automaton = np.arange(T), base
-        self.row_fixed, self.task_rows = np.full((T, L), -1), np.arange(T)[:, None]
-        self._fixed_at = np.zeros(L, dtype=bool)
-        self.deciding[...] = False
-        self.deciding_automata = np.flatnonzero(self.deciding)
-        self._pair_rows = self._pair_starts = np.zeros(0, dtype=int)
-
-    hierarchy.Hierarchy._list_designs = local  # type: ignore[method-assign]
-    try:
-        with pytest.raises(AssertionError):
-            test_every_scheme_decides_as_the_reference("thompson", COUPLED)
-    finally:
-        hierarchy.Hierarchy._list_designs = original  # type: ignore[method-assign]
+    with pytest.raises(AssertionError):
+        test_every_scheme_decides_as_the_reference(f"{name}:local=1", COUPLED)
 
 
 def test_fu_and_pursuit_reinforce_the_sensor_whose_designs_are_best() -> None:

@@ -224,7 +224,7 @@ def test_scheme_specs_name_their_errors() -> None:
         parse_scheme("ts")
     with pytest.raises(
         ValueError,
-        match=r"unknown parameter .gamma. \(parameters: base, trust, optimistic, discount, per_a",
+        match=r"unknown parameter .gamma. \(parameters: base, trust, local, optimistic, discount",
     ):
         parse_scheme("discounted-thompson:gamma=0.9")
     with pytest.raises(ValueError, match=r"parameter gain has no value; write pursuit:gain=VALUE"):
