@@ -25,6 +25,7 @@ from typing import Literal
 import numpy as np
 
 from im_drake.machine import NO_CONTEXT, Machine, MachineError, Task
+from im_drake.workspace import Workspace
 
 Keying = Literal["event", "task", "context"]
 """What the Coordination automata (and their reliability statistics) are keyed by."""
@@ -163,6 +164,10 @@ class Hierarchy:
         self.through[self.production_set[production], self.production_slot[production], task] = True
 
         self._list_designs()
+        self._offset = (self.weighted_cost + self.padding_cost)[:, :, None]
+        """``rho C`` on real slots, +inf on padding ``[automaton, slot, 1]``: ``J = 1 - R + it``."""
+        self._slot_base = (np.arange(A) * self.slots)[:, None]
+        """The flat index of each automaton's first slot in ``[automaton, slot]`` arrays."""
 
     def _by_event_or_context(self, automata: dict[tuple[int, str], int]) -> None:
         """``event_of``, ``source_position``, ``automaton_of`` and ``context_of`` in numpy from
@@ -389,7 +394,12 @@ class Hierarchy:
         for d, rows in enumerate(rows_of_task):
             self.task_rows[d, : len(rows)] = rows
 
-    def decide(self, values: np.ndarray, weights: np.ndarray | None = None) -> Decisions:
+    def decide(
+        self,
+        values: np.ndarray,
+        weights: np.ndarray | None = None,
+        work: Workspace | None = None,
+    ) -> Decisions:
         """Every design row rated with ``values[automaton, slot, run]`` (index reliabilities: a
         draw, an optimistic value, a point estimate or the truth), as :class:`Decisions`.
 
@@ -398,45 +408,64 @@ class Hierarchy:
         ``weights[automaton, slot, run]`` (probabilities) the weighted means of R and C (the
         "expected" rule; the walk then follows the most probable slot). A row's ``R`` is the
         product of its occurrences' R in task order, its ``C`` their sum, its J ``1 - R + C``.
+        ``work`` holds the work arrays and the rows' J (they stay valid until its next use).
         """
-        runs = values.shape[-1]
-        local = 1.0 - values + (self.weighted_cost + self.padding_cost)[:, :, None]
-        best = np.argmin(local, axis=1)  # [automaton, run]
+        work = work or Workspace()
+        values = np.ascontiguousarray(values)
+        A, S, runs = values.shape
+        local = np.subtract(1.0, values, out=work("decide.local", (A, S, runs)))
+        local += self._offset
+        best = np.argmin(local, axis=1, out=work("decide.best", (A, runs), np.intp))
         if weights is not None:
             event_r = (weights * values).sum(axis=1)
             event_c = (weights * self.weighted_cost[:, :, None]).sum(axis=1)
             best = np.argmax(np.where(self.valid[:, :, None], weights, -1.0), axis=1)
         else:
-            columns = np.arange(runs)
-            event_r = values[np.arange(len(self.automata))[:, None], best, columns]
-            event_c = self.weighted_cost[np.arange(len(self.automata))[:, None], best]
+            slot = np.add(best, self._slot_base, out=work("decide.slot", (A, runs), np.intp))
+            event_c = np.take(self.weighted_cost, slot, out=work("decide.event_c", (A, runs)))
+            slot *= runs  # the flat index of [automaton, best, run] in values
+            slot += np.arange(runs)
+            event_r = np.take(values, slot, out=work("decide.event_r", (A, runs)))
         rows = len(self.row_task)
-        row_r = np.ones((rows, runs))
-        row_c = np.zeros((rows, runs))
+        row_r = work("decide.row_r", (rows, runs))
+        row_r.fill(1.0)
+        row_c = work("decide.row_c", (rows, runs))
+        row_c.fill(0.0)
+        here_r = work("decide.here_r", (rows, runs))
+        here_c = work("decide.here_c", (rows, runs))
         for position in range(self.length):
             automata = self.row_automaton[:, position]
             live = automata >= 0
+            if not live.any():
+                break
             k = np.maximum(automata, 0)
-            here_r, here_c = event_r[k], event_c[k]
+            np.take(event_r, k, axis=0, out=here_r)
+            np.take(event_c, k, axis=0, out=here_c)
             if self._fixed_at[position]:
                 fixed = self.row_fixed[:, position]
-                held = (fixed >= 0)[:, None]
-                slot = np.maximum(fixed, 0)
-                here_r = np.where(held, values[k, slot], here_r)
-                here_c = np.where(held, self.weighted_cost[k, slot][:, None], here_c)
-            if live.all():
-                row_r *= here_r
-                row_c += here_c
-            else:
-                row_r *= np.where(live[:, None], here_r, 1.0)
-                row_c += np.where(live[:, None], here_c, 0.0)
-        return Decisions(self, values, best, 1.0 - row_r + row_c)
+                held = np.flatnonzero(fixed >= 0)
+                here_r[held] = values[k[held], fixed[held]]
+                here_c[held] = self.weighted_cost[k[held], fixed[held]][:, None]
+            if not live.all():
+                here_r[~live] = 1.0
+                here_c[~live] = 0.0
+            row_r *= here_r
+            row_c += here_c
+        row_cost = np.subtract(1.0, row_r, out=row_r)
+        row_cost += row_c
+        return Decisions(self, values, best, row_cost)
 
-    def production_costs(self, task_cost: np.ndarray) -> np.ndarray:
+    def production_costs(
+        self, task_cost: np.ndarray, out: np.ndarray | None = None, work: Workspace | None = None
+    ) -> np.ndarray:
         """Each production's J ``[conflict set, slot, run]``: the least J of the tasks through it
-        (+inf on padding)."""
-        through = np.where(self.through[:, :, :, None], task_cost[None, None], np.inf)
-        return through.min(axis=2)
+        (+inf on padding); written into ``out`` when given, the work array in ``work``."""
+        N, M, T = self.through.shape
+        runs = task_cost.shape[-1]
+        through = (work or Workspace())("production_costs", (N, M, T, runs))
+        through.fill(np.inf)
+        np.copyto(through, task_cost[None, None], where=self.through[:, :, :, None])
+        return np.min(through, axis=2, out=out)
 
     def task_probability(self, production_probability: np.ndarray) -> np.ndarray:
         """Probability of walking to each task ``[task, run]`` from ``[set, slot, run]``."""

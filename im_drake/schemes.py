@@ -38,6 +38,7 @@ import numpy as np
 from scipy.special import betaln, expit
 
 from im_drake.hierarchy import Decisions, Hierarchy
+from im_drake.workspace import Workspace
 
 
 @dataclass(frozen=True)
@@ -96,6 +97,10 @@ class Scheme(ABC):
         A, S = hierarchy.valid.shape
         N, M = hierarchy.production_valid.shape
         self._columns = np.arange(runs)
+        self._work = Workspace()
+        """Work arrays of the plan and the learning steps (reused every iteration)."""
+        self._estimate_work = [Workspace() for _ in range(sets)]
+        """Work arrays of each set's point-estimate decisions (cached until the next outcome)."""
         self._production_probability = np.empty((sets, N, M, runs))
         self._production_probability[...] = hierarchy.initial_production_probability[:, :, None]
         self._production_cost = np.zeros((sets, N, M, runs))
@@ -134,8 +139,9 @@ class Scheme(ABC):
         self._stale[q] = True
 
     @abstractmethod
-    def estimate(self) -> np.ndarray:
-        """Point estimate of every reliability ``[set, automaton, slot, run]``."""
+    def estimate(self, q: int | None = None) -> np.ndarray:
+        """Point estimate of every reliability ``[set, automaton, slot, run]`` (of set ``q``
+        alone, ``[automaton, slot, run]``, when given)."""
 
     @abstractmethod
     def probability(self) -> np.ndarray:
@@ -166,15 +172,16 @@ class Scheme(ABC):
         return np.stack([self.estimated(q).alternative_cost() for q in range(self.sets)])
 
     def _update_production_cost(self, q: int) -> None:
-        self._decisions[q] = decisions = self._decide(q, self.estimate()[q])
-        self._production_cost[q] = self.h.production_costs(decisions.task_cost)
+        work = self._estimate_work[q]
+        self._decisions[q] = decisions = self._decide(q, self.estimate(q), work)
+        self.h.production_costs(decisions.task_cost, out=self._production_cost[q], work=work)
         self._stale[q] = False
 
-    def _decide(self, q: int, values: np.ndarray) -> Decisions:
+    def _decide(self, q: int, values: np.ndarray, work: Workspace | None = None) -> Decisions:
         """The decisions of ``values[automaton, slot, run]`` (the point estimates, or a scheme's
-        index) in set ``q``, by the scheme's propagation rule."""
+        index) in set ``q``, by the scheme's propagation rule; with ``work`` in its buffers."""
         weights = self.probability()[q] if self.propagation == "expected" else None
-        return self.h.decide(values, weights)
+        return self.h.decide(values, weights, work=work)
 
     @property
     def spec(self) -> str:
@@ -228,8 +235,8 @@ class ProbabilityScheme(Scheme):
             self._estimate[...] = prior.mean[..., None]
             self._weight[...] = prior.strength[..., None]
 
-    def estimate(self) -> np.ndarray:
-        return self._estimate
+    def estimate(self, q: int | None = None) -> np.ndarray:
+        return self._estimate if q is None else self._estimate[q]
 
     def probability(self) -> np.ndarray:
         return self._probability
@@ -267,7 +274,7 @@ class ProbabilityScheme(Scheme):
         )  # [run, slot]
         deciding = h.deciding[k]
         if deciding.any():  # rated by the best design through each of its algorithms
-            through = self._decide(q, self._estimate[q]).alternative_cost()
+            through = self._decide(q, self._estimate[q], self._work).alternative_cost()
             index = np.searchsorted(h.deciding_automata, k[deciding])
             cost[deciding] = through[index, :, runs[deciding]]
         p = self._probability[q, k, :, runs]
@@ -400,8 +407,14 @@ class PosteriorScheme(Scheme):
         weight = self.model_weight(q)
         return weight, successes, failures, self.base + data_s, self.base + data_f
 
-    def estimate(self) -> np.ndarray:
-        weight, a, b, a0, b0 = self.posterior_parts()
+    def estimate(self, q: int | None = None) -> np.ndarray:
+        where = slice(None) if q is None else q
+        if not self._mixed:  # the posterior mean, in a buffer of its own per set
+            successes = self._successes[where]
+            mean = self._estimate_work[0 if q is None else q]("mean", successes.shape)
+            np.add(successes, self._failures[where], out=mean)
+            return np.divide(successes, mean, out=mean)
+        weight, a, b, a0, b0 = self.posterior_parts(where)
         return weight * a / (a + b) + (1.0 - weight) * a0 / (a0 + b0)
 
     def probability(self) -> np.ndarray:
@@ -410,14 +423,14 @@ class PosteriorScheme(Scheme):
     def plan(self, q: int, rng: np.random.Generator) -> np.ndarray:
         self._iterations[q] += 1
         h = self.h
-        decisions = self.rate(q, self._decide(q, self.index(q, rng)))
+        decisions = self.rate(q, self._decide(q, self.index(q, rng), self._work))
         best = decisions.best.copy()
         if len(h.deciding_automata):  # a deciding automaton's least-J algorithm: by its designs
             best[h.deciding_automata] = np.argmin(decisions.alternative_cost(), axis=1)
         choice = self._choice[q]
         choice[...] = 0.0
         np.put_along_axis(choice, best[:, None, :], 1.0, axis=1)
-        production_cost = h.production_costs(decisions.task_cost)
+        production_cost = h.production_costs(decisions.task_cost, work=self._work)
         production_choice = self._production_probability[q]
         production_choice[...] = 0.0
         np.put_along_axis(
@@ -480,24 +493,59 @@ class Thompson(PosteriorScheme):
         return sample
 
 
-def kl_upper(mean: np.ndarray, count: np.ndarray, level: np.ndarray, steps: int = 5) -> np.ndarray:
+def kl_upper(
+    mean: np.ndarray,
+    count: np.ndarray,
+    level: np.ndarray,
+    steps: int = 5,
+    work: Workspace | None = None,
+) -> np.ndarray:
     """The largest ``x >= mean`` with ``count * KL(mean, x) <= level`` (Bernoulli KL).
 
     Newton's method in ``u = -log(1 - x)``, where ``count * KL(mean, x(u))`` is convex and nearly
     linear, from Pinsker's bound ``mean + sqrt(level / (2 count))`` (at or beyond the root), so the
-    iterates decrease monotonically to the root within a few steps.
+    iterates decrease monotonically to the root within a few steps. With ``work`` the iterates
+    live in its buffers (the result too: copy it before the next call with the same ``work``).
     """
+    work = work or Workspace()
+    shape = np.broadcast_shapes(mean.shape, count.shape, np.shape(level))
     eps = 1e-12
-    p = np.clip(mean, eps, 1.0 - eps)
-    q = 1.0 - p
-    floor = -np.log1p(-p)
-    u = -np.log1p(-np.minimum(p + np.sqrt(level / (2.0 * count)), 1.0 - eps))
+    p = np.clip(mean, eps, 1.0 - eps, out=work("kl.p", shape))
+    q = np.subtract(1.0, p, out=work("kl.q", shape))
+    floor = np.negative(p, out=work("kl.floor", shape))
+    np.negative(np.log1p(floor, out=floor), out=floor)  # -log(1 - p)
+    u = np.multiply(count, 2.0, out=work("kl.u", shape))
+    np.divide(level, u, out=u)
+    np.sqrt(u, out=u)
+    u += p
+    np.minimum(u, 1.0 - eps, out=u)
+    np.negative(np.log1p(np.negative(u, out=u), out=u), out=u)
+    x, f, t = work("kl.x", shape), work("kl.f", shape), work("kl.t", shape)
+    rising = work("kl.rising", shape, bool)
     for _ in range(steps):
-        x = -np.expm1(-u)
-        f = count * (p * np.log(p / x) + q * (u - floor)) - level
-        slope = count * (q - p * (1.0 - x) / x)
-        u = np.where(f > 0.0, np.maximum(u - f / np.maximum(slope, eps), floor), u)
-    return np.maximum(-np.expm1(-u), mean)
+        np.negative(np.expm1(np.negative(u, out=x), out=x), out=x)  # x = 1 - exp(-u)
+        # f = count * (p * log(p / x) + q * (u - floor)) - level
+        np.log(np.divide(p, x, out=f), out=f)
+        f *= p
+        np.subtract(u, floor, out=t)
+        t *= q
+        f += t
+        f *= count
+        f -= level
+        # slope = count * (q - p * (1 - x) / x)
+        np.subtract(1.0, x, out=t)
+        t *= p
+        t /= x
+        np.subtract(q, t, out=t)
+        t *= count
+        np.greater(f, 0.0, out=rising)
+        np.maximum(t, eps, out=t)
+        np.divide(f, t, out=f)
+        np.subtract(u, f, out=f)
+        np.maximum(f, floor, out=f)
+        np.copyto(u, f, where=rising)
+    np.negative(np.expm1(np.negative(u, out=x), out=x), out=x)
+    return np.maximum(x, mean, out=x)
 
 
 @dataclass
@@ -524,8 +572,9 @@ class KLUCB(PosteriorScheme):
             weight, a, b, a0, b0 = self.posterior_parts(q)
             count = weight * (a + b) + (1.0 - weight) * (a0 + b0)
             return weight * a / (a + b) + (1.0 - weight) * a0 / (a0 + b0), count
-        count = self._successes[q] + self._failures[q]
-        return self._successes[q] / count, count
+        shape = self._successes.shape[1:]
+        count = np.add(self._successes[q], self._failures[q], out=self._work("count", shape))
+        return np.divide(self._successes[q], count, out=self._work("mean", shape)), count
 
     def elapsed(self, q: int) -> float:
         """The iteration count ``t`` of the bound in set ``q``: the iterations so far."""
@@ -534,10 +583,16 @@ class KLUCB(PosteriorScheme):
     def confidence_level(self, q: int, count: np.ndarray) -> np.ndarray:
         """KL-UCB's ``log h + c log log h`` in set ``q`` for bounds over ``count`` observations."""
         t = max(self.elapsed(q), 2.0)
-        horizon = np.maximum(t / count, 1.0) if self.plus else np.full_like(count, t)
-        level = np.log(horizon)
+        level = self._work("level", count.shape)
+        if self.plus:
+            np.maximum(np.divide(t, count, out=level), 1.0, out=level)
+        else:
+            level.fill(t)
+        np.log(level, out=level)
         if self.c:
-            level = level + self.c * np.log(np.maximum(level, 1.0))
+            extra = np.log(np.maximum(level, 1.0, out=self._work("level.c", count.shape)))
+            extra *= self.c
+            level += extra
         return level
 
     def indexed(self) -> np.ndarray:
@@ -545,10 +600,18 @@ class KLUCB(PosteriorScheme):
         return self.h.valid
 
     def index(self, q: int, rng: np.random.Generator) -> np.ndarray:
-        rated = self.indexed()
-        mean, count = (part[rated] for part in self.mean_count(q))
-        index = np.zeros(self._successes.shape[1:])
-        index[rated] = kl_upper(mean, count, self.confidence_level(q, count))
+        work = self._work
+        A, S, runs = self._successes.shape[1:]
+        rated = np.flatnonzero(self.indexed())
+        mean, count = (
+            np.take(part.reshape(A * S, runs), rated, axis=0, out=work(name, (len(rated), runs)))
+            for part, name in zip(self.mean_count(q), ("index.mean", "index.count"), strict=True)
+        )
+        index = work("index", (A, S, runs))
+        index.fill(0.0)
+        index.reshape(A * S, runs)[rated] = kl_upper(
+            mean, count, self.confidence_level(q, count), work=work
+        )
         return index
 
 
