@@ -23,7 +23,7 @@ import numpy as np
 from analysis.files import write_atomically
 from im_drake.checkpoint import Checkpoint
 from im_drake.experiment import ExperimentResult, ExperimentSettings, Schedule, run_experiment
-from im_drake.learning import Coordination
+from im_drake.hierarchy import Keying
 from im_drake.machine import load_machine
 from im_drake.results import strict_json
 from systems.environment import DrakeEnvironment
@@ -36,7 +36,7 @@ CACHE_FORMAT = "im-drake learning run 1"
 
 
 def learning_settings(
-    coordination: Coordination, runs: int, iterations: int, seed: int
+    coordination: Keying, runs: int, iterations: int, seed: int
 ) -> ExperimentSettings:
     """Observed state, lights on for iterations 1..iterations/2, then off."""
     return ExperimentSettings(
@@ -50,7 +50,7 @@ def learning_settings(
 
 
 def drake_learning(
-    coordination: Coordination,
+    coordination: Keying,
     runs: int,
     iterations: int,
     seed: int = 0,

@@ -1,17 +1,17 @@
 """Benchmark of the HLSA on the paper's experiment, measured side by side in one process.
 
 Targets: the paper's experiment (50 runs x 800 iterations) in at most 0.1 s of learning
-time and at least 50x faster than a plain per-step Python loop of the same algorithm; 10,000 runs
-x 800 iterations in at most 5 s.
+time and at least 200x faster than the per-step engine (the same algorithm one run and one event
+at a time); 10,000 runs x 800 iterations in at most 5 s.
 
-The vectorised table path runs each iteration as a numba kernel when numba is installed (the
+The learner runs Fu's table iteration as its compiled fast path when numba is installed (the
 ``fast`` extra); its numpy iteration, the path without numba, is measured beside it on the same
 loop.
 
 Two plain loops are measured, both one run at a time and one iteration at a time:
-- "per-step engine": the library's own HLSA stepped with one run and one environment call per
+- "per-step engine": the library's own learner stepped with one run and one environment call per
   event (the path every simulated environment, such as Drake, takes);
-- "scalar reference": ``im_drake.reference``, the same algorithm in scalar Python over dicts.
+- "scalar reference": ``tests/reference.py``, the same algorithm in scalar Python over dicts.
 
 Run: ``python3 benchmarks/bench_hlsa.py`` (``--quick`` for a short smoke run).
 """
@@ -23,16 +23,20 @@ import os
 import subprocess
 import sys
 import time
-from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 
 from im_drake.accelerated import numba
+from im_drake.design import conditional_reliabilities
 from im_drake.environment import TableEnvironment
 from im_drake.experiment import ExperimentSettings, run_experiment
-from im_drake.hlsa import HLSA
+from im_drake.learner import Learner
 from im_drake.machine import load_machine
-from im_drake.reference import ReferenceHLSA
+from im_drake.schemes import Fu
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # the tests' scalar reference
+from tests.reference import ReferenceHLSA  # noqa: E402
 
 MACHINE = load_machine()
 
@@ -50,19 +54,22 @@ def vectorised(runs: int, repeats: int, workers: int = 1) -> float:
 
 
 def iteration_loop(runs: int, compiled: bool, repeats: int) -> float:
-    """Best time of ``repeats`` bare 800-iteration loops of ``HLSA.step_table`` (no recording)."""
+    """Best time of ``repeats`` bare 800-iteration loops of ``Learner.step_table`` with Fu's
+    scheme (no recording), compiled or on the numpy iteration."""
     settings = paper_settings(runs)
-    config = replace(settings.learning_config(), compiled=compiled)
     states = settings.schedule.states(settings.iterations)
     best = float("inf")
     for _ in range(repeats):
-        hlsa = HLSA(MACHINE, runs, config)
-        table = TableEnvironment(MACHINE).reliability_table(hlsa.layout)
-        table = table[:, hlsa.layout.events.alternative, None]
+        learner = Learner(
+            MACHINE, runs, scheme=Fu(), forgetting=settings.forgetting, compiled=compiled
+        )
+        truth = np.stack(
+            [learner.hierarchy.truth(conditional_reliabilities(MACHINE, s)) for s in range(2)]
+        )
         rng = np.random.default_rng(1)
         start = time.perf_counter()
         for state in states:
-            hlsa.step_table(state, table[state], rng)
+            learner.step_table(int(state), truth[state], rng)
         best = min(best, time.perf_counter() - start)
     return best
 
@@ -123,7 +130,11 @@ def main() -> None:
     row("bare iteration loop, numpy iteration (best of 5)", loop_numpy)
     row(f"per-step engine, one run at a time ({plain_runs} runs)", engine)
     row(f"scalar reference, one run at a time ({plain_runs} runs)", reference)
-    print(f"  speed-up over the per-step engine:   {engine / paper:7.1f}x (target >= 50x)")
+    speed_up = engine / paper
+    print(
+        f"  speed-up over the per-step engine:   {speed_up:7.1f}x (target >= 200x: "
+        f"{'met' if speed_up >= 200 else 'MISSED'})"
+    )
     print(f"  speed-up over the scalar reference:  {reference / paper:7.1f}x")
     print(f"  compiled kernel over numpy iteration: {loop_numpy / loop_compiled:6.1f}x")
     print(f"large experiment, {large_runs} runs x 800:")

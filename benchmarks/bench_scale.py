@@ -9,6 +9,11 @@ Prints each figure beside its target:
   the same counts everywhere;
 - table runs, 10,000 runs x 800 iterations of the paper's protocol, on the pool of 2 and on the
   local Dask cluster of 2: Dask within 15% of the pool, the same curves;
+- a posterior scheme's table runs (``klucb``, 5,000 runs x 800 iterations on the Drake machine's
+  table, state observed) on 1 worker, on the pool of 2 and on the local Dask cluster of 2, whose
+  workers its nannies start as ``dask worker`` does (distributed's
+  ``distributed.nanny.pre-spawn-environ``, ``MALLOC_TRIM_THRESHOLD_`` among it): speed-up of 2
+  workers >= 1.8x, Dask's wall time within 10% of the pool's, the same curves;
 - resume: ``im-drake learn --env drake`` (4 runs, 2 workers) killed with SIGKILL once half its
   runs are checkpointed, then started again: the resumed part takes <= 60% of an uninterrupted
   run's wall time and writes the same files.
@@ -110,6 +115,42 @@ def bench_table(runs: int, iterations: int, scheduler: str) -> None:
     )
 
 
+def bench_posterior(runs: int, iterations: int, scheduler: str) -> None:
+    machine = load_machine("grab-strut-drake-table")
+    settings = ExperimentSettings(
+        runs=runs, iterations=iterations, observed=True, scheme="klucb", seed=3
+    )
+    backends = {
+        "1 worker": Backend(),
+        "pool, 2 workers": Backend(workers=2),
+        "Dask, 2 workers": Backend(scheduler=scheduler),
+    }
+    seconds, results = {}, {}
+    for name, backend in backends.items():
+        seconds[name], results[name] = timed(
+            lambda backend=backend: run_experiment(machine, settings, backend=backend)
+        )
+    print(f"posterior scheme (klucb) table runs, {runs} x {iterations}, {machine.name}, observed:")
+    for name, value in seconds.items():
+        print(f"  {name:<16s} {value:7.1f} s")
+    speed_up = seconds["1 worker"] / seconds["pool, 2 workers"]
+    ratio = seconds["Dask, 2 workers"] / seconds["pool, 2 workers"]
+    print(
+        f"  speed-up, pool of 2: {speed_up:.2f}x (target >= {SPEED_UP_TARGET}x: "
+        f"{verdict(speed_up >= SPEED_UP_TARGET)})"
+    )
+    print(
+        f"  Dask / pool wall time: {ratio:.3f} (target <= {1 + DASK_MC_TOLERANCE:.2f}: "
+        f"{verdict(ratio <= 1 + DASK_MC_TOLERANCE)})"
+    )
+    first = results["1 worker"]
+    same = all(
+        np.array_equal(first.mean, r.mean) and np.array_equal(first.final, r.final)
+        for r in results.values()
+    )
+    print(f"  same curves on all three: {same}")
+
+
 def learn(out: Path, runs: int, iterations: int) -> subprocess.Popen:
     command = [sys.executable, "-m", "im_drake.cli", "learn", "grab-strut-drake", "--env"]
     command += ["drake", "--runs", str(runs), "--iterations", str(iterations), "--observed"]
@@ -168,9 +209,14 @@ def bench_resume(runs: int, iterations: int) -> None:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="small sizes (about 2 minutes)")
+    parser.add_argument(
+        "--posterior-only", action="store_true", help="only the posterior scheme's table runs"
+    )
     arguments = parser.parse_args()
-    episodes, table, resume = (
-        (60, (5000, 200), (4, 12)) if arguments.quick else (400, (10_000, 800), (4, 120))
+    episodes, table, posterior, resume = (
+        (60, (5000, 200), (5000, 200), (4, 12))
+        if arguments.quick
+        else (400, (10_000, 800), (5000, 800), (4, 120))
     )
     print(f"Python {sys.version.split()[0]}, distributed {distributed.__version__}; {load()}")
     cluster_s, cluster = timed(
@@ -180,8 +226,12 @@ def main() -> None:
     )
     print(f"local Dask cluster of 2 workers started in {cluster_s:.1f} s (not in the times below)")
     with cluster:
+        if arguments.posterior_only:
+            bench_posterior(*posterior, cluster.scheduler_address)
+            return
         bench_monte_carlo(episodes, cluster.scheduler_address)
         bench_table(*table, cluster.scheduler_address)
+        bench_posterior(*posterior, cluster.scheduler_address)
     bench_resume(*resume)
     print(f"at the end: {load()}")
 

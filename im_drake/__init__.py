@@ -8,21 +8,17 @@ model-based analysis in ``analysis``, both of which build on it.
 
 from im_drake.environment import Environment, Outcome, TableEnvironment
 from im_drake.experiment import ExperimentResult, ExperimentSettings, Schedule, run_experiment
-from im_drake.hlsa import HLSA
-from im_drake.learning import FuScheme, LearningConfig, RecursiveMean
+from im_drake.learner import Learner
 from im_drake.machine import Machine, MachineError, load_machine, parse_machine
 
 __all__ = [
-    "HLSA",
     "Environment",
     "ExperimentResult",
     "ExperimentSettings",
-    "FuScheme",
-    "LearningConfig",
+    "Learner",
     "Machine",
     "MachineError",
     "Outcome",
-    "RecursiveMean",
     "Schedule",
     "TableEnvironment",
     "load_machine",

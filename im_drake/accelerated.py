@@ -1,44 +1,35 @@
-"""Compiled table iteration: :meth:`HLSA.step_table <im_drake.hlsa.HLSA.step_table>` for Fu's
-scheme with the recursive mean, in one numba kernel per iteration.
+"""Compiled table iteration: :meth:`Learner.step_table <im_drake.learner.Learner.step_table>` of
+the probability schemes (:class:`~im_drake.schemes.Fu`, :class:`~im_drake.schemes.Pursuit`), in
+one numba kernel per iteration: their optional fast path.
 
 At the paper's size (50 runs, a dozen algorithms) the vectorised numpy iteration is bound by the
 ~100 array operations it issues per iteration, not by arithmetic. This kernel runs the same
-iteration run by run in compiled loops, on the same uniform draws (drawn by the caller's
-generator exactly as the numpy path draws them) and with the same floating-point expressions, so
-the two paths give the same numbers: the tests check the task choices and counts equal and every
-probability and estimate equal to 1e-12.
+iteration run by run in compiled loops, on the same uniform draws (drawn by the learner's
+generator as the numpy iteration draws them), with the same floating-point expressions in the
+same order, on the scheme's own arrays: the two give the same numbers (the tests check every
+task, probability and estimate equal).
 
-numba is optional (the ``fast`` extra): without it :func:`table_kernel` returns None and the HLSA
-uses its numpy iteration, which serves every :class:`~im_drake.learning.LearningScheme` and
-:class:`~im_drake.learning.ReliabilityEstimator`. The kernel is used only for the exact types
-:class:`~im_drake.learning.FuScheme` and :class:`~im_drake.learning.RecursiveMean` (a subclass
-may change their behaviour, so it takes the numpy path). The first call in a process compiles the
-kernel, or loads it from numba's on-disk cache.
+It serves a hierarchy without deciding positions (every occurrence's automaton is known from its
+task; contexts that only change the truth are read per occurrence). numba is optional (the
+``fast`` extra): without it :func:`compiled` returns None and the learner runs its numpy
+iteration. The first call in a process compiles the kernel, or loads it from numba's on-disk
+cache.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from im_drake.learning import FuScheme, LearningConfig, RecursiveMean
+if TYPE_CHECKING:  # the learner hands itself over; this module never imports it at run time
+    from im_drake.hierarchy import Hierarchy
 
 try:
     import numba
-except ImportError:  # the numpy path serves without it
+except ImportError:  # the numpy iteration serves without it
     numba = None
-
-TableKernel = Callable[..., None]
-
-
-def table_kernel(config: LearningConfig) -> TableKernel | None:
-    """The compiled iteration for ``config``, or None when numba or the config does not allow it."""
-    if numba is None:
-        return None
-    if type(config.scheme) is not FuScheme or type(config.estimator) is not RecursiveMean:
-        return None
-    return _table_iteration
 
 
 def _compile(function: Callable) -> Callable:
@@ -51,192 +42,271 @@ def _compile(function: Callable) -> Callable:
 
 
 def derivation_steps(
-    task_rows: np.ndarray, task_sequences: np.ndarray, words: np.ndarray
+    task_productions: np.ndarray, task_automata: np.ndarray, words: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """``(task_steps, shared_steps, step_ends)`` of the kernel from ``task_rows[task, step]``
-    (production rows, -1 after the end), ``task_sequences[task, position]`` (the automaton of each
-    occurrence) and ``words[row]``, the events each production emits. A step is shared with the
-    previous task when it and every step before it use the same productions and automata."""
-    used = task_rows >= 0
+    """``(task_steps, shared_steps, step_ends)`` of the kernel from ``task_productions[task,
+    step]`` (-1 after the end), ``task_automata[task, position]`` (the automaton of each
+    occurrence) and ``words[production]``, the events each production emits. A step is shared
+    with the previous task when it and every step before it use the same productions and
+    automata."""
+    used = task_productions >= 0
     task_steps = used.sum(axis=1)
-    step_ends = np.cumsum(np.where(used, words[np.maximum(task_rows, 0)], 0), axis=1)
-    same_rows = np.logical_and.accumulate((task_rows[1:] == task_rows[:-1]) & used[1:], axis=1)
-    same_automata = np.logical_and.accumulate(task_sequences[1:] == task_sequences[:-1], axis=1)
+    step_ends = np.cumsum(np.where(used, words[np.maximum(task_productions, 0)], 0), axis=1)
+    same_rows = np.logical_and.accumulate(
+        (task_productions[1:] == task_productions[:-1]) & used[1:], axis=1
+    )
+    same_automata = np.logical_and.accumulate(task_automata[1:] == task_automata[:-1], axis=1)
     equal_positions = same_automata.sum(axis=1)
-    shared_steps = np.zeros(len(task_rows), dtype=np.int64)
+    shared_steps = np.zeros(len(task_productions), dtype=np.int64)
     shared_steps[1:] = (same_rows & (step_ends[1:] <= equal_positions[:, None])).sum(axis=1)
     return task_steps, shared_steps, step_ends
 
 
-@_compile
-def _fu_update(probability, counts, costs, cost_column, starts, size, automaton, run):
-    """Fu's implicit update of one automaton of one run (as :class:`FuScheme`, element-wise).
+class CompiledIteration:
+    """The compiled table iteration of one learner whose scheme is Fu's or pursuit."""
 
-    ``costs[row, cost_column]`` is the estimated J of each of the automaton's alternatives.
-    """
+    def __init__(self, hierarchy: Hierarchy, scheme, observations: np.ndarray) -> None:
+        h = hierarchy
+        self.scheme = scheme
+        self.observations = observations
+        machine = h.machine
+        grammar = machine.grammar
+        nonterminals = set(grammar.nonterminals)
+        words = np.array([sum(s not in nonterminals for s in p.rhs) for p in grammar.productions])
+        self.automata = np.where(h.event_of >= 0, h.automaton_of[:, :, 0], -1)
+        steps = derivation_steps(h.task_productions, self.automata, words)
+        self.layout = (
+            h.event_of,
+            h.source_position,
+            h.context_of,
+            self.automata,
+            h.draw_row,
+            h.sizes,
+            h.cost_offset,
+            h.weighted_cost,
+            h.conflict_sizes,
+            h.production_set,
+            h.production_slot,
+            h.task_productions,
+            h.passes,
+            *steps,
+        )
+        self.expected = scheme.propagation == "expected"
+        self.gain = float(getattr(scheme, "gain", 0.0))
+
+    def step(self, q: int, truth: np.ndarray, draws: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """One iteration in set ``q`` on ``draws`` (as the numpy iteration): the tasks and slots."""
+        scheme = self.scheme
+        runs = draws.shape[-1]
+        tasks = np.empty(runs, dtype=np.int64)
+        slots = np.full((self.automata.shape[1], runs), -1, dtype=np.int64)
+        _iteration(
+            draws,
+            scheme._probability[q],
+            scheme._estimate[q],
+            scheme._weight[q],
+            self.observations[q],
+            scheme._updates[q],
+            scheme._production_probability[q],
+            scheme._conflict_updates[q],
+            scheme._production_cost[q],
+            truth,
+            scheme.forgetting,
+            self.expected,
+            self.gain,
+            *self.layout,
+            tasks,
+            slots,
+        )
+        scheme._stale[q] = True
+        return tasks, slots
+
+
+def compiled(hierarchy: Hierarchy, scheme, observations: np.ndarray) -> CompiledIteration | None:
+    """The compiled iteration of ``scheme`` on ``hierarchy``, or None: without numba, or where
+    an occurrence's automaton depends on an earlier choice (deciding positions)."""
+    if numba is None or hierarchy.decides.any():
+        return None
+    return CompiledIteration(hierarchy, scheme, observations)
+
+
+@_compile
+def _reinforce(probability, updates, cost, size, automaton, run, gain):
+    """Fu's implicit update (``gain`` 0: ``1 / (N + 2)``) or pursuit's (a constant ``gain``) of
+    one automaton of one run toward the least of ``cost[slot]`` (ties share it)."""
     least = np.inf
     for j in range(size):
-        least = min(least, costs[starts[j] + automaton, cost_column])
+        least = min(least, cost[j])
     ties = 0.0
     for j in range(size):
-        if costs[starts[j] + automaton, cost_column] <= least:
+        if cost[j] <= least:
             ties += 1.0
-    gain = 1.0 / (counts[automaton, run] + 2.0)
+    step = 1.0 / (updates[automaton, run] + 2.0) if gain == 0.0 else gain
     for j in range(size):
-        row = starts[j] + automaton
-        reinforcement = (1.0 / ties) if costs[row, cost_column] <= least else 0.0
-        probability[row, run] += (reinforcement - probability[row, run]) * gain
-    counts[automaton, run] += 1.0
+        reinforcement = (1.0 / ties) if cost[j] <= least else 0.0
+        probability[automaton, j, run] += step * (reinforcement - probability[automaton, j, run])
+    updates[automaton, run] += 1.0
 
 
 @_compile
-def _table_iteration(
-    draws,  # [1 + 2 * rounds, automaton, run] float32 uniforms, as the numpy path draws them
-    algorithm_probability,  # [row, run], internal event rows
-    reliability,  # [row, run]
-    weight,  # [row, run]
-    observations,  # [row, run]
-    event_updates,  # [automaton, run]
-    production_probability,  # [production row, run]
+def _iteration(
+    draws,  # [1 + 2 * rounds, draw row, run] float32 uniforms, as the numpy iteration draws them
+    probability,  # [automaton, slot, run]
+    estimate,  # [automaton, slot, run]
+    weight,  # [automaton, slot, run]
+    observations,  # [automaton, slot, run]
+    updates,  # [automaton, run]
+    production_probability,  # [conflict set, slot, run]
     conflict_updates,  # [conflict set, run]
-    production_cost,  # [production row, run]
-    success_probability,  # [row]: the environment's reliability of each row's algorithm
-    cost_offset,  # [row]: 1 + rho * C
-    cost_starts,  # [task + 1]: the task's entries of the next two arrays, cost_starts[task]...
-    cost_rows,  # row of each non-zero entry of [task, row] "rho * C times the occurrences of the
-    cost_values,  # row's event in the task", task by task and row by row (a sparse matrix)
+    production_cost,  # [conflict set, slot, run]
+    truth,  # [event, context value, slot]
     forgetting,  # beta of the recursive mean
-    expected,  # propagation: probability-weighted (True) or best-rated algorithm (False)
-    event_starts,  # row of (internal automaton k, slot j) is event_starts[j] + k
-    event_sizes,  # [automaton]
-    event_owner,  # [row] -> internal automaton
-    set_starts,  # production row of (conflict set c, slot j) is set_starts[j] + c
-    set_sizes,  # [conflict set]
-    task_rows,  # [task, position] production rows of the derivation, -1 after its end
-    task_sequences,  # [task, position] internal automaton of each event, -1 after the end
-    task_event_counts,  # [task, automaton]
-    task_passes,  # [task, conflict set]
+    expected,  # propagation: probability-weighted (True) or least-J algorithm (False)
+    gain,  # 0: Fu's 1 / (N + 2); else pursuit's constant gain
+    event_of,  # [task, position], -1 after the end
+    source_position,  # [task, position]
+    context_of,  # [task, position, slot at the source]
+    automata,  # [task, position] the automaton serving the occurrence, -1 after the end
+    draw_row,  # [automaton] its row in the draws
+    sizes,  # [automaton]
+    cost_offset,  # [automaton, slot]: 1 + rho C
+    weighted_cost,  # [automaton, slot]: rho C
+    conflict_sizes,  # [conflict set]
+    production_set,  # [production]
+    production_slot,  # [production]
+    task_productions,  # [task, step] productions of the derivation, -1 after its end
+    passes,  # [task, conflict set]
     task_steps,  # [task]: productions of the derivation
-    shared_steps,  # [task]: productions its derivation shares with the previous task's, from the
-    step_ends,  # start; [task, step]: occurrences emitted up to the end of the step
-    tasks,  # out: [run] the task index each run chose
+    shared_steps,  # [task]: productions its derivation shares with the previous task's
+    step_ends,  # [task, step]: occurrences emitted up to the end of the step
+    tasks,  # out: [run] the task each run chose
+    slots,  # out: [position, run] the slot executed (-1 after the end)
 ):
-    """One iteration of :meth:`HLSA.step_table` for every run, updating the arrays in place.
-
-    The walks over the tasks (steps 1 and 3) serve all runs at once, task by task, so that the
-    [task, ...] arrays are read once per iteration; the runs are independent, so this is the
-    same computation as run after run."""
-    n_rows, runs = algorithm_probability.shape
-    n_automata = event_sizes.shape[0]
-    n_tasks = task_rows.shape[0]
-    algorithm_cost = np.empty((n_rows, 1))
-    weights = np.empty((n_rows, runs))
-    event_reliability = np.zeros((n_automata, runs))
-    depth = task_rows.shape[1]
+    """One iteration for every run, updating the arrays in place. The walks over the tasks
+    (steps 1 and 3) serve all runs at once, task by task, so that the [task, ...] arrays are read
+    once per iteration; the runs are independent, so this is the same computation as run after
+    run."""
+    n_automata, n_slots, runs = probability.shape
+    n_sets, n_members, _ = production_probability.shape
+    n_tasks, length = automata.shape
+    depth = task_productions.shape[1]
     prefix = np.ones((depth + 1, runs))  # the product along the derivation up to each step
-    below = np.empty((depth, runs))  # the least J of the tasks below each step of the derivation
+    prefix_cost = np.zeros((depth + 1, runs))  # the cost summed along it
+    below = np.empty((depth, runs))  # the least J of the tasks below each step
+    event_r = np.empty((n_automata, runs))
+    event_c = np.empty((n_automata, runs))
+    cost = np.empty(n_slots)
+    served = np.zeros(n_automata, dtype=np.int64)
 
-    # Step 1: the task, by inverse CDF over the tasks' derivation probabilities (a task's
-    # product continues the previous task's over the steps they share: the same products). A
-    # first walk sums them; a second, with the same sums, finds the first task past the uniform.
+    # Step 1: the task, by inverse CDF over the tasks' derivation probabilities (a task's product
+    # continues the previous task's over the steps they share: the same products).
     total = np.zeros(runs)
     for d in range(n_tasks):
         for k in range(shared_steps[d], task_steps[d]):
-            row = task_rows[d, k]
+            p = task_productions[d, k]
             for run in range(runs):
-                prefix[k + 1, run] = prefix[k, run] * production_probability[row, run]
+                prefix[k + 1, run] = (
+                    prefix[k, run]
+                    * production_probability[production_set[p], production_slot[p], run]
+                )
         for run in range(runs):
             total[run] += prefix[task_steps[d], run]
     u = np.empty(runs)
     for run in range(runs):
         u[run] = np.float64(draws[0, 0, run]) * total[run]
-        tasks[run] = n_tasks
+        tasks[run] = n_tasks - 1
     cumulative = np.zeros(runs)
+    found = np.zeros(runs, dtype=np.bool_)
     remaining = runs
     for d in range(n_tasks):
         for k in range(shared_steps[d], task_steps[d]):
-            row = task_rows[d, k]
+            p = task_productions[d, k]
             for run in range(runs):
-                prefix[k + 1, run] = prefix[k, run] * production_probability[row, run]
+                prefix[k + 1, run] = (
+                    prefix[k, run]
+                    * production_probability[production_set[p], production_slot[p], run]
+                )
         for run in range(runs):
-            if tasks[run] == n_tasks:
+            if not found[run]:
                 cumulative[run] += prefix[task_steps[d], run]
                 if cumulative[run] > u[run]:
                     tasks[run] = d
+                    found[run] = True
                     remaining -= 1
         if remaining == 0:
             break
 
     for run in range(runs):
         task = tasks[run]
-        # Step 2: the events, first occurrences of all events, then the second ones, ...
-        rounds = 0
-        for k in range(n_automata):
-            rounds = max(rounds, task_event_counts[task, k])
-        for round_ in range(rounds):
-            for k in range(n_automata):
-                if task_event_counts[task, k] <= round_:
-                    continue
-                choice = np.float64(draws[1 + 2 * round_, k, run])
-                outcome = np.float64(draws[2 + 2 * round_, k, run])
-                cumulative_p = 0.0
-                size = event_sizes[k]
-                for j in range(size):
-                    row = event_starts[j] + k
-                    p = algorithm_probability[row, run]
-                    cumulative_p += p
-                    upper = cumulative_p + (1.0 if j == size - 1 else 0.0)
-                    if choice >= cumulative_p - p and choice < upper:
-                        z = 1.0 if outcome < success_probability[row] else 0.0
-                        updated = weight[row, run] * forgetting + 1.0
-                        weight[row, run] = updated
-                        reliability[row, run] += (z - reliability[row, run]) / updated
-                        observations[row, run] += 1.0
-                for j in range(size):
-                    row = event_starts[j] + k
-                    algorithm_cost[row, 0] = cost_offset[row] - reliability[row, run]
-                _fu_update(
-                    algorithm_probability,
-                    event_updates,
-                    algorithm_cost,
-                    0,
-                    event_starts,
-                    size,
-                    k,
-                    run,
-                )
+        # Step 2: the occurrences in task order.
+        served[:] = 0
+        for position in range(length):
+            k = automata[task, position]
+            if k < 0:
+                break
+            row = draw_row[k]
+            choice = np.float64(draws[1 + 2 * served[k], row, run])
+            outcome = np.float64(draws[2 + 2 * served[k], row, run])
+            served[k] += 1
+            size = sizes[k]
+            chosen = 0
+            running = 0.0
+            for j in range(size):
+                running += probability[k, j, run]
+                if choice >= running:
+                    chosen += 1
+            chosen = min(chosen, size - 1)
+            slots[position, run] = chosen
+            source = source_position[task, position]
+            value = context_of[task, position, slots[source, run] if source >= 0 else 0]
+            z = 1.0 if outcome < truth[event_of[task, position], value, chosen] else 0.0
+            updated = weight[k, chosen, run] * forgetting + 1.0
+            weight[k, chosen, run] = updated
+            estimate[k, chosen, run] = (
+                estimate[k, chosen, run] + (z - estimate[k, chosen, run]) / updated
+            )
+            observations[k, chosen, run] += 1.0
+            for j in range(size):
+                cost[j] = cost_offset[k, j] - estimate[k, j, run]
+            _reinforce(probability, updates, cost, size, k, run, gain)
 
-        # Step 3 (propagation): each event's R and C weights, from the estimates after step 2.
-        for row in range(n_rows):
-            algorithm_cost[row, 0] = cost_offset[row] - reliability[row, run]
+        # Step 3 (propagation): each automaton's R and C, from the estimates after step 2.
         for k in range(n_automata):
-            least = np.inf
-            for j in range(event_sizes[k]):
-                least = min(least, algorithm_cost[event_starts[j] + k, 0])
-            first = True
-            for j in range(event_sizes[k]):
-                row = event_starts[j] + k
-                if expected:
-                    weights[row, run] = algorithm_probability[row, run]
-                elif first and algorithm_cost[row, 0] <= least:
-                    weights[row, run] = 1.0
-                    first = False
-                else:
-                    weights[row, run] = 0.0
-        for row in range(n_rows):
-            event_reliability[event_owner[row], run] += weights[row, run] * reliability[row, run]
+            if expected:
+                r = 0.0
+                c = 0.0
+                for j in range(n_slots):
+                    r += probability[k, j, run] * estimate[k, j, run]
+                for j in range(n_slots):
+                    c += probability[k, j, run] * weighted_cost[k, j]
+                event_r[k, run] = r
+                event_c[k, run] = c
+            else:
+                best = 0
+                least = np.inf
+                for j in range(sizes[k]):
+                    local = (1.0 - estimate[k, j, run]) + weighted_cost[k, j]
+                    if local < least:
+                        least = local
+                        best = j
+                event_r[k, run] = estimate[k, best, run]
+                event_c[k, run] = weighted_cost[k, best]
 
     # Step 3: each task's J; a production's J is the least J of the tasks through it: the tasks
     # below one step of the derivations are consecutive, so each step's least J is folded into
     # its production's when the walk leaves the step.
-    production_cost[:, :] = np.inf
+    for c in range(n_sets):
+        for j in range(n_members):
+            for run in range(runs):
+                production_cost[c, j, run] = np.inf
     for d in range(n_tasks + 1):
         shared = shared_steps[d] if d < n_tasks else 0
         if d > 0:
             for k in range(task_steps[d - 1] - 1, shared - 1, -1):
-                row = task_rows[d - 1, k]
+                p = task_productions[d - 1, k]
+                c, j = production_set[p], production_slot[p]
                 for run in range(runs):
-                    production_cost[row, run] = min(production_cost[row, run], below[k, run])
+                    production_cost[c, j, run] = min(production_cost[c, j, run], below[k, run])
                     if k > 0:
                         below[k - 1, run] = min(below[k - 1, run], below[k, run])
         if d == n_tasks:
@@ -245,28 +315,32 @@ def _table_iteration(
             start = step_ends[d, k - 1] if k > 0 else 0
             for run in range(runs):
                 product = prefix[k, run]
+                summed = prefix_cost[k, run]
                 for position in range(start, step_ends[d, k]):
-                    product *= event_reliability[task_sequences[d, position], run]
+                    product *= event_r[automata[d, position], run]
+                    summed += event_c[automata[d, position], run]
                 prefix[k + 1, run] = product
+                prefix_cost[k + 1, run] = summed
                 below[k, run] = np.inf
         last = task_steps[d] - 1
         for run in range(runs):
-            cost = 0.0  # the rows in order, as a dense product would add them (zeros left out)
-            for entry in range(cost_starts[d], cost_starts[d + 1]):
-                cost += cost_values[entry] * weights[cost_rows[entry], run]
-            below[last, run] = min(below[last, run], 1.0 - prefix[last + 1, run] + cost)
+            below[last, run] = min(
+                below[last, run], (1.0 - prefix[last + 1, run]) + prefix_cost[last + 1, run]
+            )
 
+    member_cost = np.empty(n_members)
     for run in range(runs):
         task = tasks[run]
-        for c in range(set_sizes.shape[0]):
-            if task_passes[task, c]:
-                _fu_update(
+        for c in range(n_sets):
+            if passes[task, c]:
+                for j in range(conflict_sizes[c]):
+                    member_cost[j] = production_cost[c, j, run]
+                _reinforce(
                     production_probability,
                     conflict_updates,
-                    production_cost,
-                    run,
-                    set_starts,
-                    set_sizes[c],
+                    member_cost,
+                    conflict_sizes[c],
                     c,
                     run,
+                    gain,
                 )

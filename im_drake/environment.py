@@ -14,7 +14,6 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
-from im_drake.layout import MachineLayout
 from im_drake.machine import Machine, MachineError, Task
 
 
@@ -69,10 +68,15 @@ class TableEnvironment:
         assert reliability is not None
         return Outcome(success=bool(context.rng.random() < reliability[state]))
 
-    def reliability_table(self, layout: MachineLayout) -> np.ndarray:
-        """Reliabilities ``[state, alternative]`` of the layout's algorithms (automaton by
-        automaton), for the vectorised path."""
-        return np.array([a.reliability for a in layout.algorithms], dtype=float).T
+
+@dataclass
+class Execution:
+    """One executed algorithm, as a learner records it (``Learner.step_environment``)."""
+
+    run: int
+    event: str
+    algorithm: str
+    outcome: Outcome
 
 
 def execute_safely(

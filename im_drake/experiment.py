@@ -22,7 +22,7 @@ from tqdm import tqdm
 
 from im_drake.checkpoint import Checkpoint, holds_arrays, run_units
 from im_drake.design import Design, conditional_reliabilities, optimal_design
-from im_drake.environment import Environment, Outcome, TableEnvironment
+from im_drake.environment import Environment, Execution, Outcome, TableEnvironment
 from im_drake.execution import (
     Backend,
     Record,
@@ -34,10 +34,8 @@ from im_drake.execution import (
     text_array,
     tick,
 )
-from im_drake.hierarchy import KEYINGS, Hierarchy, Keying
-from im_drake.hlsa import HLSA, Execution
+from im_drake.hierarchy import KEYINGS, Hierarchy, Keying, Propagation
 from im_drake.learner import Learner, PriorBelief
-from im_drake.learning import LearningConfig, Propagation, RecursiveMean
 from im_drake.machine import Machine, MachineError
 from im_drake.schemes import parse_scheme
 
@@ -81,10 +79,6 @@ class Schedule:
         return np.array([self.state_at(t) for t in range(1, iterations + 1)])
 
 
-PAPER_ENGINE_MAX_ALGORITHMS = 64
-"""Events with more algorithms go to the general learner: the compiled HLSA's segment layout
-builds an (algorithms x algorithms) matrix per level."""
-
 PAPER_FORGETTING = 0.95
 """The forgetting factor of the reliability estimates in the paper's experiment."""
 
@@ -123,16 +117,6 @@ class ExperimentSettings:
         for _, state in self.schedule.changes:
             machine.state_index(state)
 
-    def uses_paper_engine(self, machine: Machine) -> bool:
-        """True when the compiled HLSA of :mod:`im_drake.hlsa` runs the experiment (Fu's scheme
-        without contexts or priors); otherwise the general :class:`~im_drake.learner.Learner`."""
-        return (
-            parse_scheme(self.scheme).name == "fu"
-            and not machine.has_contexts
-            and self.prior is None
-            and max(len(e.algorithms) for e in machine.events) <= PAPER_ENGINE_MAX_ALGORITHMS
-        )
-
     def record_bytes(self, machine: Machine, episodes: bool = False) -> int:
         """Memory (bytes) that the records of every iteration take before they are combined:
         each unit's record (:class:`_Recorder`: the raw state of its runs, or the sums over them)
@@ -148,18 +132,8 @@ class ExperimentSettings:
         raw = per_run * -(-self.runs // units)  # the largest chunk's
         return units * (raw if raw <= _Recorder.RAW_LIMIT_BYTES else moments) + moments
 
-    def learning_config(self) -> LearningConfig:
-        return LearningConfig(
-            observed=self.observed,
-            propagation=self.propagation,
-            coordination="task" if self.coordination == "task" else "event",
-            estimator=RecursiveMean(self.forgetting),
-        )
-
-    def make_learner(self, machine: Machine, runs: int) -> HLSA | Learner:
-        """The engine of ``runs`` runs for this experiment (see :meth:`uses_paper_engine`)."""
-        if self.uses_paper_engine(machine):
-            return HLSA(machine, runs, self.learning_config())
+    def make_learner(self, machine: Machine, runs: int) -> Learner:
+        """The learner of ``runs`` runs for this experiment."""
         return Learner(
             machine,
             runs,
@@ -204,7 +178,7 @@ class Alternative:
 
 
 def alternatives(machine: Machine, coordination: Keying = "context") -> tuple[Alternative, ...]:
-    """The alternatives in the order of :meth:`HLSA.snapshot` and :meth:`Learner.snapshot`."""
+    """The alternatives in the order of :meth:`Learner.snapshot`."""
     hierarchy = Hierarchy(
         machine, coordination if machine.has_contexts or coordination == "task" else "event"
     )
@@ -265,9 +239,9 @@ class _Recorder:
 
     RAW_LIMIT_BYTES = 256 * 2**20
 
-    def __init__(self, hlsa: HLSA | Learner, iterations: int, keep: bool) -> None:
-        self.hlsa = hlsa
-        arrays = hlsa.state_arrays()
+    def __init__(self, learner: Learner, iterations: int, keep: bool) -> None:
+        self.learner = learner
+        arrays = learner.state_arrays()
         raw_bytes = iterations * sum(a.nbytes for a in arrays)
         self.raw = (
             [np.empty((iterations, *a.shape)) for a in arrays]
@@ -275,21 +249,21 @@ class _Recorder:
             else None
         )
         self.keep = keep
-        quantities, sets, width, _ = hlsa.snapshot().shape
+        quantities, sets, width, _ = learner.snapshot().shape
         self.moments = None if self.raw else np.zeros((iterations, 2, quantities, sets, width))
 
     def record(self, t: int) -> None:
         if self.raw is not None:
-            for buffer, array in zip(self.raw, self.hlsa.state_arrays(), strict=True):
+            for buffer, array in zip(self.raw, self.learner.state_arrays(), strict=True):
                 buffer[t] = array
         else:
-            self.moments[t] = self.hlsa.moments()
+            self.moments[t] = self.learner.moments()
 
     def finish(self) -> tuple[np.ndarray, np.ndarray | None]:
         """Sums over runs (of the values and their squares) per iteration; trajectories if kept."""
         if self.raw is None:
             return self.moments, None
-        trajectories = self.hlsa.arrange(*self.raw)
+        trajectories = self.learner.arrange(*self.raw)
         moments = np.stack([trajectories.sum(axis=-1), np.square(trajectories).sum(axis=-1)], 1)
         return moments, trajectories if self.keep else None
 
@@ -401,11 +375,11 @@ class _Output:
     executions: list[tuple[int, int, int, Execution]] = field(default_factory=list)
 
 
-def _output(hlsa: HLSA | Learner, moments: np.ndarray, trajectories: np.ndarray | None) -> _Output:
-    reliability, observations = hlsa.learned()
+def _output(learner: Learner, moments: np.ndarray, trajectories: np.ndarray | None) -> _Output:
+    reliability, observations = learner.learned()
     return _Output(
         moments=moments,
-        final=hlsa.snapshot(),
+        final=learner.snapshot(),
         reliability=reliability,
         observations=observations,
         trajectories=trajectories,
@@ -419,33 +393,20 @@ def _table_chunk(
     seed: np.random.SeedSequence,
     keep: bool,
 ) -> _Output:
-    hlsa = settings.make_learner(machine, runs)
+    learner = settings.make_learner(machine, runs)
     states = settings.schedule.states(settings.iterations)
-    recorder = _Recorder(hlsa, settings.iterations, keep)
-    if isinstance(hlsa, HLSA):
-        rng = generator(seed)
-        table = TableEnvironment(machine).reliability_table(hlsa.layout)[
-            :, hlsa.layout.events.alternative, None
+    recorder = _Recorder(learner, settings.iterations, keep)
+    TableEnvironment(machine)  # names what the table lacks
+    truth = np.stack(
+        [
+            learner.hierarchy.truth(conditional_reliabilities(machine, s))
+            for s in range(len(machine.states))
         ]
+    )
+    rng = generator(seed)
 
-        def step(t: int) -> None:
-            hlsa.step_table(states[t], table[states[t]], rng)
-    else:
-        learner = hlsa
-        TableEnvironment(machine)  # names what the table lacks
-        truth = np.stack(
-            [
-                learner.hierarchy.truth(conditional_reliabilities(machine, s))
-                for s in range(len(machine.states))
-            ]
-        )
-        scheme_seed, environment_seed = spawn_seeds(seed, 2)
-        rng = generator(scheme_seed)
-        environment_rng = generator(environment_seed)
-        shape = (learner.hierarchy.length, runs)
-
-        def step(t: int) -> None:
-            learner.step_table(int(states[t]), truth[states[t]], rng, environment_rng.random(shape))
+    def step(t: int) -> None:
+        learner.step_table(int(states[t]), truth[states[t]], rng)
 
     # The engine's matrix products are tiny: BLAS threads only add wake-up latency to each.
     with threadpool_limits(limits=1, user_api="blas"):
@@ -454,7 +415,7 @@ def _table_chunk(
             recorder.record(t)
             _tick()
     moments, trajectories = recorder.finish()
-    return _output(hlsa, moments, trajectories)
+    return _output(learner, moments, trajectories)
 
 
 def _episode_run(

@@ -32,6 +32,10 @@ Keying = Literal["event", "task", "context"]
 
 KEYINGS: tuple[str, ...] = ("event", "task", "context")
 
+Propagation = Literal["best", "expected"]
+"""An automaton's R and C in a design: its least-J algorithm's, or the probability-weighted
+means (docs/design.md, "Bottom-up propagation")."""
+
 VALUE_KEYING = "value"
 """One automaton per (event, context value), the learning pools ignored: the keying of the
 off-line optimum (:func:`im_drake.design.optimal_design`), whose reliabilities are given per
@@ -126,6 +130,9 @@ class Hierarchy:
         """``rho C`` per ``[automaton, slot]``."""
         self.padding_cost = np.where(self.valid, 0.0, np.inf)
         """0 on real slots, +inf on padding: added to a J so that padding is never least."""
+        self.cost_offset = 1.0 + self.weighted_cost + self.padding_cost
+        """``1 + rho C`` per ``[automaton, slot]`` (+inf on padding): an algorithm's estimated J
+        is ``cost_offset - R``."""
         self.event_cost = np.zeros((len(events), S))
         """Algorithm cost ``C`` per ``[event, slot]``."""
         for k, event in enumerate(events):
@@ -163,6 +170,14 @@ class Hierarchy:
         self.passes[task, self.production_set[production]] = True
         self.through[self.production_set[production], self.production_slot[production], task] = True
 
+        events_per_task = np.zeros((T, len(events) + 1), dtype=np.int64)
+        np.add.at(events_per_task, (np.arange(T)[:, None], self.event_of), 1)
+        self.rounds = int(events_per_task[:, :-1].max())
+        self.draw_row = np.argsort(np.argsort(-self.sizes, kind="stable"), kind="stable")
+        """The row of each automaton in an iteration's draws (:meth:`Learner.step_table`): the
+        automata with the most algorithms first, ties in order."""
+        """The most occurrences of one event in a task: an automaton serves at most this many
+        positions of a task (the rounds of :meth:`Learner.step_table`'s draws)."""
         self._list_designs()
         self._offset = (self.weighted_cost + self.padding_cost)[:, :, None]
         """``rho C`` on real slots, +inf on padding ``[automaton, slot, 1]``: ``J = 1 - R + it``."""

@@ -23,8 +23,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from im_drake.environment import Environment, Outcome, execute_safely
-from im_drake.hierarchy import Hierarchy, Keying
+from im_drake.environment import Environment, Execution, execute_safely
+from im_drake.hierarchy import Hierarchy, Keying, Propagation
 from im_drake.machine import Machine
 from im_drake.schemes import Fu, Observation, Prior, Scheme
 
@@ -41,16 +41,6 @@ class PriorBelief:
     """Where the belief came from (a file name), for the records."""
 
 
-@dataclass
-class Execution:
-    """One executed algorithm, as recorded by :meth:`Learner.step_environment`."""
-
-    run: int
-    event: str
-    algorithm: str
-    outcome: Outcome
-
-
 class Learner:
     """``runs`` independent learning machines for one machine, advanced together."""
 
@@ -63,9 +53,10 @@ class Learner:
         keying: Keying = "context",
         observed: bool = False,
         forgetting: float = 1.0,
-        propagation: str = "best",
+        propagation: Propagation = "best",
         prior: PriorBelief | None = None,
         prior_state: int = 0,
+        compiled: bool = True,
     ) -> None:
         if runs < 1:
             raise ValueError(f"runs must be >= 1, got {runs}")
@@ -87,6 +78,8 @@ class Learner:
             forgetting,
             propagation,
         )
+        self._kernel = self.scheme.fast_path(self.observations) if compiled else None
+        """The scheme's compiled table iteration (experiments' protocol), or None."""
 
     def state_set(self, state: int) -> int:
         return state if self.observed else 0
@@ -98,23 +91,49 @@ class Learner:
         state: int,
         truth: np.ndarray,
         rng: np.random.Generator,
-        uniforms: np.ndarray,
+        uniforms: np.ndarray | None = None,
     ) -> tuple[np.ndarray, np.ndarray]:
-        """One iteration against Bernoulli outcomes: ``truth[event, context, slot]`` in ``state``,
-        success where ``uniforms[position, run] < R``. ``rng`` draws the scheme's choices.
+        """One iteration against Bernoulli outcomes: ``truth[event, context, slot]`` in ``state``.
+
+        The random numbers, two protocols:
+
+        - ``uniforms`` None (experiments): one call to ``rng`` draws the iteration's uniforms,
+          ``[1 + 2 * rounds, automaton, run]`` (32-bit): row 0 the task's, then per round ``r``
+          (the ``r``-th occurrence of an automaton in the task) row ``1 + 2r`` its choice's and
+          ``2 + 2r`` its outcome's, a success where the uniform is below R; a scheme that samples
+          otherwise (Thompson's posteriors) draws from ``rng`` after. With Fu's scheme and no
+          deciding position the compiled kernel of :mod:`im_drake.accelerated` runs the same
+          iteration on the same draws (``Fu.compiled``).
+        - ``uniforms[position, run]`` (comparisons, :mod:`im_drake.compare`): the environment's,
+          shared by the schemes compared; the scheme's choices come from ``rng``.
 
         Returns the task of every run and the slot executed at each position ``[position, run]``
         (-1 after the task's end).
         """
         h, scheme, q = self.hierarchy, self.scheme, self.state_set(state)
-        tasks = scheme.plan(q, rng)
+        columns = self._columns
+        draws = None
+        if uniforms is None:
+            draws = rng.random((1 + 2 * h.rounds, len(h.automata), self.runs), np.float32)
+            if self._kernel is not None:
+                return self._kernel.step(q, truth, draws)
+        tasks = scheme.plan(q, rng, None if draws is None else draws[0, 0])
         slots = np.full((h.length, self.runs), -1)
+        seen = np.zeros((len(h.automata), self.runs), dtype=np.int64) if draws is not None else None
         for position in range(h.length):
             event, alive, automaton, context = h.occurrence(tasks, position, slots)
             if not alive.any():
                 break
-            slot = scheme.choose(q, position, automaton, alive, rng)
-            success = uniforms[position] < truth[np.maximum(event, 0), context, slot]
+            if draws is None:
+                slot = scheme.choose(q, position, automaton, alive, rng)
+                outcome = uniforms[position]
+            else:
+                served, row = seen[automaton, columns], h.draw_row[automaton]
+                choice = draws[1 + 2 * served, row, columns]
+                slot = scheme.choose(q, position, automaton, alive, rng, choice)
+                outcome = draws[2 + 2 * served, row, columns]
+                seen[automaton[alive], columns[alive]] += 1
+            success = outcome < truth[np.maximum(event, 0), context, slot]
             slots[position] = np.where(alive, slot, -1)
             self._observe(q, automaton, slot, success, alive)
         scheme.finish(q, tasks)

@@ -37,6 +37,7 @@ from typing import ClassVar
 import numpy as np
 from scipy.special import betaln, expit
 
+from im_drake.accelerated import CompiledIteration, compiled
 from im_drake.hierarchy import Decisions, Hierarchy
 from im_drake.workspace import Workspace
 
@@ -114,8 +115,11 @@ class Scheme(ABC):
     def _allocate(self, prior: Prior | None) -> None: ...
 
     @abstractmethod
-    def plan(self, q: int, rng: np.random.Generator) -> np.ndarray:
-        """Start an iteration in set ``q``: the task index of every run."""
+    def plan(
+        self, q: int, rng: np.random.Generator, uniform: np.ndarray | None = None
+    ) -> np.ndarray:
+        """Start an iteration in set ``q``: the task index of every run. ``uniform[run]``: the
+        uniform a probability scheme samples its task with (else drawn from ``rng``)."""
 
     @abstractmethod
     def choose(
@@ -125,9 +129,11 @@ class Scheme(ABC):
         automaton: np.ndarray,
         alive: np.ndarray,
         rng: np.random.Generator,
+        uniform: np.ndarray | None = None,
     ) -> np.ndarray:
         """The slot each run executes at ``position`` of its task, served by ``automaton[run]``
-        (read only where ``alive``)."""
+        (read only where ``alive``). ``uniform[run]``: the uniform a probability scheme samples
+        its algorithm with (else drawn from ``rng``)."""
 
     @abstractmethod
     def observe(self, seen: Observation) -> None:
@@ -137,6 +143,12 @@ class Scheme(ABC):
         """End of the iteration: the Organization level learns (by default, nothing: the
         production costs are recomputed from the estimates when asked for)."""
         self._stale[q] = True
+
+    def fast_path(self, observations: np.ndarray) -> CompiledIteration | None:
+        """A compiled table iteration of this scheme (the same numbers, faster), or None: the
+        learner then runs the numpy iteration. ``observations[set, automaton, slot, run]`` are
+        the learner's counts, updated by it."""
+        return None
 
     @abstractmethod
     def estimate(self, q: int | None = None) -> np.ndarray:
@@ -241,10 +253,12 @@ class ProbabilityScheme(Scheme):
     def probability(self) -> np.ndarray:
         return self._probability
 
-    def plan(self, q: int, rng: np.random.Generator) -> np.ndarray:
+    def plan(
+        self, q: int, rng: np.random.Generator, uniform: np.ndarray | None = None
+    ) -> np.ndarray:
         task_probability = self.h.task_probability(self._production_probability[q])
         cumulative = np.cumsum(task_probability, axis=0)
-        u = rng.random(self.runs)
+        u = rng.random(self.runs) if uniform is None else uniform
         return np.minimum((u * cumulative[-1] >= cumulative).sum(axis=0), len(cumulative) - 1)
 
     def choose(
@@ -254,10 +268,11 @@ class ProbabilityScheme(Scheme):
         automaton: np.ndarray,
         alive: np.ndarray,
         rng: np.random.Generator,
+        uniform: np.ndarray | None = None,
     ) -> np.ndarray:
         p = self._probability[q, automaton, :, self._columns]  # [run, slot]
         cumulative = np.cumsum(p, axis=1)
-        u = rng.random(self.runs)[:, None]
+        u = (rng.random(self.runs) if uniform is None else uniform)[:, None]
         slot = (u >= cumulative).sum(axis=1)
         return np.minimum(slot, self.h.sizes[automaton] - 1)
 
@@ -269,9 +284,7 @@ class ProbabilityScheme(Scheme):
         self._estimate[q, k, j, runs] = estimate + (z - estimate) / weight
         self._stale[q] = True
         h = self.h
-        cost = (
-            1.0 - self._estimate[q, k, :, runs] + (h.weighted_cost + h.padding_cost)[k]
-        )  # [run, slot]
+        cost = h.cost_offset[k] - self._estimate[q, k, :, runs]  # [run, slot]: 1 + rho C - R
         deciding = h.deciding[k]
         if deciding.any():  # rated by the best design through each of its algorithms
             through = self._decide(q, self._estimate[q], self._work).alternative_cost()
@@ -281,6 +294,13 @@ class ProbabilityScheme(Scheme):
         step = self.step(self._updates[q, k, runs])[:, None]
         self._probability[q, k, :, runs] = p + step * (_least(cost, 1) - p)
         self._updates[q, k, runs] += 1
+
+    def fast_path(self, observations: np.ndarray) -> CompiledIteration | None:
+        """Fu's and pursuit's compiled iteration (:mod:`im_drake.accelerated`) where it applies
+        (numba installed, no deciding position); a subclass keeps the numpy iteration."""
+        if type(self) not in (Fu, Pursuit):
+            return None
+        return compiled(self.h, self, observations)
 
     def finish(self, q: int, tasks: np.ndarray) -> None:
         self._update_production_cost(q)
@@ -420,7 +440,9 @@ class PosteriorScheme(Scheme):
     def probability(self) -> np.ndarray:
         return self._choice
 
-    def plan(self, q: int, rng: np.random.Generator) -> np.ndarray:
+    def plan(
+        self, q: int, rng: np.random.Generator, uniform: np.ndarray | None = None
+    ) -> np.ndarray:
         self._iterations[q] += 1
         h = self.h
         decisions = self.rate(q, self._decide(q, self.index(q, rng), self._work))
@@ -451,6 +473,7 @@ class PosteriorScheme(Scheme):
         automaton: np.ndarray,
         alive: np.ndarray,
         rng: np.random.Generator,
+        uniform: np.ndarray | None = None,
     ) -> np.ndarray:
         return self._planned[position]
 
@@ -771,7 +794,9 @@ class DiscountedThompson(Thompson):
         self._require("discount", 0.0 < self.discount <= 1.0, "in (0, 1]")
         self._require("per_arm", self.per_arm in (0, 1), "0 or 1")
 
-    def plan(self, q: int, rng: np.random.Generator) -> np.ndarray:
+    def plan(
+        self, q: int, rng: np.random.Generator, uniform: np.ndarray | None = None
+    ) -> np.ndarray:
         if not self.per_arm:
             self._toward_prior(q, self.discount)
         return super().plan(q, rng)
@@ -802,7 +827,9 @@ class DiscountedKLUCB(KLUCB):
         super().__post_init__()
         self._require("discount", 0.0 < self.discount <= 1.0, "in (0, 1]")
 
-    def plan(self, q: int, rng: np.random.Generator) -> np.ndarray:
+    def plan(
+        self, q: int, rng: np.random.Generator, uniform: np.ndarray | None = None
+    ) -> np.ndarray:
         self._toward_prior(q, self.discount)
         self._iterations[q] *= self.discount
         return super().plan(q, rng)
@@ -832,7 +859,9 @@ class SlidingKLUCB(KLUCB):
         self._kept = np.full((self.sets, self.window, self.h.length, self.runs), -1, dtype)
         self._position = np.zeros(self.sets, dtype=int)
 
-    def plan(self, q: int, rng: np.random.Generator) -> np.ndarray:
+    def plan(
+        self, q: int, rng: np.random.Generator, uniform: np.ndarray | None = None
+    ) -> np.ndarray:
         row = self._kept[q, int(self._iterations[q]) % self.window]
         slots = self.h.valid.shape[1]
         for kept in row:  # the outcomes of iteration t - window, one position at a time

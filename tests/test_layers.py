@@ -97,14 +97,14 @@ def test_no_import_circle() -> None:
 @pytest.mark.parametrize(
     ("module", "added"),
     [
-        ("im_drake.layout", "\n\ndef _f() -> None:\n    from im_drake.hlsa import HLSA\n"),
+        ("im_drake.hierarchy", "\n\ndef _f() -> None:\n    from im_drake.learner import Learner\n"),
         (
-            "im_drake.learning",
-            "\nif TYPE_CHECKING:\n    from im_drake.accelerated import table_kernel\n",
+            "im_drake.accelerated",
+            "\nif TYPE_CHECKING:\n    from im_drake.schemes import Fu\n",
         ),
         ("im_drake.execution", "\nimport im_drake.checkpoint\n"),
         ("systems.scene", "\nfrom systems import station\n"),
-        ("im_drake.layout", "\nfrom .hlsa import HLSA\n"),
+        ("im_drake.hierarchy", "\nfrom .learner import Learner\n"),
         ("im_drake.machine", "\nfrom im_drake import Machine\n"),
     ],
 )

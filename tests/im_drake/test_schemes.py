@@ -167,18 +167,14 @@ def test_fu_keeps_the_papers_gain_and_pursuit_its_constant_gain() -> None:
     assert Pursuit(gain=0.2).step(updates) == pytest.approx([0.2, 0.2, 0.2])
 
 
-def test_fu_in_the_general_learner_matches_the_compiled_hlsa_in_distribution() -> None:
-    """The paper's Fu scheme in both engines, on Table 1 (different random streams): the mean
-    final probability and estimated J of every alternative agree within 4 standard errors."""
+def test_fu_learns_alike_on_the_experiments_draws_and_on_a_comparisons_streams() -> None:
+    """Fu's scheme on Table 1 through the experiments' protocol (one block of draws per
+    iteration, the compiled kernel) and through a comparison's (the scheme's generator, shared
+    environment uniforms): two random streams of one process, so the mean final probability and
+    estimated J of every alternative agree within 4 standard errors."""
     machine = load_machine()
     settings = ExperimentSettings(runs=400, iterations=200, forgetting=0.95, seed=5)
     paper = run_experiment(machine, settings)
-    general = run_experiment(machine, ExperimentSettings(**{**settings.__dict__, "scheme": "fu"}))
-    assert settings.uses_paper_engine(machine)
-    machine_with_prior_engine = ExperimentSettings(
-        runs=400, iterations=200, forgetting=0.95, seed=5, scheme="pursuit:gain=1.0"
-    )
-    assert not machine_with_prior_engine.uses_paper_engine(machine)
     learner, _, _ = learn_stationary(machine, Fu(), 400, 200, seed=11, forgetting=0.95)
     final = learner.snapshot()  # [quantity, set, alternative, run]
     mean = final.mean(axis=-1)[:, 0]
@@ -186,7 +182,7 @@ def test_fu_in_the_general_learner_matches_the_compiled_hlsa_in_distribution() -
     reference = paper.final.mean(axis=-1)[:, 0]
     reference_se = paper.final.std(axis=-1, ddof=1)[:, 0] / np.sqrt(400)
     assert np.all(np.abs(mean - reference) <= 4 * np.hypot(se, reference_se) + 1e-3)
-    assert np.array_equal(general.final, paper.final)
+    assert not np.array_equal(final, paper.final)  # two streams indeed
 
 
 @pytest.mark.parametrize("name", ALL)

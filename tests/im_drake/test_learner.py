@@ -1,4 +1,5 @@
-"""The HLSA: convergence on the paper's machine, agreement with the plain reference loop."""
+"""The learner: convergence on the paper's machine, agreement with the plain reference loop, the
+compiled iteration equal to the numpy one."""
 
 from __future__ import annotations
 
@@ -7,17 +8,25 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from im_drake.design import optimal_design
+from im_drake.design import conditional_reliabilities, optimal_design
 from im_drake.environment import Outcome, TableEnvironment
 from im_drake.experiment import ExperimentSettings, Schedule, alternatives, run_experiment
-from im_drake.hlsa import HLSA
-from im_drake.learning import FuScheme, LearningConfig, RecursiveMean
-from im_drake.machine import load_machine
-from im_drake.reference import ReferenceHLSA
-from tests.strategies import machines
+from im_drake.learner import Learner
+from im_drake.machine import Machine, load_machine
+from im_drake.schemes import parse_scheme
+from tests.reference import ReferenceHLSA
+from tests.strategies import context_machines, machines
 
 MACHINE = load_machine()
 ALTERNATIVES = alternatives(MACHINE)
+PINNED = {
+    "e3/M0": 0.7348332759192954,
+    "e2/MSD4": 0.3063934305086658,
+    "S/S -> e0 A": 0.507765293383271,
+}
+"""Final mean probabilities of the paper's experiment at seed 0 (``im-drake reproduce``: its
+curves.csv, md5 25a2e65c9f46448419a209c743f1946e, was the same before and after the engines
+became one)."""
 
 
 def true_cost(event_id: str, algorithm: str, state: int) -> float:
@@ -187,87 +196,119 @@ def test_task_keyed_coordination_learns_each_task_apart() -> None:
     assert len(counts) == sum(a.level == "coordination" for a in result.alternatives)
 
 
+def learned_pair(
+    machine: Machine, runs: int, iterations: int, scheme: str, **options
+) -> tuple[Learner, Learner, list, list]:
+    """The same learner compiled and not, stepped on the same generator seeds (the experiments'
+    draws), states alternating; their tasks and slots per iteration."""
+    compiled = Learner(machine, runs, scheme=parse_scheme(scheme), **options)
+    plain = Learner(machine, runs, scheme=parse_scheme(scheme), compiled=False, **options)
+    states = len(machine.states)
+    truth = np.stack(
+        [compiled.hierarchy.truth(conditional_reliabilities(machine, s)) for s in range(states)]
+    )
+    records = []
+    for learner in (compiled, plain):
+        rng = np.random.default_rng(7)
+        steps = []
+        for t in range(iterations):
+            state = (t * states) // iterations
+            steps.append(learner.step_table(state, truth[state], rng))
+        records.append(steps)
+    return compiled, plain, records[0], records[1]
+
+
+def assert_same_machines(compiled: Learner, plain: Learner, first: list, second: list) -> None:
+    assert compiled._kernel is not None and plain._kernel is None
+    for (tasks_a, slots_a), (tasks_b, slots_b) in zip(first, second, strict=True):
+        np.testing.assert_array_equal(tasks_a, tasks_b)
+        np.testing.assert_array_equal(slots_a, slots_b)
+    np.testing.assert_array_equal(compiled.observations, plain.observations)
+    a, b = compiled.scheme, plain.scheme
+    np.testing.assert_array_equal(a._updates, b._updates)
+    np.testing.assert_array_equal(a._conflict_updates, b._conflict_updates)
+    for x, y in zip(compiled.state_arrays(), plain.state_arrays(), strict=True):
+        np.testing.assert_array_equal(x, y)  # the same expressions in the same order
+
+
 @pytest.mark.parametrize(
-    ("observed", "propagation", "coordination", "forgetting"),
+    ("scheme", "observed", "propagation", "keying", "forgetting"),
     [
-        (False, "best", "event", 0.95),
-        (True, "best", "event", 1.0),
-        (True, "expected", "event", 0.9),
-        (False, "best", "task", 1.0),
-        (True, "expected", "task", 0.95),
+        ("fu", False, "best", "event", 0.95),
+        ("fu", True, "best", "event", 1.0),
+        ("fu", True, "expected", "event", 0.9),
+        ("fu", False, "best", "task", 1.0),
+        ("fu", True, "expected", "task", 0.95),
+        ("pursuit:gain=0.1", False, "best", "event", 0.9),
     ],
 )
 def test_compiled_iteration_is_the_numpy_iteration(
-    observed: bool, propagation: str, coordination: str, forgetting: float
+    scheme: str, observed: bool, propagation: str, keying: str, forgetting: float
 ) -> None:
     """The numba kernel and the numpy iteration, on the same draws, give the same machines."""
     pytest.importorskip("numba")
-
-    def machines(compiled: bool) -> tuple[HLSA, list[np.ndarray]]:
-        config = LearningConfig(
-            observed, propagation, coordination, FuScheme(), RecursiveMean(forgetting), compiled
+    assert_same_machines(
+        *learned_pair(
+            MACHINE,
+            40,
+            300,
+            scheme,
+            observed=observed,
+            propagation=propagation,
+            keying=keying,
+            forgetting=forgetting,
         )
-        hlsa = HLSA(MACHINE, 40, config)
-        table = TableEnvironment(MACHINE).reliability_table(hlsa.layout)
-        table = table[:, hlsa.layout.events.alternative, None]
-        rng = np.random.default_rng(7)
-        tasks = [hlsa.step_table(t // 150, table[t // 150], rng) for t in range(300)]
-        return hlsa, tasks
-
-    compiled, compiled_tasks = machines(True)
-    plain, plain_tasks = machines(False)
-    assert compiled._kernel is not None and plain._kernel is None
-    np.testing.assert_array_equal(np.array(compiled_tasks), np.array(plain_tasks))
-    np.testing.assert_array_equal(compiled.observations, plain.observations)
-    np.testing.assert_array_equal(compiled.event_updates, plain.event_updates)
-    np.testing.assert_array_equal(compiled.conflict_updates, plain.conflict_updates)
-    for a, b in zip(compiled.state_arrays(), plain.state_arrays(), strict=True):
-        np.testing.assert_allclose(a, b, rtol=0, atol=1e-12)
+    )
 
 
 def test_without_numba_the_numpy_iteration_runs(monkeypatch: pytest.MonkeyPatch) -> None:
-    """im_drake needs only numpy: with numba absent the HLSA learns through its numpy iteration."""
+    """im_drake needs only numpy: with numba absent the learner runs its numpy iteration, and the
+    experiment's numbers are the same."""
     import im_drake.accelerated
 
-    monkeypatch.setattr(im_drake.accelerated, "numba", None)
     settings = ExperimentSettings(runs=5, iterations=50, seed=3)
-    hlsa = HLSA(MACHINE, 5, settings.learning_config())
-    assert hlsa._kernel is None
-    result = run_experiment(MACHINE, settings)
-    monkeypatch.undo()
-    np.testing.assert_allclose(result.mean, run_experiment(MACHINE, settings).mean, atol=1e-12)
+    with_numba = run_experiment(MACHINE, settings).mean
+    monkeypatch.setattr(im_drake.accelerated, "numba", None)
+    assert settings.make_learner(MACHINE, 5)._kernel is None
+    np.testing.assert_array_equal(run_experiment(MACHINE, settings).mean, with_numba)
+
+
+def test_the_paper_experiment_keeps_its_numbers() -> None:
+    """The paper's experiment at seed 0: these mean probabilities are the ones the engine gave
+    before Fu became one scheme of the one learner (a pin of the reproduction)."""
+    result = run_experiment(MACHINE, ExperimentSettings.paper(seed=0))
+    names = [f"{a.decision}/{a.name}" for a in result.alternatives]
+    final = dict(zip(names, result.mean[-1, 0, 0], strict=True))
+    assert final["e3/M0"] == pytest.approx(PINNED["e3/M0"], abs=1e-12)
+    assert final["e2/MSD4"] == pytest.approx(PINNED["e2/MSD4"], abs=1e-12)
+    assert final["S/S -> e0 A"] == pytest.approx(PINNED["S/S -> e0 A"], abs=1e-12)
 
 
 @settings(
     max_examples=15, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow]
 )
 @given(
-    machine=machines(),
+    machine=machines() | context_machines(),
     observed=st.booleans(),
     propagation=st.sampled_from(["best", "expected"]),
-    coordination=st.sampled_from(["event", "task"]),
+    keying=st.sampled_from(["event", "task"]),
+    scheme=st.sampled_from(["fu", "pursuit"]),
 )
 def test_compiled_iteration_is_the_numpy_iteration_on_random_machines(
-    machine, observed: bool, propagation: str, coordination: str
+    machine, observed: bool, propagation: str, keying: str, scheme: str
 ) -> None:
-    """Any grammar and event layout (repeated events, one-algorithm events, one state)."""
+    """Any grammar and event layout (repeated events, one-algorithm events, one state, any rho,
+    contexts that change only the truth)."""
     pytest.importorskip("numba")
-    states = len(machine.states)
-
-    def machines_after(compiled: bool) -> tuple[HLSA, np.ndarray]:
-        config = LearningConfig(
-            observed, propagation, coordination, FuScheme(), RecursiveMean(0.9), compiled
+    assert_same_machines(
+        *learned_pair(
+            machine,
+            6,
+            40,
+            scheme,
+            observed=observed,
+            propagation=propagation,
+            keying=keying,
+            forgetting=0.9,
         )
-        hlsa = HLSA(machine, 6, config)
-        table = TableEnvironment(machine).reliability_table(hlsa.layout)
-        table = table[:, hlsa.layout.events.alternative, None]
-        rng = np.random.default_rng(3)
-        tasks = [hlsa.step_table(t % states, table[t % states], rng) for t in range(40)]
-        return hlsa, np.array(tasks)
-
-    compiled, compiled_tasks = machines_after(True)
-    plain, plain_tasks = machines_after(False)
-    np.testing.assert_array_equal(compiled_tasks, plain_tasks)
-    np.testing.assert_array_equal(compiled.observations, plain.observations)
-    for a, b in zip(compiled.state_arrays(), plain.state_arrays(), strict=True):
-        np.testing.assert_allclose(a, b, rtol=0, atol=1e-12)
+    )

@@ -2,9 +2,10 @@
 iteration, precisely"), written for reading.
 
 Scalar Python over dictionaries, one environment call per event, no vectorisation: the oracle that
-the batched :class:`~im_drake.hlsa.HLSA` is tested against (same process, same distributions) and
-the baseline of ``benchmarks/bench_hlsa.py``. It implements Fu's scheme with the recursive mean
-(and forgetting factor), "best" propagation, one shared or one per-state automata set.
+the batched :class:`~im_drake.learner.Learner` with Fu's scheme is tested against (same process,
+same distributions) and a baseline of ``benchmarks/bench_hlsa.py``. It implements Fu's scheme
+with the recursive mean (and forgetting factor), "best" propagation, one shared or one per-state
+automata set.
 """
 
 from __future__ import annotations
