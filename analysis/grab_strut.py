@@ -26,6 +26,7 @@ from analysis.stereo_reliability import model_reliability, pose_error_covariance
 from im_drake.checkpoint import Checkpoint
 from im_drake.design import Design, optimal_designs
 from im_drake.execution import Backend
+from im_drake.inputs import read_text_input
 from im_drake.machine import Machine
 from im_drake.results import strict_json
 from systems.primitive_specs import STATE_NAMES
@@ -231,7 +232,7 @@ def read_monte_carlo_cache(cache: Path) -> dict:
     """The stored fingerprint and proportions of a Monte Carlo cache file; raises
     :class:`ValueError` naming the file when it is not one."""
     try:
-        stored = json.loads(cache.read_text(encoding="utf-8"))
+        stored = json.loads(read_text_input(cache, "Monte Carlo cache"))
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as error:
         raise _foreign_cache(cache, str(error)) from None
     if not isinstance(stored, dict) or not {"fingerprint", "proportions"} <= stored.keys():
@@ -261,7 +262,7 @@ def learned_reliabilities(summary_path: Path) -> dict[tuple[str, str, str], Lear
     summary of a learning run of the Drake Grab-Strut machine, a malformed row)."""
     where = f"--learned: {summary_path}"
     try:
-        summary = json.loads(summary_path.read_text(encoding="utf-8"))
+        summary = json.loads(read_text_input(summary_path, "summary"))
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as error:
         raise ValueError(f"{where}: not a readable JSON file ({error})") from None
     sets = summary.get("learned_reliability") if isinstance(summary, dict) else None

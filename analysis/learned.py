@@ -23,6 +23,7 @@ from im_drake.design import (
     normalised_probabilities,
 )
 from im_drake.hierarchy import KEYINGS, Hierarchy, Keying
+from im_drake.inputs import read_text_input
 from im_drake.machine import Machine, Task
 
 
@@ -159,7 +160,7 @@ def read_learned(
     path = Path(summary_path)
     where = f"{path}"
     try:
-        summary = json.loads(path.read_text(encoding="utf-8"))
+        summary = json.loads(read_text_input(path, "summary"))
     except OSError as error:
         raise ValueError(f"{where}: cannot read it ({error.strerror})") from None
     except json.JSONDecodeError as error:

@@ -20,6 +20,8 @@ from typing import Any
 
 import numpy as np
 
+from im_drake.inputs import read_text_input
+
 PROBABILITY_TOLERANCE = 1e-9
 
 MAX_TASKS = 200_000
@@ -457,15 +459,13 @@ def load_machine(path: str | Path | None = None) -> Machine:
         path = shipped_machine_path(str(path))
     path = Path(path)
     try:
-        text = path.read_text(encoding="utf-8")
+        text = read_text_input(path, "machine file", MachineError)
     except FileNotFoundError:
         shipped = list(SHIPPED_MACHINES)
         raise MachineError(
             f"{path}: no such machine file, nor a shipped machine of that name: "
             f"{did_you_mean(str(path), shipped)}(shipped machines: {', '.join(shipped)})"
         ) from None
-    except OSError as error:
-        raise MachineError(f"{path}: cannot read the machine file ({error.strerror})") from None
     except UnicodeDecodeError as error:
         raise MachineError(
             f"{path}: not a UTF-8 text file (byte {error.object[error.start]:#04x} at offset "

@@ -35,6 +35,7 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
+from im_drake.inputs import read_text_input
 from im_drake.learner import PriorBelief
 from im_drake.machine import Machine, MachineError, did_you_mean
 
@@ -64,7 +65,7 @@ def load_prior(path: str | Path, machine: Machine, strength: float | None = None
     if strength is not None and not (math.isfinite(strength) and strength >= 0.0):
         raise MachineError(f"--prior-strength must be a finite number >= 0, got {strength!r}")
     try:
-        text = path.read_text(encoding="utf-8")
+        text = read_text_input(path, "prior file", MachineError)
     except (OSError, UnicodeDecodeError) as error:
         reason = getattr(error, "strerror", None) or str(error)
         raise MachineError(f"{path}: cannot read the prior file ({reason})") from None

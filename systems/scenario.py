@@ -56,6 +56,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from im_drake.inputs import read_text_input
 from im_drake.machine import did_you_mean
 from systems.scene import PriorPoseError, SceneParameters, StrutPlacement
 from systems.station_parameters import (
@@ -120,7 +121,7 @@ def load_scenario(path: str | Path) -> GrabStrutScenario:
     """
     path = Path(path)
     try:
-        document = tomllib.loads(path.read_text(encoding="utf-8"))
+        document = tomllib.loads(read_text_input(path, "scenario file", ScenarioError))
     except OSError as error:
         raise ScenarioError(f"{path}: cannot read the scenario file ({error.strerror})") from None
     except UnicodeDecodeError:

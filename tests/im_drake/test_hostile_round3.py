@@ -1,0 +1,95 @@
+"""Hostile input, third round (issue 24): special files as inputs, long tasks with contexts, names
+unsafe in file names and on a terminal, shared and full output folders, and the Python API's
+arguments. Each test runs the CLI in-process (or the library call) and checks the one-line error
+(exit 2, nothing written) or that the command works."""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import signal
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+
+from im_drake.cli import main
+from im_drake.inputs import MAX_INPUT_BYTES
+from tests.im_drake.test_hostile_input import assert_one_line_error, learn, machine_text, run
+
+
+@contextlib.contextmanager
+def deadline(seconds: int) -> Iterator[None]:
+    """Fail (instead of hanging the suite) when the block takes longer than ``seconds``."""
+
+    def expire(signum: int, frame: object) -> None:
+        raise AssertionError(f"still running after {seconds} s")
+
+    previous = signal.signal(signal.SIGALRM, expire)
+    signal.alarm(seconds)
+    try:
+        yield
+    finally:
+        signal.alarm(0)
+        signal.signal(signal.SIGALRM, previous)
+
+
+# -- rows 1 and 2: special files and sizes -----------------------------------------------------
+
+
+@pytest.fixture
+def fifo(tmp_path: Path) -> Path:
+    path = tmp_path / "fifo.toml"
+    os.mkfifo(path)
+    return path
+
+
+def test_a_fifo_as_the_machine_file_is_refused_at_once(tmp_path: Path, fifo: Path, capsys) -> None:
+    with deadline(20):
+        code, _, stderr = run(learn(fifo, tmp_path / "out"), capsys)
+    assert_one_line_error(code, stderr, f"{fifo}: is a FIFO, not a regular file")
+    assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize("option", ["--prior", "--truth"])
+def test_a_fifo_as_prior_or_truth_is_refused_at_once(
+    tmp_path: Path, fifo: Path, capsys, option: str
+) -> None:
+    path = tmp_path / "m.toml"
+    path.write_text(machine_text())
+    argv = ["compare", str(path), "--runs", "2", "--iterations", "3", "--no-progress",
+            "--out", str(tmp_path / "out"), option, str(fifo)]  # fmt: skip
+    with deadline(20):
+        code, _, stderr = run(argv, capsys)
+    assert_one_line_error(code, stderr, f"{fifo}: is a FIFO, not a regular file")
+    assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.drake
+def test_a_fifo_as_the_scenario_is_refused_at_once(tmp_path: Path, fifo: Path, capsys) -> None:
+    pytest.importorskip("pydrake")
+    argv = learn(Path("grab-strut-drake"), tmp_path / "out", "--env", "drake", "--scenario", fifo)
+    with deadline(20):
+        code, _, stderr = run([str(a) for a in argv], capsys)
+    assert_one_line_error(code, stderr, f"{fifo}: is a FIFO, not a regular file")
+    assert not (tmp_path / "out").exists()
+
+
+def test_a_device_or_a_folder_as_the_machine_file_is_refused(tmp_path: Path, capsys) -> None:
+    with deadline(20):
+        code, _, stderr = run(learn(Path("/dev/zero"), tmp_path / "out"), capsys)
+    assert_one_line_error(code, stderr, "/dev/zero: is a character device, not a regular file")
+    code, _, stderr = run(learn(tmp_path, tmp_path / "out"), capsys)
+    assert_one_line_error(code, stderr, f"{tmp_path}: is a folder, not a regular file")
+    assert not (tmp_path / "out").exists()
+
+
+def test_a_machine_file_beyond_the_size_limit_is_refused_naming_it(tmp_path: Path, capsys) -> None:
+    path = tmp_path / "big.toml"
+    with path.open("wb") as file:  # sparse: no disk space taken
+        file.truncate(MAX_INPUT_BYTES + 1)
+    code, _, stderr = run(learn(path, tmp_path / "out"), capsys)
+    assert_one_line_error(code, stderr, f"{path}: ", "larger than the limit of 64 MiB")
+    assert not (tmp_path / "out").exists()
+    path.write_text(machine_text())
+    assert main(learn(path, tmp_path / "out")) == 0
