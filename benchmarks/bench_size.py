@@ -10,7 +10,12 @@ printed beside their targets:
   and one task of 20 events with 4 algorithms each (4^20 designs): <= 10 s and <= 1 GB each;
 - one event with 10,000 algorithms: <= 5 s (and <= 1 GB);
 - a chain grammar of 1,000 non-terminals (a task of 1,001 events): loads without a recursion
-  limit and learns (exit status 0).
+  limit and learns (exit status 0);
+- one task of 20,000 events, each but the first with a context (its value set by the first
+  event's algorithm), learned with ``--runs 2 --iterations 5`` (the size issue 24 timed; its
+  context's learner is the uncompiled one, which takes seconds per iteration at this length):
+  <= 10 s. Loading, the optimum and the outputs walk the task once (they re-walked its prefix
+  per occurrence: 48 s at 1,200 events).
 
 A first, untimed run of a small machine fills numba's on-disk cache, as any earlier run of the
 installed package has. The cores may be shared with other jobs: the load average is printed
@@ -29,7 +34,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from im_drake.synthetic import chain_of_choices, deep_chain, wide_task
+from im_drake.synthetic import chain_of_choices, deep_chain, long_task, wide_task
 
 ROOT = Path(__file__).resolve().parent.parent
 RUNS, ITERATIONS = 5, 50
@@ -41,6 +46,8 @@ class Case:
     label: str
     text: str
     seconds: float | None  # the wall-time target, None: only that it works
+    runs: int = RUNS
+    iterations: int = ITERATIONS
 
 
 CASES = (
@@ -48,6 +55,13 @@ CASES = (
     Case("one task of 20 events x 4 algorithms (4^20 designs)", wide_task(20, 4), 10.0),
     Case("one event with 10,000 algorithms", wide_task(1, 10_000), 5.0),
     Case("a chain grammar of 1,000 non-terminals", deep_chain(1000), None),
+    Case(
+        "one task of 20,000 events with a context, --runs 2 --iterations 5",
+        long_task(20_000),
+        10.0,
+        runs=2,
+        iterations=5,
+    ),
 )
 
 
@@ -60,10 +74,10 @@ class Measured:
     optimum: str
 
 
-def learn(machine: Path, out: Path) -> Measured:
+def learn(machine: Path, out: Path, runs: int = RUNS, iterations: int = ITERATIONS) -> Measured:
     """Run ``im-drake learn`` on ``machine`` in a child process and measure that process."""
-    command = [sys.executable, "-m", "im_drake.cli", "learn", str(machine), "--runs", str(RUNS),
-               "--iterations", str(ITERATIONS), "--no-progress", "--out", str(out)]  # fmt: skip
+    command = [sys.executable, "-m", "im_drake.cli", "learn", str(machine), "--runs", str(runs),
+               "--iterations", str(iterations), "--no-progress", "--out", str(out)]  # fmt: skip
     environment = {**os.environ, "PYTHONPATH": str(ROOT)}
     with tempfile.TemporaryFile("w+") as stdout:
         start = time.perf_counter()
@@ -95,7 +109,10 @@ def load() -> str:
 
 
 def main() -> None:
-    print(f"im-drake learn --runs {RUNS} --iterations {ITERATIONS}, one process per machine")
+    print(
+        f"im-drake learn --runs {RUNS} --iterations {ITERATIONS} (unless a case says otherwise), "
+        "one process per machine"
+    )
     print(f"start: {load()}")
     with tempfile.TemporaryDirectory() as folder:
         root = Path(folder)
@@ -106,7 +123,7 @@ def main() -> None:
             machine = root / f"machine-{n}.toml"
             machine.write_text(case.text)
             size = machine.stat().st_size / 1024
-            result = learn(machine, root / f"out-{n}")
+            result = learn(machine, root / f"out-{n}", case.runs, case.iterations)
             print()
             print(f"{case.label} ({size:.0f} KB file)")
             print(f"  exit status {result.status}  ({verdict(result.status == 0)})")

@@ -413,16 +413,45 @@ class Machine:
 
     def occurrence_contexts(self, task: Task, algorithms: Sequence[str]) -> tuple[str, ...]:
         """The context value of each occurrence of ``task`` executed with ``algorithms`` (one per
-        occurrence); :data:`NO_CONTEXT` for events without a context."""
+        occurrence); :data:`NO_CONTEXT` for events without a context. One walk along the task
+        (:class:`ContextWalk`): linear in its length."""
+        walk = ContextWalk(self)
         values = []
-        for position, event_id in enumerate(task.events):
-            context = self.event(event_id).context
-            values.append(
-                NO_CONTEXT
-                if context is None
-                else _context_at(context, task.events[:position], algorithms[:position])
-            )
+        for event_id, algorithm in zip(task.events, algorithms, strict=True):
+            values.append(walk.value(event_id))
+            walk.ran(event_id, algorithm)
         return tuple(values)
+
+
+class ContextWalk:
+    """The context values along one task, occurrence after occurrence: :meth:`value` of the next
+    occurrence, then :meth:`ran` with the algorithm it runs. Each step costs the number of sources
+    of the occurrence's context, never a look back along the task."""
+
+    def __init__(self, machine: Machine) -> None:
+        self._machine = machine
+        self._last: dict[str, tuple[int, str]] = {}  # event -> (step, algorithm) of its last run
+        self._step = 0
+
+    def value(self, event_id: str) -> str:
+        """The context value of an occurrence of ``event_id`` here (:data:`NO_CONTEXT` when the
+        event has no context)."""
+        context = self._machine.event(event_id).context
+        if context is None:
+            return NO_CONTEXT
+        runs = [(*self._last[s], s) for s in context.sources if s in self._last]
+        if runs:
+            _, algorithm, source = max(runs)  # the source that ran last decides
+            return context.value_of(source, algorithm)
+        otherwise = context.otherwise
+        if otherwise is None:
+            raise MachineError("an occurrence without context value")
+        return otherwise
+
+    def ran(self, event_id: str, algorithm: str) -> None:
+        """The occurrence of ``event_id`` here ran ``algorithm``."""
+        self._last[event_id] = (self._step, algorithm)
+        self._step += 1
 
 
 # ---------------------------------------------------------------------------------------------
@@ -767,23 +796,28 @@ def _context_name(name: str, where: _Where) -> None:
     _symbol(name, "context name", where)
 
 
-def _context_at(context: Context, before: Sequence[str], algorithms: Sequence[str]) -> str:
-    """The context value of an occurrence preceded by events ``before`` run with ``algorithms``."""
-    sources = set(context.sources)
-    for event, algorithm in zip(reversed(before), reversed(algorithms), strict=True):
-        if event in sources:
-            return context.value_of(event, algorithm)
-    otherwise = context.otherwise
-    if otherwise is None:
-        raise MachineError("an occurrence without context value")
-    return otherwise
-
-
 def _check_contexts(machine: Machine, where: _Where) -> None:
     """Contexts name known events and algorithms, cover every algorithm of a source event once,
     form no cycle, and give every occurrence of their event in every task a value."""
-    tasks = machine.grammar.tasks()
     known = {e.id: e for e in machine.events}
+
+    @functools.cache
+    def walked() -> dict[str, tuple[set[str], Task | None]]:
+        """Per event with a context, in one walk along every task: the sources that run before
+        one of its occurrences, and the first task with an occurrence that none precedes."""
+        sources = {e.id: set(e.context.sources) for e in machine.events if e.context is not None}
+        found: dict[str, tuple[set[str], Task | None]] = {e: (set(), None) for e in sources}
+        for task in machine.grammar.tasks():
+            seen: set[str] = set()
+            for e in task.events:
+                if e in sources:
+                    before = sources[e] & seen
+                    found[e][0].update(before)
+                    if not before and found[e][1] is None:
+                        found[e] = (found[e][0], task)
+                seen.add(e)
+        return found
+
     for event in machine.events:
         context = event.context
         if context is None:
@@ -816,25 +850,18 @@ def _check_contexts(machine: Machine, where: _Where) -> None:
                     f"{', '.join(missing)} give no value: add them to a value (or name the event "
                     f"alone, '{source}', for all of its algorithms)"
                 )
-            if not any(
-                source in task.events[:position]
-                for task in tasks
-                for position, e in enumerate(task.events)
-                if e == event.id
-            ):
+            if source not in walked()[event.id][0]:
                 raise place.error(
                     f"event {source!r} never runs before {event.id!r} in any task, so it cannot "
                     f"be part of its context: remove it"
                 )
-        if context.otherwise is None:
-            for task in tasks:
-                for position, e in enumerate(task.events):
-                    if e == event.id and not set(context.sources) & set(task.events[:position]):
-                        raise place.error(
-                            f"in task '{task}', {event.id} runs before any of its context's "
-                            f"events ({', '.join(context.sources)}): add a value with an empty "
-                            f"list for that case, e.g. none = []"
-                        )
+        unvalued = walked()[event.id][1]
+        if context.otherwise is None and unvalued is not None:
+            raise place.error(
+                f"in task '{unvalued}', {event.id} runs before any of its context's "
+                f"events ({', '.join(context.sources)}): add a value with an empty "
+                f"list for that case, e.g. none = []"
+            )
     cycle = _find_cycle(
         {e.id: set() if e.context is None else set(e.context.sources) for e in machine.events},
         None,

@@ -29,6 +29,7 @@ from im_drake.design import (
     most_probable_task,
 )
 from im_drake.experiment import ExperimentResult
+from im_drake.machine import ContextWalk
 
 CSV_COLUMNS = (
     "iteration",
@@ -120,21 +121,17 @@ def learned_probabilities(
     task = most_probable_task(machine, LearnedProbabilities(productions, {}))
     by_key = {(a.event, a.key, a.name): p for a, p in coordination}
     algorithms: dict[tuple[str, str], float] = {}
-    chosen: list[str] = []
-    for position, event_id in enumerate(task.events):
+    walk = ContextWalk(machine)
+    for event_id in task.events:
         event = machine.event(event_id)
         if result.settings.coordination == "task":
             key = str(task)
         elif event.context is None:
             key = ""
         else:
-            value = machine.occurrence_contexts(
-                type(task)(task.productions, task.events[: position + 1]),
-                chosen + [event.algorithms[0].name],
-            )[-1]
-            key = event.context.learned[value]
+            key = event.context.learned[walk.value(event_id)]
         weights = [by_key[(event_id, key, a.name)] for a in event.algorithms]
-        chosen.append(event.algorithms[int(np.argmax(weights))].name)
+        walk.ran(event_id, event.algorithms[int(np.argmax(weights))].name)
         for a, weight in zip(event.algorithms, weights, strict=True):
             algorithms.setdefault((event_id, a.name), weight)
     for a, p in coordination:

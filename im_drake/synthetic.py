@@ -54,3 +54,30 @@ def deep_chain(levels: int) -> str:
         "[events.e1.algorithms.B]\ncost = 0.1\nreliability = [0.8]\n"
         '[grammar]\nstart = "N0"\nproductions = [\n' + ",\n".join(productions) + "\n]\n"
     )
+
+
+def long_task(events: int, context: bool = True) -> str:
+    """One production ``S -> s e1 e1 ... e1`` of ``events`` occurrences (two algorithms each);
+    with ``context``, every occurrence of e1 depends on the algorithm s ran (a context of two
+    values), so that each of them looks back to the start of the task for its value."""
+    if events < 2:
+        raise ValueError(f"a long task has at least 2 events (s and e1), got {events}")
+    declared = (
+        '[events.e1.context]\nvalues = { after-A = ["s:A"], after-B = ["s:B"] }\n'
+        if context
+        else ""
+    )
+    reliability = "{ after-A = [0.999], after-B = [0.99] }" if context else "[0.999]"
+    body = (
+        "[events.s.algorithms.A]\ncost = 0.1\nreliability = [0.9]\n"
+        "[events.s.algorithms.B]\ncost = 0.0\nreliability = [0.9]\n"
+        + declared
+        + f"[events.e1.algorithms.A]\ncost = 0.001\nreliability = {reliability}\n"
+        "[events.e1.algorithms.B]\ncost = 0.002\nreliability = [0.995]\n"
+    )
+    rhs = ", ".join(['"s"', *['"e1"'] * (events - 1)])
+    return (
+        '[machine]\nname = "long"\nrho = 1.0\n'
+        + body
+        + f'[grammar]\nstart = "S"\nproductions = [ {{ lhs = "S", rhs = [{rhs}], p = 1.0 }} ]\n'
+    )

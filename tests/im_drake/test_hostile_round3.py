@@ -15,6 +15,8 @@ import pytest
 
 from im_drake.cli import main
 from im_drake.inputs import MAX_INPUT_BYTES
+from im_drake.machine import parse_machine
+from im_drake.synthetic import long_task
 from tests.im_drake.test_hostile_input import assert_one_line_error, learn, machine_text, run
 
 
@@ -93,3 +95,50 @@ def test_a_machine_file_beyond_the_size_limit_is_refused_naming_it(tmp_path: Pat
     assert not (tmp_path / "out").exists()
     path.write_text(machine_text())
     assert main(learn(path, tmp_path / "out")) == 0
+
+
+# -- row 3: long tasks with contexts -----------------------------------------------------------
+
+
+class CountingList(list):
+    """A list that counts the items read from it (by index, slice or iteration)."""
+
+    reads = 0
+
+    def __getitem__(self, index):
+        item = super().__getitem__(index)
+        CountingList.reads += len(item) if isinstance(index, slice) else 1
+        return item
+
+    def __iter__(self):
+        for item in super().__iter__():
+            CountingList.reads += 1
+            yield item
+
+
+def test_context_values_of_a_long_task_are_found_in_one_walk() -> None:
+    """occurrence_contexts reads each algorithm of the task a bounded number of times: it never
+    looks back along the task for each occurrence (linear, not quadratic, in its length)."""
+    machine = parse_machine(long_task(3000))
+    (task,) = machine.grammar.tasks()
+    algorithms = CountingList(["B", *["A"] * 2999])
+    CountingList.reads = 0
+    contexts = machine.occurrence_contexts(task, algorithms)
+    assert contexts == ("", *["after-B"] * 2999)
+    assert CountingList.reads <= 2 * 3000
+    # the last source to run decides: a value per occurrence, in a task with two sources
+    two = parse_machine(long_task(5).replace('["s", ', '["s", "e1", "s", '))
+    (task,) = two.grammar.tasks()
+    assert two.occurrence_contexts(task, ["A", "B", "B", "A", "A", "A", "A"]) == (
+        "", "after-A", "", *["after-B"] * 4)  # fmt: skip
+
+
+def test_a_long_task_with_a_context_loads_and_learns_without_hanging(
+    tmp_path: Path, capsys
+) -> None:
+    path = tmp_path / "long.toml"
+    path.write_text(long_task(20_000))
+    with deadline(60):  # quadratic: minutes; cubic: hours
+        code, stdout, stderr = run(learn(path, tmp_path / "out"), capsys)
+    assert code == 0, stderr
+    assert "learned  J=" in stdout
