@@ -409,7 +409,7 @@ def _verify(arguments: argparse.Namespace) -> int:
     else:
         text = arguments.state
         try:
-            states = [machine.state_index(int(text) if text.isdigit() else text)]
+            states = [machine.parse_state(text)]
         except MachineError as error:
             raise ValueError(f"--state: {error}") from None
     learned = None

@@ -77,7 +77,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     except Interrupted as stop:
         sys.unraisablehook = _ignore_unraisable
-        print(f"im-drake: {stop}", file=sys.stderr)
+        print(f"im-drake: {one_line(str(stop))}", file=sys.stderr)
         return 130
     except KeyboardInterrupt as stop:
         sys.unraisablehook = _ignore_unraisable
@@ -99,8 +99,13 @@ def _ignore_unraisable(_: object) -> None:
 
 
 def one_line(message: str) -> str:
-    """``message`` with each line break (and the white space around it) made one space."""
-    return re.sub(r"\s*[\r\n]+\s*", " ", message.strip())
+    """``message`` as one line safe to print on a terminal: each line break (and the white space
+    around it) made one space, then every character that is not printable (controls such as ESC
+    or VT, the line and paragraph separators, NEL, format characters such as U+202E or U+200B)
+    written as its escape, ``\\x1b``, ``\\u2028``: a name in a message can neither act on the
+    terminal nor break the line."""
+    flat = re.sub(r"\s*[\r\n]+\s*", " ", message.strip())
+    return "".join(c if c.isprintable() else ascii(c)[1:-1] for c in flat)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -845,11 +850,10 @@ def with_scenario(
 
 
 def _state(machine: Machine, text: str, option: str) -> int:
-    """A state by name, else by index: a name wins (a state named "1" is that state)."""
+    """A state by name, else by index: a name wins (a state named "1" is that state); the
+    one parser, :func:`im_drake.machine.parse_state`, with ``option`` named in its error."""
     try:
-        if text in machine.states:
-            return machine.states.index(text)
-        return machine.state_index(int(text) if text.lstrip("-").isdigit() else text)
+        return machine.parse_state(text)
     except MachineError as error:
         raise UsageError(f"{option}: {error}") from None
 

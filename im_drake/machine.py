@@ -379,6 +379,10 @@ class Machine:
         known = ", ".join(f"{i} ({s})" for i, s in enumerate(self.states))
         raise MachineError(f"unknown environment state {state!r} (known: {known})")
 
+    def parse_state(self, text: str) -> int:
+        """The state a command-line value names (:func:`parse_state`)."""
+        return parse_state(self.states, text)
+
     def cost_function(self, reliability: float, cost: float) -> float:
         """Eq. 1: ``J = 1 - R + rho * C``."""
         return 1.0 - reliability + self.rho * cost
@@ -421,6 +425,23 @@ class Machine:
             values.append(walk.value(event_id))
             walk.ran(event_id, algorithm)
         return tuple(values)
+
+
+def parse_state(states: Sequence[str], text: str, aliases: Mapping[str, int] | None = None) -> int:
+    """The index of the environment state that the command-line value ``text`` names: a state
+    name (or one of ``aliases``), else an index written in ASCII digits, ``0`` to
+    ``len(states) - 1``. A name wins over an index: a state named "1" is that state, not state 1.
+    The one parser of every command's ``--state`` and ``--switch-to``; anything else (``-1``,
+    ``1.0``, a superscript or Arabic-Indic digit) is a :class:`MachineError` listing the states.
+    """
+    if text in states:
+        return list(states).index(text)
+    if aliases and text in aliases:
+        return aliases[text]
+    if text.isascii() and text.isdigit() and int(text) < len(states):
+        return int(text)
+    known = ", ".join(f"{i} ({s})" for i, s in enumerate(states))
+    raise MachineError(f"unknown environment state {text!r} (known: {known})")
 
 
 class ContextWalk:
@@ -608,6 +629,8 @@ def _check_names(machine: Machine, where: _Where) -> None:
 
 def _symbol(name: str, what: str, where: _Where) -> None:
     rule = "names are one word of printable characters without '@', '(', ')', ':' or '->'"
+    if not name:
+        raise where.error(f"{what} is empty: give it a name ({rule})")
     for separator, usage in RESERVED_IN_NAMES.items():
         if separator in name:
             raise where.error(
@@ -697,6 +720,8 @@ def _events(table: Mapping[str, Any], n_states: int, where: _Where) -> tuple[Eve
     events = []
     for event_id, body in table.items():
         place = where.key(f"events.{event_id}")
+        if not event_id:
+            raise place.error('event id is empty: give it a name ([events.e1], not [events.""])')
         if not isinstance(body, Mapping):
             raise place.error("must be a table with 'description' and [algorithms]")
         description = str(body.get("description", event_id))
@@ -711,6 +736,11 @@ def _events(table: Mapping[str, Any], n_states: int, where: _Where) -> tuple[Eve
             else _context(body["context"], where.key(f"events.{event_id}.context"))
         )
         values = None if context is None else tuple(context.values)
+        if "" in algorithms_table:
+            raise where.key(f"events.{event_id}.algorithms.").error(
+                f"algorithm name is empty: give it a name ([events.{event_id}.algorithms.A], "
+                f'not [events.{event_id}.algorithms.""])'
+            )
         algorithms = tuple(
             _algorithm(
                 name, spec, n_states, values, where.key(f"events.{event_id}.algorithms.{name}")

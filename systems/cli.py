@@ -10,7 +10,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from im_drake.cli import check_output_file, path_argument, seed_int
-from im_drake.machine import MachineError
+from im_drake.machine import MachineError, parse_state
 
 if TYPE_CHECKING:
     from systems.scenario import GrabStrutScenario
@@ -69,10 +69,11 @@ def lights_state(text: str) -> int:
     (:data:`systems.primitive_specs.LIGHTS_NAMES`)."""
     from systems.primitive_specs import LIGHTS_NAMES, LIGHTS_STATES, STATE_NAMES
 
-    if text not in LIGHTS_NAMES:
+    try:  # the one state parser, with the short names 'on' and 'off'
+        return parse_state(STATE_NAMES, text, LIGHTS_NAMES)
+    except MachineError:
         known = ", ".join([*map(str, LIGHTS_STATES), *STATE_NAMES])
-        raise MachineError(f"--state: unknown lights state {text!r} ({known})")
-    return LIGHTS_NAMES[text]
+        raise MachineError(f"--state: unknown lights state {text!r} ({known})") from None
 
 
 def _replay(arguments: argparse.Namespace) -> int:

@@ -15,7 +15,7 @@ import pytest
 
 from im_drake.cli import main
 from im_drake.inputs import MAX_INPUT_BYTES
-from im_drake.machine import parse_machine
+from im_drake.machine import MachineError, parse_machine, parse_state
 from im_drake.synthetic import long_task
 from tests.im_drake.test_hostile_input import assert_one_line_error, learn, machine_text, run
 
@@ -142,3 +142,99 @@ def test_a_long_task_with_a_context_loads_and_learns_without_hanging(
         code, stdout, stderr = run(learn(path, tmp_path / "out"), capsys)
     assert code == 0, stderr
     assert "learned  J=" in stdout
+
+
+# -- row 10: control and format characters in messages -----------------------------------------
+
+UNSAFE = ["\x1b[2J", "\x0b", "\u2028", "\x85", "\u202e", "\x07", "\u200b"]
+"""ESC (clears the screen), VT, LINE SEPARATOR, NEXT LINE, RIGHT-TO-LEFT OVERRIDE, BEL, ZERO WIDTH
+SPACE: characters a terminal acts on, or that hide or reorder text."""
+
+
+def assert_escaped(stderr: str) -> None:
+    assert stderr.count("\n") == 1 and stderr.endswith("\n"), stderr
+    assert all(c.isprintable() for c in stderr[:-1]), ascii(stderr)
+
+
+@pytest.mark.parametrize("unsafe", UNSAFE)
+def test_control_and_format_characters_in_a_key_are_escaped_in_the_error(
+    tmp_path: Path, capsys, unsafe: str
+) -> None:
+    path = tmp_path / "m.toml"
+    name = f"e{unsafe}1"
+    toml_name = "".join(c if c.isprintable() else f"\\u{ord(c):04x}" for c in name)
+    text = machine_text(event=f'"{toml_name}"')
+    path.write_text(text.replace(f'[""{toml_name}""]', f'["{toml_name}"]'))
+    code, _, stderr = run(learn(path, tmp_path / "out"), capsys)
+    assert code == 2 and stderr.startswith("im-drake: error: "), stderr
+    assert_escaped(stderr)
+    assert ascii(unsafe)[1:-1].lower() in stderr.lower()  # shown as its escape
+    assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize("unsafe", UNSAFE)
+def test_control_and_format_characters_in_a_path_are_escaped_in_the_error(
+    tmp_path: Path, capsys, unsafe: str
+) -> None:
+    path = tmp_path / f"m{unsafe}.toml"
+    path.write_text("not = [toml")
+    code, _, stderr = run(learn(path, tmp_path / "out"), capsys)
+    assert code == 2 and "not valid TOML" in stderr, stderr
+    assert_escaped(stderr)
+    code, _, stderr = run(
+        ["learn", "grab-strut", "--state", f"x{unsafe}", "--out", str(path)], capsys
+    )
+    assert code == 2 and "--state" in stderr, stderr
+    assert_escaped(stderr)
+
+
+# -- row 11: empty names -----------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("overrides", "fragment"),
+    [
+        ({"algorithm": '""'}, "[events.e1.algorithms.] algorithm name is empty"),
+        ({"event": '""'}, "[events.] event id is empty"),
+    ],
+)
+def test_an_empty_name_is_refused_naming_the_key(
+    tmp_path: Path, capsys, overrides: dict[str, str], fragment: str
+) -> None:
+    path = tmp_path / "m.toml"
+    text = machine_text(**overrides)
+    path.write_text(text.replace('[""""]', '[""]'))
+    code, _, stderr = run(learn(path, tmp_path / "out"), capsys)
+    assert_one_line_error(code, stderr, fragment, "give it a name")
+    assert not (tmp_path / "out").exists()
+
+
+# -- row 12: one state parser ------------------------------------------------------------------
+
+
+def test_one_state_parser_reads_names_then_ascii_indices() -> None:
+    states = ("on", "off", "7")
+    assert [parse_state(states, text) for text in ("on", "1", "7", "0", "2")] == [0, 1, 2, 0, 2]
+    for text in ("²", "١", "-1", "3", "", " 1", "1.0", "٣"):  # '²'.isdigit(), '١' a digit
+        with pytest.raises(MachineError, match=r"unknown environment state .* \(known: 0 \(on\)"):
+            parse_state(states, text)
+    assert parse_state(("lights-on", "lights-off"), "off", {"off": 1}) == 1
+
+
+@pytest.mark.parametrize("command", ["learn", "compare", "verify"])
+@pytest.mark.parametrize("option", ["--state", "--switch-to"])
+def test_a_digit_that_is_not_an_ascii_digit_names_the_option(
+    tmp_path: Path, capsys, command: str, option: str
+) -> None:
+    if command == "verify":
+        pytest.importorskip("stormpy")
+        if option == "--switch-to":
+            pytest.skip("verify has no --switch-to")
+    path = tmp_path / "m.toml"
+    path.write_text(machine_text())
+    argv = [command, str(path), "--out", str(tmp_path / "out"), option, "²"]
+    if option == "--switch-to":
+        argv += ["--switch-at", "2", "--iterations", "4"]
+    code, _, stderr = run(argv, capsys)
+    assert_one_line_error(code, stderr, f"{option}: unknown environment state '²' (known: 0 (on)")
+    assert not (tmp_path / "out").exists()
