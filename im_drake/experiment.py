@@ -66,8 +66,8 @@ class Schedule:
     @classmethod
     def switch(cls, before: int, after: int, at: int) -> Schedule:
         """State ``before`` for iterations 1..``at``, then ``after``."""
-        if at < 1:
-            raise ValueError(f"the switch iteration must be >= 1, got {at}")
+        if not _is_whole(at) or at < 1:
+            raise ValueError(f"the switch iteration must be >= 1, got {at!r}")
         return cls(((1, before), (at + 1, after)))
 
     def state_at(self, iteration: int) -> int:
@@ -79,6 +79,11 @@ class Schedule:
 
     def states(self, iterations: int) -> np.ndarray:
         return np.array([self.state_at(t) for t in range(1, iterations + 1)])
+
+
+def _is_whole(value: object) -> bool:
+    """True for an ``int`` (numpy's too), not a bool: a count, an iteration or a seed."""
+    return isinstance(value, int | np.integer) and not isinstance(value, bool)
 
 
 PAPER_ENGINE_MAX_ALGORITHMS = 64
@@ -107,6 +112,29 @@ class ExperimentSettings:
     seed: int = 0
     prior: PriorBelief | None = None
     """Model-based reliabilities to start from (``learn --prior``)."""
+
+    def __post_init__(self) -> None:
+        for name, least in (("runs", 1), ("iterations", 1), ("seed", 0)):
+            value = getattr(self, name)
+            if not _is_whole(value) or value < least:
+                raise ValueError(f"{name} must be a whole number >= {least}, got {value!r}")
+        forgetting = self.forgetting
+        if (
+            isinstance(forgetting, bool)
+            or not isinstance(forgetting, int | float)
+            or not 0.0 < forgetting <= 1.0
+        ):
+            raise ValueError(f"the forgetting factor must be in (0, 1], got {forgetting!r}")
+        if not isinstance(self.schedule, Schedule):
+            raise ValueError(f"schedule must be a Schedule, got {self.schedule!r}")
+        for first, _ in self.schedule.changes:
+            if first > self.iterations:
+                raise ValueError(
+                    f"schedule: the state changes at iteration {first}, after the last of "
+                    f"{self.iterations} iterations: switch at most at iteration "
+                    f"{self.iterations - 1} (Schedule.switch(before, after, at=K) changes the "
+                    "state after iteration K)"
+                )
 
     def validate(self, machine: Machine) -> None:
         if self.runs < 1 or self.iterations < 1:

@@ -526,6 +526,10 @@ def load_machine(path: str | Path | None = None) -> Machine:
 
 def parse_machine(text: str, source: str = "<machine>") -> Machine:
     """Parse and validate machine TOML text; ``source`` names the file in error messages."""
+    if not isinstance(text, str):
+        raise MachineError(
+            f"{source}: the machine text must be a str (TOML), got {type(text).__name__}"
+        )
     try:
         document = tomllib.loads(text)
     except tomllib.TOMLDecodeError as error:
@@ -536,6 +540,11 @@ def parse_machine(text: str, source: str = "<machine>") -> Machine:
 def machine_from_dict(document: Mapping[str, Any], source: str = "<machine>") -> Machine:
     """Build a validated :class:`Machine` from the parsed TOML document."""
     where = _Where(source)
+    if not isinstance(document, Mapping):
+        raise where.error(
+            f"the document must be a table (a mapping of 'machine', 'events' and 'grammar'), "
+            f"got {type(document).__name__}"
+        )
     _check_known_keys(document, where)
     header = _table(document, "machine", where)
     name = _string(header, "name", where.key("machine"))

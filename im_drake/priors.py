@@ -132,6 +132,7 @@ def _from_csv(text: str, path: Path, machine: Machine) -> dict:
             f"(write one with `im-drake analyze`, or use a TOML prior)"
         )
     entries = {}
+    lines: dict[tuple[str, str, int, str], int] = {}  # the line that gave each entry
     for number, row in enumerate(reader, start=2):
         where = f"line {number}"
         event_id, algorithm, context = row["event"], row["algorithm"], row["condition"] or ""
@@ -147,7 +148,17 @@ def _from_csv(text: str, path: Path, machine: Machine) -> dict:
             if bound not in (None, "")
             else DEFAULT_STRENGTH
         )
-        entries[(event_id, algorithm, state, context)] = (point, strength)
+        key = (event_id, algorithm, state, context)
+        if key in lines:
+            given = f"{event_id} {algorithm} in state {machine.states[state]!r}" + (
+                f" (condition {context!r})" if context else ""
+            )
+            raise MachineError(
+                f"{path}: {where}: {given} is given twice (lines {lines[key]} and {number}): "
+                "keep one of the rows"
+            )
+        lines[key] = number
+        entries[key] = (point, strength)
     return entries
 
 

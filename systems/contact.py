@@ -44,6 +44,16 @@ class ContactStiffnessRange:
     stiffness_range: tuple[float, float] = (4750.0, 5250.0)
     damping: float = 50.0
 
+    def __post_init__(self) -> None:
+        low, high = self.stiffness_range
+        if not 0.0 < low <= high:
+            raise ValueError(
+                f"stiffness_range must be [low, high] N/m with 0 < low <= high, got "
+                f"{list(self.stiffness_range)}"
+            )
+        if not self.damping >= 0.0:
+            raise ValueError(f"damping must be >= 0 N·s/m, got {self.damping!r}")
+
     @property
     def nominal_stiffness(self) -> float:
         return 0.5 * (self.stiffness_range[0] + self.stiffness_range[1])

@@ -6,7 +6,9 @@ arguments. Each test runs the CLI in-process (or the library call) and checks th
 from __future__ import annotations
 
 import contextlib
+import math
 import os
+import re
 import signal
 from collections.abc import Iterator
 from pathlib import Path
@@ -14,8 +16,9 @@ from pathlib import Path
 import pytest
 
 from im_drake.cli import main
+from im_drake.experiment import ExperimentSettings, Schedule
 from im_drake.inputs import MAX_INPUT_BYTES
-from im_drake.machine import MachineError, parse_machine, parse_state
+from im_drake.machine import MachineError, machine_from_dict, parse_machine, parse_state
 from im_drake.synthetic import long_task
 from tests.im_drake.test_hostile_input import assert_one_line_error, learn, machine_text, run
 
@@ -238,3 +241,100 @@ def test_a_digit_that_is_not_an_ascii_digit_names_the_option(
     code, _, stderr = run(argv, capsys)
     assert_one_line_error(code, stderr, f"{option}: unknown environment state '²' (known: 0 (on)")
     assert not (tmp_path / "out").exists()
+
+
+# -- row 13: a prior row given twice; a negative stiffness -------------------------------------
+
+
+def test_a_prior_row_given_twice_is_refused_naming_both_lines(tmp_path: Path, capsys) -> None:
+    path = tmp_path / "m.toml"
+    path.write_text(machine_text())
+    prior = tmp_path / "prior.csv"
+    prior.write_text(
+        "event,algorithm,state,condition,model_point,model_bound\n"
+        "e1,A,on,,0.9,0.8\ne1,B,on,,0.7,0.6\ne1,A,on,,0.2,0.1\n"
+    )
+    code, _, stderr = run(learn(path, tmp_path / "out", "--prior", str(prior)), capsys)
+    assert_one_line_error(
+        code, stderr, f"{prior}: line 4: e1 A in state 'on' is given twice (lines 2 and 4)"
+    )
+    assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.drake
+@pytest.mark.parametrize(
+    ("table", "fragment"),
+    [
+        ("stiffness_range = [-1e9, -1.0]", "stiffness_range"),
+        ("stiffness_range = [6000.0, 5000.0]", "stiffness_range"),
+        ("damping = -1.0", "damping"),
+    ],
+)
+def test_a_contact_the_physics_cannot_have_is_refused_naming_the_key(
+    tmp_path: Path, capsys, table: str, fragment: str
+) -> None:
+    pytest.importorskip("pydrake")
+    scenario = tmp_path / "scenario.toml"
+    scenario.write_text(f"[station.contact]\n{table}\n")
+    out = tmp_path / "out"
+    argv = learn(Path("grab-strut-drake"), out, "--env", "drake", "--scenario", str(scenario))
+    code, _, stderr = run([str(a) for a in argv], capsys)
+    assert_one_line_error(code, stderr, str(scenario), "station.contact", fragment)
+    assert not out.exists()
+
+
+# -- row 15: the Python API's arguments --------------------------------------------------------
+
+
+@pytest.mark.parametrize("document", [[], None, "text", 3])
+def test_machine_from_something_not_a_table_is_a_machine_error(document: object) -> None:
+    with pytest.raises(MachineError, match=r"<machine>: the document must be a table"):
+        machine_from_dict(document)  # type: ignore[arg-type]
+
+
+@pytest.mark.parametrize("text", [None, b"[machine]", 3])
+def test_parse_machine_of_something_not_text_is_a_machine_error(text: object) -> None:
+    with pytest.raises(MachineError, match=r"<machine>: the machine text must be a str"):
+        parse_machine(text)  # type: ignore[arg-type]
+
+
+@pytest.mark.parametrize(
+    ("arguments", "fragment"),
+    [
+        ({"runs": 2.5}, "runs must be a whole number >= 1, got 2.5"),
+        ({"runs": True}, "runs must be a whole number >= 1, got True"),
+        ({"iterations": 0}, "iterations must be a whole number >= 1, got 0"),
+        ({"iterations": "10"}, "iterations must be a whole number >= 1, got '10'"),
+        ({"seed": -1}, "seed must be a whole number >= 0, got -1"),
+        ({"seed": 1.5}, "seed must be a whole number >= 0, got 1.5"),
+        ({"forgetting": math.nan}, "forgetting factor must be in (0, 1], got nan"),
+        ({"forgetting": 0.0}, "forgetting factor must be in (0, 1], got 0.0"),
+        (
+            {"iterations": 10, "schedule": Schedule.switch(0, 1, at=20)},
+            "schedule: the state changes at iteration 21, after the last of 10 iterations",
+        ),
+        (
+            {"iterations": 10, "schedule": Schedule.switch(0, 1, at=10)},
+            "schedule: the state changes at iteration 11, after the last of 10 iterations",
+        ),
+    ],
+)
+def test_experiment_settings_refuse_what_the_cli_refuses(arguments: dict, fragment: str) -> None:
+    with pytest.raises(ValueError) as raised:
+        ExperimentSettings(**arguments)
+    assert fragment in str(raised.value)
+
+
+def test_experiment_settings_accept_what_the_cli_accepts() -> None:
+    settings = ExperimentSettings(runs=1, iterations=10, schedule=Schedule.switch(0, 1, at=9))
+    assert settings.schedule.states(10).tolist() == [0] * 9 + [1]
+    assert ExperimentSettings.paper(runs=1, iterations=2).iterations == 2
+
+
+@pytest.mark.parametrize(
+    ("arguments", "fragment"),
+    [((0, 1, 0), "the switch iteration must be >= 1, got 0"), ((0, 1, 2.5), "got 2.5")],
+)
+def test_a_switch_at_a_non_iteration_is_refused(arguments: tuple, fragment: str) -> None:
+    with pytest.raises(ValueError, match=re.escape(fragment)):
+        Schedule.switch(*arguments)
