@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import shutil
 from pathlib import Path
 
 from im_drake.cli import execution_options, path_argument, positive_int, seed_int
@@ -164,13 +163,13 @@ def register(commands: argparse._SubParsersAction) -> None:
 
 
 def _primitive(arguments: argparse.Namespace) -> int:
-    import dataclasses
+    import contextlib
     import functools
 
     from analysis.monte_carlo import monte_carlo
     from im_drake.cli import backend, check_output_folder, checkpoint, print_resumed
     from im_drake.machine import MachineError
-    from im_drake.results import strict_json
+    from im_drake.publish import Publisher
     from systems.cli import lights_state, scenario_from
     from systems.primitive_specs import GRASP_EVENTS, POSE_SOURCES, STATE_NAMES
     from systems.primitives import PrimitiveCase, PrimitiveTrials
@@ -190,18 +189,26 @@ def _primitive(arguments: argparse.Namespace) -> int:
     case = PrimitiveCase(arguments.event, arguments.algorithm, lights, source or "")
     scenario = scenario_from(arguments)
     kept = None
+    publisher = contextlib.nullcontext()
     if arguments.out is not None:
         check_output_folder(arguments.out)
-        kept = checkpoint(arguments, arguments.out, {"scenario": repr(scenario)})
-    result = monte_carlo(
-        functools.partial(PrimitiveTrials, scenario),
-        [case],
-        arguments.episodes,
-        arguments.seed,
-        backend=backend(arguments),
-        progress=not arguments.no_progress,
-        checkpoint=kept,
-    )[case]
+        publisher = Publisher(arguments.out)
+    with publisher:
+        if arguments.out is not None:
+            kept = checkpoint(arguments, arguments.out, {"scenario": repr(scenario)})
+            publisher.keep(kept)
+        result = monte_carlo(
+            functools.partial(PrimitiveTrials, scenario),
+            [case],
+            arguments.episodes,
+            arguments.seed,
+            backend=backend(arguments),
+            progress=not arguments.no_progress,
+            checkpoint=kept,
+        )[case]
+        if kept is not None:
+            target = _write_primitive(publisher, case, arguments, result)
+            kept.remove()
     low, high = result.interval()
     condition = f", pose from {case.pose_source}" if case.pose_source else ""
     state = STATE_NAMES[lights]
@@ -211,21 +218,28 @@ def _primitive(arguments: argparse.Namespace) -> int:
     )
     print(f"mean measured error: {result.mean_error:.4g}; faults: {result.faults}")
     if kept is not None:
-        record = {
-            "case": dataclasses.asdict(case),
-            "episodes": arguments.episodes,
-            "seed": arguments.seed,
-            "result": dataclasses.asdict(result),
-            "interval": [low, high],
-        }
-        target = arguments.out / "primitive.json"
-        scratch = target.with_name(f".{target.name}.partial")
-        scratch.write_text(strict_json(record) + "\n", encoding="utf-8")
-        os.replace(scratch, target)
-        kept.remove()
         print_resumed(kept)
         print(f"wrote {target}")
     return 0
+
+
+def _write_primitive(publisher, case, arguments: argparse.Namespace, result) -> Path:
+    """``primitive.json`` (the case, its sizes, the result and its Wilson interval) published."""
+    import dataclasses
+
+    from im_drake.results import strict_json
+
+    record = {
+        "case": dataclasses.asdict(case),
+        "episodes": arguments.episodes,
+        "seed": arguments.seed,
+        "result": dataclasses.asdict(result),
+        "interval": list(result.interval()),
+    }
+    path = publisher.scratch() / "primitive.json"
+    path.write_text(strict_json(record) + "\n", encoding="utf-8")
+    (target,) = publisher.publish([path], last="primitive.json")
+    return target
 
 
 REPORT_SIZES = {
@@ -249,6 +263,7 @@ def _report(arguments: argparse.Namespace) -> int:
     )
     from im_drake.cli import check_output_folder
     from im_drake.execution import SCHEDULER_VARIABLE, Backend, local_scheduler
+    from im_drake.publish import Publisher
 
     check_output_folder(arguments.out)
     shared = {"cache_dir": str(arguments.out.resolve())}
@@ -256,19 +271,23 @@ def _report(arguments: argparse.Namespace) -> int:
         shared["workers"] = arguments.workers
     chosen = Backend.choose(arguments.workers or 1, arguments.cluster, arguments.scheduler)
     chosen.check()
-    with local_scheduler(chosen) as address:
+    with Publisher(arguments.out) as publisher, local_scheduler(chosen) as address:
         if address is not None:
             os.environ[SCHEDULER_VARIABLE] = address
+        # The pages and figures are written into the scratch folder and published with
+        # results.md, the mark of a finished report, last.
+        scratch = publisher.scratch()
         runs = []
         for path in notebook_paths(arguments.notebooks):
             parameters = SMALL_PARAMETERS.get(path.stem, {}) if arguments.small else {}
-            run = run_notebook(path, parameters, html_dir=arguments.out, shared=shared)
-            runs.append(run)
-            print(f"wrote {run.html}")
-    results = arguments.out / "results.md"
-    text = results_markdown(runs, REPORT_SIZES[arguments.small], arguments.out / FIGURES)
-    results.write_text(text, encoding="utf-8")
-    print(f"wrote {results}")
+            runs.append(run_notebook(path, parameters, html_dir=scratch, shared=shared))
+        results = scratch / "results.md"
+        text = results_markdown(runs, REPORT_SIZES[arguments.small], scratch / FIGURES)
+        results.write_text(text, encoding="utf-8")
+        files = [*(run.html for run in runs), scratch / FIGURES, results]
+        written = publisher.publish(files, last="results.md")
+    for path in written:
+        print(f"wrote {path}")
     return 0
 
 
@@ -284,7 +303,6 @@ def _analyze(arguments: argparse.Namespace) -> int:
     )
     from analysis.prism import write_prism
     from analysis.storm import storm_optimum
-    from im_drake.checkpoint import OUTPUT
     from im_drake.cli import (
         backend,
         check_output_file,
@@ -293,6 +311,7 @@ def _analyze(arguments: argparse.Namespace) -> int:
         print_resumed,
     )
     from im_drake.machine import load_machine
+    from im_drake.publish import Publisher
     from im_drake.results import strict_json
     from systems.primitives import all_cases
     from systems.scenario import GrabStrutScenario
@@ -308,58 +327,56 @@ def _analyze(arguments: argparse.Namespace) -> int:
         check_output_file(arguments.cache, "--cache")
         if arguments.cache.is_file():  # a foreign file is refused before any work
             read_monte_carlo_cache(arguments.cache)
-    kept = checkpoint(arguments, arguments.out)
-    chosen = backend(arguments)
-    scenario = GrabStrutScenario()
-    machine = load_machine("grab-strut-drake")
-    cases = all_cases()
-    models = model_predictions(cases, scenario)
-    measured = measured_reliabilities(
-        cases,
-        arguments.episodes,
-        arguments.seed,
-        progress=not arguments.no_progress,
-        cache=arguments.cache,
-        backend=chosen,
-        checkpoint=kept,
-    )
-    rows = agreement_rows(models, measured, learned)
-    best = optima(machine, models, measured)
-    # Written beside the checkpoint, then renamed in (optimum.json last): never half a table.
-    scratch = kept.folder / OUTPUT
-    shutil.rmtree(scratch, ignore_errors=True)
-    scratch.mkdir(parents=True)
-    write_csv(rows, scratch / "agreement.csv")
-    table = markdown_table(rows)
-    (scratch / "agreement.md").write_text(table + "\n", encoding="utf-8")
-    optimum = {
-        source: {
-            state: {"design": d.label, "J": d.objective, "R": d.reliability}
-            for state, d in designs.items()
+    with Publisher(arguments.out) as publisher:
+        kept = checkpoint(arguments, arguments.out)
+        publisher.keep(kept)
+        chosen = backend(arguments)
+        scenario = GrabStrutScenario()
+        machine = load_machine("grab-strut-drake")
+        cases = all_cases()
+        models = model_predictions(cases, scenario)
+        measured = measured_reliabilities(
+            cases,
+            arguments.episodes,
+            arguments.seed,
+            progress=not arguments.no_progress,
+            cache=arguments.cache,
+            backend=chosen,
+            checkpoint=kept,
+        )
+        rows = agreement_rows(models, measured, learned)
+        best = optima(machine, models, measured)
+        # Written into the scratch folder, then published (optimum.json last): never half a table.
+        scratch = publisher.scratch()
+        write_csv(rows, scratch / "agreement.csv")
+        table = markdown_table(rows)
+        (scratch / "agreement.md").write_text(table + "\n", encoding="utf-8")
+        optimum = {
+            source: {
+                state: {"design": d.label, "J": d.objective, "R": d.reliability}
+                for state, d in designs.items()
+            }
+            for source, designs in (("model", best.model), ("monte_carlo", best.monte_carlo))
         }
-        for source, designs in (("model", best.model), ("monte_carlo", best.monte_carlo))
-    }
-    # Storm on the Monte Carlo table, grasps conditional on the pose source; the MDPs kept.
-    table_mc = conditional_table({k: p.estimate for k, p in measured.items()}, machine)
-    optimum["storm_monte_carlo"] = {}
-    written = ["agreement.csv", "agreement.md", "optimum.json"]
-    for index, state in enumerate(machine.states):
-        name = f"{machine.name}-{state}.prism"
-        write_prism(scratch / name, machine, index, table_mc)
-        written.append(name)
-        storm = storm_optimum(machine, index, table_mc)
-        optimum["storm_monte_carlo"][state] = {
-            "design": storm.design.label,
-            "J": storm.value,
-            "R": storm.design.reliability,
-        }
-    (scratch / "optimum.json").write_text(strict_json(optimum) + "\n", encoding="utf-8")
-    # An earlier run's optimum.json goes first: killed while the files move in, the folder holds
-    # no optimum.json beside the checkpoint that resumes it, never one beside other files.
-    (arguments.out / "optimum.json").unlink(missing_ok=True)
-    for name in sorted(written, key=lambda name: name == "optimum.json"):
-        os.replace(scratch / name, arguments.out / name)
-    kept.remove()
+        # Storm on the Monte Carlo table, grasps conditional on the pose source; the MDPs kept.
+        table_mc = conditional_table({k: p.estimate for k, p in measured.items()}, machine)
+        optimum["storm_monte_carlo"] = {}
+        written = ["agreement.csv", "agreement.md", "optimum.json"]
+        for index, state in enumerate(machine.states):
+            name = f"{machine.name}-{state}.prism"
+            write_prism(scratch / name, machine, index, table_mc)
+            written.append(name)
+            storm = storm_optimum(machine, index, table_mc)
+            optimum["storm_monte_carlo"][state] = {
+                "design": storm.design.label,
+                "J": storm.value,
+                "R": storm.design.reliability,
+            }
+        (scratch / "optimum.json").write_text(strict_json(optimum) + "\n", encoding="utf-8")
+        # An earlier run's optimum.json goes first: killed while the files move in, the folder holds
+        # no optimum.json beside the checkpoint that resumes it, never one beside other files.
+        publisher.publish([scratch / name for name in written], last="optimum.json")
+        kept.remove()
     print_resumed(kept)
     print(table)
     agreeing = sum(r.agrees for r in rows)
@@ -379,11 +396,6 @@ def _analyze(arguments: argparse.Namespace) -> int:
 
 
 def _verify(arguments: argparse.Namespace) -> int:
-    import os
-    import re
-    import shutil
-    import tempfile
-
     from matplotlib.figure import Figure
 
     from analysis.learned import read_learned
@@ -393,6 +405,7 @@ def _verify(arguments: argparse.Namespace) -> int:
     from im_drake.cli import check_output_folder
     from im_drake.design import TIE_TOLERANCE, enumerate_designs
     from im_drake.machine import MachineError, load_machine
+    from im_drake.publish import Publisher, file_stems
     from im_drake.results import strict_json
 
     machine = load_machine(arguments.machine)
@@ -432,87 +445,88 @@ def _verify(arguments: argparse.Namespace) -> int:
             "J": design.objective,
         }
 
+    stems = dict(zip(machine.states, file_stems(machine.name, machine.states), strict=True))
+
     def file_name(state: str, suffix: str) -> str:
-        return re.sub(r"[^A-Za-z0-9._-]", "_", f"{machine.name}-{state}{suffix}")
+        """Capped and distinct (``s 0`` and ``s_0`` would both be ``s_0``):
+        :func:`im_drake.publish.file_stems`."""
+        return stems[state] + suffix
 
-    texts: dict[str, str] = {}
-    records: dict[str, dict] = {}
-    figure = Figure(figsize=(5.5 * len(states), 4.2), layout="constrained")
-    axes = figure.subplots(1, len(states), squeeze=False)[0]
-    for ax, index in zip(axes, states, strict=True):
-        state = machine.states[index]
-        designs = enumerate_designs(machine, index)
-        optimum = designs[0]
-        storm = storm_optimum(machine, index)
-        tied = abs(storm.design.objective - optimum.objective) <= TIE_TOLERANCE
-        texts[file_name(state, ".prism")] = prism_mdp(machine, index)
-        front = pareto_front(machine, index)
-        record: dict = {
-            "enumeration": design_record(optimum),
-            "storm": {
-                "J": storm.value,
-                "design": design_record(storm.design),
-                "same_design": storm.design.choice == optimum.choice,
-                "agrees": abs(storm.value - optimum.objective) <= 1e-9 and tied,
-                "states": storm.states,
-                "transitions": storm.transitions,
-                "seconds": storm.seconds,
-            },
-            "pareto": {
-                "cost": front.cost.tolist(),
-                "reliability": front.reliability.tolist(),
-                "optimum_on_front": bool(
-                    abs(front.max_reliability(optimum.cost) - optimum.reliability) <= 1e-9
-                ),
-            },
-            "prism": file_name(state, ".prism"),
-        }
-        if learned is not None:
-            check = verify_learned(machine, index, learned[index])
-            texts[file_name(state, "-learned.prism")] = prism_dtmc(machine, index, learned[index])
-            record["learned"] = {
-                "keying": learned[index].keying,
-                "success_probability": check.success_probability,
-                "expected_cost": check.expected_cost,
-                "expected_J": check.expected_objective,
-                "J_gap": check.objective_gap,
-                "most_probable": design_record(check.most_probable),
-                "converged_to_optimum": check.converged_to_optimum,
-                "states": check.states,
+    with Publisher(arguments.out) as publisher:
+        texts: dict[str, str] = {}
+        records: dict[str, dict] = {}
+        figure = Figure(figsize=(5.5 * len(states), 4.2), layout="constrained")
+        axes = figure.subplots(1, len(states), squeeze=False)[0]
+        for ax, index in zip(axes, states, strict=True):
+            state = machine.states[index]
+            designs = enumerate_designs(machine, index)
+            optimum = designs[0]
+            storm = storm_optimum(machine, index)
+            tied = abs(storm.design.objective - optimum.objective) <= TIE_TOLERANCE
+            texts[file_name(state, ".prism")] = prism_mdp(machine, index)
+            front = pareto_front(machine, index)
+            record: dict = {
+                "enumeration": design_record(optimum),
+                "storm": {
+                    "J": storm.value,
+                    "design": design_record(storm.design),
+                    "same_design": storm.design.choice == optimum.choice,
+                    "agrees": abs(storm.value - optimum.objective) <= 1e-9 and tied,
+                    "states": storm.states,
+                    "transitions": storm.transitions,
+                    "seconds": storm.seconds,
+                },
+                "pareto": {
+                    "cost": front.cost.tolist(),
+                    "reliability": front.reliability.tolist(),
+                    "optimum_on_front": bool(
+                        abs(front.max_reliability(optimum.cost) - optimum.reliability) <= 1e-9
+                    ),
+                },
+                "prism": file_name(state, ".prism"),
             }
-            record["prism_learned"] = file_name(state, "-learned.prism")
-        records[state] = record
-        plot_pareto_front(front, designs, machine.rho, ax)
-        ax.set_title(f"{machine.name}, {state}")
-    contexts = {e.id: list(e.context_values) for e in machine.events if e.context is not None}
-    report = {
-        "machine": {
-            "name": machine.name,
-            "file": str(arguments.machine),
-            "rho": machine.rho,
-            "states": list(machine.states),
-            "contexts": contexts,
-        },
-        "learned": None if arguments.learned is None else str(arguments.learned / "summary.json"),
-        "states": records,
-    }
+            if learned is not None:
+                check = verify_learned(machine, index, learned[index])
+                texts[file_name(state, "-learned.prism")] = prism_dtmc(
+                    machine, index, learned[index]
+                )
+                record["learned"] = {
+                    "keying": learned[index].keying,
+                    "success_probability": check.success_probability,
+                    "expected_cost": check.expected_cost,
+                    "expected_J": check.expected_objective,
+                    "J_gap": check.objective_gap,
+                    "most_probable": design_record(check.most_probable),
+                    "converged_to_optimum": check.converged_to_optimum,
+                    "states": check.states,
+                }
+                record["prism_learned"] = file_name(state, "-learned.prism")
+            records[state] = record
+            plot_pareto_front(front, designs, machine.rho, ax)
+            ax.set_title(f"{machine.name}, {state}")
+        contexts = {e.id: list(e.context_values) for e in machine.events if e.context is not None}
+        report = {
+            "machine": {
+                "name": machine.name,
+                "file": str(arguments.machine),
+                "rho": machine.rho,
+                "states": list(machine.states),
+                "contexts": contexts,
+            },
+            "learned": None
+            if arguments.learned is None
+            else str(arguments.learned / "summary.json"),
+            "states": records,
+        }
 
-    # Everything is computed: write into a scratch folder beside --out, then move the files in.
-    out = arguments.out
-    out.parent.mkdir(parents=True, exist_ok=True)
-    scratch = Path(tempfile.mkdtemp(prefix=f".{out.name}-", dir=out.parent))
-    try:
+        # Everything is computed: write into the scratch folder inside --out, then publish.
+        scratch = publisher.scratch()
         for name, text in texts.items():
             (scratch / name).write_text(text, encoding="utf-8")
         figure.savefig(scratch / "pareto.png", dpi=120)
         (scratch / "verify.json").write_text(strict_json(report) + "\n", encoding="utf-8")
         names = [*texts, "pareto.png", "verify.json"]
-        out.mkdir(exist_ok=True)
-        for name in names:
-            os.replace(scratch / name, out / name)
-    finally:
-        shutil.rmtree(scratch, ignore_errors=True)
-
+        written = publisher.publish([scratch / name for name in names], last="verify.json")
     width = max(len(machine.states[i]) for i in states) + 2
     where = f", per context value for {', '.join(contexts)}" if contexts else ""
     print(f"{machine.name} (rho = {machine.rho:g}): reliabilities from the machine file{where}")
@@ -562,6 +576,6 @@ def _verify(arguments: argparse.Namespace) -> int:
         on_front = "yes" if pareto["optimum_on_front"] else "NO"
         print(f"  {state:<{width}}{vertices}; optimum on the front: {on_front}")
     print()
-    for name in names:
-        print(f"wrote {out / name}")
+    for path in written:
+        print(f"wrote {path}")
     return 0

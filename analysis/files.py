@@ -4,11 +4,11 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from im_drake.publish import write_file
+
 
 def write_atomically(path: Path, data: bytes) -> None:
-    """Write ``data`` to ``path`` through a sibling ``.partial`` file renamed over it (creating
-    the folder): a reader sees the old file or the whole new one, never a part."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    partial = path.with_name(path.name + ".partial")
-    partial.write_bytes(data)
-    partial.replace(path)
+    """Write ``data`` to ``path`` through a temporary file beside it, flushed and renamed over it
+    (creating the folder; :func:`im_drake.publish.write_file`, the one atomic write): a reader sees
+    the old file or the whole new one, never a part."""
+    write_file(path, data)

@@ -16,9 +16,7 @@ into the checkpoint's folder :data:`OUTPUT` first; the checkpoint is removed whe
 from __future__ import annotations
 
 import json
-import os
 import shutil
-import tempfile
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -26,6 +24,7 @@ from typing import Any
 import numpy as np
 
 from im_drake.execution import Backend, Interrupted, Record, Terminated, Unit
+from im_drake.publish import write_file
 
 FORMAT = 1
 """Version of the checkpoint layout; part of the fingerprint."""
@@ -137,8 +136,8 @@ class Checkpoint:
         if not stored_path.is_file():
             self.folder.mkdir(parents=True, exist_ok=True)
             text = json.dumps(self.fingerprint, indent=1, sort_keys=True) + "\n"
-            _write_atomically(stored_path, lambda file: file.write(text.encode("utf-8")))
-        _write_atomically(self.folder / _unit_name(index), lambda file: np.savez(file, **record))
+            write_file(stored_path, text.encode("utf-8"))
+        write_file(self.folder / _unit_name(index), lambda file: np.savez(file, **record))
 
     def remove(self) -> None:
         """Discard the checkpoint (the command's outputs are written)."""
@@ -189,19 +188,6 @@ def _remove(path: Path, what: str) -> None:
             f"{path}: {what}, and it cannot be removed ({error.strerror or error}); remove it "
             "by hand, or give another --out"
         ) from None
-
-
-def _write_atomically(path: Path, write: Any) -> None:
-    descriptor, temporary = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-    try:
-        with os.fdopen(descriptor, "wb") as file:
-            write(file)
-            file.flush()
-            os.fsync(file.fileno())
-        os.replace(temporary, path)
-    except BaseException:
-        Path(temporary).unlink(missing_ok=True)
-        raise
 
 
 def _differences(stored: Any, current: Mapping[str, Any]) -> str:

@@ -12,9 +12,7 @@ import argparse
 import functools
 import gc
 import json
-import os
 import re
-import shutil
 import sys
 import tempfile
 from collections.abc import Callable, Sequence
@@ -24,7 +22,7 @@ from typing import NoReturn
 
 from tqdm import tqdm
 
-from im_drake.checkpoint import OUTPUT, Checkpoint
+from im_drake.checkpoint import Checkpoint
 from im_drake.execution import (
     SCHEDULER_VARIABLE,
     Backend,
@@ -45,6 +43,7 @@ from im_drake.hierarchy import KEYINGS
 from im_drake.learner import PriorBelief
 from im_drake.machine import Machine, MachineError, default_machine_path, load_machine
 from im_drake.priors import load_prior
+from im_drake.publish import BOOKKEEPING, Publisher, refuse_inside_bookkeeping
 from im_drake.schemes import SCHEMES, parse_scheme
 
 """Forgetting factor of ``reproduce``: the paper used one but does not give its value."""
@@ -366,7 +365,7 @@ OUT_HELP = (
     "(curves.csv, summary.json, runs.npz, curves-*.png) and leaves other files alone"
 )
 
-CHECKPOINT_FOLDER = ".checkpoint"
+CHECKPOINT_FOLDER = BOOKKEEPING
 """The checkpoint of a command, inside its ``--out`` (removed once the outputs are written)."""
 
 
@@ -430,9 +429,11 @@ def print_resumed(kept: Checkpoint) -> None:
 
 def check_output_folder(path: Path, option: str = "--out") -> None:
     """Fail before any work (:class:`UsageError`) unless ``path`` can be a folder written into:
-    an existing folder, or creatable inside a writable existing folder."""
+    an existing folder, or creatable inside a writable existing folder, and not inside another
+    folder's bookkeeping (:func:`~im_drake.publish.refuse_inside_bookkeeping`)."""
     if path.exists() and not path.is_dir():
         raise UsageError(f"{option} {path}: exists and is not a folder; give a folder path")
+    refuse_inside_bookkeeping(path, option)
     _check_writable(path if path.is_dir() else _existing_ancestor(path, option), path, option)
 
 
@@ -597,16 +598,18 @@ def _reproduce(arguments: argparse.Namespace) -> int:
     settings = ExperimentSettings.paper(arguments.runs, arguments.iterations, arguments.seed)
     check_output_folder(arguments.out)
     check_record_memory(machine, settings, episodes=False)
-    kept = checkpoint(arguments, arguments.out)
-    result = run_experiment(
-        machine,
-        settings,
-        progress=not arguments.no_progress,
-        backend=backend(arguments),
-        checkpoint=kept,
-    )
-    written = write_outputs(result, arguments.out, str(default_machine_path()))
-    kept.remove()
+    with Publisher(arguments.out) as publisher:
+        kept = checkpoint(arguments, arguments.out)
+        publisher.keep(kept)
+        result = run_experiment(
+            machine,
+            settings,
+            progress=not arguments.no_progress,
+            backend=backend(arguments),
+            checkpoint=kept,
+        )
+        written = write_outputs(result, publisher, str(default_machine_path()))
+        kept.remove()
     print_resumed(kept)
     print_report(result, written)
     return 0
@@ -644,21 +647,23 @@ def _learn(arguments: argparse.Namespace) -> int:
     if arguments.keep_runs:
         check_keep_runs(machine, settings)
     check_record_memory(machine, settings, episodes=factory is not None)
-    # A run resumed with another scenario would be another run.
-    kept = checkpoint(
-        arguments, arguments.out, {} if scenario is None else {"scenario": repr(scenario)}
-    )
-    result = run_experiment(
-        machine,
-        settings,
-        factory,
-        keep_trajectories=arguments.keep_runs,
-        progress=not arguments.no_progress,
-        backend=backend(arguments),
-        checkpoint=kept,
-    )
-    written = write_outputs(result, arguments.out, str(arguments.machine))
-    kept.remove()
+    with Publisher(arguments.out) as publisher:
+        # A run resumed with another scenario would be another run.
+        kept = checkpoint(
+            arguments, arguments.out, {} if scenario is None else {"scenario": repr(scenario)}
+        )
+        publisher.keep(kept)
+        result = run_experiment(
+            machine,
+            settings,
+            factory,
+            keep_trajectories=arguments.keep_runs,
+            progress=not arguments.no_progress,
+            backend=backend(arguments),
+            checkpoint=kept,
+        )
+        written = write_outputs(result, publisher, str(arguments.machine))
+        kept.remove()
     print_resumed(kept)
     print_report(result, written)
     return 0
@@ -739,47 +744,50 @@ def _compare(arguments: argparse.Namespace) -> int:
         f"{arguments.iterations} iterations",
         "give fewer --runs or --iterations",
     )
-    chosen = backend(arguments)
-    total = len(specs) * arguments.runs * arguments.iterations
-    with tqdm(total=total, disable=arguments.no_progress, desc="iterations", leave=False) as bar:
-        result = compare(machine, settings, truth, factory, backend=chosen, progress=bar.update)
-    phase_ends = [first - 1 for first, _ in schedule.changes[1:]] + [arguments.iterations]
-    print(
-        f"{machine.name}: {len(specs)} scheme(s) x {arguments.runs} runs x "
-        f"{arguments.iterations} iterations against the {result.environment} environment "
-        f"(J* from {truth.name}; Coordination keyed by {arguments.coordination})"
-    )
-    for state, design in result.optimum.items():
-        print(f"  J* {machine.states[state]}: {design.objective:.4f}  {design.label}")
-    print()
-    print(format_table(result, sorted(set(phase_ends) | set(at))))
-    print()
-    for curves in result.curves:
-        print(f"  {curves.scheme}: {curves.seconds:.2f} s")
+    with Publisher(arguments.out) as publisher:
+        chosen = backend(arguments)
+        total = len(specs) * arguments.runs * arguments.iterations
+        with tqdm(
+            total=total, disable=arguments.no_progress, desc="iterations", leave=False
+        ) as bar:
+            result = compare(machine, settings, truth, factory, backend=chosen, progress=bar.update)
+        phase_ends = [first - 1 for first, _ in schedule.changes[1:]] + [arguments.iterations]
+        print(
+            f"{machine.name}: {len(specs)} scheme(s) x {arguments.runs} runs x "
+            f"{arguments.iterations} iterations against the {result.environment} environment "
+            f"(J* from {truth.name}; Coordination keyed by {arguments.coordination})"
+        )
+        for state, design in result.optimum.items():
+            print(f"  J* {machine.states[state]}: {design.objective:.4f}  {design.label}")
+        print()
+        print(format_table(result, sorted(set(phase_ends) | set(at))))
+        print()
+        for curves in result.curves:
+            print(f"  {curves.scheme}: {curves.seconds:.2f} s")
 
-    def write(scratch: Path) -> list[Path]:
-        import matplotlib.pyplot as plt
+        def write(scratch: Path) -> list[Path]:
+            import matplotlib.pyplot as plt
 
-        write_csv(result, scratch / "compare.csv")
-        figure = plot(result)
-        figure.savefig(scratch / "compare.png", dpi=120)
-        plt.close(figure)
-        summary = {
-            "machine": machine.name,
-            "truth": truth.name,
-            "environment": result.environment,
-            "settings": settings.as_dict(),
-            "optimum": {
-                machine.states[s]: {"design": d.label, "J": d.objective}
-                for s, d in result.optimum.items()
-            },
-            "seconds": {c.scheme: c.seconds for c in result.curves},
-            "final designs": {c.scheme: c.final_counts() for c in result.curves},
-        }
-        (scratch / "compare.json").write_text(json.dumps(summary, indent=2) + "\n")
-        return [scratch / "compare.csv", scratch / "compare.png", scratch / "compare.json"]
+            write_csv(result, scratch / "compare.csv")
+            figure = plot(result)
+            figure.savefig(scratch / "compare.png", dpi=120)
+            plt.close(figure)
+            summary = {
+                "machine": machine.name,
+                "truth": truth.name,
+                "environment": result.environment,
+                "settings": settings.as_dict(),
+                "optimum": {
+                    machine.states[s]: {"design": d.label, "J": d.objective}
+                    for s, d in result.optimum.items()
+                },
+                "seconds": {c.scheme: c.seconds for c in result.curves},
+                "final designs": {c.scheme: c.final_counts() for c in result.curves},
+            }
+            (scratch / "compare.json").write_text(json.dumps(summary, indent=2) + "\n")
+            return [scratch / "compare.csv", scratch / "compare.png", scratch / "compare.json"]
 
-    written = _write_folder(arguments.out, write)
+        written = publisher.write(write, last="compare.json")
     print()
     for path in written:
         print(f"wrote {path}")
@@ -814,24 +822,6 @@ def _split(text: str) -> list[str]:
     return [part.strip() for part in text.split(",") if part.strip()]
 
 
-def _write_folder(out: Path, write: Callable[[Path], list[Path]]) -> list[Path]:
-    """Write files into a scratch folder beside ``out``, then move them in: an interrupted or
-    failed write leaves nothing half-written in ``out``."""
-    out.parent.mkdir(parents=True, exist_ok=True)
-    scratch = Path(tempfile.mkdtemp(prefix=f".{out.name}-", dir=out.parent))
-    try:
-        files = write(scratch)
-        out.mkdir(exist_ok=True)
-        written = []
-        for path in files:
-            target = out / path.name
-            os.replace(path, target)
-            written.append(target)
-    finally:
-        shutil.rmtree(scratch, ignore_errors=True)
-    return written
-
-
 def with_scenario(
     factory: EnvironmentFactory | None, scenario: Path | None, env: str
 ) -> tuple[EnvironmentFactory | None, object | None]:
@@ -862,38 +852,21 @@ OWN_FILES = ("curves.csv", "summary.json", "runs.npz", "curves-*.png")
 """The names of the files ``learn`` and ``reproduce`` write into ``--out``."""
 
 
-def write_outputs(result: ExperimentResult, out: Path, machine_file: str) -> list[Path]:
-    """Write the run's files into ``out`` so that the folder never mixes two runs and never looks
-    finished before it is.
-
-    The files are written into ``out/.checkpoint/output`` first. Then the old ``summary.json``
-    (the mark of a finished run) and the files of :data:`OWN_FILES` that this run does not write
-    (an earlier run's ``runs.npz`` or figures) are removed, the new files renamed in,
-    ``summary.json`` last. Other files in ``out`` are left alone. Killed at any moment, ``out``
+def write_outputs(result: ExperimentResult, publisher: Publisher, machine_file: str) -> list[Path]:
+    """Write the run's files into the publisher's ``--out`` so that the folder never mixes two runs
+    and never looks finished before it is (:meth:`Publisher.publish
+    <im_drake.publish.Publisher.publish>`): written whole into the scratch folder, then the old
+    ``summary.json`` (the mark of a finished run) and the files of :data:`OWN_FILES` that this run
+    does not write (an earlier run's ``runs.npz`` or figures) removed, the new files renamed in,
+    ``summary.json`` last. Other files in ``--out`` are left alone. Killed at any moment, ``--out``
     holds either a finished run, or no ``summary.json`` beside the checkpoint that resumes it.
     """
     from im_drake.figures import save_figures
     from im_drake.results import save
 
-    scratch = out / CHECKPOINT_FOLDER / OUTPUT
-    shutil.rmtree(scratch, ignore_errors=True)
-    scratch.mkdir(parents=True)
-    try:
-        files = save(result, scratch, machine_file) + save_figures(result, scratch)
-        names = {path.name for path in files}
-        (out / "summary.json").unlink(missing_ok=True)
-        for pattern in OWN_FILES:
-            for stale in out.glob(pattern):
-                if stale.name not in names:
-                    stale.unlink()
-        written = []
-        for path in sorted(files, key=lambda path: path.name == "summary.json"):
-            target = out / path.name
-            os.replace(path, target)
-            written.append(target)
-    finally:
-        shutil.rmtree(scratch, ignore_errors=True)
-    return written
+    scratch = publisher.scratch()
+    files = save(result, scratch, machine_file) + save_figures(result, scratch)
+    return publisher.publish(files, last="summary.json", own=OWN_FILES)
 
 
 def print_report(result: ExperimentResult, written: Sequence[Path]) -> None:

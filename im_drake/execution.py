@@ -38,6 +38,7 @@ from collections import OrderedDict
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any, TypeVar
 
 import numpy as np
@@ -52,6 +53,11 @@ SCHEDULER_VARIABLE = "IM_DRAKE_SCHEDULER"
 """Environment variable: the address of a Dask scheduler to use when no backend is given."""
 
 T = TypeVar("T")
+
+HANDOVER_PREFIX = "handover-"
+"""Prefix of the pool's hand-over folders inside the folder :func:`handover_folder` gives."""
+
+_handover_root: Path | None = None
 
 
 class ExecutionError(Exception):
@@ -83,6 +89,21 @@ def stop_on_sigterm() -> Iterator[None]:
         yield
     finally:
         signal.signal(signal.SIGTERM, previous)
+
+
+@contextmanager
+def handover_folder(folder: Path) -> Iterator[None]:
+    """Within the block, the local pool's hand-over folders (:meth:`Backend._pool`) go into
+    ``folder`` (created when needed; the command's ``--out/.checkpoint``) instead of the system's
+    temporary folder, where a killed command would leave them; the next command on that
+    ``--out`` clears what a killed one left there."""
+    global _handover_root
+    previous = _handover_root
+    _handover_root = Path(folder)
+    try:
+        yield
+    finally:
+        _handover_root = previous
 
 
 # -- seeds ----------------------------------------------------------------------------------------
@@ -249,7 +270,12 @@ class Backend:
         # never holds the result pipe's lock for long, so that stopping the pool on an interrupt
         # cannot wait forever behind a worker blocked writing a large record to a pipe nobody
         # reads any more.
-        handover = tempfile.mkdtemp(prefix="im-drake-units-")
+        root = _handover_root
+        if root is not None:
+            root.mkdir(parents=True, exist_ok=True)
+        handover = tempfile.mkdtemp(
+            prefix=HANDOVER_PREFIX if root is not None else "im-drake-units-", dir=root
+        )
         pool = context.Pool(min(self.workers, len(pending)), _initialise_pool_worker, (ticks,))
         clean = False
         try:

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import itertools
-import re
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -12,6 +11,7 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from im_drake.experiment import ExperimentResult
+from im_drake.publish import file_stems
 
 LINE_STYLES = ("-", "--", ":", "-.")
 
@@ -33,25 +33,14 @@ def _most_relevant(result: ExperimentResult, state_set: int, members: list[int])
 MAX_COLUMNS = 12
 """Most decisions one figure draws (one column each); a larger machine's are all in the CSV."""
 
-SAFE_FILE_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]{0,63}")
-"""Names that can be put in a file name as they are, on every file system."""
-
 
 def figure_file_names(set_names: Sequence[str]) -> list[str]:
     """One PNG name per automata set: ``curves-<set>.png`` when every set name is safe in a
-    file name (:data:`SAFE_FILE_NAME`, and distinct without regard to case), else
-    ``curves-<index>-<slug>.png`` for all of them (the slug keeps letters, digits, ``.``, ``_``
-    and ``-`` and replaces the rest by ``_``), so that names such as ``a/b`` or ``A`` beside
-    ``a`` give distinct files inside the output folder."""
-    distinct = len({name.lower() for name in set_names}) == len(set_names)
-    if distinct and all(SAFE_FILE_NAME.fullmatch(name) for name in set_names):
-        return [f"curves-{name}.png" for name in set_names]
-    return [f"curves-{index}-{_slug(name)}.png" for index, name in enumerate(set_names)]
-
-
-def _slug(name: str) -> str:
-    slug = re.sub(r"[^A-Za-z0-9._-]+", "_", name).strip("._-")[:40]
-    return slug or "state"
+    file name (:data:`~im_drake.publish.SAFE_FILE_NAME`, and distinct without regard to case),
+    else ``curves-<index>-<slug>.png`` for all of them (:func:`~im_drake.publish.file_stems`), so
+    that names such as ``a/b`` or ``A`` beside ``a`` give distinct files inside the output
+    folder."""
+    return [f"{stem}.png" for stem in file_stems("curves", set_names)]
 
 
 def learned_decisions(result: ExperimentResult) -> list[str]:

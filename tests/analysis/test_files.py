@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import pytest
 
 from analysis.files import write_atomically
@@ -27,14 +25,13 @@ def test_a_write_that_fails_leaves_the_old_file_whole(tmp_path, monkeypatch) -> 
     path = tmp_path / "cache.json"
     path.write_bytes(b"old")
 
-    def interrupted(self: Path, data: bytes) -> int:
-        """Writes the first bytes, then fails (a full disk, a killed process)."""
-        with self.open("wb") as file:
-            file.write(data[:3])
+    def interrupted(descriptor: int) -> None:
+        """The bytes are written, then flushing them to disk fails (a full disk)."""
         raise OSError("disk full")
 
-    monkeypatch.setattr(Path, "write_bytes", interrupted)
+    monkeypatch.setattr("im_drake.publish.os.fsync", interrupted)
     with pytest.raises(OSError, match="disk full"):
         write_atomically(path, b"new content")
     monkeypatch.undo()
     assert path.read_bytes() == b"old"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["cache.json"]  # no temporary left
