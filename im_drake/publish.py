@@ -186,20 +186,22 @@ class Publisher:
             shutil.rmtree(stale, ignore_errors=True)
 
     def _leave(self) -> None:
-        # Cleaning up never hides the command's own error.
-        with contextlib.suppress(OSError):
-            if (self.bookkeeping / SCRATCH).is_dir():
-                shutil.rmtree(self.bookkeeping / SCRATCH, ignore_errors=True)
-        with contextlib.suppress(OSError):
-            self.bookkeeping.rmdir()  # only when empty
+        """Clear the scratch and an empty bookkeeping folder and release the lock (only when this
+        command holds it: a refused command touches nothing), then remove the folders entering
+        created, while they are empty. Cleaning up never hides the command's own error."""
+        if self._lock is not None:
+            with contextlib.suppress(OSError):
+                if (self.bookkeeping / SCRATCH).is_dir():
+                    shutil.rmtree(self.bookkeeping / SCRATCH, ignore_errors=True)
+            with contextlib.suppress(OSError):
+                self.bookkeeping.rmdir()  # only when empty
+            os.close(self._lock)
+            self._lock = None
         for folder in self._created:  # deepest first, while empty
             try:
                 folder.rmdir()
             except OSError:
                 break
-        if self._lock is not None:
-            os.close(self._lock)
-            self._lock = None
 
     def _write_error(self, error: OSError) -> PublishError:
         what = WRITE_ERRORS.get(error.errno or 0) or error.strerror or str(error)
