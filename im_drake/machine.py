@@ -20,6 +20,8 @@ from typing import Any
 
 import numpy as np
 
+from im_drake.inputs import read_text_input
+
 PROBABILITY_TOLERANCE = 1e-9
 
 MAX_TASKS = 200_000
@@ -377,6 +379,10 @@ class Machine:
         known = ", ".join(f"{i} ({s})" for i, s in enumerate(self.states))
         raise MachineError(f"unknown environment state {state!r} (known: {known})")
 
+    def parse_state(self, text: str) -> int:
+        """The state a command-line value names (:func:`parse_state`)."""
+        return parse_state(self.states, text)
+
     def cost_function(self, reliability: float, cost: float) -> float:
         """Eq. 1: ``J = 1 - R + rho * C``."""
         return 1.0 - reliability + self.rho * cost
@@ -411,16 +417,62 @@ class Machine:
 
     def occurrence_contexts(self, task: Task, algorithms: Sequence[str]) -> tuple[str, ...]:
         """The context value of each occurrence of ``task`` executed with ``algorithms`` (one per
-        occurrence); :data:`NO_CONTEXT` for events without a context."""
+        occurrence); :data:`NO_CONTEXT` for events without a context. One walk along the task
+        (:class:`ContextWalk`): linear in its length."""
+        walk = ContextWalk(self)
         values = []
-        for position, event_id in enumerate(task.events):
-            context = self.event(event_id).context
-            values.append(
-                NO_CONTEXT
-                if context is None
-                else _context_at(context, task.events[:position], algorithms[:position])
-            )
+        for event_id, algorithm in zip(task.events, algorithms, strict=True):
+            values.append(walk.value(event_id))
+            walk.ran(event_id, algorithm)
         return tuple(values)
+
+
+def parse_state(states: Sequence[str], text: str, aliases: Mapping[str, int] | None = None) -> int:
+    """The index of the environment state that the command-line value ``text`` names: a state
+    name (or one of ``aliases``), else an index written in ASCII digits, ``0`` to
+    ``len(states) - 1``. A name wins over an index: a state named "1" is that state, not state 1.
+    The one parser of every command's ``--state`` and ``--switch-to``; anything else (``-1``,
+    ``1.0``, a superscript or Arabic-Indic digit) is a :class:`MachineError` listing the states.
+    """
+    if text in states:
+        return list(states).index(text)
+    if aliases and text in aliases:
+        return aliases[text]
+    if text.isascii() and text.isdigit() and int(text) < len(states):
+        return int(text)
+    known = ", ".join(f"{i} ({s})" for i, s in enumerate(states))
+    raise MachineError(f"unknown environment state {text!r} (known: {known})")
+
+
+class ContextWalk:
+    """The context values along one task, occurrence after occurrence: :meth:`value` of the next
+    occurrence, then :meth:`ran` with the algorithm it runs. Each step costs the number of sources
+    of the occurrence's context, never a look back along the task."""
+
+    def __init__(self, machine: Machine) -> None:
+        self._machine = machine
+        self._last: dict[str, tuple[int, str]] = {}  # event -> (step, algorithm) of its last run
+        self._step = 0
+
+    def value(self, event_id: str) -> str:
+        """The context value of an occurrence of ``event_id`` here (:data:`NO_CONTEXT` when the
+        event has no context)."""
+        context = self._machine.event(event_id).context
+        if context is None:
+            return NO_CONTEXT
+        runs = [(*self._last[s], s) for s in context.sources if s in self._last]
+        if runs:
+            _, algorithm, source = max(runs)  # the source that ran last decides
+            return context.value_of(source, algorithm)
+        otherwise = context.otherwise
+        if otherwise is None:
+            raise MachineError("an occurrence without context value")
+        return otherwise
+
+    def ran(self, event_id: str, algorithm: str) -> None:
+        """The occurrence of ``event_id`` here ran ``algorithm``."""
+        self._last[event_id] = (self._step, algorithm)
+        self._step += 1
 
 
 # ---------------------------------------------------------------------------------------------
@@ -459,15 +511,13 @@ def load_machine(path: str | Path | None = None) -> Machine:
         path = shipped_machine_path(str(path))
     path = Path(path)
     try:
-        text = path.read_text(encoding="utf-8")
+        text = read_text_input(path, "machine file", MachineError)
     except FileNotFoundError:
         shipped = list(SHIPPED_MACHINES)
         raise MachineError(
             f"{path}: no such machine file, nor a shipped machine of that name: "
             f"{did_you_mean(str(path), shipped)}(shipped machines: {', '.join(shipped)})"
         ) from None
-    except OSError as error:
-        raise MachineError(f"{path}: cannot read the machine file ({error.strerror})") from None
     except UnicodeDecodeError as error:
         raise MachineError(
             f"{path}: not a UTF-8 text file (byte {error.object[error.start]:#04x} at offset "
@@ -478,6 +528,10 @@ def load_machine(path: str | Path | None = None) -> Machine:
 
 def parse_machine(text: str, source: str = "<machine>") -> Machine:
     """Parse and validate machine TOML text; ``source`` names the file in error messages."""
+    if not isinstance(text, str):
+        raise MachineError(
+            f"{source}: the machine text must be a str (TOML), got {type(text).__name__}"
+        )
     try:
         document = tomllib.loads(text)
     except tomllib.TOMLDecodeError as error:
@@ -488,6 +542,11 @@ def parse_machine(text: str, source: str = "<machine>") -> Machine:
 def machine_from_dict(document: Mapping[str, Any], source: str = "<machine>") -> Machine:
     """Build a validated :class:`Machine` from the parsed TOML document."""
     where = _Where(source)
+    if not isinstance(document, Mapping):
+        raise where.error(
+            f"the document must be a table (a mapping of 'machine', 'events' and 'grammar'), "
+            f"got {type(document).__name__}"
+        )
     _check_known_keys(document, where)
     header = _table(document, "machine", where)
     name = _string(header, "name", where.key("machine"))
@@ -581,6 +640,8 @@ def _check_names(machine: Machine, where: _Where) -> None:
 
 def _symbol(name: str, what: str, where: _Where) -> None:
     rule = "names are one word of printable characters without '@', '(', ')', ':' or '->'"
+    if not name:
+        raise where.error(f"{what} is empty: give it a name ({rule})")
     for separator, usage in RESERVED_IN_NAMES.items():
         if separator in name:
             raise where.error(
@@ -670,6 +731,8 @@ def _events(table: Mapping[str, Any], n_states: int, where: _Where) -> tuple[Eve
     events = []
     for event_id, body in table.items():
         place = where.key(f"events.{event_id}")
+        if not event_id:
+            raise place.error('event id is empty: give it a name ([events.e1], not [events.""])')
         if not isinstance(body, Mapping):
             raise place.error("must be a table with 'description' and [algorithms]")
         description = str(body.get("description", event_id))
@@ -684,6 +747,11 @@ def _events(table: Mapping[str, Any], n_states: int, where: _Where) -> tuple[Eve
             else _context(body["context"], where.key(f"events.{event_id}.context"))
         )
         values = None if context is None else tuple(context.values)
+        if "" in algorithms_table:
+            raise where.key(f"events.{event_id}.algorithms.").error(
+                f"algorithm name is empty: give it a name ([events.{event_id}.algorithms.A], "
+                f'not [events.{event_id}.algorithms.""])'
+            )
         algorithms = tuple(
             _algorithm(
                 name, spec, n_states, values, where.key(f"events.{event_id}.algorithms.{name}")
@@ -769,23 +837,28 @@ def _context_name(name: str, where: _Where) -> None:
     _symbol(name, "context name", where)
 
 
-def _context_at(context: Context, before: Sequence[str], algorithms: Sequence[str]) -> str:
-    """The context value of an occurrence preceded by events ``before`` run with ``algorithms``."""
-    sources = set(context.sources)
-    for event, algorithm in zip(reversed(before), reversed(algorithms), strict=True):
-        if event in sources:
-            return context.value_of(event, algorithm)
-    otherwise = context.otherwise
-    if otherwise is None:
-        raise MachineError("an occurrence without context value")
-    return otherwise
-
-
 def _check_contexts(machine: Machine, where: _Where) -> None:
     """Contexts name known events and algorithms, cover every algorithm of a source event once,
     form no cycle, and give every occurrence of their event in every task a value."""
-    tasks = machine.grammar.tasks()
     known = {e.id: e for e in machine.events}
+
+    @functools.cache
+    def walked() -> dict[str, tuple[set[str], Task | None]]:
+        """Per event with a context, in one walk along every task: the sources that run before
+        one of its occurrences, and the first task with an occurrence that none precedes."""
+        sources = {e.id: set(e.context.sources) for e in machine.events if e.context is not None}
+        found: dict[str, tuple[set[str], Task | None]] = {e: (set(), None) for e in sources}
+        for task in machine.grammar.tasks():
+            seen: set[str] = set()
+            for e in task.events:
+                if e in sources:
+                    before = sources[e] & seen
+                    found[e][0].update(before)
+                    if not before and found[e][1] is None:
+                        found[e] = (found[e][0], task)
+                seen.add(e)
+        return found
+
     for event in machine.events:
         context = event.context
         if context is None:
@@ -818,25 +891,18 @@ def _check_contexts(machine: Machine, where: _Where) -> None:
                     f"{', '.join(missing)} give no value: add them to a value (or name the event "
                     f"alone, '{source}', for all of its algorithms)"
                 )
-            if not any(
-                source in task.events[:position]
-                for task in tasks
-                for position, e in enumerate(task.events)
-                if e == event.id
-            ):
+            if source not in walked()[event.id][0]:
                 raise place.error(
                     f"event {source!r} never runs before {event.id!r} in any task, so it cannot "
                     f"be part of its context: remove it"
                 )
-        if context.otherwise is None:
-            for task in tasks:
-                for position, e in enumerate(task.events):
-                    if e == event.id and not set(context.sources) & set(task.events[:position]):
-                        raise place.error(
-                            f"in task '{task}', {event.id} runs before any of its context's "
-                            f"events ({', '.join(context.sources)}): add a value with an empty "
-                            f"list for that case, e.g. none = []"
-                        )
+        unvalued = walked()[event.id][1]
+        if context.otherwise is None and unvalued is not None:
+            raise place.error(
+                f"in task '{unvalued}', {event.id} runs before any of its context's "
+                f"events ({', '.join(context.sources)}): add a value with an empty "
+                f"list for that case, e.g. none = []"
+            )
     cycle = _find_cycle(
         {e.id: set() if e.context is None else set(e.context.sources) for e in machine.events},
         None,

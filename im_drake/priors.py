@@ -35,6 +35,7 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
+from im_drake.inputs import read_text_input
 from im_drake.learner import PriorBelief
 from im_drake.machine import Machine, MachineError, did_you_mean
 
@@ -64,7 +65,7 @@ def load_prior(path: str | Path, machine: Machine, strength: float | None = None
     if strength is not None and not (math.isfinite(strength) and strength >= 0.0):
         raise MachineError(f"--prior-strength must be a finite number >= 0, got {strength!r}")
     try:
-        text = path.read_text(encoding="utf-8")
+        text = read_text_input(path, "prior file", MachineError)
     except (OSError, UnicodeDecodeError) as error:
         reason = getattr(error, "strerror", None) or str(error)
         raise MachineError(f"{path}: cannot read the prior file ({reason})") from None
@@ -131,6 +132,7 @@ def _from_csv(text: str, path: Path, machine: Machine) -> dict:
             f"(write one with `im-drake analyze`, or use a TOML prior)"
         )
     entries = {}
+    lines: dict[tuple[str, str, int, str], int] = {}  # the line that gave each entry
     for number, row in enumerate(reader, start=2):
         where = f"line {number}"
         event_id, algorithm, context = row["event"], row["algorithm"], row["condition"] or ""
@@ -146,7 +148,17 @@ def _from_csv(text: str, path: Path, machine: Machine) -> dict:
             if bound not in (None, "")
             else DEFAULT_STRENGTH
         )
-        entries[(event_id, algorithm, state, context)] = (point, strength)
+        key = (event_id, algorithm, state, context)
+        if key in lines:
+            given = f"{event_id} {algorithm} in state {machine.states[state]!r}" + (
+                f" (condition {context!r})" if context else ""
+            )
+            raise MachineError(
+                f"{path}: {where}: {given} is given twice (lines {lines[key]} and {number}): "
+                "keep one of the rows"
+            )
+        lines[key] = number
+        entries[key] = (point, strength)
     return entries
 
 
