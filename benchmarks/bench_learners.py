@@ -208,7 +208,7 @@ def print_coupled(runs: int, seed: int) -> None:
             results[name] = compare(
                 COUPLED,
                 CompareSettings(
-                    schemes,
+                    schemes=schemes,
                     runs=runs,
                     iterations=1000,
                     schedule=((1, state),),
@@ -287,12 +287,17 @@ def main() -> None:
     with threadpool_limits(limits=1, user_api="blas"):
         on = compare(
             TABLE,
-            CompareSettings(SCHEMES, runs=runs, iterations=1000, observed=True, seed=seed),
+            CompareSettings(schemes=SCHEMES, runs=runs, iterations=1000, observed=True, seed=seed),
         )
         off = compare(
             TABLE,
             CompareSettings(
-                SCHEMES, runs=runs, iterations=400, schedule=((1, 1),), observed=True, seed=seed
+                schemes=SCHEMES,
+                runs=runs,
+                iterations=400,
+                schedule=((1, 1),),
+                observed=True,
+                seed=seed,
             ),
         )
     print("\nConditional Drake table, state observed, each state from its start")
@@ -331,7 +336,7 @@ def main() -> None:
     switch = compare(
         TABLE,
         CompareSettings(
-            UNOBSERVED, runs=runs, iterations=800, schedule=((1, 0), (401, 1)), seed=seed
+            schemes=UNOBSERVED, runs=runs, iterations=800, schedule=((1, 0), (401, 1)), seed=seed
         ),
     )
     print("\nLights off at 400, the machine not told (one shared set of automata)")
@@ -367,13 +372,17 @@ def main() -> None:
                 on_more = compare(
                     TABLE,
                     CompareSettings(
-                        tuple(leaders), runs=runs, iterations=1000, observed=True, seed=other
+                        schemes=tuple(leaders),
+                        runs=runs,
+                        iterations=1000,
+                        observed=True,
+                        seed=other,
                     ),
                 )
                 off_more = compare(
                     TABLE,
                     CompareSettings(
-                        tuple(leaders),
+                        schemes=tuple(leaders),
                         runs=runs,
                         iterations=400,
                         schedule=((1, 1),),
@@ -384,7 +393,7 @@ def main() -> None:
                 switch_more = compare(
                     TABLE,
                     CompareSettings(
-                        (tracking,),
+                        schemes=(tracking,),
                         runs=runs,
                         iterations=800,
                         schedule=((1, 0), (401, 1)),
@@ -441,7 +450,7 @@ def main() -> None:
                 result = compare(
                     TABLE,
                     CompareSettings(
-                        (PRIOR_SCHEME,),
+                        schemes=(PRIOR_SCHEME,),
                         runs=runs,
                         iterations=iterations,
                         schedule=((1, state),),

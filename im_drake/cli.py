@@ -44,7 +44,7 @@ from im_drake.learner import PriorBelief
 from im_drake.machine import Machine, MachineError, default_machine_path, load_machine
 from im_drake.priors import load_prior
 from im_drake.publish import BOOKKEEPING, Publisher, refuse_inside_bookkeeping
-from im_drake.schemes import SCHEMES, parse_scheme
+from im_drake.schemes import SCHEMES, Scheme, parse_scheme
 
 """Forgetting factor of ``reproduce``: the paper used one but does not give its value."""
 
@@ -670,9 +670,9 @@ def _learn(arguments: argparse.Namespace) -> int:
     return 0
 
 
-def _scheme(spec: str, option: str = "--scheme") -> str:
+def _scheme(spec: str, option: str = "--scheme") -> Scheme:
     try:
-        return parse_scheme(spec).spec
+        return parse_scheme(spec)
     except ValueError as error:
         raise UsageError(f"{option}: {error}") from None
 
@@ -728,9 +728,9 @@ def _compare(arguments: argparse.Namespace) -> int:
         schemes=specs,
         runs=arguments.runs,
         iterations=arguments.iterations,
-        schedule=schedule.changes,
+        schedule=schedule,
         observed=arguments.observed,
-        keying=arguments.coordination,
+        coordination=arguments.coordination,
         forgetting=arguments.forgetting,
         seed=arguments.seed,
         prior=_prior(arguments, machine),
@@ -815,7 +815,7 @@ def _compare_entry(entry: str) -> str:
             f"--schemes: {entry!r}: is a parameter, not a scheme: in --schemes the parameters of "
             "one scheme are separated by ';' (e.g. thompson:base=1;trust=0.5)"
         )
-    canonical = _scheme(spec.replace(";", ","), "--schemes")
+    canonical = _scheme(spec.replace(";", ","), "--schemes").spec
     return canonical + (f"@{keying.strip()}" if at else "")
 
 

@@ -44,10 +44,11 @@ from im_drake.execution import (
     spawn_seeds,
     tick,
 )
+from im_drake.experiment import LearningSettings
 from im_drake.hierarchy import KEYINGS, Hierarchy, Keying
-from im_drake.learner import Learner, PriorBelief
+from im_drake.learner import Learner
 from im_drake.machine import Machine, MachineError
-from im_drake.schemes import parse_scheme
+from im_drake.schemes import Scheme, parse_scheme
 
 TOLERANCE = 0.01
 """A recommended design within this much of J* counts as at the optimum."""
@@ -61,30 +62,47 @@ records (9 bytes), and the regret and curves computed from them, with room."""
 
 
 @dataclass(frozen=True)
-class CompareSettings:
-    """What determines a comparison's numbers, besides the machines and environment."""
+class Competitor:
+    """One scheme of a comparison, parsed once: ``label`` as written
+    (``NAME[:PARAM=VALUE,...][@KEYING]``), the scheme and the keying it runs with."""
 
-    schemes: tuple[str, ...]
-    """Each ``NAME[:PARAM=VALUE,...][@KEYING]``: a scheme, and optionally its own keying."""
+    label: str
+    scheme: Scheme
+    keying: Keying
+
+
+def competitor(entry: str, default: Keying) -> Competitor:
+    """Parse ``SCHEME[@KEYING]``; raises :class:`ValueError` for an unknown scheme or keying."""
+    spec, _, keying = entry.partition("@")
+    keying = keying.strip() or default
+    if keying not in KEYINGS:
+        raise ValueError(
+            f"{entry!r}: unknown keying {keying!r} after '@' (keyings: {', '.join(KEYINGS)})"
+        )
+    return Competitor(entry, parse_scheme(spec), keying)  # type: ignore[arg-type]
+
+
+@dataclass(frozen=True)
+class CompareSettings(LearningSettings):
+    """What determines a comparison's numbers, besides the machines and environment: the
+    settings every learner shares (:class:`~im_drake.experiment.LearningSettings`), the schemes
+    compared and the tolerance of "at the optimum"."""
+
     runs: int = 500
     iterations: int = 400
-    schedule: tuple[tuple[int, int], ...] = ((1, 0),)
-    """``(first iteration, state)`` of each phase, from iteration 1."""
-    observed: bool = False
-    keying: Keying = "context"
-    forgetting: float = 1.0
-    seed: int = 0
+    schemes: tuple[str, ...] = ()
+    """Each ``NAME[:PARAM=VALUE,...][@KEYING]``: a scheme, and optionally its own keying (parsed
+    once into :attr:`competitors`)."""
     tolerance: float = TOLERANCE
-    prior: PriorBelief | None = field(default=None, compare=False)
 
-    def states(self) -> np.ndarray:
-        """The state at each iteration (from 1)."""
-        states = np.empty(self.iterations, dtype=int)
-        for (first, state), nxt in zip(
-            self.schedule, list(self.schedule[1:]) + [(self.iterations + 1, -1)], strict=True
-        ):
-            states[first - 1 : nxt[0] - 1] = state
-        return states
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        object.__setattr__(self, "schemes", tuple(self.schemes))
+        object.__setattr__(
+            self, "competitors", tuple(competitor(e, self.coordination) for e in self.schemes)
+        )
+
+    competitors: tuple[Competitor, ...] = field(init=False, repr=False, compare=False)
 
     def record_bytes(self) -> int:
         """Memory (bytes) that the per-iteration records of every scheme and run take."""
@@ -95,9 +113,9 @@ class CompareSettings:
             "schemes": list(self.schemes),
             "runs": self.runs,
             "iterations": self.iterations,
-            "schedule": [list(c) for c in self.schedule],
+            "schedule": [list(c) for c in self.schedule.changes],
             "observed": self.observed,
-            "keying": self.keying,
+            "keying": self.coordination,
             "forgetting": self.forgetting,
             "seed": self.seed,
             "tolerance": self.tolerance,
@@ -228,9 +246,7 @@ def compare(
     ``workers`` local processes) and record the three measures."""
     truth = machine if truth is None else truth
     check_truth(machine, truth)
-    for entry in settings.schemes:
-        scheme_and_keying(entry, settings.keying)
-    for _, state in settings.schedule:
+    for _, state in settings.schedule.changes:
         machine.state_index(state)
     states = settings.states()
     optimum = {s: optimal_design(truth, s) for s in sorted(set(states.tolist()))}
@@ -263,33 +279,11 @@ def _chunks(runs: int) -> list[int]:
     return [len(part) for part in np.array_split(np.arange(runs), chunks)]
 
 
-def scheme_and_keying(entry: str, default: Keying) -> tuple[str, Keying]:
-    """Split ``SCHEME[@KEYING]``; raises :class:`ValueError` for an unknown scheme or keying."""
-    spec, _, keying = entry.partition("@")
-    keying = keying.strip() or default
-    if keying not in KEYINGS:
-        raise ValueError(
-            f"{entry!r}: unknown keying {keying!r} after '@' (keyings: {', '.join(KEYINGS)})"
-        )
-    parse_scheme(spec)
-    return spec, keying  # type: ignore[return-value]
-
-
 def make_learner(
     machine: Machine, runs: int, settings: CompareSettings, scheme_index: int
 ) -> Learner:
-    states = settings.states()
-    spec, keying = scheme_and_keying(settings.schemes[scheme_index], settings.keying)
-    return Learner(
-        machine,
-        runs,
-        scheme=parse_scheme(spec),
-        keying=keying,
-        observed=settings.observed,
-        forgetting=settings.forgetting,
-        prior=settings.prior,
-        prior_state=int(states[0]),
-    )
+    entry = settings.competitors[scheme_index]
+    return settings.learner(machine, runs, entry.scheme, entry.keying)
 
 
 def optimum_costs(truth: Machine, states: np.ndarray) -> np.ndarray:
@@ -484,7 +478,7 @@ def plot(result: CompareResult):
 
     rows = result.rows()
     figure, axes = plt.subplots(1, 3, figsize=(15, 4.2), sharex=True)
-    switches = [first - 1 for first, _ in result.settings.schedule[1:]]
+    switches = [first - 1 for first, _ in result.settings.schedule.changes[1:]]
     for curves in result.curves:
         mine = [r for r in rows if r["scheme"] == curves.scheme]
         t = np.array([r["iteration"] for r in mine])
@@ -517,7 +511,7 @@ def plot(result: CompareResult):
     axes[0].legend(fontsize=7, loc="best")
     figure.suptitle(
         f"{result.machine.name} ({result.environment}): {result.settings.runs} runs per scheme, "
-        f"Coordination keyed by {result.settings.keying}"
+        f"Coordination keyed by {result.settings.coordination}"
         + (", state observed" if result.settings.observed else ""),
         fontsize=10,
     )

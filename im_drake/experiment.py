@@ -14,7 +14,7 @@ import hashlib
 import json
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import dataclass, field, fields, replace
 
 import numpy as np
 from threadpoolctl import threadpool_limits
@@ -37,7 +37,7 @@ from im_drake.execution import (
 from im_drake.hierarchy import KEYINGS, Hierarchy, Keying, Propagation
 from im_drake.learner import Learner, PriorBelief
 from im_drake.machine import Machine, MachineError
-from im_drake.schemes import parse_scheme
+from im_drake.schemes import Fu, Scheme, parse_scheme
 
 EnvironmentFactory = Callable[[Machine], Environment]
 
@@ -89,25 +89,28 @@ PAPER_FORGETTING = 0.95
 
 
 @dataclass(frozen=True)
-class ExperimentSettings:
-    """Everything that determines an experiment's numbers, besides the machine and environment."""
+class LearningSettings:
+    """What determines learning runs' numbers besides the machine, the environment and the
+    scheme: the one definition experiments (:class:`ExperimentSettings`, ``learn``) and
+    comparisons (:class:`~im_drake.compare.CompareSettings`, ``compare``) share."""
 
     runs: int = 50
     iterations: int = 800
     schedule: Schedule = field(default_factory=Schedule)
+    """The state at each iteration (a tuple of ``(first iteration, state)`` is made one)."""
     observed: bool = False
     forgetting: float = 1.0
     propagation: Propagation = "best"
     coordination: Keying = "context"
     """What the Coordination automata are keyed by: ``"event"`` (the paper's), ``"task"``, or
     ``"context"`` (the machine's contexts; the same as ``"event"`` for a machine without)."""
-    scheme: str = "fu"
-    """The learning scheme, ``NAME[:PARAM=VALUE,...]`` (:func:`im_drake.schemes.parse_scheme`)."""
     seed: int = 0
     prior: PriorBelief | None = None
-    """Model-based reliabilities to start from (``learn --prior``)."""
+    """Model-based reliabilities to start from (``--prior``)."""
 
     def __post_init__(self) -> None:
+        if isinstance(self.schedule, tuple):
+            object.__setattr__(self, "schedule", Schedule(tuple(map(tuple, self.schedule))))
         for name, least in (("runs", 1), ("iterations", 1), ("seed", 0)):
             value = getattr(self, name)
             if not _is_whole(value) or value < least:
@@ -130,6 +133,51 @@ class ExperimentSettings:
                     "state after iteration K)"
                 )
 
+    def states(self) -> np.ndarray:
+        """The state at each iteration (from 1)."""
+        return self.schedule.states(self.iterations)
+
+    def learner(
+        self, machine: Machine, runs: int, scheme: Scheme, keying: Keying | None = None
+    ) -> Learner:
+        """A learner of ``runs`` runs with a fresh copy of ``scheme`` (a settings object's
+        scheme is never bound), keyed by ``keying`` (default: :attr:`coordination`)."""
+        return Learner(
+            machine,
+            runs,
+            scheme=scheme.fresh(),
+            keying=self.coordination if keying is None else keying,
+            observed=self.observed,
+            forgetting=self.forgetting,
+            propagation=self.propagation,
+            prior=self.prior,
+            prior_state=self.schedule.changes[0][1],
+        )
+
+    def as_dict(self) -> dict:
+        """The settings as JSON values (the prior by its source)."""
+        settings = {f.name: getattr(self, f.name) for f in fields(LearningSettings)}
+        settings["schedule"] = [list(change) for change in self.schedule.changes]
+        settings["prior"] = None if self.prior is None else self.prior.source
+        return settings
+
+
+@dataclass(frozen=True)
+class ExperimentSettings(LearningSettings):
+    """Everything that determines an experiment's numbers, besides the machine and environment:
+    the shared settings and one scheme."""
+
+    scheme: Scheme = field(default_factory=Fu)
+    """The learning scheme: an object, or ``NAME[:PARAM=VALUE,...]`` parsed once here
+    (:func:`im_drake.schemes.parse_scheme`)."""
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if isinstance(self.scheme, str):
+            object.__setattr__(self, "scheme", parse_scheme(self.scheme))
+        if not isinstance(self.scheme, Scheme):
+            raise ValueError(f"scheme must be a Scheme or its spec, got {self.scheme!r}")
+
     def validate(self, machine: Machine) -> None:
         if self.runs < 1 or self.iterations < 1:
             raise MachineError(
@@ -141,7 +189,6 @@ class ExperimentSettings:
             raise MachineError(
                 f"coordination must be one of {', '.join(KEYINGS)}, got {self.coordination!r}"
             )
-        parse_scheme(self.scheme)
         for _, state in self.schedule.changes:
             machine.state_index(state)
 
@@ -162,17 +209,7 @@ class ExperimentSettings:
 
     def make_learner(self, machine: Machine, runs: int) -> Learner:
         """The learner of ``runs`` runs for this experiment."""
-        return Learner(
-            machine,
-            runs,
-            scheme=parse_scheme(self.scheme),
-            keying=self.coordination,
-            observed=self.observed,
-            forgetting=self.forgetting,
-            propagation=self.propagation,
-            prior=self.prior,
-            prior_state=self.schedule.changes[0][1],
-        )
+        return self.learner(machine, runs, self.scheme)
 
     @classmethod
     def paper(cls, runs: int = 50, iterations: int = 800, seed: int = 0) -> ExperimentSettings:
@@ -188,9 +225,8 @@ class ExperimentSettings:
         )
 
     def as_dict(self) -> dict:
-        settings = asdict(replace(self, prior=None))
-        settings["schedule"] = [list(change) for change in self.schedule.changes]
-        settings["prior"] = None if self.prior is None else self.prior.source
+        settings = super().as_dict()
+        settings["scheme"] = self.scheme.spec
         return settings
 
 

@@ -128,7 +128,8 @@ class Learner:
                 slot = scheme.choose(q, position, automaton, alive, rng)
                 outcome = uniforms[position]
             else:
-                served, row = seen[automaton, columns], h.draw_row[automaton]
+                served = np.where(alive, seen[automaton, columns], 0)  # 0 after the end
+                row = h.draw_row[automaton]
                 choice = draws[1 + 2 * served, row, columns]
                 slot = scheme.choose(q, position, automaton, alive, rng, choice)
                 outcome = draws[2 + 2 * served, row, columns]

@@ -31,7 +31,7 @@ over runs it estimates the posterior probability of being the least-J alternativ
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, fields, replace
 from typing import ClassVar
 
 import numpy as np
@@ -194,6 +194,10 @@ class Scheme(ABC):
         index) in set ``q``, by the scheme's propagation rule; with ``work`` in its buffers."""
         weights = self.probability()[q] if self.propagation == "expected" else None
         return self.h.decide(values, weights, work=work)
+
+    def fresh(self) -> Scheme:
+        """A new scheme of the same parameters, not yet bound to a hierarchy."""
+        return replace(self)  # type: ignore[type-var]
 
     @property
     def spec(self) -> str:

@@ -293,7 +293,7 @@ drake_table = load_machine("grab-strut-drake-table")
 compare_schemes = ("fu@event", "klucb", "escb")
 switch = iterations // 2
 compare_settings = CompareSettings(
-    compare_schemes,
+    schemes=compare_schemes,
     runs=compare_runs,
     iterations=iterations,
     schedule=((1, 0), (switch + 1, 1)),
@@ -335,7 +335,7 @@ if missing:
 prediction = compare(
     drake_table,
     CompareSettings(
-        compare_schemes,
+        schemes=compare_schemes,
         runs=prediction_runs,
         iterations=iterations,
         schedule=((1, 0), (switch + 1, 1)),

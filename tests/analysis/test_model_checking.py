@@ -568,9 +568,12 @@ def test_converged_learned_machine_on_random_machines(
     check = verify_learned(machine, state, LearnedProbabilities.converged_on(machine, design))
     assert check.expected_objective == pytest.approx(design.objective, abs=1e-9)
     assert check.success_probability == pytest.approx(design.reliability, abs=1e-9)
-    # the gap is to the decision rule's optimum, which may lie above the least J of every design
+    # the gap is to the decision rule's optimum, which may lie above the least J of the designs
+    # per event, or below it (a repeated event in two contexts), never below the least per
+    # occurrence
     assert check.objective_gap == pytest.approx(design.objective - check.optimum.objective)
-    assert check.optimum.objective >= designs[0].objective - 1e-9
+    least = enumerate_designs(machine, state, per="occurrence")[0].objective
+    assert check.optimum.objective >= least - 1e-9
 
 
 def test_learned_probabilities_are_validated(drake_table: Machine) -> None:

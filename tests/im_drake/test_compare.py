@@ -57,18 +57,22 @@ def test_compare_writes_its_csv_figure_and_summary_and_prints_a_table(
 
 def test_every_scheme_sees_the_same_environment_numbers() -> None:
     machine = load_machine(TABLE)
-    alone = compare(machine, CompareSettings(("thompson",), runs=30, iterations=50, seed=2))
-    pair = compare(machine, CompareSettings(("thompson", "fu"), runs=30, iterations=50, seed=2))
+    alone = compare(machine, CompareSettings(schemes=("thompson",), runs=30, iterations=50, seed=2))
+    pair = compare(
+        machine, CompareSettings(schemes=("thompson", "fu"), runs=30, iterations=50, seed=2)
+    )
     np.testing.assert_array_equal(alone.curves[0].gap, pair.curves[0].gap)
     np.testing.assert_array_equal(alone.curves[0].within, pair.curves[0].within)
-    other_seed = compare(machine, CompareSettings(("thompson",), runs=30, iterations=50, seed=3))
+    other_seed = compare(
+        machine, CompareSettings(schemes=("thompson",), runs=30, iterations=50, seed=3)
+    )
     assert not np.array_equal(alone.curves[0].gap, other_seed.curves[0].gap)
 
 
 def test_compare_records_the_design_each_run_ends_at() -> None:
     machine = load_machine(TABLE)
     settings = CompareSettings(
-        ("thompson", "fu@event"),
+        schemes=("thompson", "fu@event"),
         runs=40,
         iterations=120,
         schedule=((1, 0), (61, 1)),
@@ -92,7 +96,7 @@ def test_compare_records_the_design_each_run_ends_at() -> None:
 
 def test_a_comparison_against_an_environment_gives_the_same_numbers_on_any_worker_count() -> None:
     machine = load_machine()
-    settings = CompareSettings(("fu", "thompson"), runs=4, iterations=40, seed=5)
+    settings = CompareSettings(schemes=("fu", "thompson"), runs=4, iterations=40, seed=5)
 
     def curves(workers: int) -> list[np.ndarray]:
         result = compare(machine, settings, environment=TableEnvironment, workers=workers)
@@ -105,14 +109,14 @@ def test_a_comparison_against_an_environment_gives_the_same_numbers_on_any_worke
     assert serial[0].shape == (40, 4)  # [iteration, run]
     other = compare(
         machine,
-        CompareSettings(("fu",), runs=4, iterations=40, seed=6),
+        CompareSettings(schemes=("fu",), runs=4, iterations=40, seed=6),
         environment=TableEnvironment,
     )
     assert not np.array_equal(other.curves[0].gap, serial[1])  # the seed drives the episodes
     # A scheme's runs do not depend on the other schemes compared (notebook 03 caches each alone).
     alone = compare(
         machine,
-        CompareSettings(("thompson",), runs=4, iterations=40, seed=5),
+        CompareSettings(schemes=("thompson",), runs=4, iterations=40, seed=5),
         environment=TableEnvironment,
     )
     np.testing.assert_array_equal(alone.curves[0].gap, serial[4])
@@ -302,7 +306,9 @@ def test_a_robust_prior_recovers_from_a_wrong_model_and_a_blind_one_does_not(
     results = {}
     for trust in ("0.7", "1.0"):
         spec = f"thompson:trust={trust}"
-        settings = CompareSettings((spec,), runs=100, iterations=600, observed=True, prior=prior)
+        settings = CompareSettings(
+            schemes=(spec,), runs=100, iterations=600, observed=True, prior=prior
+        )
         results[trust] = compare(machine, settings).curves[0].within[-1].mean()
     assert results["0.7"] >= 0.45
     assert results["1.0"] <= 0.05
