@@ -25,7 +25,11 @@ state from its start, the decision rule (docs/design.md, "Decisions for what fol
 previous local rule (``local=1``): the best posterior scheme >= 0.65 within 0.01 of J* at 400
 and >= 0.85 at 1000 in every state, and in no state below the local rule.
 
-Speed: every scheme 500 runs x 800 iterations on the conditional table in <= 2 s on one core.
+Speed: every scheme 500 runs x 800 iterations on the conditional table in <= 2 s on one core;
+the decision rule's price: on a machine of 16,384 tasks whose every task opens with a sensor that
+decides a later event's automaton (``im_drake.synthetic.sensed_chain``), an iteration costs at most
+5x one on the same machine without the context (100 runs, one core; the numpy iteration, and
+Fu's compiled one).
 
 Each fraction is printed with its 95% Wilson interval. A target set at what a scheme reaches on
 average is met by one seed's 500 runs about half the time, so the three leading stationary schemes
@@ -53,9 +57,10 @@ from threadpoolctl import threadpool_limits
 from im_drake.compare import CompareSettings, compare
 from im_drake.design import conditional_reliabilities
 from im_drake.learner import Learner
-from im_drake.machine import load_machine
+from im_drake.machine import load_machine, parse_machine
 from im_drake.priors import load_prior
 from im_drake.schemes import parse_scheme
+from im_drake.synthetic import sensed_chain
 
 TABLE = load_machine("grab-strut-drake-table")
 PAPER = load_machine()
@@ -246,6 +251,46 @@ def print_coupled(runs: int, seed: int) -> None:
             print(f"  {name}, the local rule's runs most often end on {label} ({count} of {runs})")
 
 
+def iteration_cpu(machine, scheme: str, runs: int, compiled: bool = False) -> float:
+    """CPU seconds of one table iteration (the mean of 5, after one warm-up)."""
+    learner = Learner(machine, runs, scheme=parse_scheme(scheme), compiled=compiled)
+    truth = learner.hierarchy.truth(conditional_reliabilities(machine, 0))
+    rng = np.random.default_rng(0)
+    learner.step_table(0, truth, rng)
+    start = time.process_time()
+    for _ in range(5):
+        learner.step_table(0, truth, rng)
+    return (time.process_time() - start) / 5
+
+
+def print_rule_cost() -> None:
+    """The decision rule's price on a large machine whose sensor decides in every task."""
+    with_context = parse_machine(sensed_chain(14))
+    without = parse_machine(sensed_chain(14, context=False))
+    tasks = len(with_context.grammar.tasks())
+    print(
+        f"\nThe decision rule's price: {tasks} tasks, a deciding sensor in each, 100 runs, one "
+        f"core (load average {os.getloadavg()[0]:.1f}); CPU ms per iteration, with / without the "
+        "context"
+    )
+    with threadpool_limits(limits=1, user_api="blas"):
+        for scheme in ("fu", "klucb", "thompson", "escb"):
+            costly = iteration_cpu(with_context, scheme, 100)
+            plain = iteration_cpu(without, scheme, 100)
+            ratio = costly / plain
+            print(
+                f"  {scheme:<10} {1000 * costly:8.0f} / {1000 * plain:6.0f}  = {ratio:4.1f}x "
+                f"(<= 5x: {'met' if ratio <= 5 else 'MISSED'})"
+            )
+        costly = iteration_cpu(with_context, "fu", 100, compiled=True)
+        plain = iteration_cpu(without, "fu", 100, compiled=True)
+        ratio = costly / plain
+        print(
+            f"  {'fu, compiled':<10} {1000 * costly:8.0f} / {1000 * plain:6.0f}  = {ratio:4.1f}x "
+            f"(<= 5x: {'met' if ratio <= 5 else 'MISSED'})"
+        )
+
+
 def print_speed() -> None:
     """Every scheme of the benchmark (stationary and unobserved), 500 x 800, against 2 s."""
     print(
@@ -280,6 +325,7 @@ def main() -> None:
         return
     if arguments.coupled_only:
         print_coupled(arguments.runs, arguments.seed)
+        print_rule_cost()
         return
     runs, seed = arguments.runs, arguments.seed
     print(f"load average at start: {os.getloadavg()[0]:.1f}; {runs} runs per figure, seed {seed}")
@@ -491,6 +537,7 @@ def main() -> None:
     print(f"    e2 sub-optimality at 800: {verdict(paper_figures[switch_best][2], 0.05, False)}")
 
     print_coupled(runs, seed)
+    print_rule_cost()
     print_speed()
 
 

@@ -9,8 +9,11 @@ generator as the numpy iteration draws them), with the same floating-point expre
 same order, on the scheme's own arrays: the two give the same numbers (the tests check every
 task, probability and estimate equal).
 
-It serves a hierarchy without deciding positions (every occurrence's automaton is known from its
-task; contexts that only change the truth are read per occurrence). numba is optional (the
+Without deciding positions every occurrence's automaton is known from its task, and the tasks'
+J are folded along the derivation tree (the machines of 10^5 tasks); with them (docs/design.md,
+"Decisions for what follows") the automaton of an occurrence is looked up from the slot its source
+ran, and the design rows are rated run by run, as :meth:`Hierarchy.decide
+<im_drake.hierarchy.Hierarchy.decide>` rates them. numba is optional (the
 ``fast`` extra): without it :func:`compiled` returns None and the learner runs its numpy
 iteration. The first call in a process compiles the kernel, or loads it from numba's on-disk
 cache.
@@ -90,7 +93,31 @@ class CompiledIteration:
             h.task_productions,
             h.passes,
             *steps,
+            bool(h.decides.any()),
+            h.automaton_of,
+            h.row_automaton,
+            h.row_fixed,
+            h.task_rows,
+            h.deciding,
+            np.searchsorted(h._pair_automaton, np.arange(len(h.automata))),
+            np.searchsorted(h._pair_automaton, np.arange(len(h.automata)), side="right"),
+            h._pair_slot,
+            h._pair_starts,
+            np.append(h._pair_starts[1:], len(h._pair_rows)).astype(np.int64),
+            h._pair_rows,
         )
+        # The rows in an order where neighbours share long prefixes (each task's first rows, then
+        # its second ones, ...), with how many leading positions each shares with the previous
+        # (the same automaton and fixed slot): its product is continued from there.
+        branch = np.zeros(len(h.row_task), dtype=np.int64)
+        listed = h.task_rows >= 0
+        branch[h.task_rows[listed]] = np.nonzero(listed)[1]
+        order = np.lexsort((np.arange(len(branch)), branch))
+        automata, fixed = h.row_automaton[order], h.row_fixed[order]
+        same = (automata[1:] == automata[:-1]) & (fixed[1:] == fixed[:-1]) & (automata[1:] >= 0)
+        shared = np.zeros(len(order), dtype=np.int64)
+        shared[1:] = np.logical_and.accumulate(same, axis=1).sum(axis=1)
+        self.layout = (*self.layout, order, shared)
         self.expected = scheme.propagation == "expected"
         self.gain = float(getattr(scheme, "gain", 0.0))
 
@@ -123,9 +150,8 @@ class CompiledIteration:
 
 
 def compiled(hierarchy: Hierarchy, scheme, observations: np.ndarray) -> CompiledIteration | None:
-    """The compiled iteration of ``scheme`` on ``hierarchy``, or None: without numba, or where
-    an occurrence's automaton depends on an earlier choice (deciding positions)."""
-    if numba is None or hierarchy.decides.any():
+    """The compiled iteration of ``scheme`` on ``hierarchy``, or None without numba."""
+    if numba is None:
         return None
     return CompiledIteration(hierarchy, scheme, observations)
 
@@ -146,6 +172,74 @@ def _reinforce(probability, updates, cost, size, automaton, run, gain):
         reinforcement = (1.0 / ties) if cost[j] <= least else 0.0
         probability[automaton, j, run] += step * (reinforcement - probability[automaton, j, run])
     updates[automaton, run] += 1.0
+
+
+@_compile
+def _automaton_values(probability, estimate, weighted_cost, sizes, expected, event_r, event_c, run):
+    """Each automaton's R and C in run ``run``: its least-J algorithm's (first among ties), or
+    the probability-weighted means (as :meth:`Hierarchy.decide`)."""
+    n_automata, n_slots, _ = probability.shape
+    for k in range(n_automata):
+        if expected:
+            r = 0.0
+            c = 0.0
+            for j in range(n_slots):
+                r += probability[k, j, run] * estimate[k, j, run]
+            for j in range(n_slots):
+                c += probability[k, j, run] * weighted_cost[k, j]
+            event_r[k, run] = r
+            event_c[k, run] = c
+        else:
+            best = 0
+            least = np.inf
+            for j in range(sizes[k]):
+                local = (1.0 - estimate[k, j, run]) + weighted_cost[k, j]
+                if local < least:
+                    least = local
+                    best = j
+            event_r[k, run] = estimate[k, best, run]
+            event_c[k, run] = weighted_cost[k, best]
+
+
+@_compile
+def _rate_rows(
+    row_automaton,
+    row_fixed,
+    row_order,
+    row_shared,
+    estimate,
+    weighted_cost,
+    event_r,
+    event_c,
+    run,
+    prefix_r,
+    prefix_c,
+    out,
+):
+    """The J of every design row in run ``run`` (as :meth:`Hierarchy.decide`: the occurrences'
+    R multiplied and C added in task order from 1 and 0, ``(1 - R) + C``), each row's product
+    and sum continued from the leading positions it shares with the row rated before it (the
+    same numbers in the same order)."""
+    length = row_automaton.shape[1]
+    for i in range(row_order.shape[0]):
+        row = row_order[i]
+        end = row_shared[i]
+        for position in range(row_shared[i], length):
+            k = row_automaton[row, position]
+            if k < 0:
+                break
+            fixed = row_fixed[row, position]
+            if fixed >= 0:
+                prefix_r[position + 1] = prefix_r[position] * estimate[k, fixed, run]
+                prefix_c[position + 1] = prefix_c[position] + weighted_cost[k, fixed]
+            else:
+                prefix_r[position + 1] = prefix_r[position] * event_r[k, run]
+                prefix_c[position + 1] = prefix_c[position] + event_c[k, run]
+            end = position + 1
+        if end == row_shared[i]:  # the row ends within the shared prefix
+            while end > 0 and row_automaton[row, end - 1] < 0:
+                end -= 1
+        out[row] = (1.0 - prefix_r[end]) + prefix_c[end]
 
 
 @_compile
@@ -179,6 +273,20 @@ def _iteration(
     task_steps,  # [task]: productions of the derivation
     shared_steps,  # [task]: productions its derivation shares with the previous task's
     step_ends,  # [task, step]: occurrences emitted up to the end of the step
+    decides,  # some position decides a later occurrence's automaton: the design rows below
+    automaton_of,  # [task, position, slot at the source] the automaton serving the occurrence
+    row_automaton,  # [row, position] the automaton of each design row's occurrences, -1 after
+    row_fixed,  # [row, position] the slot the row fixes there, -1 where free
+    task_rows,  # [task, branch] the task's rows, -1 after the last
+    deciding,  # [automaton] it serves a deciding position somewhere
+    group_first,  # [automaton] its first (automaton, slot) group of the fixed pairs
+    group_end,  # [automaton] one past its last
+    group_slot,  # [group] the slot
+    group_start,  # [group] its first entry of pair_rows
+    group_stop,  # [group] one past its last
+    pair_rows,  # the rows that fix each (automaton, slot), group by group
+    row_order,  # the rows in the order they are rated (neighbours share prefixes)
+    row_shared,  # [i] the leading positions row_order[i] shares with row_order[i - 1]
     tasks,  # out: [run] the task each run chose
     slots,  # out: [position, run] the slot executed (-1 after the end)
 ):
@@ -197,6 +305,11 @@ def _iteration(
     event_c = np.empty((n_automata, runs))
     cost = np.empty(n_slots)
     served = np.zeros(n_automata, dtype=np.int64)
+    n_rows = row_automaton.shape[0]
+    row_cost = np.empty(n_rows)
+    task_cost = np.empty(n_tasks)
+    prefix_r = np.ones(length + 1)  # a row's product and sum up to each position
+    prefix_c = np.zeros(length + 1)
 
     # Step 1: the task, by inverse CDF over the tasks' derivation probabilities (a task's product
     # continues the previous task's over the steps they share: the same products).
@@ -241,9 +354,10 @@ def _iteration(
         # Step 2: the occurrences in task order.
         served[:] = 0
         for position in range(length):
-            k = automata[task, position]
-            if k < 0:
+            if automata[task, position] < 0:
                 break
+            source = source_position[task, position]
+            k = automaton_of[task, position, slots[source, run] if source >= 0 else 0]
             row = draw_row[k]
             choice = np.float64(draws[1 + 2 * served[k], row, run])
             outcome = np.float64(draws[2 + 2 * served[k], row, run])
@@ -257,7 +371,6 @@ def _iteration(
                     chosen += 1
             chosen = min(chosen, size - 1)
             slots[position, run] = chosen
-            source = source_position[task, position]
             value = context_of[task, position, slots[source, run] if source >= 0 else 0]
             z = 1.0 if outcome < truth[event_of[task, position], value, chosen] else 0.0
             updated = weight[k, chosen, run] * forgetting + 1.0
@@ -268,38 +381,58 @@ def _iteration(
             observations[k, chosen, run] += 1.0
             for j in range(size):
                 cost[j] = cost_offset[k, j] - estimate[k, j, run]
+            if deciding[k]:  # each algorithm by the best design through it
+                _automaton_values(
+                    probability, estimate, weighted_cost, sizes, expected, event_r, event_c, run
+                )
+                _rate_rows(row_automaton, row_fixed, row_order, row_shared, estimate,
+                           weighted_cost, event_r, event_c, run, prefix_r, prefix_c,
+                           row_cost)  # fmt: skip
+                for g in range(group_first[k], group_end[k]):
+                    least = np.inf
+                    for entry in range(group_start[g], group_stop[g]):
+                        least = min(least, row_cost[pair_rows[entry]])
+                    cost[group_slot[g]] = least
+                for j in range(size):  # a slot no row fixes: its own J (1 - R + rho C)
+                    fixed = False
+                    for g in range(group_first[k], group_end[k]):
+                        fixed = fixed or group_slot[g] == j
+                    if not fixed:
+                        cost[j] = (1.0 - estimate[k, j, run]) + weighted_cost[k, j]
             _reinforce(probability, updates, cost, size, k, run, gain)
 
         # Step 3 (propagation): each automaton's R and C, from the estimates after step 2.
-        for k in range(n_automata):
-            if expected:
-                r = 0.0
-                c = 0.0
-                for j in range(n_slots):
-                    r += probability[k, j, run] * estimate[k, j, run]
-                for j in range(n_slots):
-                    c += probability[k, j, run] * weighted_cost[k, j]
-                event_r[k, run] = r
-                event_c[k, run] = c
-            else:
-                best = 0
+        _automaton_values(
+            probability, estimate, weighted_cost, sizes, expected, event_r, event_c, run
+        )
+        if decides:  # every design row rated; a task's J the least of its rows', a production's
+            _rate_rows(row_automaton, row_fixed, row_order, row_shared, estimate, weighted_cost,
+                       event_r, event_c, run, prefix_r, prefix_c, row_cost)  # fmt: skip
+            for d in range(n_tasks):
                 least = np.inf
-                for j in range(sizes[k]):
-                    local = (1.0 - estimate[k, j, run]) + weighted_cost[k, j]
-                    if local < least:
-                        least = local
-                        best = j
-                event_r[k, run] = estimate[k, best, run]
-                event_c[k, run] = weighted_cost[k, best]
+                for b in range(task_rows.shape[1]):
+                    row = task_rows[d, b]
+                    if row < 0:
+                        break
+                    least = min(least, row_cost[row])
+                task_cost[d] = least
+            for c in range(n_sets):
+                for j in range(n_members):
+                    production_cost[c, j, run] = np.inf
+            for d in range(n_tasks):
+                for k in range(task_steps[d]):
+                    p = task_productions[d, k]
+                    c, j = production_set[p], production_slot[p]
+                    production_cost[c, j, run] = min(production_cost[c, j, run], task_cost[d])
 
-    # Step 3: each task's J; a production's J is the least J of the tasks through it: the tasks
-    # below one step of the derivations are consecutive, so each step's least J is folded into
-    # its production's when the walk leaves the step.
-    for c in range(n_sets):
+    # Step 3 without deciding positions: each task's J; a production's J is the least J of the
+    # tasks through it: the tasks below one step of the derivations are consecutive, so each
+    # step's least J is folded into its production's when the walk leaves the step.
+    for c in range(n_sets if not decides else 0):
         for j in range(n_members):
             for run in range(runs):
                 production_cost[c, j, run] = np.inf
-    for d in range(n_tasks + 1):
+    for d in range(n_tasks + 1 if not decides else 0):
         shared = shared_steps[d] if d < n_tasks else 0
         if d > 0:
             for k in range(task_steps[d - 1] - 1, shared - 1, -1):

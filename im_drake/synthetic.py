@@ -81,3 +81,38 @@ def long_task(events: int, context: bool = True) -> str:
         + body
         + f'[grammar]\nstart = "S"\nproductions = [ {{ lhs = "S", rhs = [{rhs}], p = 1.0 }} ]\n'
     )
+
+
+def sensed_chain(levels: int, context: bool = True) -> str:
+    """``S -> s N0``, ``N_i -> a_i N_i+1 | b_i N_i+1``, the last ``-> a_i f | b_i f``: ``2**levels``
+    tasks, each opened by a sensor ``s`` (two algorithms) and closed by ``f`` (two algorithms);
+    with ``context``, f's reliability depends on the algorithm s ran (two values learned apart),
+    so that s decides in every task (docs/design.md, "Decisions for what follows")."""
+    events = [
+        "[events.s.algorithms.A]\ncost = 0.0\nreliability = [0.95]\n"
+        "[events.s.algorithms.B]\ncost = 0.0\nreliability = [0.94]\n"
+    ]
+    declared = '[events.f.context]\nvalues = { after-A = ["s:A"], after-B = ["s:B"] }\n'
+    fine = "{ after-A = [0.5], after-B = [0.99] }" if context else "[0.9]"
+    events.append(
+        (declared if context else "")
+        + f"[events.f.algorithms.free]\ncost = 0.0\nreliability = {fine}\n"
+        "[events.f.algorithms.paid]\ncost = 0.3\nreliability = [0.99]\n"
+    )
+    productions = ['  { lhs = "S", rhs = ["s", "N0"], p = 1.0 },']
+    for i in range(levels):
+        events.append(
+            f"[events.a{i}.algorithms.X]\ncost = 0.1\nreliability = [0.9]\n"
+            f"[events.a{i}.algorithms.Y]\ncost = 0.0\nreliability = [0.8]\n"
+            f"[events.b{i}.algorithms.X]\ncost = 0.0\nreliability = [0.85]\n"
+        )
+        tail = f'"N{i + 1}"' if i + 1 < levels else '"f"'
+        for event in (f"a{i}", f"b{i}"):
+            productions.append(f'  {{ lhs = "N{i}", rhs = ["{event}", {tail}], p = 0.5 }},')
+    return (
+        '[machine]\nname = "sensed-chain"\nrho = 1.0\n'
+        + "".join(events)
+        + '[grammar]\nstart = "S"\nproductions = [\n'
+        + "\n".join(productions)
+        + "\n]\n"
+    )

@@ -291,14 +291,14 @@ def test_the_paper_experiment_keeps_its_numbers() -> None:
     machine=machines() | context_machines(),
     observed=st.booleans(),
     propagation=st.sampled_from(["best", "expected"]),
-    keying=st.sampled_from(["event", "task"]),
+    keying=st.sampled_from(["event", "task", "context"]),
     scheme=st.sampled_from(["fu", "pursuit"]),
 )
 def test_compiled_iteration_is_the_numpy_iteration_on_random_machines(
     machine, observed: bool, propagation: str, keying: str, scheme: str
 ) -> None:
     """Any grammar and event layout (repeated events, one-algorithm events, one state, any rho,
-    contexts that change only the truth)."""
+    contexts that change only the truth, and contexts whose source decides a later automaton)."""
     pytest.importorskip("numba")
     assert_same_machines(
         *learned_pair(
