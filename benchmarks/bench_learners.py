@@ -274,7 +274,7 @@ def print_rule_cost() -> None:
         "context"
     )
     with threadpool_limits(limits=1, user_api="blas"):
-        for scheme in ("fu", "klucb", "thompson", "escb"):
+        for scheme in ("fu", "klucb", "thompson"):  # (escb: seconds per iteration at this size)
             costly = iteration_cpu(with_context, scheme, 100)
             plain = iteration_cpu(without, scheme, 100)
             ratio = costly / plain

@@ -46,7 +46,7 @@ from typing import Literal
 
 import numpy as np
 
-from im_drake.hierarchy import VALUE_KEYING, Hierarchy
+from im_drake.hierarchy import VALUE_KEYING, hierarchy_of
 from im_drake.machine import Event, Machine, MachineError, Task
 
 Per = Literal["event", "occurrence"]
@@ -400,7 +400,7 @@ def _decided_optimum(
     """The decision rule on the true reliabilities: one automaton per (event, context value),
     every design row rated, the first row in file order within :data:`TIE_TOLERANCE` of the
     least J."""
-    hierarchy = Hierarchy(machine, VALUE_KEYING, rho=rho)
+    hierarchy = hierarchy_of(machine, VALUE_KEYING, rho)
     values = np.zeros((*hierarchy.valid.shape, 1))
     for i, automaton in enumerate(hierarchy.automata):
         event = machine.events[automaton.event]

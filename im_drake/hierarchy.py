@@ -18,6 +18,7 @@ from __future__ import annotations
 import copy
 import itertools
 import math
+import weakref
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Literal
@@ -355,6 +356,8 @@ class Hierarchy:
         local.local = True
         local.deciding = np.zeros(len(self.automata), dtype=bool)
         local.deciding_automata = np.zeros(0, dtype=np.int64)
+        empty = np.zeros(0, dtype=np.int64)  # no algorithm is rated by the designs through it
+        local._pair_rows = local._pair_starts = local._pair_automaton = local._pair_slot = empty
         return local
 
     def _branch(self, decides: np.ndarray, size_at: np.ndarray, base: np.ndarray) -> None:
@@ -527,6 +530,23 @@ class Hierarchy:
             reliability *= np.where(alive, truth[k, context, slot], 1.0)
             cost += np.where(alive, self.rho * self.event_cost[k, slot], 0.0)
         return reliability, 1.0 - reliability + cost
+
+
+_BUILT: dict[tuple[int, str, float], Hierarchy] = {}
+
+
+def hierarchy_of(
+    machine: Machine, keying: Keying = "context", rho: float | None = None
+) -> Hierarchy:
+    """The hierarchy of ``machine`` for ``keying`` (and ``rho``), built once per machine object
+    while it lives: the learner, the off-line optimum and the report share it (a hierarchy is
+    never changed after it is built)."""
+    weight = machine.rho if rho is None else float(rho)
+    key = (id(machine), keying, weight)
+    if key not in _BUILT:
+        _BUILT[key] = Hierarchy(machine, keying, rho=weight)
+        weakref.finalize(machine, _BUILT.pop, key, None)
+    return _BUILT[key]
 
 
 class Decisions:

@@ -24,7 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from im_drake.environment import Environment, Execution, execute_safely
-from im_drake.hierarchy import Hierarchy, Keying, Propagation
+from im_drake.hierarchy import Hierarchy, Keying, Propagation, hierarchy_of
 from im_drake.machine import Machine
 from im_drake.schemes import Fu, Observation, Prior, Scheme
 
@@ -63,7 +63,7 @@ class Learner:
         self.machine = machine
         self.runs = runs
         self.observed = observed
-        self.hierarchy = h = Hierarchy(machine, keying)
+        self.hierarchy = h = hierarchy_of(machine, keying)
         self.scheme = scheme if scheme is not None else Fu()
         self.sets = len(machine.states) if observed else 1
         A, S = h.valid.shape
@@ -229,9 +229,10 @@ class Learner:
             axis=-2,
         )
         own = offset - estimate[..., automaton, slot, :]
-        deciding = np.flatnonzero(h.deciding[automaton])
+        rule = self.scheme.h  # the scheme's (the local rule's rates no algorithm by designs)
+        deciding = np.flatnonzero(rule.deciding[automaton])
         if deciding.size:
-            index = np.searchsorted(h.deciding_automata, automaton[deciding])
+            index = np.searchsorted(rule.deciding_automata, automaton[deciding])
             own[..., deciding, :] = alternative_cost[..., index, slot[deciding], :]
         j = np.concatenate([own, production_cost[..., ps, pk, :]], axis=-2)
         return np.stack([p, j], axis=-4)

@@ -25,10 +25,12 @@ import numpy as np
 from im_drake.design import (
     Design,
     LearnedProbabilities,
+    design_label,
     most_probable_design,
     most_probable_task,
 )
 from im_drake.experiment import ExperimentResult
+from im_drake.hierarchy import hierarchy_of
 from im_drake.machine import ContextWalk
 
 CSV_COLUMNS = (
@@ -169,6 +171,35 @@ def phase_reports(result: ExperimentResult) -> list[PhaseReport]:
     return reports
 
 
+def recommended_designs(result: ExperimentResult) -> dict[str, dict[str, int]]:
+    """Per automata set, how many runs recommend each design after the last iteration (the
+    decision rule on their final point estimates, as :meth:`Learner.recommended`), most frequent
+    first."""
+    machine, settings = result.machine, result.settings
+    hierarchy = settings.scheme.rule(hierarchy_of(machine, settings.coordination))
+    automaton, slot = hierarchy.flat_index()
+    runs = result.reliability.shape[-1]
+    counts: dict[str, dict[str, int]] = {}
+    for s, set_name in enumerate(result.set_names):
+        values = np.zeros((*hierarchy.valid.shape, runs))
+        values[automaton, slot] = result.reliability[s]
+        weights = None
+        if settings.propagation == "expected":
+            weights = np.zeros_like(values)
+            weights[automaton, slot] = result.final[0, s, : len(automaton)]
+        tasks, slots = hierarchy.decide(values, weights).recommended()
+        labels: dict[str, int] = {}
+        for run in range(runs):
+            task = hierarchy.tasks[tasks[run]]
+            names = [
+                machine.event(e).algorithms[slots[p, run]].name for p, e in enumerate(task.events)
+            ]
+            label = design_label(machine, task, names)
+            labels[label] = labels.get(label, 0) + 1
+        counts[set_name] = dict(sorted(labels.items(), key=lambda item: (-item[1], item[0])))
+    return counts
+
+
 def _design_json(design: Design | None) -> dict | None:
     if design is None:
         return None
@@ -239,6 +270,7 @@ def summary(result: ExperimentResult, machine_file: str | None = None) -> dict:
         "learning_seconds": result.learning_seconds,
         "final": final,
         "learned_reliability": reliability,
+        "recommended": recommended_designs(result),
         "phases": [
             {
                 "first_iteration": report.phase.first,

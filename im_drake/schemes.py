@@ -90,7 +90,7 @@ class Scheme(ABC):
         propagation: str = "best",
     ) -> None:
         """Allocate the scheme's state for ``sets`` automata sets of ``runs`` runs."""
-        self.h = hierarchy
+        self.h = hierarchy = self.rule(hierarchy)
         self.sets = sets
         self.runs = runs
         self.forgetting = forgetting
@@ -194,6 +194,11 @@ class Scheme(ABC):
         index) in set ``q``, by the scheme's propagation rule; with ``work`` in its buffers."""
         weights = self.probability()[q] if self.propagation == "expected" else None
         return self.h.decide(values, weights, work=work)
+
+    def rule(self, hierarchy: Hierarchy) -> Hierarchy:
+        """The hierarchy the scheme decides on: ``hierarchy`` (the decision rule of
+        docs/design.md), or its :meth:`~Hierarchy.without_decisions` for the local rule."""
+        return hierarchy
 
     def fresh(self) -> Scheme:
         """A new scheme of the same parameters, not yet bound to a hierarchy."""
@@ -369,8 +374,8 @@ class PosteriorScheme(Scheme):
         self._require("trust", 0.0 < self.trust <= 1.0, "in (0, 1]")
         self._require("local", self.local in (0, 1), "0 or 1")
 
-    def bind(self, hierarchy: Hierarchy, *args, **kwargs) -> None:
-        super().bind(hierarchy.without_decisions() if self.local else hierarchy, *args, **kwargs)
+    def rule(self, hierarchy: Hierarchy) -> Hierarchy:
+        return hierarchy.without_decisions() if self.local else hierarchy
 
     def _allocate(self, prior: Prior | None) -> None:
         h, sets, runs = self.h, self.sets, self.runs

@@ -393,3 +393,22 @@ def test_fu_and_pursuit_reinforce_the_sensor_whose_designs_are_best() -> None:
         scheme._stale[0] = True  # the estimates were written by hand
         through = scheme.estimated(0).alternative_cost()
         assert np.argmin(through[0, :, 0]) == 1
+
+
+def test_learns_summary_records_the_designs_the_runs_recommend() -> None:
+    """summary.json's "recommended": the rule on each run's final estimates; with the local rule
+    the runs recommend the locally better sensor instead."""
+    from im_drake.experiment import ExperimentSettings, run_experiment
+    from im_drake.results import recommended_designs, summary
+
+    machine = parse_machine(COUPLED)
+    counts = {}
+    for spec in ("klucb", "klucb:local=1"):
+        result = run_experiment(
+            machine, ExperimentSettings(runs=20, iterations=300, scheme=spec, seed=1)
+        )
+        counts[spec] = recommended_designs(result)["shared"]
+        assert sum(counts[spec].values()) == 20
+        assert summary(result)["recommended"] == {"shared": counts[spec]}
+    assert next(iter(counts["klucb"])) == "sense(B) filter(free)"
+    assert next(iter(counts["klucb:local=1"])) == "sense(A) filter(paid)"
