@@ -447,11 +447,14 @@ def test_learned_dtmc_on_random_machines_with_contexts(
     assert check.optimum.choice == optimal_design(machine, state).choice
     # A learned machine is a mixture of designs per occurrence, so never better than their best;
     # it is never better than the best design per event unless an event with a context occurs
-    # twice in a task (see the next test).
+    # twice in a task (see the next test). (The decision rule's optimum, which objective_gap is
+    # taken to, may lie above that best: an event outside the sources that trades reliability
+    # for cost is rated by its own J.)
     per_occurrence = optimal_design(machine, state, per="occurrence")
     assert check.expected_objective >= per_occurrence.objective - 1e-9
     if not _repeats_an_event_with_a_context(machine):
-        assert check.objective_gap >= -1e-9
+        best_per_event = enumerate_designs(machine, state)[0].objective
+        assert check.expected_objective >= best_per_event - 1e-9
 
 
 def _repeats_an_event_with_a_context(machine: Machine) -> bool:
