@@ -145,7 +145,7 @@ class CompiledIteration:
             tasks,
             slots,
         )
-        scheme._stale[q] = True
+        scheme._decisions[q] = None  # the production costs are the kernel's; decisions stale
         return tasks, slots
 
 

@@ -181,6 +181,8 @@ class Scheme(ABC):
         """Estimated J of every algorithm of a deciding automaton ``[set, deciding automaton,
         slot, run]``: the least estimated J of the designs through it
         (:meth:`Decisions.alternative_cost`)."""
+        if not len(self.h.deciding_automata):
+            return np.zeros((self.sets, 0, self.h.slots, self.runs))
         return np.stack([self.estimated(q).alternative_cost() for q in range(self.sets)])
 
     def _update_production_cost(self, q: int) -> None:
