@@ -542,6 +542,8 @@ def hierarchy_of(
     while it lives: the learner, the off-line optimum and the report share it (a hierarchy is
     never changed after it is built)."""
     weight = machine.rho if rho is None else float(rho)
+    if keying == VALUE_KEYING and not machine.has_contexts:
+        keying = "context"  # the same automata, one per event: the learner's hierarchy
     key = (id(machine), keying, weight)
     if key not in _BUILT:
         _BUILT[key] = Hierarchy(machine, keying, rho=weight)
