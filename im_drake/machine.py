@@ -431,10 +431,12 @@ SHIPPED_MACHINES = {
     "grab-strut": "grab_strut.toml",
     "grab-strut-drake": "grab_strut_drake.toml",
     "grab-strut-drake-table": "grab_strut_drake_table.toml",
+    "reactor-drake": "reactor_drake.toml",
+    "reactor-drake-table": "reactor_drake_table.toml",
 }
 """Machines shipped in the package, by name: the paper's (Table 1), its Drake twin (no
 reliabilities, ``rho = 0.5``) and the Drake twin with the Drake Monte Carlo's reliabilities as its
-table."""
+table; the CSTR in Drake (``docs/reactor.md``) and its Monte Carlo table."""
 
 
 def default_machine_path() -> Path:

@@ -1,4 +1,9 @@
-"""The Drake environment of the HLSA: one task is one Grab-Strut episode in simulation.
+"""The Drake environment of the HLSA: one task is one episode in simulation, of the case study
+whose primitives the machine's events are (:func:`case_study_of`: Grab-Strut's here, the
+reactor's in :mod:`systems.reactor.environment`). The ``im_drake.environments`` entry point
+``drake`` is :func:`make_drake_environment`.
+
+For Grab-Strut, one task is one episode of the arm and the strut.
 
 :class:`DrakeEnvironment` implements :class:`im_drake.environment.Environment`. Its diagrams are
 built once (per worker process) and every episode resets their contexts. The world state flows
@@ -13,12 +18,18 @@ The primitives (their algorithms, specs and executors) are declared in
 
 from __future__ import annotations
 
+import dataclasses
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from pathlib import Path
+
 import numpy as np
 
-from im_drake.environment import Outcome
+from im_drake.environment import Environment, Outcome
 from im_drake.machine import Machine, MachineError, Task
 from systems.primitive_specs import PRIMITIVES, SPEC_OF, STATE_NAMES, EpisodeContext
 from systems.scenario import GrabStrutScenario, load_scenario
+from systems.scenario_files import read_overrides
 from systems.scene import sample_prior_pose
 from systems.station import GrabStrutStation, build_station
 from systems.station_parameters import sample_episode
@@ -77,13 +88,69 @@ class DrakeEnvironment:
         return outcome
 
 
-def make_drake_environment(
-    machine: Machine, scenario: GrabStrutScenario | None = None
-) -> DrakeEnvironment:
-    """The entry point of ``--env drake``: the default scenario, or the one ``--scenario FILE``
-    gave (read by :func:`systems.scenario.load_scenario`, the factory's ``load_scenario``)."""
-    return DrakeEnvironment(machine, scenario)
+@dataclass(frozen=True)
+class CaseStudy:
+    """A case study the ``drake`` environment simulates: the (event, algorithm) pairs it has,
+    its environment class, its scenario dataclass and the loader of its scenario files."""
+
+    name: str
+    primitives: Mapping[str, tuple[str, ...]]
+    environment: Callable[..., Environment]
+    scenario: type
+    load_scenario: Callable[[str | Path], object]
+
+
+def case_studies() -> tuple[CaseStudy, ...]:
+    """Every case study of ``systems``, Grab-Strut first (a new one adds its line here)."""
+    from systems.reactor import environment as reactor
+    from systems.reactor import primitive_specs as reactor_specs
+    from systems.reactor import scenario as reactor_scenario
+
+    return (
+        CaseStudy("Grab-Strut", PRIMITIVES, DrakeEnvironment, GrabStrutScenario, load_scenario),
+        CaseStudy(
+            "reactor",
+            reactor_specs.PRIMITIVES,
+            reactor.ReactorEnvironment,
+            reactor_scenario.ReactorScenario,
+            reactor_scenario.load_scenario,
+        ),
+    )
+
+
+def case_study_of(machine: Machine) -> CaseStudy:
+    """The case study that simulates every event of ``machine`` (by event id); when none does,
+    the one sharing the most events (its environment then names what it lacks)."""
+    studies = case_studies()
+    events = {event.id for event in machine.events}
+    return max(studies, key=lambda study: len(events & study.primitives.keys()))
+
+
+def make_drake_environment(machine: Machine, scenario: object | None = None) -> Environment:
+    """The entry point of ``--env drake``: the environment of the machine's case study
+    (:func:`case_study_of`), with its default scenario or the one ``--scenario FILE`` gave
+    (read by :func:`load_any_scenario`, the factory's ``load_scenario``)."""
+    study = case_study_of(machine)
+    if scenario is not None and not isinstance(scenario, study.scenario):
+        raise MachineError(
+            f"--scenario: the file is a {type(scenario).__name__} scenario, but the machine "
+            f"{machine.name!r} is a {study.name} machine: give a {study.scenario.__name__} file"
+        )
+    return study.environment(machine, scenario)
+
+
+def load_any_scenario(path: str | Path) -> object:
+    """The scenario of the file ``path``, read by the case study whose scenario has every
+    top-level table and key of the file (the first such; Grab-Strut's when none has, so that
+    its error names the unknown field)."""
+    document = read_overrides(path)
+    studies = case_studies()
+    for study in studies:
+        fields = {f.name for f in dataclasses.fields(study.scenario)}
+        if document.keys() <= fields:
+            return study.load_scenario(path)
+    return studies[0].load_scenario(path)
 
 
 make_drake_environment.name = "drake"  # type: ignore[attr-defined]
-make_drake_environment.load_scenario = load_scenario  # type: ignore[attr-defined]
+make_drake_environment.load_scenario = load_any_scenario  # type: ignore[attr-defined]

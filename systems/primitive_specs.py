@@ -40,6 +40,7 @@ from systems.controllers import MSD_ADMITTANCES
 from systems.planner import PlanResult
 from systems.scenario import GrabStrutScenario
 from systems.scene import StrutPose
+from systems.specs import Condition, PrimitiveSpec
 from systems.station import TRACKERS, GrabStrutStation, grasp_palm_pose, offset_along_approach
 from systems.station_parameters import Episode, WorldState
 from systems.stereo import locate_strut
@@ -78,51 +79,6 @@ class EpisodeContext:
 Executor = Callable[[GrabStrutStation, GrabStrutScenario, str, EpisodeContext], Outcome]
 """Runs one primitive: ``(station, scenario, algorithm, context) -> Outcome``, updating the
 episode's ``context`` (world state, believed pose, plan)."""
-
-Execution = tuple[str, str]
-"""An ``(event, algorithm)`` to execute."""
-
-
-@dataclass(frozen=True)
-class Condition:
-    """What a primitive's outcome depends on from earlier in the task: per value, the execution
-    that gives it (the machine file declares the same as the event's ``context``)."""
-
-    name: str
-    values: tuple[tuple[str, Execution], ...]
-
-    def execution(self, value: str) -> Execution:
-        """The execution that gives ``value`` (ValueError naming the known values)."""
-        for name, execution in self.values:
-            if name == value:
-                return execution
-        known = ", ".join(name for name, _ in self.values)
-        raise ValueError(f"unknown {self.name} {value!r}; expected one of {known}")
-
-    @property
-    def names(self) -> tuple[str, ...]:
-        """The condition's values, in order."""
-        return tuple(name for name, _ in self.values)
-
-
-@dataclass(frozen=True)
-class PrimitiveSpec:
-    """One event of the Drake scenario: its algorithms, spec, error unit, trial set-up and
-    executor (see the module docstring)."""
-
-    event: str
-    algorithms: tuple[str, ...]
-    spec: str
-    """What the primitive's success means."""
-    error_unit: str
-    """What ``Outcome.error`` measures, in which unit."""
-    execute: Executor
-    setup: tuple[Execution, ...] = ()
-    """What a trial runs before the primitive (after the condition's execution)."""
-    condition: Condition | None = None
-    """What the primitive depends on: a trial first runs the execution of the case's value."""
-    lights: bool = False
-    """Whether the lights state enters the primitive's own outcome."""
 
 
 def stereo_pose(pose: StrutPose) -> RigidTransform:
@@ -233,7 +189,7 @@ STEREO = PrimitiveSpec(
     spec="eps3: the pose error inside its box (error over the box <= 1)",
     error_unit="(normalised)",
     execute=localise,
-    lights=True,
+    state_matters=True,
 )
 POSE_SOURCE = Condition(
     "pose source",
@@ -298,8 +254,8 @@ def lights_matter(event: str, condition: str = "") -> bool:
     """Whether the lights state enters the outcome of ``event`` after the condition value
     ``condition`` (the pose source of a grasp): directly, or through the execution giving it."""
     spec = SPEC_OF[event]
-    if spec.lights:
+    if spec.state_matters:
         return True
     if spec.condition is None or not condition:
         return False
-    return SPEC_OF[spec.condition.execution(condition)[0]].lights
+    return SPEC_OF[spec.condition.execution(condition)[0]].state_matters

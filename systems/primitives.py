@@ -21,9 +21,10 @@ import numpy as np
 from im_drake.environment import Outcome
 from im_drake.machine import Task, load_machine
 from systems.environment import DrakeEnvironment
-from systems.primitive_specs import LIGHTS_STATES, PRIMITIVES, SPEC_OF, SPECS, Execution
+from systems.primitive_specs import LIGHTS_STATES, PRIMITIVES, SPEC_OF, SPECS
 from systems.primitive_specs import lights_matter as _lights_matter
 from systems.scenario import GrabStrutScenario
+from systems.specs import Execution
 
 
 @dataclass(frozen=True)

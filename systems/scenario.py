@@ -49,14 +49,12 @@ estimate more than about 8.5 mm off lets MSD1 slide off the strut's flank (no fo
 from __future__ import annotations
 
 import dataclasses
-import math
-import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from im_drake.machine import did_you_mean
+from systems.scenario_files import overridden, read_overrides
 from systems.scene import PriorPoseError, SceneParameters, StrutPlacement
 from systems.station_parameters import (
     EpisodeRandomness,
@@ -105,10 +103,6 @@ class GrabStrutScenario:
             object.__setattr__(self, "stereo", stereo)
 
 
-class ScenarioError(ValueError):
-    """A scenario file is invalid. The message names the file, the field and the fix."""
-
-
 def load_scenario(path: str | Path) -> GrabStrutScenario:
     """The default scenario with the overrides of the TOML file ``path``.
 
@@ -118,16 +112,7 @@ def load_scenario(path: str | Path) -> GrabStrutScenario:
     field is one), a list a tuple of the same length. The stereo rig is derived from the scene
     and the placement unless ``[stereo]`` is given. Raises :class:`ScenarioError`.
     """
-    path = Path(path)
-    try:
-        document = tomllib.loads(path.read_text(encoding="utf-8"))
-    except OSError as error:
-        raise ScenarioError(f"{path}: cannot read the scenario file ({error.strerror})") from None
-    except UnicodeDecodeError:
-        raise ScenarioError(f"{path}: not a UTF-8 text file: a scenario file is TOML") from None
-    except tomllib.TOMLDecodeError as error:
-        raise ScenarioError(f"{path}: not valid TOML: {error}") from None
-    return scenario_from_overrides(document, str(path))
+    return scenario_from_overrides(read_overrides(path), str(path))
 
 
 def scenario_from_overrides(overrides: Mapping[str, Any], source: str) -> GrabStrutScenario:
@@ -136,50 +121,4 @@ def scenario_from_overrides(overrides: Mapping[str, Any], source: str) -> GrabSt
     scenario = GrabStrutScenario()
     if "stereo" not in overrides:
         scenario = dataclasses.replace(scenario, stereo=None)  # re-derived from the new scene
-    return _overridden(scenario, overrides, source, "")
-
-
-def _overridden(instance: Any, overrides: Mapping[str, Any], source: str, prefix: str) -> Any:
-    fields = [f.name for f in dataclasses.fields(instance)]
-    changes = {}
-    for key, value in overrides.items():
-        place = f"{prefix}{key}"
-        if key not in fields:
-            raise ScenarioError(
-                f"{source}: unknown field {place!r} of {type(instance).__name__}: "
-                f"{did_you_mean(key, fields)}"
-                f"(known: {', '.join(fields)})"
-            )
-        current = getattr(instance, key)
-        if dataclasses.is_dataclass(current):
-            if not isinstance(value, Mapping):
-                raise ScenarioError(
-                    f"{source}: {place!r} is a table of {type(current).__name__} fields: write "
-                    f"[{place}] and its fields below"
-                )
-            changes[key] = _overridden(current, value, source, place + ".")
-        else:
-            changes[key] = _value(current, value, source, place)
-    try:
-        return dataclasses.replace(instance, **changes)
-    except (TypeError, ValueError) as error:
-        raise ScenarioError(f"{source}: {prefix.rstrip('.') or 'scenario'}: {error}") from None
-
-
-def _value(current: Any, value: Any, source: str, place: str) -> Any:
-    if isinstance(current, tuple):
-        if not isinstance(value, list) or len(value) != len(current):
-            raise ScenarioError(f"{source}: {place!r} must be a list of {len(current)} values")
-        return tuple(
-            _value(old, new, source, f"{place}[{i}]")
-            for i, (old, new) in enumerate(zip(current, value, strict=True))
-        )
-    if isinstance(current, bool) or not isinstance(current, int | float | None):
-        raise ScenarioError(
-            f"{source}: {place!r} ({type(current).__name__}) cannot be set from a scenario file"
-        )
-    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
-        raise ScenarioError(f"{source}: {place!r} must be a finite number, got {value!r}")
-    if isinstance(current, int) and not isinstance(value, int):
-        raise ScenarioError(f"{source}: {place!r} must be a whole number, got {value!r}")
-    return type(current)(value) if current is not None else float(value)
+    return overridden(scenario, overrides, source)

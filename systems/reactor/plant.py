@@ -37,6 +37,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from pydrake.systems.framework import BasicVector, LeafSystem
+from scipy.linalg import expm
 from scipy.optimize import fsolve
 
 KELVIN = 273.15
@@ -77,7 +78,7 @@ def cstr_derivatives(
 ) -> tuple[float, float, float, float]:
     """(ċ_A, ċ_B, Ṫ_R, Ṫ_K) in mol/(l h), mol/(l h), K/h, K/h at state ``x`` = (c_A, c_B, T_R,
     T_K); plain floats (the unscented filter calls it per sigma point)."""
-    c_a, c_b, t_r, t_k = (float(v) for v in x)
+    c_a, c_b, t_r, t_k = x
     absolute = t_r + KELVIN
     k1 = p.beta * p.k0_ab * math.exp(-p.e_ab / absolute)
     k2 = p.k0_bc * math.exp(-p.e_bc / absolute)
@@ -187,3 +188,86 @@ class VanDeVusseCSTR(LeafSystem):
                 )
             )
         )
+
+
+class ReactorFault(RuntimeError):
+    """A simulation fault inside a reactor primitive (a solver failure, a NaN, a filter whose
+    covariance is no longer positive definite): the primitive's failure, never the run's."""
+
+
+@dataclass(frozen=True)
+class OperatingPoint:
+    """A steady state and the inputs that hold it: the linearisation point of the model-based
+    estimators and controllers."""
+
+    state: np.ndarray
+    """(c_A, c_B, T_R, T_K), mol/l, mol/l, °C, °C."""
+    feed: float
+    """F, 1/h."""
+    heat: float
+    """Q̇, kJ/h."""
+    inlet_concentration: float
+    """c_A0, mol/l."""
+    inlet_temperature: float
+    """T_in, °C."""
+    a: np.ndarray
+    """∂f/∂x, 1/h."""
+    b_heat: np.ndarray
+    """∂f/∂Q̇ (4,)."""
+    e_inlet: np.ndarray
+    """∂f/∂T_in (4,)."""
+
+
+def operating_point(
+    feed: float,
+    heat: float,
+    inlet_concentration: float,
+    inlet_temperature: float,
+    p: CSTRParameters,
+) -> OperatingPoint:
+    """The steady state under these inputs and its Jacobians."""
+    x = steady_state(feed, heat, inlet_concentration, inlet_temperature, p)
+    a, b, e = jacobians(x, feed, heat, inlet_concentration, inlet_temperature, p)
+    return OperatingPoint(
+        x, feed, heat, inlet_concentration, inlet_temperature, a, b[:, 1].copy(), e[:, 1].copy()
+    )
+
+
+def rk4_step(
+    x: tuple[float, ...],
+    feed: float,
+    heat: float,
+    inlet_concentration: float,
+    inlet_temperature: float,
+    p: CSTRParameters,
+    dt: float,
+    substeps: int = 2,
+) -> tuple[float, ...]:
+    """The state after ``dt`` hours of constant inputs by ``substeps`` classical Runge-Kutta
+    steps (the unscented filter's model of one sample period)."""
+    h = dt / substeps
+    for _ in range(substeps):
+        k1 = cstr_derivatives(x, feed, heat, inlet_concentration, inlet_temperature, p)
+        x2 = tuple(xi + 0.5 * h * ki for xi, ki in zip(x, k1, strict=True))
+        k2 = cstr_derivatives(x2, feed, heat, inlet_concentration, inlet_temperature, p)
+        x3 = tuple(xi + 0.5 * h * ki for xi, ki in zip(x, k2, strict=True))
+        k3 = cstr_derivatives(x3, feed, heat, inlet_concentration, inlet_temperature, p)
+        x4 = tuple(xi + h * ki for xi, ki in zip(x, k3, strict=True))
+        k4 = cstr_derivatives(x4, feed, heat, inlet_concentration, inlet_temperature, p)
+        x = tuple(
+            xi + h / 6.0 * (a + 2.0 * b + 2.0 * c + d)
+            for xi, a, b, c, d in zip(x, k1, k2, k3, k4, strict=True)
+        )
+    return x
+
+
+def discretised(point: OperatingPoint, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """The linearisation at ``point`` with T_in as a fifth, constant state, discretised with a
+    zero-order hold over ``dt`` hours: (Φ 5x5, Γ 5 per kJ/h of Q̇), in deviations from the
+    point."""
+    m = np.zeros((6, 6))
+    m[:4, :4] = point.a
+    m[:4, 4] = point.e_inlet
+    m[:4, 5] = point.b_heat
+    exponential = expm(m * dt)
+    return exponential[:5, :5], exponential[:5, 5]

@@ -101,7 +101,7 @@ productions = [{ lhs = "S", rhs = ["e1"], p = 1.0 }]
             ["TYPO"],
             "grab-strutt: no such machine file, nor a shipped machine of that name: did you mean "
             "'grab-strut'? (shipped machines: grab-strut, grab-strut-drake, "
-            "grab-strut-drake-table)",
+            "grab-strut-drake-table, reactor-drake, reactor-drake-table)",
         ),
         (["BAD"], "[events.e1.algorithms.A.reliability] reliability 1.5 for state 0 is outside"),
         (["DEFAULT", "--state", "dark"], "--state: unknown environment state 'dark'"),

@@ -137,15 +137,17 @@ def _module_level_names(path: Path) -> set[str]:
 
 
 def test_no_table_is_declared_twice() -> None:
-    """Outside ``systems/primitive_specs.py`` no module (of systems, analysis, benchmarks,
-    notebooks and their tests) assigns a derived table's name: they import it."""
+    """Outside a case study's ``primitive_specs.py`` (Grab-Strut's ``systems/primitive_specs.py``,
+    the reactor's ``systems/reactor/primitive_specs.py``: each declares its own tables once) no
+    module (of systems, analysis, benchmarks, notebooks and their tests) assigns a derived table's
+    name: they import it."""
     folders = ("systems", "analysis", "benchmarks", "notebooks", "tests/systems", "tests/analysis")
     paths = [path for folder in folders for path in sorted((ROOT / folder).rglob("*.py"))]
     assert ROOT / "systems" / "primitive_specs.py" in paths
     redeclared = {
         path.relative_to(ROOT).as_posix(): sorted(_module_level_names(path) & DERIVED.keys())
         for path in paths
-        if path != ROOT / "systems" / "primitive_specs.py"
+        if path.name != "primitive_specs.py"
     }
     assert {path: names for path, names in redeclared.items() if names} == {}
     assert _module_level_names(ROOT / "systems" / "primitive_specs.py") >= DERIVED.keys()
