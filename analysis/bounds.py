@@ -282,8 +282,9 @@ def gaussian_box_probability(
     lower: np.ndarray,
     upper: np.ndarray,
     rng: np.random.Generator | None = None,
+    absolute_error: float = 1e-6,
 ) -> float:
-    """Exact ``P(lower <= x <= upper)`` for ``x ~ N(mean, covariance)`` (absolute error <= 1e-6).
+    """Exact ``P(lower <= x <= upper)`` for ``x ~ N(mean, covariance)`` (to ``absolute_error``).
 
     In one dimension a difference of normal cdfs; otherwise SciPy's multivariate normal cdf
     (Genz's randomised quasi-Monte Carlo integration), whose randomisation comes from ``rng``
@@ -299,7 +300,7 @@ def gaussian_box_probability(
         return float(law.cdf(upper[0]) - law.cdf(lower[0]))
     generator = np.random.default_rng(0) if rng is None else rng
     law = stats.multivariate_normal(
-        mean, covariance, allow_singular=True, seed=generator, abseps=1e-6, releps=0.0
+        mean, covariance, allow_singular=True, seed=generator, abseps=absolute_error, releps=0.0
     )
     return float(np.clip(law.cdf(upper, lower_limit=lower), 0.0, 1.0))
 

@@ -56,6 +56,20 @@ def register(commands: argparse._SubParsersAction) -> None:
         "its --out): read when it holds this very measurement (episodes, seed, cases, "
         "scenario), else measured and written to it (default: none)",
     )
+    analyze.add_argument(
+        "--machine",
+        type=path_argument,
+        default=None,
+        help="the Drake machine whose case study to analyse (default: grab-strut-drake; "
+        "reactor-drake: the CSTR, docs/reactor.md)",
+    )
+    analyze.add_argument(
+        "--table",
+        type=path_argument,
+        default=None,
+        help="with --machine reactor-drake: also write the table twin (reactor-drake-table) "
+        "from this Monte Carlo into this file",
+    )
     analyze.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     execution_options(analyze)
     analyze.set_defaults(handler=_analyze)
@@ -272,7 +286,30 @@ def _report(arguments: argparse.Namespace) -> int:
     return 0
 
 
+ANALYSES = {"reactor": "analysis.reactor.analyze"}
+"""The analysis of each case study other than Grab-Strut's (below), by case-study name: a module
+with ``analyze(arguments, machine) -> int``."""
+
+
 def _analyze(arguments: argparse.Namespace) -> int:
+    if arguments.machine is not None:
+        import importlib
+
+        from im_drake.machine import load_machine as load
+        from systems.environment import case_study_of
+
+        machine = load(arguments.machine)
+        study = case_study_of(machine).name
+        if study in ANALYSES:
+            return importlib.import_module(ANALYSES[study]).analyze(arguments, machine)
+    if arguments.table is not None:
+        raise ValueError(
+            "--table: only the reactor's table twin is written (--machine reactor-drake)"
+        )
+    return _analyze_grab_strut(arguments)
+
+
+def _analyze_grab_strut(arguments: argparse.Namespace) -> int:
     from analysis.agreement import agreement_rows, markdown_table, write_csv
     from analysis.grab_strut import (
         conditional_table,

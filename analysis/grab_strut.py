@@ -253,9 +253,12 @@ def _foreign_cache(cache: Path, why: str) -> ValueError:
     )
 
 
-def learned_reliabilities(summary_path: Path) -> dict[tuple[str, str, str], Learned]:
+def learned_reliabilities(
+    summary_path: Path, state_names: Sequence[str] = STATE_NAMES
+) -> dict[tuple[str, str, str], Learned]:
     """The HLSA's learned estimates and counts from a learning run's ``summary.json`` (an observed
-    run has one set per state; an unobserved one, a shared set, is reported for both states).
+    run has one set per state; an unobserved one, a shared set, is reported for every state).
+    ``state_names``: the machine's states (Grab-Strut's lights by default).
 
     Raises :class:`ValueError` naming the file and what is wrong with it (not JSON, not the
     summary of a learning run of the Drake Grab-Strut machine, a malformed row)."""
@@ -272,14 +275,14 @@ def learned_reliabilities(summary_path: Path) -> dict[tuple[str, str, str], Lear
         )
     learned = {}
     for set_name, rows in sets.items():
-        if set_name != "shared" and set_name not in STATE_NAMES:
+        if set_name != "shared" and set_name not in state_names:
             raise ValueError(
                 f"{where}: automata set {set_name!r} is neither 'shared' nor a state of the Drake "
-                f"machine ({', '.join(STATE_NAMES)}): a run of another machine"
+                f"machine ({', '.join(state_names)}): a run of another machine"
             )
         if not isinstance(rows, list):
             raise ValueError(f"{where}: learned_reliability[{set_name!r}] must be a list of rows")
-        states = STATE_NAMES if set_name == "shared" else (set_name,)
+        states = tuple(state_names) if set_name == "shared" else (set_name,)
         for index, row in enumerate(rows):
             fields = _learned_row(row)
             if fields is None:

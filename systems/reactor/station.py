@@ -277,6 +277,7 @@ class ReactorStation:
         times, states, estimates, heat = [], [], [], []
         for k in range(samples):
             if inlet_step_at is not None and k == inlet_step_at:
+                self.simulator.AdvanceTo((self._sample + k) * period - SAMPLE_SKEW)
                 self.set_inlet(
                     self.episode.inlet_concentration, self.episode.inlet_temperature + step
                 )
