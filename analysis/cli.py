@@ -99,6 +99,18 @@ def register(commands: argparse._SubParsersAction) -> None:
         help="for the grasps (e2, e5): the localisation the grasp acts on, prior, M0 or M1 "
         "(default: M0)",
     )
+    primitive.add_argument(
+        "--machine",
+        default=None,
+        help="the case study's machine (default: grab-strut-drake; reactor-drake: the CSTR, "
+        "with --condition for the context value: the sensors of an estimator, the estimator of "
+        "a controller)",
+    )
+    primitive.add_argument(
+        "--condition",
+        default=None,
+        help="with --machine reactor-drake: the case's context value (default: the first)",
+    )
     primitive.add_argument("--seed", type=seed_int, default=0, help="seed, >= 0 (default: 0)")
     scenario_option(primitive)
     primitive.add_argument(
@@ -181,6 +193,15 @@ def _primitive(arguments: argparse.Namespace) -> int:
     import dataclasses
     import functools
 
+    if arguments.machine is not None:
+        from im_drake.machine import load_machine as load
+        from systems.environment import case_study_of
+
+        if case_study_of(load(arguments.machine)).name == "reactor":
+            return _reactor_primitive(arguments)
+    if arguments.condition is not None:
+        raise ValueError("--condition applies to the reactor (--machine reactor-drake)")
+
     from analysis.monte_carlo import monte_carlo
     from im_drake.cli import backend, check_output_folder, checkpoint, print_resumed
     from im_drake.machine import MachineError
@@ -239,6 +260,57 @@ def _primitive(arguments: argparse.Namespace) -> int:
         kept.remove()
         print_resumed(kept)
         print(f"wrote {target}")
+    return 0
+
+
+def _reactor_primitive(arguments: argparse.Namespace) -> int:
+    """``primitive`` for the reactor: one case's Monte Carlo with its Wilson interval."""
+    import functools
+
+    from analysis.monte_carlo import monte_carlo
+    from im_drake.cli import backend
+    from im_drake.machine import MachineError
+    from systems.reactor.primitive_specs import SPEC_OF, STATE_NAMES
+    from systems.reactor.primitives import ReactorCase, ReactorTrials
+    from systems.reactor.scenario import load_scenario
+
+    if arguments.out is not None or arguments.pose_source is not None:
+        raise MachineError("--out and --pose-source apply to Grab-Strut's primitives")
+    text = arguments.state
+    names = {
+        **{str(i): i for i in range(len(STATE_NAMES))},
+        **{n: i for i, n in enumerate(STATE_NAMES)},
+    }
+    if text not in names:
+        raise MachineError(f"--state: unknown reactor state {text!r} ({', '.join(STATE_NAMES)})")
+    spec = SPEC_OF.get(arguments.event)
+    if spec is None:
+        raise MachineError(f"unknown reactor event {arguments.event!r} ({', '.join(SPEC_OF)})")
+    if spec.condition is None:
+        raise MachineError(f"{arguments.event} has no spec of its own: nothing to measure")
+    condition = arguments.condition or spec.condition.names[0]
+    try:
+        case = ReactorCase(arguments.event, arguments.algorithm, names[text], condition)
+    except ValueError as error:
+        raise MachineError(str(error)) from None
+    scenario = None if arguments.scenario is None else load_scenario(arguments.scenario)
+    result = monte_carlo(
+        functools.partial(ReactorTrials, scenario),
+        [case],
+        arguments.episodes,
+        arguments.seed,
+        backend=backend(arguments),
+        progress=not arguments.no_progress,
+    )[case]
+    low, high = result.interval()
+    print(
+        f"{case.event} {case.algorithm} ({STATE_NAMES[case.state]}, {spec.condition.name} "
+        f"{condition}): R = {result.estimate:.3f}  95% Wilson [{low:.3f}, {high:.3f}]  "
+        f"({result.successes}/{result.trials} episodes)"
+    )
+    print(
+        f"mean measured error ({spec.error_unit}): {result.mean_error:.4g}; faults: {result.faults}"
+    )
     return 0
 
 

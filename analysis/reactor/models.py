@@ -16,13 +16,15 @@ Gaussian under the model:
   is a ball, whose exact Gaussian probability is Imhof's (:func:`analysis.bounds.
   gaussian_ball_probability`); certified bound: the Gaussian probability of the inscribed box
   ``|ε_k| <= eps`` (Genz); distribution-free: the generalised Chebyshev SDP of that box (cvxpy;
-  any law with the model's mean and covariance). Beside it the Kalman filter's steady-state error
-  covariance, the solution of the filter's discrete Riccati equation (:func:`riccati_covariance`).
+  any law with the model's mean and covariance). The window's covariance is the filter's exact
+  transient from its prior; the steady state its recursion converges to is the solution of the
+  filter's discrete Riccati equation (:func:`riccati_covariance`, checked against filterpy).
 - **regulate**: the regulation window's T_R and the final window's c_B; the spec is a box (T_R <=
   T_max throughout; |T_R - T_set| <= ΔT and c_B in its band in the final window), whose exact
-  Gaussian probability is Genz's; distribution-free: the Chebyshev SDP of the same box. Beside it
-  the closed loop's stationary covariance, the solution of its discrete Lyapunov equation
-  (:func:`stationary_covariance`), which the final window's covariance approaches.
+  Gaussian probability is Genz's; distribution-free: the Chebyshev SDP of the same box. The
+  window is the closed loop's transient (set point and load steps); for a loop driven by white
+  noise alone its stationary covariance is the discrete Lyapunov equation's solution
+  (:func:`stationary_covariance`).
 
 What the linearisation leaves out is listed in :data:`LEFT_OUT`. The relay experiment (``tune``)
 and the PI it tunes (``regulate-tuned``) switch: the linear model has no prediction for them, and

@@ -149,3 +149,13 @@ def test_analyze_writes_the_agreement_the_optimum_and_the_table_twin(tmp_path, m
     assert len(rows) == 1 + sum(c.event in ("estimate", "regulate") for c in all_cases())
     assert load_machine(table).name == "reactor-drake-table"
     assert "What the linear model leaves out" in (out / "agreement.md").read_text()
+
+
+def test_primitive_measures_a_reactor_case(capsys) -> None:
+    argv = ["primitive", "estimate", "KF", "--machine", "reactor-drake", "--state", "fouled"]
+    assert main([*argv, "--condition", "TC", "--episodes", "2", "--no-progress"]) == 0
+    assert "estimate KF (fouled, sensors TC): R = 0.000" in capsys.readouterr().out
+    assert main([*argv, "--condition", "nowhere", "--episodes", "2"]) == 2
+    assert "needs a sensors among" in capsys.readouterr().err
+    assert main(["primitive", "e1", "PI", "--condition", "KF", "--episodes", "1"]) == 2
+    assert "--condition applies to the reactor" in capsys.readouterr().err
