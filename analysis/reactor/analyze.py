@@ -129,7 +129,6 @@ def analyze(arguments: argparse.Namespace, machine: Machine) -> int:
         os.replace(scratch / name, arguments.out / name)
     if arguments.table is not None:
         write_table_machine(arguments.table, measured, arguments.episodes, arguments.seed)
-        written.append(str(arguments.table))
     kept.remove()
     print_resumed(kept)
     print(table)
@@ -144,5 +143,7 @@ def analyze(arguments: argparse.Namespace, machine: Machine) -> int:
             f"(J={optimum['storm_monte_carlo'][state]['J']:.3f})"
         )
     for name in written:
-        print(f"wrote {name if os.path.isabs(name) else arguments.out / name}")
+        print(f"wrote {arguments.out / name}")
+    if arguments.table is not None:
+        print(f"wrote {arguments.table}")
     return 0
