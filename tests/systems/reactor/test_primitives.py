@@ -3,6 +3,7 @@ physical specs on the station."""
 
 from __future__ import annotations
 
+import json
 import math
 
 import cvxpy as cp
@@ -226,3 +227,19 @@ def test_a_machine_with_an_unknown_reactor_algorithm_is_refused(tmp_path) -> Non
     path.write_text(source.replace("algorithms.LQR]", "algorithms.H-infinity]"))
     with pytest.raises(MachineError, match=r"\[events.regulate.algorithms.H-infinity\] has no"):
         make_drake_environment(load_machine(path))
+
+
+def test_learn_runs_the_reactor_through_the_drake_plugin(tmp_path, capsys) -> None:
+    """``im-drake learn reactor-drake --env drake`` (and with a reactor scenario file): the same
+    entry point as Grab-Strut's, the reactor's station picked by the machine."""
+    from im_drake.cli import main
+
+    scenario = tmp_path / "loose.toml"
+    scenario.write_text("[regulate]\ntolerance = 2.0\n")
+    for extra in ([], ["--scenario", str(scenario)]):
+        out = tmp_path / f"learn{len(extra)}"
+        argv = ["learn", "reactor-drake", "--env", "drake", "--runs", "1", "--iterations", "3"]
+        assert main([*argv, "--out", str(out), "--no-progress", *extra]) == 0
+        summary = json.loads((out / "summary.json").read_text())
+        assert {row["event"] for row in summary["learned_reliability"]["shared"]} >= {"estimate"}
+    assert "against the drake environment" in capsys.readouterr().out
