@@ -55,6 +55,20 @@ def register(commands: argparse._SubParsersAction) -> None:
         "its --out): read when it holds this very measurement (episodes, seed, cases, "
         "scenario), else measured and written to it (default: none)",
     )
+    analyze.add_argument(
+        "--machine",
+        type=path_argument,
+        default=None,
+        help="the Drake machine whose case study to analyse (default: grab-strut-drake; "
+        "reactor-drake: the CSTR, docs/reactor.md)",
+    )
+    analyze.add_argument(
+        "--table",
+        type=path_argument,
+        default=None,
+        help="with --machine reactor-drake: also write the table twin (reactor-drake-table) "
+        "from this Monte Carlo into this file",
+    )
     analyze.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     execution_options(analyze)
     analyze.set_defaults(handler=_analyze)
@@ -83,6 +97,18 @@ def register(commands: argparse._SubParsersAction) -> None:
         default=None,
         help="for the grasps (e2, e5): the localisation the grasp acts on, prior, M0 or M1 "
         "(default: M0)",
+    )
+    primitive.add_argument(
+        "--machine",
+        default=None,
+        help="the case study's machine (default: grab-strut-drake; reactor-drake: the CSTR, "
+        "with --condition for the context value: the sensors of an estimator, the estimator of "
+        "a controller)",
+    )
+    primitive.add_argument(
+        "--condition",
+        default=None,
+        help="with --machine reactor-drake: the case's context value (default: the first)",
     )
     primitive.add_argument("--seed", type=seed_int, default=0, help="seed, >= 0 (default: 0)")
     scenario_option(primitive)
@@ -166,6 +192,15 @@ def _primitive(arguments: argparse.Namespace) -> int:
     import contextlib
     import functools
 
+    if arguments.machine is not None:
+        from im_drake.machine import load_machine as load
+        from systems.environment import case_study_of
+
+        if case_study_of(load(arguments.machine)).name == "reactor":
+            return _reactor_primitive(arguments)
+    if arguments.condition is not None:
+        raise ValueError("--condition applies to the reactor (--machine reactor-drake)")
+
     from analysis.monte_carlo import monte_carlo
     from im_drake.cli import backend, check_output_folder, checkpoint, print_resumed
     from im_drake.machine import MachineError
@@ -242,6 +277,57 @@ def _write_primitive(publisher, case, arguments: argparse.Namespace, result) -> 
     return target
 
 
+def _reactor_primitive(arguments: argparse.Namespace) -> int:
+    """``primitive`` for the reactor: one case's Monte Carlo with its Wilson interval."""
+    import functools
+
+    from analysis.monte_carlo import monte_carlo
+    from im_drake.cli import backend
+    from im_drake.machine import MachineError
+    from systems.reactor.primitive_specs import SPEC_OF, STATE_NAMES
+    from systems.reactor.primitives import ReactorCase, ReactorTrials
+    from systems.reactor.scenario import load_scenario
+
+    if arguments.out is not None or arguments.pose_source is not None:
+        raise MachineError("--out and --pose-source apply to Grab-Strut's primitives")
+    text = arguments.state
+    names = {
+        **{str(i): i for i in range(len(STATE_NAMES))},
+        **{n: i for i, n in enumerate(STATE_NAMES)},
+    }
+    if text not in names:
+        raise MachineError(f"--state: unknown reactor state {text!r} ({', '.join(STATE_NAMES)})")
+    spec = SPEC_OF.get(arguments.event)
+    if spec is None:
+        raise MachineError(f"unknown reactor event {arguments.event!r} ({', '.join(SPEC_OF)})")
+    if spec.condition is None:
+        raise MachineError(f"{arguments.event} has no spec of its own: nothing to measure")
+    condition = arguments.condition or spec.condition.names[0]
+    try:
+        case = ReactorCase(arguments.event, arguments.algorithm, names[text], condition)
+    except ValueError as error:
+        raise MachineError(str(error)) from None
+    scenario = None if arguments.scenario is None else load_scenario(arguments.scenario)
+    result = monte_carlo(
+        functools.partial(ReactorTrials, scenario),
+        [case],
+        arguments.episodes,
+        arguments.seed,
+        backend=backend(arguments),
+        progress=not arguments.no_progress,
+    )[case]
+    low, high = result.interval()
+    print(
+        f"{case.event} {case.algorithm} ({STATE_NAMES[case.state]}, {spec.condition.name} "
+        f"{condition}): R = {result.estimate:.3f}  95% Wilson [{low:.3f}, {high:.3f}]  "
+        f"({result.successes}/{result.trials} episodes)"
+    )
+    print(
+        f"mean measured error ({spec.error_unit}): {result.mean_error:.4g}; faults: {result.faults}"
+    )
+    return 0
+
+
 REPORT_SIZES = {
     True: "The notebooks ran at the small sizes the tests use (`im-drake report --small`): the "
     "numbers show what the report holds, they are not statistically meaningful.",
@@ -291,7 +377,30 @@ def _report(arguments: argparse.Namespace) -> int:
     return 0
 
 
+ANALYSES = {"reactor": "analysis.reactor.analyze"}
+"""The analysis of each case study other than Grab-Strut's (below), by case-study name: a module
+with ``analyze(arguments, machine) -> int``."""
+
+
 def _analyze(arguments: argparse.Namespace) -> int:
+    if arguments.machine is not None:
+        import importlib
+
+        from im_drake.machine import load_machine as load
+        from systems.environment import case_study_of
+
+        machine = load(arguments.machine)
+        study = case_study_of(machine).name
+        if study in ANALYSES:
+            return importlib.import_module(ANALYSES[study]).analyze(arguments, machine)
+    if arguments.table is not None:
+        raise ValueError(
+            "--table: only the reactor's table twin is written (--machine reactor-drake)"
+        )
+    return _analyze_grab_strut(arguments)
+
+
+def _analyze_grab_strut(arguments: argparse.Namespace) -> int:
     from analysis.agreement import agreement_rows, markdown_table, write_csv
     from analysis.grab_strut import (
         conditional_table,
