@@ -214,6 +214,7 @@ def check_outcome(code: int, stderr: str, out: Path, root: Path) -> None:
     assert code in (0, 2), (code, stderr)
     if code == 2:
         assert stderr.startswith("im-drake: error: ") and stderr.count("\n") == 1, stderr
+        assert all(c.isprintable() for c in stderr[:-1]), ascii(stderr)  # names escaped
         assert not list(root.iterdir()), sorted(root.iterdir())
         return
     assert sorted(p.name for p in root.iterdir()) == [out.name]  # nothing beside the folder
@@ -359,3 +360,190 @@ def test_a_deep_grammar_and_a_valid_run_finish_in_a_subprocess(tmp_path: Path) -
     )
     assert completed.returncode == 0, completed.stderr
     strict_json((tmp_path / "o" / "summary.json").read_text())
+
+
+# -- issue 24: names a terminal acts on, long tasks with contexts, concurrent runs ---------------
+
+TERMINAL_CHARACTERS = st.characters(categories=["Cc", "Cf", "Zl", "Zp"], exclude_characters="\x00")
+"""Controls (ESC, VT, BEL, NEL ...), format characters (U+202E, U+200B ...) and the line and
+paragraph separators: what a terminal acts on or what hides and reorders text."""
+unsafe_names = st.builds(
+    lambda head, unsafe, tail: head + unsafe + tail,
+    st.sampled_from(["e", "M", "S", "on", ""]),
+    st.text(TERMINAL_CHARACTERS, min_size=1, max_size=3),
+    st.sampled_from(["", "1", "[2J", "x"]),
+)
+
+
+def check_printable_line(code: int, stderr: str) -> None:
+    """Exit 2 with one line in which every character is printable (escaped if it was not)."""
+    assert code == 2 and stderr.startswith("im-drake: error: "), stderr
+    assert stderr.count("\n") == 1 and stderr.endswith("\n"), ascii(stderr)
+    assert all(c.isprintable() for c in stderr[:-1]), ascii(stderr)
+
+
+@fuzz(40)
+@given(
+    name=unsafe_names,
+    where=st.sampled_from(["event", "algorithm", "state", "machine", "file", "--state", "start"]),
+)
+def test_fuzz_names_with_control_and_format_characters_are_escaped(
+    tmp_path: Path, name: str, where: str
+) -> None:
+    document: dict[str, Any] = {
+        "machine": {"name": "fuzz", "rho": 0.5, "states": ["s0", "s1"]},
+        "events": {"e1": {"algorithms": {"a": {"cost": 0.1, "reliability": [0.9, 0.2]}}}},
+        "grammar": {"start": "S", "productions": [{"lhs": "S", "rhs": ["e1"], "p": 1.0}]},
+    }
+    if where == "event":
+        document["events"] = {name: document["events"]["e1"]}
+        document["grammar"]["productions"][0]["rhs"] = [name]
+    elif where == "algorithm":
+        document["events"]["e1"]["algorithms"] = {name: {"cost": 0.1, "reliability": [0.9, 0.2]}}
+    elif where == "state":
+        document["machine"]["states"] = [name, "s1"]
+    elif where == "machine":
+        document["machine"]["name"] = name
+    elif where == "start":
+        document["grammar"]["start"] = name
+        document["grammar"]["productions"][0]["lhs"] = name
+    root = fresh(tmp_path, "names")
+    path = root / (f"m{name}.toml" if where == "file" else "m.toml")
+    text = toml_document(document) + ("not toml" if where == "file" else "")
+    path.write_text(text, encoding="utf-8")
+    state = ["--state", name] if where == "--state" else []
+    code, _, stderr = run_in_process(
+        ["learn", str(path), "--runs", "1", "--iterations", "2", *state, "--out", str(root / "o")]
+    )
+    check_printable_line(code, stderr)
+    assert not (root / "o").exists()
+
+
+def naive_contexts(machine: Any, task: Any, algorithms: list[str]) -> tuple[str, ...]:
+    """The context values by their definition, looking back along the task per occurrence."""
+    values = []
+    for position, event_id in enumerate(task.events):
+        context = machine.event(event_id).context
+        if context is None:
+            values.append("")
+            continue
+        earlier = [
+            (e, a)
+            for e, a in zip(task.events[:position], algorithms[:position], strict=True)
+            if e in context.sources
+        ]
+        values.append(context.value_of(*earlier[-1]) if earlier else context.otherwise)
+    return tuple(values)
+
+
+@st.composite
+def long_context_tasks(draw: st.DrawFn) -> tuple[str, list[str]]:
+    """One long task over a source event s, a second source r and e1 whose context depends on
+    both (the last to run decides; 'none' before either), with random algorithms."""
+    length = draw(st.integers(2, 400))
+    events = draw(st.lists(st.sampled_from(["s", "r", "e1"]), min_size=length, max_size=length))
+    algorithms = draw(st.lists(st.sampled_from(["A", "B"]), min_size=length, max_size=length))
+    text = (
+        '[machine]\nname = "long"\nrho = 1.0\n'
+        "[events.s.algorithms.A]\ncost = 0.1\nreliability = [0.9]\n"
+        "[events.s.algorithms.B]\ncost = 0.0\nreliability = [0.9]\n"
+        "[events.r.algorithms.A]\ncost = 0.1\nreliability = [0.9]\n"
+        "[events.r.algorithms.B]\ncost = 0.0\nreliability = [0.9]\n"
+        '[events.e1.context]\nvalues = { none = [], sA = ["s:A"], sB = ["s:B"], r = ["r"] }\n'
+        "[events.e1.algorithms.A]\ncost = 0.01\nreliability = [0.99]\n"
+        "[events.e1.algorithms.B]\ncost = 0.02\nreliability = [0.98]\n"
+        f'[grammar]\nstart = "S"\nproductions = [ {{ lhs = "S", rhs = {json.dumps(events)}, '
+        "p = 1.0 } ]\n"
+    )
+    return text, algorithms
+
+
+@fuzz(40)
+@given(case=long_context_tasks())
+def test_fuzz_long_tasks_with_contexts_take_each_value_from_the_last_source(
+    case: tuple[str, list[str]],
+) -> None:
+    text, algorithms = case
+    try:
+        machine = parse_machine(text)
+    except MachineError as error:  # a context source that never precedes e1 is refused
+        assert "never runs before" in str(error) or "declared but used" in str(error)
+        return
+    (task,) = machine.grammar.tasks()
+    assert machine.occurrence_contexts(task, algorithms) == naive_contexts(
+        machine, task, algorithms
+    )
+
+
+@fuzz(3)
+@given(events=st.sampled_from([1500, 4000, 8000]), iterations=st.integers(1, 2))
+def test_fuzz_long_tasks_with_contexts_learn_in_bounded_time(
+    tmp_path: Path, events: int, iterations: int
+) -> None:
+    from im_drake.synthetic import long_task
+
+    root = fresh(tmp_path, "long")
+    path = root / "long.toml"
+    path.write_text(long_task(events))
+    argv = ["learn", str(path), "--runs", "1", "--iterations", str(iterations), "--no-progress",
+            "--out", str(root / "out")]  # fmt: skip
+    completed = run_command(argv, root)  # SUBPROCESS_TIMEOUT: quadratic took minutes
+    assert completed.returncode == 0, completed.stderr
+    strict_json((root / "out" / "summary.json").read_text())
+
+
+CONCURRENT = {
+    "learn": ["learn", "grab-strut", "--runs", "20", "--iterations", "100", "--no-progress"],
+    "reproduce": ["reproduce", "--runs", "20", "--iterations", "100", "--no-progress"],
+    "compare": ["compare", "grab-strut", "--runs", "10", "--iterations", "50", "--no-progress"],
+}
+MARKS = {"learn": "summary.json", "reproduce": "summary.json", "compare": "compare.json"}
+
+
+@fuzz(4)
+@given(
+    commands=st.lists(st.sampled_from(sorted(CONCURRENT)), min_size=2, max_size=3),
+    seeds=st.lists(st.integers(0, 3), min_size=3, max_size=3),
+    delays=st.lists(st.sampled_from([0.0, 0.05, 0.2, 0.5]), min_size=3, max_size=3),
+)
+def test_fuzz_concurrent_commands_on_one_folder(
+    tmp_path: Path, commands: list[str], seeds: list[int], delays: list[float]
+) -> None:
+    """Commands started together on one --out: each either finishes or is refused in one line
+    (the lock); the folder ends holding whole runs of commands that finished, nothing else."""
+    import time
+
+    root = fresh(tmp_path, "concurrent")
+    out = root / "out"
+    environment = {**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)}
+    processes = []
+    for command, seed, delay in zip(commands, seeds, delays, strict=False):
+        time.sleep(delay)
+        argv = [*CONCURRENT[command], "--seed", str(seed), "--out", str(out)]
+        processes.append(
+            subprocess.Popen(
+                [sys.executable, "-m", "im_drake.cli", *argv],
+                stdout=subprocess.PIPE,
+                stderr=subprocess.PIPE,
+                text=True,
+                env=environment,
+            )
+        )
+    finished: dict[str, list[int]] = {}
+    for command, seed, process in zip(commands, seeds, processes, strict=False):
+        _, stderr = process.communicate(timeout=SUBPROCESS_TIMEOUT)
+        if process.returncode == 0:
+            finished.setdefault(MARKS[command], []).append(seed)
+        else:
+            check_printable_line(process.returncode, stderr)
+            assert "another im-drake command is writing into this folder" in stderr, stderr
+    assert finished  # the first to take the lock finishes
+    assert ".checkpoint" not in os.listdir(out)
+    if "summary.json" in finished:
+        summary = strict_json((out / "summary.json").read_text())
+        assert summary["settings"]["seed"] in finished["summary.json"]
+        assert (out / "curves.csv").is_file()
+    if "compare.json" in finished:
+        report = strict_json((out / "compare.json").read_text())
+        assert report["settings"]["seed"] in finished["compare.json"]
+        assert (out / "compare.csv").is_file()
