@@ -3,7 +3,8 @@ system Chromium driven by Playwright, offline.
 
 A test file that needs Drake says so with a module-level ``pytestmark = pytest.mark.drake`` (all of
 ``tests/systems``, and the analysis tests of the Drake scenario). Without pydrake those files are
-not collected (they import Drake code at module level) and the report header says so once.
+not collected (they import Drake code at module level) and the report header says so once; a
+single test marked ``drake`` in another file is skipped.
 
 The browser is Debian's ``chromium`` (``.ci/run`` installs it); Playwright is pointed at it with
 ``executable_path`` (``playwright install`` would download browsers). Tests that need it are
@@ -55,6 +56,17 @@ def pytest_ignore_collect(collection_path: Path, config: pytest.Config) -> bool 
         _left_out.append(collection_path)
         return True
     return None
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """Without pydrake, a test marked ``drake`` in a file that is not (a Drake test among table
+    tests, e.g. in test_execution.py) is skipped, not failed."""
+    if HAVE_DRAKE:
+        return
+    skip = pytest.mark.skip(reason="needs pydrake (marked drake), which is not installed")
+    for item in items:
+        if item.get_closest_marker("drake") is not None:
+            item.add_marker(skip)
 
 
 def pytest_report_header(config: pytest.Config) -> str | None:
