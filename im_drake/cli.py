@@ -362,7 +362,8 @@ def _learning_options(
 
 OUT_HELP = (
     "output folder; a new run replaces the files an earlier run of this command wrote there "
-    "(curves.csv, summary.json, runs.npz, curves-*.png) and leaves other files alone"
+    "(curves.csv, summary.json, runs.npz, curves-*.png) and leaves other files alone; one command "
+    "at a time per folder, which keeps its checkpoint in --out/.checkpoint"
 )
 
 CHECKPOINT_FOLDER = BOOKKEEPING
