@@ -42,6 +42,7 @@ from pydrake.systems.framework import Context, EventStatus
 
 from im_drake.environment import Outcome
 from im_drake.machine import Machine, Task, load_machine
+from im_drake.publish import write_file
 from systems.environment import DrakeEnvironment
 from systems.puma560 import link_frames_in_world
 from systems.scenario import GrabStrutScenario
@@ -204,11 +205,8 @@ def record_episode(
         replay.append(ReplayEvent(event_id, algorithm, outcome, start, timeline.end()))
     meshcat.StopRecording()
     meshcat.PublishRecording()
-    out = Path(out_path)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    partial = out.with_name(f".{out.name}.partial")  # renamed over out: never half a file
-    partial.write_text(meshcat.StaticHtml(), encoding="utf-8")
-    partial.replace(out)
+    # Written beside out and renamed over it (im_drake.publish.write_file): never half a file.
+    write_file(Path(out_path), meshcat.StaticHtml().encode("utf-8"))
     return replay
 
 

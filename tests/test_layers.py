@@ -113,3 +113,37 @@ def test_an_import_added_back_is_a_circle(module: str, added: str) -> None:
     sources[module] += added
     cycle = import_cycle(import_graph(sources))
     assert cycle is not None and module in cycle
+
+
+def _renames(path: Path) -> list[str]:
+    """The calls in ``path`` that rename a file: ``os.replace``, ``os.rename``, ``shutil.move``,
+    ``<path>.rename(target)`` and ``<path>.replace(target)`` (one argument and no keyword:
+    ``str.replace`` takes two, ``dataclasses.replace`` keywords)."""
+    found = []
+    for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+        if not isinstance(node, ast.Call) or not isinstance(node.func, ast.Attribute):
+            continue
+        owner = node.func.value.id if isinstance(node.func.value, ast.Name) else None
+        name = node.func.attr
+        if (owner, name) in {("os", "replace"), ("os", "rename"), ("shutil", "move")} or (
+            name in ("rename", "replace")
+            and len(node.args) == 1
+            and not node.keywords  # dataclasses.replace(instance, field=...)
+            and owner not in ("os", "re", "dataclasses")
+        ):
+            found.append(f"{path.relative_to(ROOT).as_posix()}:{node.lineno}")
+    return found
+
+
+def test_only_the_publisher_renames_files_into_place() -> None:
+    """One place publishes output (im_drake/publish.py, docs/design.md "Output folders"): no other
+    module renames a file into place."""
+    offenders = [
+        call
+        for package in PACKAGES
+        for path in sorted((ROOT / package).rglob("*.py"))
+        if path != ROOT / "im_drake" / "publish.py"
+        for call in _renames(path)
+    ]
+    assert offenders == []
+    assert _renames(ROOT / "im_drake" / "publish.py")  # the check sees renames
