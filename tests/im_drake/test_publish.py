@@ -145,6 +145,39 @@ def test_a_real_mount_point_and_a_real_full_disk(tmp_path: Path, capsys, small_d
     assert "summary.json" not in listing(full) if full.exists() else True
 
 
+@pytest.fixture
+def writable_in_read_only(tmp_path: Path):
+    """A writable tmpfs mounted inside a read-only one (skipped where mounting is not allowed)."""
+    parent = tmp_path / "ro"
+    if os.geteuid() != 0 or not mounted_tmpfs(parent, "4m"):
+        pytest.skip("cannot mount a tmpfs here")
+    out = parent / "out"
+    try:
+        if not mounted_tmpfs(out, "4m"):
+            pytest.skip("cannot mount a tmpfs here")
+        subprocess.run(["mount", "-o", "remount,ro", str(parent)], check=True)
+        yield out
+    finally:
+        subprocess.run(["umount", "-l", str(out)], check=False)
+        subprocess.run(["umount", "-l", str(parent)], check=False)
+
+
+@pytest.mark.parametrize("command", ["compare", "verify"])
+def test_an_out_writable_inside_a_read_only_parent(
+    tmp_path: Path, capsys, writable_in_read_only: Path, toy: Path, command: str
+) -> None:
+    if command == "verify":
+        pytest.importorskip("stormpy")
+    out = writable_in_read_only
+    with pytest.raises(OSError):
+        (out.parent / "probe").write_text("x")  # the parent is read-only
+    argv = compare(toy, out) if command == "compare" else verify(toy, out)
+    code, _, stderr = run(argv, capsys)
+    assert code == 0, stderr
+    assert {"compare": "compare.json", "verify": "verify.json"}[command] in listing(out)
+    assert ".checkpoint" not in listing(out)
+
+
 # -- row 7: nothing left behind after kill -9 --------------------------------------------------
 
 KILLED_WHILE_WRITING = (
