@@ -376,3 +376,65 @@ def test_an_interrupt_after_the_units_says_what_was_kept(
     monkeypatch.undo()
     code, stdout, stderr = run(learn(toy, out), capsys)
     assert code == 0 and "resumed: 1 finished unit(s)" in stdout, stderr
+
+
+# -- the publisher itself ----------------------------------------------------------------------
+
+
+def test_publish_removes_the_old_mark_first_and_writes_the_new_one_last(
+    tmp_path: Path, monkeypatch
+) -> None:
+    from im_drake.publish import Publisher
+
+    out = tmp_path / "out"
+    out.mkdir()
+    for name, text in (("summary.json", "old"), ("curves-a.png", "old"), ("mine.txt", "user's")):
+        (out / name).write_text(text)
+    (out / "figures").mkdir()
+    (out / "figures" / "old.png").write_text("old")
+    moved: list[str] = []
+    original = os.replace
+
+    def replace(source, target) -> None:
+        moved.append(Path(target).name)
+        assert (Path(target).name == "summary.json") == (moved.count("summary.json") == 1)
+        if Path(target).name != "summary.json":
+            assert not (out / "summary.json").exists()  # never an old mark beside new files
+        original(source, target)
+
+    with Publisher(out) as publisher:
+        scratch = publisher.scratch()
+        assert scratch.parent == out / ".checkpoint"
+        (scratch / "summary.json").write_text("new")
+        (scratch / "curves.csv").write_text("new")
+        (scratch / "figures").mkdir()
+        (scratch / "figures" / "new.png").write_text("new")
+        monkeypatch.setattr("im_drake.publish.os.replace", replace)
+        files = [scratch / "summary.json", scratch / "curves.csv", scratch / "figures"]
+        written = publisher.publish(files, last="summary.json", own=["curves-*.png"])
+        monkeypatch.undo()
+    assert [p.name for p in written][-1] == "summary.json" and moved[-1] == "summary.json"
+    assert listing(out) == ["curves.csv", "figures", "mine.txt", "summary.json"]
+    assert listing(out / "figures") == ["new.png"]
+    assert (out / "summary.json").read_text() == "new"
+
+
+def test_a_failed_publish_leaves_no_mark(tmp_path: Path, monkeypatch) -> None:
+    from im_drake.publish import Publisher, PublishError
+
+    out = tmp_path / "out"
+    original = os.replace
+
+    def full(source, target) -> None:
+        if Path(target).name == "b.txt":
+            raise OSError(errno.ENOSPC, "No space left on device", str(target))
+        original(source, target)
+
+    with pytest.raises(PublishError, match="the disk is full"):
+        with Publisher(out) as publisher:
+            scratch = publisher.scratch()
+            for name in ("a.txt", "b.txt", "mark.json"):
+                (scratch / name).write_text(name)
+            monkeypatch.setattr("im_drake.publish.os.replace", full)
+            publisher.publish([scratch / n for n in ("a.txt", "b.txt", "mark.json")], "mark.json")
+    assert "mark.json" not in listing(out) and ".checkpoint" not in listing(out)
