@@ -8,9 +8,15 @@ from __future__ import annotations
 import argparse
 import os
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from im_drake.cli import execution_options, path_argument, positive_int, seed_int
 from systems.cli import scenario_option
+
+if TYPE_CHECKING:
+    from analysis.monte_carlo import Proportion
+    from im_drake.publish import Publisher
+    from systems.primitives import PrimitiveCase
 
 
 def register(commands: argparse._SubParsersAction) -> None:
@@ -223,7 +229,9 @@ def _primitive(arguments: argparse.Namespace) -> int:
     return 0
 
 
-def _write_primitive(publisher, case, arguments: argparse.Namespace, result) -> Path:
+def _write_primitive(
+    publisher: Publisher, case: PrimitiveCase, arguments: argparse.Namespace, result: Proportion
+) -> Path:
     """``primitive.json`` (the case, its sizes, the result and its Wilson interval) published."""
     import dataclasses
 
