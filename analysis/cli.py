@@ -250,6 +250,11 @@ def _write_primitive(
     return target
 
 
+def _shortened(name: str, width: int = 60) -> str:
+    """``name`` cut to ``width`` characters (ending in "..."), for a figure's title."""
+    return name if len(name) <= width else name[: width - 3] + "..."
+
+
 REPORT_SIZES = {
     True: "The notebooks ran at the small sizes the tests use (`im-drake report --small`): the "
     "numbers show what the report holds, they are not statistically meaningful.",
@@ -511,7 +516,7 @@ def _verify(arguments: argparse.Namespace) -> int:
                 record["prism_learned"] = file_name(state, "-learned.prism")
             records[state] = record
             plot_pareto_front(front, designs, machine.rho, ax)
-            ax.set_title(f"{machine.name}, {state}")
+            ax.set_title(f"{_shortened(machine.name)}, {_shortened(state)}")
         contexts = {e.id: list(e.context_values) for e in machine.events if e.context is not None}
         report = {
             "machine": {
