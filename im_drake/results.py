@@ -154,8 +154,22 @@ class PhaseReport:
         return self.optimum.label == self.learned.label
 
 
+_last_reports: list[tuple[ExperimentResult, list[PhaseReport]]] = []
+"""The reports of the last result asked for (``learn`` asks twice: for summary.json, then for the
+report it prints)."""
+
+
 def phase_reports(result: ExperimentResult) -> list[PhaseReport]:
-    """Per phase: the optimum (from the machine file's reliabilities) vs the learned design."""
+    """Per phase: the optimum (from the machine file's reliabilities) vs the learned design.
+    Computed once per result: asked again for the same result object, the same list."""
+    if _last_reports and _last_reports[0][0] is result:
+        return list(_last_reports[0][1])
+    reports = _phase_reports(result)
+    _last_reports[:] = [(result, reports)]
+    return list(reports)
+
+
+def _phase_reports(result: ExperimentResult) -> list[PhaseReport]:
     machine = result.machine
     reports = []
     for phase in phases(result):

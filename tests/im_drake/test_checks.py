@@ -194,3 +194,20 @@ def test_a_checkpoint_of_another_context_is_refused(tmp_path: Path, capsys, monk
     path.write_text(variants["declared"])
     code, stdout, stderr = run(learn(path, out), capsys)
     assert code == 0 and "resumed: 1 finished unit(s)" in stdout, stderr
+
+
+def test_phase_reports_are_computed_once_per_result(monkeypatch) -> None:
+    from im_drake import results
+
+    machine = load_machine()
+    result = run_experiment(machine, ExperimentSettings.paper(runs=2, iterations=4))
+    calls = []
+    original = results.learned_probabilities
+    monkeypatch.setattr(
+        results, "learned_probabilities", lambda *a: calls.append(1) or original(*a)
+    )
+    first = results.phase_reports(result)
+    assert results.phase_reports(result) == first and len(calls) == 2  # two phases, once each
+    other = run_experiment(machine, ExperimentSettings.paper(runs=2, iterations=4, seed=1))
+    results.phase_reports(other)
+    assert len(calls) == 4
