@@ -8,9 +8,15 @@ from __future__ import annotations
 import argparse
 import os
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from im_drake.cli import execution_options, path_argument, positive_int, seed_int
 from systems.cli import scenario_option
+
+if TYPE_CHECKING:
+    from analysis.monte_carlo import Proportion
+    from im_drake.publish import Publisher
+    from systems.primitives import PrimitiveCase
 
 
 def register(commands: argparse._SubParsersAction) -> None:
@@ -258,7 +264,9 @@ def _primitive(arguments: argparse.Namespace) -> int:
     return 0
 
 
-def _write_primitive(publisher, case, arguments: argparse.Namespace, result) -> Path:
+def _write_primitive(
+    publisher: Publisher, case: PrimitiveCase, arguments: argparse.Namespace, result: Proportion
+) -> Path:
     """``primitive.json`` (the case, its sizes, the result and its Wilson interval) published."""
     import dataclasses
 
@@ -326,6 +334,11 @@ def _reactor_primitive(arguments: argparse.Namespace) -> int:
         f"mean measured error ({spec.error_unit}): {result.mean_error:.4g}; faults: {result.faults}"
     )
     return 0
+
+
+def _shortened(name: str, width: int = 60) -> str:
+    """``name`` cut to ``width`` characters (ending in "..."), for a figure's title."""
+    return name if len(name) <= width else name[: width - 3] + "..."
 
 
 REPORT_SIZES = {
@@ -612,7 +625,7 @@ def _verify(arguments: argparse.Namespace) -> int:
                 record["prism_learned"] = file_name(state, "-learned.prism")
             records[state] = record
             plot_pareto_front(front, designs, machine.rho, ax)
-            ax.set_title(f"{machine.name}, {state}")
+            ax.set_title(f"{_shortened(machine.name)}, {_shortened(state)}")
         contexts = {e.id: list(e.context_values) for e in machine.events if e.context is not None}
         report = {
             "machine": {
