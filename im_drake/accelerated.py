@@ -211,16 +211,17 @@ def _rate_rows(
     weighted_cost,
     event_r,
     event_c,
-    run,
+    runs,
     prefix_r,
     prefix_c,
     out,
 ):
-    """The J of every design row in run ``run`` (as :meth:`Hierarchy.decide`: the occurrences'
-    R multiplied and C added in task order from 1 and 0, ``(1 - R) + C``), each row's product
-    and sum continued from the leading positions it shares with the row rated before it (the
-    same numbers in the same order)."""
+    """The J of every design row ``out[row, i]`` in run ``runs[i]`` (as
+    :meth:`Hierarchy.decide`: the occurrences' R multiplied and C added in task order from 1 and
+    0, ``(1 - R) + C``), each row's product and sum continued from the leading positions it
+    shares with the row rated before it (the same numbers in the same order)."""
     length = row_automaton.shape[1]
+    n = runs.shape[0]
     for i in range(row_order.shape[0]):
         row = row_order[i]
         end = row_shared[i]
@@ -230,16 +231,21 @@ def _rate_rows(
                 break
             fixed = row_fixed[row, position]
             if fixed >= 0:
-                prefix_r[position + 1] = prefix_r[position] * estimate[k, fixed, run]
-                prefix_c[position + 1] = prefix_c[position] + weighted_cost[k, fixed]
+                c = weighted_cost[k, fixed]
+                for m in range(n):
+                    prefix_r[position + 1, m] = prefix_r[position, m] * estimate[k, fixed, runs[m]]
+                    prefix_c[position + 1, m] = prefix_c[position, m] + c
             else:
-                prefix_r[position + 1] = prefix_r[position] * event_r[k, run]
-                prefix_c[position + 1] = prefix_c[position] + event_c[k, run]
+                for m in range(n):
+                    run = runs[m]
+                    prefix_r[position + 1, m] = prefix_r[position, m] * event_r[k, run]
+                    prefix_c[position + 1, m] = prefix_c[position, m] + event_c[k, run]
             end = position + 1
         if end == row_shared[i]:  # the row ends within the shared prefix
             while end > 0 and row_automaton[row, end - 1] < 0:
                 end -= 1
-        out[row] = (1.0 - prefix_r[end]) + prefix_c[end]
+        for m in range(n):
+            out[row, m] = (1.0 - prefix_r[end, m]) + prefix_c[end, m]
 
 
 @_compile
@@ -304,12 +310,10 @@ def _iteration(
     event_r = np.empty((n_automata, runs))
     event_c = np.empty((n_automata, runs))
     cost = np.empty(n_slots)
-    served = np.zeros(n_automata, dtype=np.int64)
     n_rows = row_automaton.shape[0]
-    row_cost = np.empty(n_rows)
-    task_cost = np.empty(n_tasks)
-    prefix_r = np.ones(length + 1)  # a row's product and sum up to each position
-    prefix_c = np.zeros(length + 1)
+    task_cost = np.empty(runs)
+    prefix_r = np.ones((length + 1, runs))  # a row's product and sum up to each position
+    prefix_c = np.zeros((length + 1, runs))
 
     # Step 1: the task, by inverse CDF over the tasks' derivation probabilities (a task's product
     # continues the previous task's over the steps they share: the same products).
@@ -349,19 +353,25 @@ def _iteration(
         if remaining == 0:
             break
 
-    for run in range(runs):
-        task = tasks[run]
-        # Step 2: the occurrences in task order.
-        served[:] = 0
-        for position in range(length):
+    # Step 2: the occurrences in task order, position by position over the runs (each run's
+    # numbers are its own: the same as run after run); a deciding automaton's algorithms are
+    # rated by the design rows, for every run that executed one at this position at once.
+    served = np.zeros((n_automata, runs), dtype=np.int64)
+    waiting = np.empty(runs, dtype=np.int64)  # the runs whose deciding automaton waits
+    waiting_automaton = np.empty(runs, dtype=np.int64)
+    rated = np.empty((n_rows, runs))
+    for position in range(length):
+        n_waiting = 0
+        for run in range(runs):
+            task = tasks[run]
             if automata[task, position] < 0:
-                break
+                continue
             source = source_position[task, position]
             k = automaton_of[task, position, slots[source, run] if source >= 0 else 0]
             row = draw_row[k]
-            choice = np.float64(draws[1 + 2 * served[k], row, run])
-            outcome = np.float64(draws[2 + 2 * served[k], row, run])
-            served[k] += 1
+            choice = np.float64(draws[1 + 2 * served[k, run], row, run])
+            outcome = np.float64(draws[2 + 2 * served[k, run], row, run])
+            served[k, run] += 1
             size = sizes[k]
             chosen = 0
             running = 0.0
@@ -379,51 +389,62 @@ def _iteration(
                 estimate[k, chosen, run] + (z - estimate[k, chosen, run]) / updated
             )
             observations[k, chosen, run] += 1.0
+            if deciding[k]:
+                waiting[n_waiting] = run
+                waiting_automaton[n_waiting] = k
+                n_waiting += 1
+                continue
             for j in range(size):
                 cost[j] = cost_offset[k, j] - estimate[k, j, run]
-            if deciding[k]:  # each algorithm by the best design through it
-                _automaton_values(
-                    probability, estimate, weighted_cost, sizes, expected, event_r, event_c, run
-                )
-                _rate_rows(row_automaton, row_fixed, row_order, row_shared, estimate,
-                           weighted_cost, event_r, event_c, run, prefix_r, prefix_c,
-                           row_cost)  # fmt: skip
-                for g in range(group_first[k], group_end[k]):
-                    least = np.inf
-                    for entry in range(group_start[g], group_stop[g]):
-                        least = min(least, row_cost[pair_rows[entry]])
-                    cost[group_slot[g]] = least
-                for j in range(size):  # a slot no row fixes: its own J (1 - R + rho C)
-                    fixed = False
-                    for g in range(group_first[k], group_end[k]):
-                        fixed = fixed or group_slot[g] == j
-                    if not fixed:
-                        cost[j] = (1.0 - estimate[k, j, run]) + weighted_cost[k, j]
+            _reinforce(probability, updates, cost, size, k, run, gain)
+        if n_waiting == 0:
+            continue
+        # each algorithm of a deciding automaton by the best design through it
+        for i in range(n_waiting):
+            _automaton_values(
+                probability, estimate, weighted_cost, sizes, expected, event_r, event_c, waiting[i]
+            )
+        _rate_rows(row_automaton, row_fixed, row_order, row_shared, estimate, weighted_cost,
+                   event_r, event_c, waiting[:n_waiting], prefix_r, prefix_c, rated)  # fmt: skip
+        for i in range(n_waiting):
+            run, k = waiting[i], waiting_automaton[i]
+            size = sizes[k]
+            for j in range(size):  # a slot no row fixes: its own J (1 - R + rho C)
+                cost[j] = (1.0 - estimate[k, j, run]) + weighted_cost[k, j]
+            for g in range(group_first[k], group_end[k]):
+                least = np.inf
+                for entry in range(group_start[g], group_stop[g]):
+                    least = min(least, rated[pair_rows[entry], i])
+                cost[group_slot[g]] = least
             _reinforce(probability, updates, cost, size, k, run, gain)
 
-        # Step 3 (propagation): each automaton's R and C, from the estimates after step 2.
+    # Step 3 (propagation): each automaton's R and C, from the estimates after step 2.
+    for run in range(runs):
         _automaton_values(
             probability, estimate, weighted_cost, sizes, expected, event_r, event_c, run
         )
-        if decides:  # every design row rated; a task's J the least of its rows', a production's
-            _rate_rows(row_automaton, row_fixed, row_order, row_shared, estimate, weighted_cost,
-                       event_r, event_c, run, prefix_r, prefix_c, row_cost)  # fmt: skip
-            for d in range(n_tasks):
+    if decides:  # every design row rated; a task's J the least of its rows', a production's
+        everyone = np.arange(runs)
+        _rate_rows(row_automaton, row_fixed, row_order, row_shared, estimate, weighted_cost,
+                   event_r, event_c, everyone, prefix_r, prefix_c, rated)  # fmt: skip
+        for c in range(n_sets):
+            for j in range(n_members):
+                for run in range(runs):
+                    production_cost[c, j, run] = np.inf
+        for d in range(n_tasks):
+            for run in range(runs):
                 least = np.inf
                 for b in range(task_rows.shape[1]):
                     row = task_rows[d, b]
                     if row < 0:
                         break
-                    least = min(least, row_cost[row])
-                task_cost[d] = least
-            for c in range(n_sets):
-                for j in range(n_members):
-                    production_cost[c, j, run] = np.inf
-            for d in range(n_tasks):
-                for k in range(task_steps[d]):
-                    p = task_productions[d, k]
-                    c, j = production_set[p], production_slot[p]
-                    production_cost[c, j, run] = min(production_cost[c, j, run], task_cost[d])
+                    least = min(least, rated[row, run])
+                task_cost[run] = least
+            for k in range(task_steps[d]):
+                p = task_productions[d, k]
+                c, j = production_set[p], production_slot[p]
+                for run in range(runs):
+                    production_cost[c, j, run] = min(production_cost[c, j, run], task_cost[run])
 
     # Step 3 without deciding positions: each task's J; a production's J is the least J of the
     # tasks through it: the tasks below one step of the derivations are consecutive, so each
