@@ -382,16 +382,18 @@ def optimal_design(
     in file order within :data:`TIE_TOLERANCE` of the least J, with the algorithms its search
     found (among designs of one task tied in J, the programme's may differ from the file-order
     rule)."""
+    if per not in ("event", "occurrence"):
+        raise ValueError(f"per must be 'event' or 'occurrence', got {per!r}")
     reliabilities = conditional_reliabilities(machine, state, source)
     weight = machine.rho if rho is None else rho
     if per == "event":
         return _decided_optimum(machine, reliabilities, weight)
     scoring = _Scoring(machine, reliabilities)
-    sizes = _unit_sizes(machine, per)
+    sizes = _unit_sizes(machine, "occurrence")
     counts = _task_design_counts(sizes)
     if sum(counts) <= ENUMERATION_LIMIT:
-        return scoring.first_least(sizes, counts, per, weight)
-    return scoring.best_over_tasks(per, weight)
+        return scoring.first_least(sizes, counts, weight)
+    return scoring.best_over_tasks(weight)
 
 
 def _decided_optimum(
@@ -479,10 +481,11 @@ class _Scoring:
         return reliability, cost
 
     def _designs(
-        self, designs: np.ndarray, sizes: np.ndarray, offsets: np.ndarray, per: Per
+        self, designs: np.ndarray, sizes: np.ndarray, offsets: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray]:
-        """Task and slots ``[design, position]`` of the designs numbered ``designs`` in file order
-        (tasks in order, then assignments as :func:`_assignments` lists them)."""
+        """Task and slots ``[design, position]`` of the designs (an algorithm per occurrence)
+        numbered ``designs`` in file order (tasks in order, then assignments as
+        :func:`_assignments` lists them)."""
         tasks = np.searchsorted(offsets, designs, side="right") - 1
         local = designs - offsets[tasks]
         row_sizes = sizes[tasks]
@@ -490,12 +493,9 @@ class _Scoring:
         strides = np.concatenate([strides[:, 1:], np.ones((len(tasks), 1), np.int64)], axis=1)
         choice = (local[:, None] // strides) % row_sizes
         events = self.table.events[tasks]
-        if per == "event":
-            first = self.table.first_position[tasks]
-            choice = np.take_along_axis(choice, np.maximum(first, 0), axis=1)
         return tasks, np.where(events >= 0, choice, -1)
 
-    def first_least(self, sizes: np.ndarray, counts: list[int], per: Per, rho: float) -> Design:
+    def first_least(self, sizes: np.ndarray, counts: list[int], rho: float) -> Design:
         """The first design in file order within :data:`TIE_TOLERANCE` of the least J: the
         enumeration's optimum, every design scored in numpy (J to rounding of the cost sum, the
         designs near the least then re-scored with the exact sum)."""
@@ -506,13 +506,13 @@ class _Scoring:
         for first in range(0, total, step):
             numbers = np.arange(first, min(total, first + step))
             reliability[numbers], cost[numbers] = self.score(
-                *self._designs(numbers, sizes, offsets[:-1], per)
+                *self._designs(numbers, sizes, offsets[:-1])
             )
         objective = 1.0 - reliability + rho * cost
         # a bound on the rounding of the cost sum (<= `width` additions of non-negative terms)
         slack = 2 * TIE_TOLERANCE + 4 * width * np.finfo(float).eps * (1.0 + rho * cost.max())
         near = np.flatnonzero(objective <= objective.min() + slack)
-        tasks, slots = self._designs(near, sizes, offsets[:-1], per)
+        tasks, slots = self._designs(near, sizes, offsets[:-1])
         rows = self.start[np.maximum(self.table.events[tasks], 0)] + np.maximum(slots, 0)
         exact = [
             1.0 - r + rho * math.fsum(self.cost[row][:n])
@@ -532,7 +532,7 @@ class _Scoring:
         )
         return _score(machine, resolved, names, self.reliabilities, rho)
 
-    def best_over_tasks(self, per: Per, rho: float) -> Design:
+    def best_over_tasks(self, rho: float) -> Design:
         """The optimum without listing designs (see :func:`optimal_design`)."""
         machine, table = self.machine, self.table
         events = table.events
@@ -566,7 +566,7 @@ class _Scoring:
             if bound[task] > least + TIE_TOLERANCE:
                 break
             searched[int(task)] = found = _best_in_task(
-                machine, tasks[task], self.reliabilities, rho, per
+                machine, tasks[task], self.reliabilities, rho
             )
             objective[task] = found.objective
             least = min(least, found.objective)
@@ -585,23 +585,15 @@ def _best_in_task(
     task: Task,
     reliabilities: Mapping[tuple[str, str, str], float],
     rho: float,
-    per: Per,
 ) -> Design:
-    """The least-J design of one task without listing its designs.
+    """The least-J design of one task, an algorithm per occurrence, without listing its designs.
 
-    The units (events, or occurrences with ``per="occurrence"``) that are sources of a context
-    are branched on; given them, every other unit's reliability and cost are fixed per algorithm
-    and independent, so the (R, C) pairs are combined unit by unit keeping only the Pareto front
-    (no pair with less C and more R), whose least ``1 - R + rho C`` is the optimum.
+    The occurrences of context sources are branched on; given them, every other occurrence's
+    reliability and cost are fixed per algorithm and independent, so the (R, C) pairs are
+    combined occurrence by occurrence keeping only the Pareto front (no pair with less C and more
+    R), whose least ``1 - R + rho C`` is the optimum.
     """
-    positions = range(len(task.events))
-    if per == "occurrence":
-        units = [[p] for p in positions]
-    else:
-        first: dict[str, list[int]] = {}
-        for p in positions:
-            first.setdefault(task.events[p], []).append(p)
-        units = list(first.values())
+    units = [[p] for p in range(len(task.events))]
     sources = {
         source
         for e in task.events

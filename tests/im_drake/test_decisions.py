@@ -412,3 +412,8 @@ def test_learns_summary_records_the_designs_the_runs_recommend() -> None:
         assert summary(result)["recommended"] == {"shared": counts[spec]}
     assert next(iter(counts["klucb"])) == "sense(B) filter(free)"
     assert next(iter(counts["klucb:local=1"])) == "sense(A) filter(paid)"
+
+
+def test_optimal_design_names_an_unknown_reading() -> None:
+    with pytest.raises(ValueError, match="per must be 'event' or 'occurrence'"):
+        optimal_design(parse_machine(COUPLED), 0, per="task")  # type: ignore[arg-type]
