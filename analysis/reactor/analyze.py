@@ -12,8 +12,6 @@ from __future__ import annotations
 
 import argparse
 import csv
-import os
-import shutil
 
 from analysis.agreement import agreement_rows, family_verdict, markdown_table, write_csv
 from analysis.grab_strut import learned_reliabilities
@@ -22,10 +20,10 @@ from analysis.reactor.measure import case_key, measured_reliabilities, reliabili
 from analysis.reactor.models import LEFT_OUT, MODELLED_EVENTS, model_predictions
 from analysis.reactor.table import write_table_machine
 from analysis.storm import storm_optimum
-from im_drake.checkpoint import OUTPUT
 from im_drake.cli import backend, check_output_file, check_output_folder, checkpoint, print_resumed
 from im_drake.design import optimal_designs
 from im_drake.machine import Machine
+from im_drake.publish import Publisher
 from im_drake.results import strict_json
 from systems.reactor.primitive_specs import STATE_NAMES
 from systems.reactor.primitives import all_cases
@@ -41,95 +39,93 @@ def analyze(arguments: argparse.Namespace, machine: Machine) -> int:
     check_output_folder(arguments.out)
     if arguments.table is not None:
         check_output_file(arguments.table, "--table")
-    kept = checkpoint(arguments, arguments.out)
-    cases = all_cases()
-    measured = measured_reliabilities(
-        cases,
-        arguments.episodes,
-        arguments.seed,
-        progress=not arguments.no_progress,
-        backend=backend(arguments),
-        checkpoint=kept,
-    )
-    modelled = [key for key in measured if key[0] in MODELLED_EVENTS]
-    models = model_predictions(modelled)
-    rows = agreement_rows(models, {key: measured[key] for key in modelled}, learned)
-    estimates = {key: p.estimate for key, p in measured.items()}
-    points = {**estimates, **{key: m.point for key, m in models.items()}}
-    sources = {"model": points, "monte_carlo": estimates}
-    optimum: dict[str, dict] = {}
-    for name, values in sources.items():
-        designs = optimal_designs(machine, reliability_table(values, machine))
-        optimum[name] = {
-            state: {"design": d.label, "J": d.objective, "R": d.reliability}
-            for state, d in designs.items()
-        }
-    scratch = kept.folder / OUTPUT
-    shutil.rmtree(scratch, ignore_errors=True)
-    scratch.mkdir(parents=True)
-    write_csv(rows, scratch / "agreement.csv")
-    verdict = family_verdict(rows)
-    left_out = "\n".join(f"- {item}" for item in LEFT_OUT)
-    table = markdown_table(rows)
-    (scratch / "agreement.md").write_text(
-        f"{table}\n\nWhat the linear model leaves out:\n\n{left_out}\n", encoding="utf-8"
-    )
-    with (scratch / "measured.csv").open("w", newline="", encoding="utf-8") as handle:
-        writer = csv.writer(handle)
-        writer.writerow(
-            [
-                "event",
-                "algorithm",
-                "state",
-                "condition",
-                "successes",
-                "trials",
-                "estimate",
-                "low",
-                "high",
-                "mean_error",
-                "faults",
-            ]
+    with Publisher(arguments.out) as publisher:
+        kept = checkpoint(arguments, arguments.out)
+        publisher.keep(kept)
+        cases = all_cases()
+        measured = measured_reliabilities(
+            cases,
+            arguments.episodes,
+            arguments.seed,
+            progress=not arguments.no_progress,
+            backend=backend(arguments),
+            checkpoint=kept,
         )
-        for case in cases:
-            p = measured[case_key(case)]
+        modelled = [key for key in measured if key[0] in MODELLED_EVENTS]
+        models = model_predictions(modelled)
+        rows = agreement_rows(models, {key: measured[key] for key in modelled}, learned)
+        estimates = {key: p.estimate for key, p in measured.items()}
+        points = {**estimates, **{key: m.point for key, m in models.items()}}
+        sources = {"model": points, "monte_carlo": estimates}
+        optimum: dict[str, dict] = {}
+        for name, values in sources.items():
+            designs = optimal_designs(machine, reliability_table(values, machine))
+            optimum[name] = {
+                state: {"design": d.label, "J": d.objective, "R": d.reliability}
+                for state, d in designs.items()
+            }
+        scratch = publisher.scratch()
+        write_csv(rows, scratch / "agreement.csv")
+        verdict = family_verdict(rows)
+        left_out = "\n".join(f"- {item}" for item in LEFT_OUT)
+        table = markdown_table(rows)
+        (scratch / "agreement.md").write_text(
+            f"{table}\n\nWhat the linear model leaves out:\n\n{left_out}\n", encoding="utf-8"
+        )
+        with (scratch / "measured.csv").open("w", newline="", encoding="utf-8") as handle:
+            writer = csv.writer(handle)
             writer.writerow(
                 [
-                    *case_key(case),
-                    p.successes,
-                    p.trials,
-                    p.estimate,
-                    *p.interval(),
-                    p.mean_error,
-                    p.faults,
+                    "event",
+                    "algorithm",
+                    "state",
+                    "condition",
+                    "successes",
+                    "trials",
+                    "estimate",
+                    "low",
+                    "high",
+                    "mean_error",
+                    "faults",
                 ]
             )
-    written = ["agreement.csv", "agreement.md", "measured.csv", "optimum.json"]
-    mc_table = reliability_table(estimates, machine)
-    optimum["storm_monte_carlo"] = {}
-    for index, state in enumerate(machine.states):
-        name = f"{machine.name}-{state}.prism"
-        write_prism(scratch / name, machine, index, mc_table)
-        written.append(name)
-        storm = storm_optimum(machine, index, mc_table)
-        optimum["storm_monte_carlo"][state] = {
-            "design": storm.design.label,
-            "J": storm.value,
-            "R": storm.design.reliability,
+            for case in cases:
+                p = measured[case_key(case)]
+                writer.writerow(
+                    [
+                        *case_key(case),
+                        p.successes,
+                        p.trials,
+                        p.estimate,
+                        *p.interval(),
+                        p.mean_error,
+                        p.faults,
+                    ]
+                )
+        written = ["agreement.csv", "agreement.md", "measured.csv", "optimum.json"]
+        mc_table = reliability_table(estimates, machine)
+        optimum["storm_monte_carlo"] = {}
+        for index, state in enumerate(machine.states):
+            name = f"{machine.name}-{state}.prism"
+            write_prism(scratch / name, machine, index, mc_table)
+            written.append(name)
+            storm = storm_optimum(machine, index, mc_table)
+            optimum["storm_monte_carlo"][state] = {
+                "design": storm.design.label,
+                "J": storm.value,
+                "R": storm.design.reliability,
+            }
+        optimum["verdict"] = {
+            "rows": verdict.rows,
+            "disagreeing": verdict.disagreeing,
+            "bounds_failing": verdict.bounds_failing,
+            "chi_square_p_value": verdict.chi_square_p_value,
         }
-    optimum["verdict"] = {
-        "rows": verdict.rows,
-        "disagreeing": verdict.disagreeing,
-        "bounds_failing": verdict.bounds_failing,
-        "chi_square_p_value": verdict.chi_square_p_value,
-    }
-    (scratch / "optimum.json").write_text(strict_json(optimum) + "\n", encoding="utf-8")
-    (arguments.out / "optimum.json").unlink(missing_ok=True)
-    for name in sorted(written, key=lambda name: name == "optimum.json"):
-        os.replace(scratch / name, arguments.out / name)
-    if arguments.table is not None:
-        write_table_machine(arguments.table, measured, arguments.episodes, arguments.seed)
-    kept.remove()
+        (scratch / "optimum.json").write_text(strict_json(optimum) + "\n", encoding="utf-8")
+        publisher.publish([scratch / name for name in written], last="optimum.json")
+        if arguments.table is not None:
+            write_table_machine(arguments.table, measured, arguments.episodes, arguments.seed)
+        kept.remove()
     print_resumed(kept)
     print(table)
     print(f"\n{sum(r.agrees for r in rows)}/{len(rows)} rows agree")
