@@ -423,8 +423,7 @@ def _analyze_grab_strut(arguments: argparse.Namespace) -> int:
         optima,
         read_monte_carlo_cache,
     )
-    from analysis.prism import write_prism
-    from analysis.storm import storm_optimum
+    from analysis.storm import storm_optima_kept
     from im_drake.cli import (
         backend,
         check_output_file,
@@ -482,18 +481,8 @@ def _analyze_grab_strut(arguments: argparse.Namespace) -> int:
         }
         # Storm on the Monte Carlo table, grasps conditional on the pose source; the MDPs kept.
         table_mc = conditional_table({k: p.estimate for k, p in measured.items()}, machine)
-        optimum["storm_monte_carlo"] = {}
-        written = ["agreement.csv", "agreement.md", "optimum.json"]
-        for index, state in enumerate(machine.states):
-            name = f"{machine.name}-{state}.prism"
-            write_prism(scratch / name, machine, index, table_mc)
-            written.append(name)
-            storm = storm_optimum(machine, index, table_mc)
-            optimum["storm_monte_carlo"][state] = {
-                "design": storm.design.label,
-                "J": storm.value,
-                "R": storm.design.reliability,
-            }
+        models, optimum["storm_monte_carlo"] = storm_optima_kept(machine, table_mc, scratch)
+        written = ["agreement.csv", "agreement.md", "optimum.json", *models]
         (scratch / "optimum.json").write_text(strict_json(optimum) + "\n", encoding="utf-8")
         # An earlier run's optimum.json goes first: killed while the files move in, the folder holds
         # no optimum.json beside the checkpoint that resumes it, never one beside other files.

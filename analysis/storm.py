@@ -23,7 +23,7 @@ from typing import Any
 import stormpy
 
 from analysis.learned import Learned, as_learned, most_probable_design
-from analysis.prism import RUN, Encoding, check_rho, dtmc_text, mdp_text
+from analysis.prism import RUN, Encoding, check_rho, dtmc_text, mdp_text, write_prism
 from im_drake.design import (
     TIE_TOLERANCE,
     Design,
@@ -144,6 +144,26 @@ def storm_optimum(
         machine, state_index, source, weight, encoding, model, result.get_scheduler()
     )
     return StormOptimum(value, design, model.nr_states, model.nr_transitions, seconds)
+
+
+def storm_optima_kept(
+    machine: Machine, source: ReliabilitySource, folder: Path
+) -> tuple[list[str], dict[str, dict[str, Any]]]:
+    """Storm's optimum of every state on ``source``, each state's MDP kept in ``folder`` as
+    ``<machine>-<state>.prism``: the files' names and, per state, the design, J and R (what
+    ``analyze`` writes into ``optimum.json``)."""
+    names, optima = [], {}
+    for index, state in enumerate(machine.states):
+        name = f"{machine.name}-{state}.prism"
+        write_prism(folder / name, machine, index, source)
+        names.append(name)
+        storm = storm_optimum(machine, index, source)
+        optima[state] = {
+            "design": storm.design.label,
+            "J": storm.value,
+            "R": storm.design.reliability,
+        }
+    return names, optima
 
 
 @dataclass(frozen=True)

@@ -15,11 +15,10 @@ import csv
 
 from analysis.agreement import agreement_rows, family_verdict, markdown_table, write_csv
 from analysis.grab_strut import learned_reliabilities
-from analysis.prism import write_prism
 from analysis.reactor.measure import case_key, measured_reliabilities, reliability_table
 from analysis.reactor.models import LEFT_OUT, MODELLED_EVENTS, model_predictions
 from analysis.reactor.table import write_table_machine
-from analysis.storm import storm_optimum
+from analysis.storm import storm_optima_kept
 from im_drake.cli import backend, check_output_file, check_output_folder, checkpoint, print_resumed
 from im_drake.design import optimal_designs
 from im_drake.machine import Machine
@@ -102,19 +101,9 @@ def analyze(arguments: argparse.Namespace, machine: Machine) -> int:
                         p.faults,
                     ]
                 )
-        written = ["agreement.csv", "agreement.md", "measured.csv", "optimum.json"]
         mc_table = reliability_table(estimates, machine)
-        optimum["storm_monte_carlo"] = {}
-        for index, state in enumerate(machine.states):
-            name = f"{machine.name}-{state}.prism"
-            write_prism(scratch / name, machine, index, mc_table)
-            written.append(name)
-            storm = storm_optimum(machine, index, mc_table)
-            optimum["storm_monte_carlo"][state] = {
-                "design": storm.design.label,
-                "J": storm.value,
-                "R": storm.design.reliability,
-            }
+        models, optimum["storm_monte_carlo"] = storm_optima_kept(machine, mc_table, scratch)
+        written = ["agreement.csv", "agreement.md", "measured.csv", "optimum.json", *models]
         optimum["verdict"] = {
             "rows": verdict.rows,
             "disagreeing": verdict.disagreeing,
