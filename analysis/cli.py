@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import argparse
 import os
+from importlib import import_module
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -14,9 +15,7 @@ from im_drake.cli import execution_options, path_argument, positive_int, seed_in
 from systems.cli import scenario_option
 
 if TYPE_CHECKING:
-    from analysis.monte_carlo import Proportion
-    from im_drake.publish import Publisher
-    from systems.primitives import PrimitiveCase
+    from im_drake.machine import Machine
 
 
 def register(commands: argparse._SubParsersAction) -> None:
@@ -194,148 +193,6 @@ def register(commands: argparse._SubParsersAction) -> None:
     verify.set_defaults(handler=_verify)
 
 
-def _primitive(arguments: argparse.Namespace) -> int:
-    import contextlib
-    import functools
-
-    if arguments.machine is not None:
-        from im_drake.machine import load_machine as load
-        from systems.environment import case_study_of
-
-        if case_study_of(load(arguments.machine)).name == "reactor":
-            return _reactor_primitive(arguments)
-    if arguments.condition is not None:
-        raise ValueError("--condition applies to the reactor (--machine reactor-drake)")
-
-    from analysis.monte_carlo import monte_carlo
-    from im_drake.cli import backend, check_output_folder, checkpoint, print_resumed
-    from im_drake.machine import MachineError
-    from im_drake.publish import Publisher
-    from systems.cli import lights_state, scenario_from
-    from systems.primitive_specs import GRASP_EVENTS, POSE_SOURCES, STATE_NAMES
-    from systems.primitives import PrimitiveCase, PrimitiveTrials
-
-    lights = lights_state(arguments.state)
-    source = arguments.pose_source
-    if source is not None and source not in POSE_SOURCES:
-        raise MachineError(
-            f"--pose-source: unknown pose source {source!r} ({', '.join(POSE_SOURCES)})"
-        )
-    if arguments.event in GRASP_EVENTS:
-        source = source or "M0"
-    elif source is not None:
-        raise MachineError(
-            f"--pose-source applies to grasps ({', '.join(GRASP_EVENTS)}), not {arguments.event}"
-        )
-    case = PrimitiveCase(arguments.event, arguments.algorithm, lights, source or "")
-    scenario = scenario_from(arguments)
-    kept = None
-    publisher = contextlib.nullcontext()
-    if arguments.out is not None:
-        check_output_folder(arguments.out)
-        publisher = Publisher(arguments.out)
-    with publisher:
-        if arguments.out is not None:
-            kept = checkpoint(arguments, arguments.out, {"scenario": repr(scenario)})
-            publisher.keep(kept)
-        result = monte_carlo(
-            functools.partial(PrimitiveTrials, scenario),
-            [case],
-            arguments.episodes,
-            arguments.seed,
-            backend=backend(arguments),
-            progress=not arguments.no_progress,
-            checkpoint=kept,
-        )[case]
-        if kept is not None:
-            target = _write_primitive(publisher, case, arguments, result)
-            kept.remove()
-    low, high = result.interval()
-    condition = f", pose from {case.pose_source}" if case.pose_source else ""
-    state = STATE_NAMES[lights]
-    print(
-        f"{case.event} {case.algorithm} ({state}{condition}): R = {result.estimate:.3f}  "
-        f"95% Wilson [{low:.3f}, {high:.3f}]  ({result.successes}/{result.trials} episodes)"
-    )
-    print(f"mean measured error: {result.mean_error:.4g}; faults: {result.faults}")
-    if kept is not None:
-        print_resumed(kept)
-        print(f"wrote {target}")
-    return 0
-
-
-def _write_primitive(
-    publisher: Publisher, case: PrimitiveCase, arguments: argparse.Namespace, result: Proportion
-) -> Path:
-    """``primitive.json`` (the case, its sizes, the result and its Wilson interval) published."""
-    import dataclasses
-
-    from im_drake.results import strict_json
-
-    record = {
-        "case": dataclasses.asdict(case),
-        "episodes": arguments.episodes,
-        "seed": arguments.seed,
-        "result": dataclasses.asdict(result),
-        "interval": list(result.interval()),
-    }
-    path = publisher.scratch() / "primitive.json"
-    path.write_text(strict_json(record) + "\n", encoding="utf-8")
-    (target,) = publisher.publish([path], last="primitive.json")
-    return target
-
-
-def _reactor_primitive(arguments: argparse.Namespace) -> int:
-    """``primitive`` for the reactor: one case's Monte Carlo with its Wilson interval."""
-    import functools
-
-    from analysis.monte_carlo import monte_carlo
-    from im_drake.cli import backend
-    from im_drake.machine import MachineError
-    from systems.reactor.primitive_specs import SPEC_OF, STATE_NAMES
-    from systems.reactor.primitives import ReactorCase, ReactorTrials
-    from systems.reactor.scenario import load_scenario
-
-    if arguments.out is not None or arguments.pose_source is not None:
-        raise MachineError("--out and --pose-source apply to Grab-Strut's primitives")
-    text = arguments.state
-    names = {
-        **{str(i): i for i in range(len(STATE_NAMES))},
-        **{n: i for i, n in enumerate(STATE_NAMES)},
-    }
-    if text not in names:
-        raise MachineError(f"--state: unknown reactor state {text!r} ({', '.join(STATE_NAMES)})")
-    spec = SPEC_OF.get(arguments.event)
-    if spec is None:
-        raise MachineError(f"unknown reactor event {arguments.event!r} ({', '.join(SPEC_OF)})")
-    if spec.condition is None:
-        raise MachineError(f"{arguments.event} has no spec of its own: nothing to measure")
-    condition = arguments.condition or spec.condition.names[0]
-    try:
-        case = ReactorCase(arguments.event, arguments.algorithm, names[text], condition)
-    except ValueError as error:
-        raise MachineError(str(error)) from None
-    scenario = None if arguments.scenario is None else load_scenario(arguments.scenario)
-    result = monte_carlo(
-        functools.partial(ReactorTrials, scenario),
-        [case],
-        arguments.episodes,
-        arguments.seed,
-        backend=backend(arguments),
-        progress=not arguments.no_progress,
-    )[case]
-    low, high = result.interval()
-    print(
-        f"{case.event} {case.algorithm} ({STATE_NAMES[case.state]}, {spec.condition.name} "
-        f"{condition}): R = {result.estimate:.3f}  95% Wilson [{low:.3f}, {high:.3f}]  "
-        f"({result.successes}/{result.trials} episodes)"
-    )
-    print(
-        f"mean measured error ({spec.error_unit}): {result.mean_error:.4g}; faults: {result.faults}"
-    )
-    return 0
-
-
 def _shortened(name: str, width: int = 60) -> str:
     """``name`` cut to ``width`` characters (ending in "..."), for a figure's title."""
     return name if len(name) <= width else name[: width - 3] + "..."
@@ -390,120 +247,26 @@ def _report(arguments: argparse.Namespace) -> int:
     return 0
 
 
-ANALYSES = {"reactor": "analysis.reactor.analyze"}
-"""The analysis of each case study other than Grab-Strut's (below), by case-study name: a module
-with ``analyze(arguments, machine) -> int``."""
+def _case_study(arguments: argparse.Namespace) -> tuple[str, Machine]:
+    """The package of ``--machine``'s case study (:func:`systems.environment.case_study_of`; the
+    default machine is Grab-Strut's) and the machine."""
+    from im_drake.machine import load_machine
+    from systems.environment import case_study_of
+
+    machine = load_machine("grab-strut-drake" if arguments.machine is None else arguments.machine)
+    return case_study_of(machine).package, machine
+
+
+def _primitive(arguments: argparse.Namespace) -> int:
+    """``primitive``: the case study's ``analysis.<package>.primitive.primitive``."""
+    package, machine = _case_study(arguments)
+    return import_module(f"analysis.{package}.primitive").primitive(arguments, machine)
 
 
 def _analyze(arguments: argparse.Namespace) -> int:
-    if arguments.machine is not None:
-        import importlib
-
-        from im_drake.machine import load_machine as load
-        from systems.environment import case_study_of
-
-        machine = load(arguments.machine)
-        study = case_study_of(machine).name
-        if study in ANALYSES:
-            return importlib.import_module(ANALYSES[study]).analyze(arguments, machine)
-    if arguments.table is not None:
-        raise ValueError(
-            "--table: only the reactor's table twin is written (--machine reactor-drake)"
-        )
-    return _analyze_grab_strut(arguments)
-
-
-def _analyze_grab_strut(arguments: argparse.Namespace) -> int:
-    from analysis.agreement import agreement_rows, markdown_table, write_csv
-    from analysis.grab_strut import (
-        conditional_table,
-        learned_reliabilities,
-        measured_reliabilities,
-        model_predictions,
-        optima,
-        read_monte_carlo_cache,
-    )
-    from analysis.storm import storm_optima_kept
-    from im_drake.cli import (
-        backend,
-        check_output_file,
-        check_output_folder,
-        checkpoint,
-        print_resumed,
-    )
-    from im_drake.machine import load_machine
-    from im_drake.publish import Publisher
-    from im_drake.results import strict_json
-    from systems.primitives import all_cases
-    from systems.scenario import GrabStrutScenario
-
-    learned = None
-    if arguments.learned is not None:
-        summary = arguments.learned / "summary.json"
-        if not summary.is_file():
-            raise ValueError(f"--learned: no summary.json in {arguments.learned}")
-        learned = learned_reliabilities(summary)
-    check_output_folder(arguments.out)
-    if arguments.cache is not None:
-        check_output_file(arguments.cache, "--cache")
-        if arguments.cache.is_file():  # a foreign file is refused before any work
-            read_monte_carlo_cache(arguments.cache)
-    with Publisher(arguments.out) as publisher:
-        kept = checkpoint(arguments, arguments.out)
-        publisher.keep(kept)
-        chosen = backend(arguments)
-        scenario = GrabStrutScenario()
-        machine = load_machine("grab-strut-drake")
-        cases = all_cases()
-        models = model_predictions(cases, scenario)
-        measured = measured_reliabilities(
-            cases,
-            arguments.episodes,
-            arguments.seed,
-            progress=not arguments.no_progress,
-            cache=arguments.cache,
-            backend=chosen,
-            checkpoint=kept,
-        )
-        rows = agreement_rows(models, measured, learned)
-        best = optima(machine, models, measured)
-        # Written into the scratch folder, then published (optimum.json last): never half a table.
-        scratch = publisher.scratch()
-        write_csv(rows, scratch / "agreement.csv")
-        table = markdown_table(rows)
-        (scratch / "agreement.md").write_text(table + "\n", encoding="utf-8")
-        optimum = {
-            source: {
-                state: {"design": d.label, "J": d.objective, "R": d.reliability}
-                for state, d in designs.items()
-            }
-            for source, designs in (("model", best.model), ("monte_carlo", best.monte_carlo))
-        }
-        # Storm on the Monte Carlo table, grasps conditional on the pose source; the MDPs kept.
-        table_mc = conditional_table({k: p.estimate for k, p in measured.items()}, machine)
-        models, optimum["storm_monte_carlo"] = storm_optima_kept(machine, table_mc, scratch)
-        written = ["agreement.csv", "agreement.md", "optimum.json", *models]
-        (scratch / "optimum.json").write_text(strict_json(optimum) + "\n", encoding="utf-8")
-        # An earlier run's optimum.json goes first: killed while the files move in, the folder holds
-        # no optimum.json beside the checkpoint that resumes it, never one beside other files.
-        publisher.publish([scratch / name for name in written], last="optimum.json")
-        kept.remove()
-    print_resumed(kept)
-    print(table)
-    agreeing = sum(r.agrees for r in rows)
-    holding = sum(r.bound_holds for r in rows)
-    print(f"\n{agreeing}/{len(rows)} rows agree; the bound holds in {holding}/{len(rows)}")
-    for state in best.model:
-        model, measured_best = best.model[state], best.monte_carlo[state]
-        storm = optimum["storm_monte_carlo"][state]
-        print(
-            f"optimum, {state}: model {model.label} (J={model.objective:.3f}); "
-            f"Monte Carlo {measured_best.label} (J={measured_best.objective:.3f}); "
-            f"Storm on the Monte Carlo {storm['design']} (J={storm['J']:.3f})"
-        )
-    for name in written:
-        print(f"wrote {arguments.out / name}")
-    return 0
+    """``analyze``: the case study's ``analysis.<package>.analyze.analyze``."""
+    package, machine = _case_study(arguments)
+    return import_module(f"analysis.{package}.analyze").analyze(arguments, machine)
 
 
 def _verify(arguments: argparse.Namespace) -> int:

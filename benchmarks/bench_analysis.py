@@ -12,12 +12,12 @@ from __future__ import annotations
 import os
 import time
 
-from analysis.grab_strut import conditional_table, model_predictions
+from analysis.grab_strut.reliability import conditional_table, model_predictions
 from analysis.model_checking import pareto_front, storm_optimum, verify_learned
 from im_drake.design import LearnedProbabilities, optimal_design, optimal_designs
 from im_drake.machine import load_machine
-from systems.primitives import all_cases
-from systems.scenario import GrabStrutScenario
+from systems.grab_strut.primitives import all_cases
+from systems.grab_strut.scenario import GrabStrutScenario
 
 TIMES: list[float] = []
 """Wall seconds of every timed step, in order."""

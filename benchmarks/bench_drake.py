@@ -4,7 +4,7 @@ Prints the wall time of every primitive (e0, e3 M0/M1, e4, e1 PD/PI, e2 MSD1..MS
 full task episode (all six events, with contact), the real-time factor (simulated time / wall
 time, the simulated time being the station's ``MoveResult.simulated_time`` and
 ``GraspResult.simulated_time``), the learning rate in episodes per second of ``run_experiment``
-against ``systems.environment.DrakeEnvironment`` with 1 and 2 workers, and the time a
+against ``systems.grab_strut.environment.DrakeEnvironment`` with 1 and 2 workers, and the time a
 Drake-in-the-loop learning run of 8 runs x 400 iterations would take on 2 workers.
 
 Targets: a full episode at least 40x faster than real time on one core; Drake-in-the-loop
@@ -36,15 +36,15 @@ import numpy as np
 from im_drake.design import design_label
 from im_drake.experiment import ExperimentSettings, run_experiment
 from im_drake.machine import load_machine
-from systems.environment import DrakeEnvironment
-from systems.planner import PlanResult
-from systems.primitive_specs import LIGHTS_ON, SPEC_OF
-from systems.primitives import PrimitiveCase
-from systems.replay import resolve_design
-from systems.scenario import GrabStrutScenario
-from systems.scene import StrutPose
-from systems.station import GrabStrutStation
-from systems.station_parameters import (
+from systems.grab_strut.environment import DrakeEnvironment
+from systems.grab_strut.planner import PlanResult
+from systems.grab_strut.primitive_specs import LIGHTS_ON, SPEC_OF
+from systems.grab_strut.primitives import PrimitiveCase
+from systems.grab_strut.replay import resolve_design
+from systems.grab_strut.scenario import GrabStrutScenario
+from systems.grab_strut.scene import StrutPose
+from systems.grab_strut.station import GrabStrutStation
+from systems.grab_strut.station_parameters import (
     GraspParameters,
     GraspResult,
     MoveParameters,

@@ -139,10 +139,10 @@ def verdict(value: float, target: float, at_least: bool) -> str:
 def model_prior_file(directory: Path) -> tuple[Path, Path]:
     """The model's reliabilities as an agreement-style CSV, and the same with the MSD ordering
     after stereo reversed (a deliberately wrong model)."""
-    from analysis.grab_strut import model_predictions
-    from systems.primitive_specs import POSE_SOURCES
-    from systems.primitives import all_cases
-    from systems.scenario import GrabStrutScenario
+    from analysis.grab_strut.reliability import model_predictions
+    from systems.grab_strut.primitive_specs import POSE_SOURCES
+    from systems.grab_strut.primitives import all_cases
+    from systems.grab_strut.scenario import GrabStrutScenario
 
     predictions = model_predictions(all_cases(), GrabStrutScenario())
     columns = ["event", "algorithm", "state", "condition", "model_point", "model_bound"]

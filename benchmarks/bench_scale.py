@@ -42,7 +42,7 @@ from analysis.monte_carlo import monte_carlo
 from im_drake.execution import Backend
 from im_drake.experiment import ExperimentSettings, run_experiment
 from im_drake.machine import load_machine
-from systems.primitives import PrimitiveCase, PrimitiveTrials
+from systems.grab_strut.primitives import PrimitiveCase, PrimitiveTrials
 
 ROOT = Path(__file__).resolve().parent.parent
 CASE = PrimitiveCase("e2", "MSD4", 0, "M0")

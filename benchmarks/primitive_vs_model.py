@@ -6,8 +6,8 @@ point and certified bound, the Drake Monte Carlo with its 95% Wilson interval, t
 test of each row and the verdict with Holm's correction over the rows given (a family of fewer
 rows than the report's 42, so a stricter test of each row). For e5 rows also the position
 grasp's reliability and mean force error under the approach model that e2 uses
-(:func:`analysis.grasp_reliability.approach_residual` in place of e5's linear transient) beside
-the model's and the Drake mean error: what the e5 model leaves out, measured.
+(:func:`analysis.grab_strut.grasp_reliability.approach_residual` in place of e5's linear transient)
+beside the model's and the Drake mean error: what the e5 model leaves out, measured.
 
 Run: ``python3 benchmarks/primitive_vs_model.py DIR [DIR ...]`` (docs/agreement-1000/ holds the
 folders of the run that measured them).
@@ -21,12 +21,12 @@ from pathlib import Path
 
 import numpy as np
 
-from analysis import grasp_reliability
 from analysis.agreement import agreement_rows, markdown_table
-from analysis.grab_strut import case_key, model_predictions
+from analysis.grab_strut import grasp_reliability
+from analysis.grab_strut.reliability import case_key, model_predictions
 from analysis.monte_carlo import Proportion
-from systems.primitives import PrimitiveCase
-from systems.scenario import GrabStrutScenario
+from systems.grab_strut.primitives import PrimitiveCase
+from systems.grab_strut.scenario import GrabStrutScenario
 
 
 def e5_alternatives(case: PrimitiveCase, drake_mean_error: float, samples: int = 40000) -> str:

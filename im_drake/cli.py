@@ -223,7 +223,7 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         metavar="FILE",
         help="TOML file of overrides of the simulated environment's scenario (--env drake: "
-        "fields of systems.scenario.GrabStrutScenario, e.g. [station.contact] "
+        "fields of systems.grab_strut.scenario.GrabStrutScenario, e.g. [station.contact] "
         "stiffness_range = [1e9, 1e9]; see docs/drake-station.md)",
     )
     learn.add_argument(

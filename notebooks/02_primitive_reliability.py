@@ -37,10 +37,10 @@ import numpy as np
 from IPython.display import Markdown, display
 
 from analysis.agreement import agreement_rows, family_verdict, markdown_table
-from analysis.grab_strut import measured_reliabilities, model_predictions
-from analysis.stereo_reliability import reliability_curve, smallest_frames
-from systems.primitives import all_cases
-from systems.scenario import GrabStrutScenario
+from analysis.grab_strut.reliability import measured_reliabilities, model_predictions
+from analysis.grab_strut.stereo_reliability import reliability_curve, smallest_frames
+from systems.grab_strut.primitives import all_cases
+from systems.grab_strut.scenario import GrabStrutScenario
 
 scenario = GrabStrutScenario()
 cases = all_cases()

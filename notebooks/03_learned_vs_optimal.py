@@ -44,8 +44,8 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from analysis.convergence import convergence, near_optimal
-from analysis.drake_learning import drake_learning
-from analysis.grab_strut import (
+from analysis.grab_strut.drake_learning import drake_learning
+from analysis.grab_strut.reliability import (
     STATE_NAMES,
     conditional_table,
     measured_reliabilities,
@@ -60,9 +60,9 @@ from analysis.model_checking import (
 from im_drake import ExperimentSettings, Schedule, load_machine, run_experiment
 from im_drake.design import enumerate_designs, optimal_designs
 from im_drake.results import learned_probabilities, phases
-from systems.primitive_specs import GRASP_EVENTS
-from systems.primitives import all_cases
-from systems.scenario import GrabStrutScenario
+from systems.grab_strut.primitive_specs import GRASP_EVENTS
+from systems.grab_strut.primitives import all_cases
+from systems.grab_strut.scenario import GrabStrutScenario
 
 
 def cached(name: str) -> Path | None:

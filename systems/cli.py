@@ -13,7 +13,7 @@ from im_drake.cli import check_output_file, path_argument, seed_int
 from im_drake.machine import MachineError, parse_state
 
 if TYPE_CHECKING:
-    from systems.scenario import GrabStrutScenario
+    from systems.grab_strut.scenario import GrabStrutScenario
 
 
 def register(commands: argparse._SubParsersAction) -> None:
@@ -52,22 +52,22 @@ def scenario_option(parser: argparse.ArgumentParser) -> None:
         default=None,
         metavar="FILE",
         help="TOML file of overrides of the Grab-Strut scenario (fields of "
-        "systems.scenario.GrabStrutScenario, e.g. [station.contact] stiffness_range = "
+        "systems.grab_strut.scenario.GrabStrutScenario, e.g. [station.contact] stiffness_range = "
         "[1e9, 1e9]; see docs/drake-station.md) (default: the shipped scenario)",
     )
 
 
 def scenario_from(arguments: argparse.Namespace) -> GrabStrutScenario | None:
     """The scenario of ``--scenario FILE`` (None: the default), read before any simulation."""
-    from systems.scenario import load_scenario
+    from systems.grab_strut.scenario import load_scenario
 
     return None if arguments.scenario is None else load_scenario(arguments.scenario)
 
 
 def lights_state(text: str) -> int:
     """The lights state index (0 on, 1 off) of a ``--state`` value
-    (:data:`systems.primitive_specs.LIGHTS_NAMES`)."""
-    from systems.primitive_specs import LIGHTS_NAMES, LIGHTS_STATES, STATE_NAMES
+    (:data:`systems.grab_strut.primitive_specs.LIGHTS_NAMES`)."""
+    from systems.grab_strut.primitive_specs import LIGHTS_NAMES, LIGHTS_STATES, STATE_NAMES
 
     try:  # the one state parser, with the short names 'on' and 'off'
         return parse_state(STATE_NAMES, text, LIGHTS_NAMES)
@@ -79,8 +79,13 @@ def lights_state(text: str) -> int:
 def _replay(arguments: argparse.Namespace) -> int:
     from im_drake.design import design_label
     from im_drake.machine import load_machine
-    from systems.primitive_specs import ERROR_UNITS
-    from systems.replay import DEFAULT_DESIGN, parse_design, record_episode, resolve_design
+    from systems.grab_strut.primitive_specs import ERROR_UNITS
+    from systems.grab_strut.replay import (
+        DEFAULT_DESIGN,
+        parse_design,
+        record_episode,
+        resolve_design,
+    )
 
     lights = lights_state(arguments.state)
     scenario = scenario_from(arguments)

@@ -1,10 +1,10 @@
 """A case study's primitives, declared once: shared by every case study of ``systems``.
 
 A case study declares one :class:`PrimitiveSpec` per event of its machine (Grab-Strut's in
-:mod:`systems.primitive_specs`, the reactor's in :mod:`systems.reactor.primitive_specs`): its
-algorithms, what its spec judges and the unit of ``Outcome.error``, how a trial of it alone is set
-up (the :class:`Condition` it depends on from earlier in a task, which the machine file declares as
-the event's context, and the primitives run before it), whether the environment state enters its
+:mod:`systems.grab_strut.primitive_specs`, the reactor's in :mod:`systems.reactor.primitive_specs`):
+its algorithms, what its spec judges and the unit of ``Outcome.error``, how a trial of it alone is
+set up (the :class:`Condition` it depends on from earlier in a task, which the machine file declares
+as the event's context, and the primitives run before it), whether the environment state enters its
 own outcome, and its executor. The case study's environment runs the executors; its Monte Carlo
 trials follow the set-up.
 """

@@ -103,7 +103,7 @@ def test_no_import_circle() -> None:
             "\nif TYPE_CHECKING:\n    from im_drake.schemes import Fu\n",
         ),
         ("im_drake.execution", "\nimport im_drake.checkpoint\n"),
-        ("systems.scene", "\nfrom systems import station\n"),
+        ("systems.grab_strut.scene", "\nfrom systems.grab_strut import station\n"),
         ("im_drake.hierarchy", "\nfrom .learner import Learner\n"),
         ("im_drake.machine", "\nfrom im_drake import Machine\n"),
     ],

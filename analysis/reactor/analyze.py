@@ -14,7 +14,7 @@ import argparse
 import csv
 
 from analysis.agreement import agreement_rows, family_verdict, markdown_table, write_csv
-from analysis.grab_strut import learned_reliabilities
+from analysis.learned_reliability import learned_reliabilities
 from analysis.reactor.measure import case_key, measured_reliabilities, reliability_table
 from analysis.reactor.models import LEFT_OUT, MODELLED_EVENTS, model_predictions
 from analysis.reactor.table import write_table_machine

@@ -13,7 +13,8 @@ from __future__ import annotations
 import numpy as np
 
 from im_drake.environment import Outcome
-from im_drake.machine import Machine, MachineError, Task
+from im_drake.machine import Machine, Task
+from systems.case_study import check_machine as check_case_study_machine
 from systems.reactor.primitive_specs import (
     FOULED,
     PRIMITIVES,
@@ -28,24 +29,7 @@ from systems.reactor.station import ReactorStation, sample_episode
 def check_machine(machine: Machine) -> None:
     """Raise :class:`MachineError` naming any event or algorithm the reactor does not simulate,
     or a number of states other than the reactor's."""
-    for event in machine.events:
-        known = PRIMITIVES.get(event.id)
-        if known is None:
-            raise MachineError(
-                f"event {event.id!r} has no reactor primitive; the reactor simulates "
-                f"{', '.join(PRIMITIVES)}"
-            )
-        for algorithm in event.algorithms:
-            if algorithm.name not in known:
-                raise MachineError(
-                    f"[events.{event.id}.algorithms.{algorithm.name}] has no reactor primitive; "
-                    f"{event.id} has {', '.join(known)}"
-                )
-    if len(machine.states) != len(STATE_NAMES):
-        raise MachineError(
-            f"the reactor has two states ({', '.join(STATE_NAMES)}); the machine "
-            f"{machine.name!r} has {len(machine.states)}"
-        )
+    check_case_study_machine(machine, PRIMITIVES, STATE_NAMES, "reactor")
 
 
 class ReactorEnvironment:

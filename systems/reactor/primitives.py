@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from im_drake.environment import Outcome
-from im_drake.machine import Task
+from systems.case_study import run_trial
 from systems.reactor.environment import ReactorEnvironment
 from systems.reactor.primitive_specs import (
     PRIMITIVES,
@@ -54,16 +54,8 @@ class ReactorTrials:
 
     def __call__(self, case: Hashable, rng: np.random.Generator) -> Outcome:
         assert isinstance(case, ReactorCase)
-        environment = self.environment
-        context = environment.start_episode(case.state, _NO_TASK, rng)
-        for event, algorithm in trial_setup(case.event, case.condition):
-            outcome = environment.execute(case.state, event, algorithm, context)
-            if outcome.fault:
-                return Outcome(success=False, fault=f"set-up: {outcome.fault}")
-        return environment.execute(case.state, case.event, case.algorithm, context)
-
-
-_NO_TASK = Task(productions=(), events=())
+        setup = trial_setup(case.event, case.condition)
+        return run_trial(self.environment, case.state, setup, (case.event, case.algorithm), rng)
 
 
 def all_cases(states: tuple[int, ...] = (0, 1)) -> list[ReactorCase]:

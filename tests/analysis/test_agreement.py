@@ -103,15 +103,16 @@ def test_analyze_reads_its_monte_carlo_from_a_cache_and_refuses_a_foreign_one(
     tmp_path, capsys, monkeypatch
 ) -> None:
     pytest.importorskip("pydrake")
-    from analysis import grab_strut
+    from analysis.grab_strut import analyze as grab_strut_analyze
+    from analysis.grab_strut import reliability as grab_strut
     from im_drake.cli import main
-    from systems.primitives import all_cases
-    from systems.scenario import GrabStrutScenario
+    from systems.grab_strut.primitives import all_cases
+    from systems.grab_strut.scenario import GrabStrutScenario
 
     cases = all_cases()
     keys = [grab_strut.case_key(case) for case in cases]
     models = {key: ModelPrediction(0.5, 0.4, "synthetic") for key in keys}
-    monkeypatch.setattr(grab_strut, "model_predictions", lambda cases, scenario: models)
+    monkeypatch.setattr(grab_strut_analyze, "model_predictions", lambda cases, scenario: models)
 
     def measured_again(*args, **kwargs):
         raise AssertionError("work done that the cache (or its refusal) should have saved")
@@ -137,7 +138,8 @@ def test_analyze_reads_its_monte_carlo_from_a_cache_and_refuses_a_foreign_one(
     assert successes == [i % 8 for i in range(len(cases))]
     capsys.readouterr()
     cache.write_text("[]")
-    monkeypatch.setattr(grab_strut, "model_predictions", measured_again)  # refused before work
+    # refused before work:
+    monkeypatch.setattr(grab_strut_analyze, "model_predictions", measured_again)
     other = tmp_path / "other"
     assert main([*argv, "--out", str(other)]) == 2
     err = capsys.readouterr().err

@@ -17,7 +17,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from matplotlib.figure import Figure
 
-from analysis.grab_strut import conditional_table, model_predictions
+from analysis.grab_strut.reliability import conditional_table, model_predictions
 from analysis.model_checking import (
     Learned,
     most_probable_design,
@@ -41,9 +41,9 @@ from im_drake.design import (
 )
 from im_drake.hierarchy import Hierarchy
 from im_drake.machine import Machine, load_machine, machine_from_dict
-from systems.primitive_specs import LIGHTS_OFF, LIGHTS_ON
-from systems.primitives import all_cases
-from systems.scenario import GrabStrutScenario
+from systems.grab_strut.primitive_specs import LIGHTS_OFF, LIGHTS_ON
+from systems.grab_strut.primitives import all_cases
+from systems.grab_strut.scenario import GrabStrutScenario
 from tests.strategies import context_machines, machines
 
 pytestmark = pytest.mark.drake

@@ -8,8 +8,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from analysis import drake_learning, grab_strut
-from systems.primitives import PrimitiveCase
+from analysis.grab_strut import drake_learning
+from analysis.grab_strut import reliability as grab_strut
+from systems.grab_strut.primitives import PrimitiveCase
 
 pytestmark = pytest.mark.drake
 

@@ -95,7 +95,7 @@ def test_monte_carlo_counts_are_identical_serial_on_a_pool_and_on_dask(cluster) 
 
 @pytest.mark.drake
 def test_drake_monte_carlo_counts_and_errors_are_identical_serial_and_on_a_pool() -> None:
-    from systems.primitives import PrimitiveCase, PrimitiveTrials
+    from systems.grab_strut.primitives import PrimitiveCase, PrimitiveTrials
 
     case = PrimitiveCase("e2", "MSD4", 0, "M0")
     serial = monte_carlo(PrimitiveTrials, [case], trials=6, seed=1, chunk=3)

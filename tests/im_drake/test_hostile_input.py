@@ -363,7 +363,7 @@ class _Planted:
 @pytest.mark.drake
 def test_learning_caches_are_data_never_code(tmp_path: Path) -> None:
     pytest.importorskip("pydrake")
-    from analysis import drake_learning
+    from analysis.grab_strut import drake_learning
 
     marker = tmp_path / "marker"
     foreign = tmp_path / "drake-learning-event.npz"
