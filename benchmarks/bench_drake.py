@@ -7,7 +7,7 @@ time, the simulated time being the station's ``MoveResult.simulated_time`` and
 against ``systems.grab_strut.environment.DrakeEnvironment`` with 1 and 2 workers, and the time a
 Drake-in-the-loop learning run of 8 runs x 400 iterations would take on 2 workers.
 
-Targets: a full episode at least 40x faster than real time on one core; Drake-in-the-loop
+Targets: a full episode at least 50x faster than real time on one core; Drake-in-the-loop
 learning at least 11 episodes per second per worker; 8 x 400 on 2 cores in at most 15 minutes. The
 projection uses the measured 2-worker rate; ``--full`` runs 8 x 400 itself.
 
@@ -49,7 +49,6 @@ from systems.grab_strut.station_parameters import (
     GraspResult,
     MoveParameters,
     MoveResult,
-    StationParameters,
     WorldState,
 )
 
@@ -72,7 +71,7 @@ EPISODE_DESIGN = {"e3": "M0", "e1": "PI", "e2": "MSD4"}
 EPISODE_TASK, EPISODE_ALGORITHMS = resolve_design(MACHINE, EPISODE_DESIGN)
 LEARNING_RUNS, LEARNING_ITERATIONS = 4, 10
 FULL_RUNS, FULL_ITERATIONS = 8, 400
-RTF_TARGET = 40.0
+RTF_TARGET = 50.0
 """A full episode at least this many times faster than real time, on one core."""
 RATE_TARGET = 11.0
 """Drake-in-the-loop learning: at least this many episodes per second per worker."""
@@ -87,8 +86,8 @@ DEFAULT_MOVE, DEFAULT_GRASP = MoveParameters(), GraspParameters()
 class TimedStation(GrabStrutStation):
     """The station, adding up in ``simulated`` the simulated time (s) of its moves and grasps."""
 
-    def __init__(self, parameters: StationParameters) -> None:
-        super().__init__(parameters)
+    def __init__(self, scenario: GrabStrutScenario) -> None:
+        super().__init__(scenario)
         self.simulated = 0.0
 
     def move(
@@ -143,7 +142,7 @@ class Timing:
 
 def make_environment() -> tuple[DrakeEnvironment, TimedStation]:
     scenario = GrabStrutScenario()
-    station = TimedStation(scenario.station)
+    station = TimedStation(scenario)
     return DrakeEnvironment(MACHINE, scenario, station), station
 
 

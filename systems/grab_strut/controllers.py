@@ -110,6 +110,9 @@ class JointPD(LeafSystem):
         """The ``actuation`` output (N·m, N)."""
         return self._actuation
 
+    def start_bumpless(self, context, actuation: np.ndarray) -> None:
+        """Nothing to set: PD has no state (its first output is its law's, a bump)."""
+
     def _calc_actuation(self, context, output) -> None:
         error = self._desired.Eval(context) - self._estimated.Eval(context)
         output.SetFromVector(self._kp * error[: self._n] + self._kd * error[self._n :])

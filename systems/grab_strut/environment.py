@@ -48,7 +48,7 @@ class DrakeEnvironment:
         check_machine(machine)
         self.machine = machine
         self.scenario = scenario or GrabStrutScenario()
-        self.station = station or build_station(self.scenario.station)
+        self.station = station or build_station(self.scenario)
 
     # -- the Environment protocol -----------------------------------------------------------
 

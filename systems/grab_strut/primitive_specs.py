@@ -211,7 +211,7 @@ SPECS: tuple[PrimitiveSpec, ...] = (
     PRIOR,
     PrimitiveSpec(
         "e1",
-        TRACKERS,
+        tuple(TRACKERS),
         spec="eps1: the palm position error w.r.t. the set point at the window's end",
         error_unit="m",
         execute=move,

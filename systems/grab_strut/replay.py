@@ -189,7 +189,7 @@ def record_episode(
     state = machine.state_index(lights_state)
     meshcat = Meshcat()
     scenario = scenario if scenario is not None else GrabStrutScenario()
-    station = build_station(scenario.station, meshcat)
+    station = build_station(scenario, meshcat)
     assert scenario.stereo is not None  # set by GrabStrutScenario.__post_init__
     cameras = draw_cameras(meshcat, scenario.stereo)
     frame_view(meshcat, np.vstack([_scene_points(scenario), cameras]))

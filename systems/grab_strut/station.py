@@ -1,15 +1,20 @@
-"""The Grab-Strut station: the diagrams of the primitives, built once and re-used per episode.
+"""The Grab-Strut station: one Drake diagram a joint controller plugs into, and the primitives'
+diagrams assembled from it, built once and re-used per episode.
 
-:func:`build_station` makes three diagrams from one :class:`StationParameters` — the arm tracked by
-``JointPD`` (e1 PD), by ``JointPI`` (e1 PI, e5) and by ``JointPI`` behind the PAC admittance (e2
-MSD1..MSD4) — each a continuous plant integrated by error-controlled RK3 with the pad–strut
-spring–damper contact and the wrist force sensor. :class:`GrabStrutStation` resets their contexts
-for an episode (:meth:`GrabStrutStation.start_episode`) and runs the primitives from a
-:class:`WorldState`, which each primitive returns updated so that the next one starts where it
-ended:
+:func:`make_station` gives the station (:class:`StationDiagram`, as
+``manipulation.station.MakeHardwareStation`` gives one): the arm in a continuous plant with the
+pad–strut spring–damper contact, the wrist force sensor and the stereo cameras, with exported ports
+``actuation`` in and ``measured_state``, ``wrist_force``, ``contact_force``, ``image`` and
+``body_poses`` out. :func:`make_arm_diagram` connects a joint tracker (:class:`JointTracker`: e1's
+PD or PI from :data:`TRACKERS`, or a user's own LeafSystem) to it, following a joint trajectory,
+optionally behind the PAC admittance, integrated by error-controlled RK3.
+:class:`GrabStrutStation` holds one such diagram per tracker and one for the PAC (e2 MSD1..MSD4),
+resets their contexts for an episode (:meth:`GrabStrutStation.start_episode`) and runs the
+primitives from a :class:`WorldState`, which each primitive returns updated so that the next one
+starts where it ended:
 
 - :meth:`~GrabStrutStation.plan_move` (e4): Paul's straight line to a palm pose;
-- :meth:`~GrabStrutStation.move` (e1): execute a plan with PD or PI; spec: palm position error
+- :meth:`~GrabStrutStation.move` (e1): execute a plan with a tracker; spec: palm position error
   w.r.t. the set point at the end of the motion window below ``eps1``;
 - :meth:`~GrabStrutStation.grasp` (e2 ``MSD1``..``MSD4``, e5 ``PI``): approach the strut from its
   estimated pose and press on it; spec: mean normal contact force over the end of the grasp window
@@ -25,7 +30,9 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 from pydrake.geometry import Meshcat, MeshcatVisualizer, MeshcatVisualizerParams
@@ -33,7 +40,15 @@ from pydrake.math import RigidTransform
 from pydrake.multibody.math import SpatialVelocity
 from pydrake.multibody.plant import AddMultibodyPlantSceneGraph, MultibodyPlant
 from pydrake.systems.analysis import ResetIntegratorFromFlags, Simulator
-from pydrake.systems.framework import Context, Diagram, DiagramBuilder, EventStatus, LeafSystem
+from pydrake.systems.framework import (
+    Context,
+    Diagram,
+    DiagramBuilder,
+    EventStatus,
+    InputPort,
+    OutputPort,
+    System,
+)
 from pydrake.systems.primitives import MatrixGain
 from pydrake.trajectories import PiecewisePolynomial
 
@@ -53,6 +68,7 @@ from systems.grab_strut.puma560 import (
     palm_pose,
     tool_inertia,
 )
+from systems.grab_strut.scenario import GrabStrutScenario
 from systems.grab_strut.scene import SceneHandles, SceneParameters, StrutPose, add_grab_strut_scene
 from systems.grab_strut.station_parameters import (
     Episode,
@@ -66,6 +82,7 @@ from systems.grab_strut.station_parameters import (
     WorldState,
     sample_episode,
 )
+from systems.grab_strut.stereo import StereoCameras
 
 __all__ = [
     "GRASP_ALGORITHMS",
@@ -74,7 +91,11 @@ __all__ = [
     "ArmDiagram",
     "Episode",
     "EpisodeRandomness",
+    "GRASP_TRACKER",
+    "PAC",
     "GrabStrutStation",
+    "JointTracker",
+    "StationDiagram",
     "GraspParameters",
     "GraspResult",
     "IntegratorParameters",
@@ -86,6 +107,7 @@ __all__ = [
     "fresh_integrator",
     "grasp_palm_pose",
     "make_arm_diagram",
+    "make_station",
     "offset_along_approach",
     "sample_episode",
 ]
@@ -95,25 +117,165 @@ __all__ = [
 Q_HOME = np.array([0.0, 0.84, -3.28, 0.0, -0.70, np.pi])
 """Arm configuration at the start of an episode (rad): palm facing down above the table."""
 
-TRACKERS = ("PD", "PI")
+GRASP_TRACKER = "PI"
+"""The tracker of the grasps: e5's position grasp and the PAC's inner loop."""
+PAC = "PAC"
+"""The key of the grasps' diagram behind the PAC admittance in :attr:`GrabStrutStation.diagrams`."""
 GRASP_ALGORITHMS = (*MSD_ADMITTANCES, "PI")
 """e2's MSD1..MSD4 (PAC) and e5's PI (position grasp)."""
 
 
+class JointTracker(Protocol):
+    """A joint controller the station's primitives can use (e1's trackers, the grasps' inner
+    loop, or a user's own LeafSystem): input ports ``estimated_state`` and ``desired_state``
+    (2 n: q then v of the n actuated joints, rad, m, rad/s, m/s), an actuation output
+    (n: N·m, N) and a bumpless start."""
+
+    def GetInputPort(self, name: str) -> InputPort: ...
+
+    def get_actuation_output_port(self) -> OutputPort:
+        """The actuation (N·m, N) the station's ``actuation`` input takes."""
+        ...
+
+    def start_bumpless(self, context: Context, actuation: np.ndarray) -> None:
+        """Set the controller's state (in its ``context``, inputs connected) so that its output
+        continues ``actuation``, the last applied one, when a primitive starts."""
+        ...
+
+
+TrackerFactory = Callable[[StationParameters], JointTracker]
+"""Builds a tracker from the station's parameters (its gains)."""
+
+TRACKERS: Mapping[str, TrackerFactory] = {
+    "PD": lambda parameters: JointPD(parameters.pd_gains),
+    "PI": lambda parameters: JointPI(parameters.pi_gains),
+}
+"""e1's trackers by algorithm name: a new one adds its line here (its LeafSystem in
+:mod:`systems.grab_strut.controllers`)."""
+
+
+class StationDiagram(Diagram):
+    """The Grab-Strut station as one Drake diagram (:func:`make_station`): the arm and gripper in
+    a continuous ``MultibodyPlant`` with its ``SceneGraph``, the pad–strut contact, the wrist force
+    sensor and the stereo cameras, with exported ports:
+
+    - input ``actuation`` (n = 8: the six arm joints then the two finger slides; N·m, N): the
+      commanded joint torques and forces, a joint controller's output;
+    - output ``measured_state`` (2 n: q then v of the same joints; rad, m, rad/s, m/s);
+    - output ``wrist_force`` (3, N, world axes): the wrist sensor's reading of the force the
+      gripper exerts on the environment (tool weight tared at its nominal mass);
+    - output ``contact_force`` (3, N, world axes): the pad's true contact force on the strut;
+    - output ``image`` (4 M, px): the strut's M point features in the left then the right camera
+      (:class:`~systems.grab_strut.stereo.StereoCameras`);
+    - output ``body_poses`` (abstract): the plant's body poses in W.
+
+    Its parts are kept as attributes for the primitives that set up their contexts.
+    """
+
+    def __init__(self, scenario: GrabStrutScenario, meshcat: Meshcat | None = None) -> None:
+        super().__init__()
+        parameters = scenario.station
+        builder = DiagramBuilder()
+        plant, scene_graph = AddMultibodyPlantSceneGraph(builder, time_step=0.0)
+        scene = add_grab_strut_scene(plant, parameters.scene)
+        plant.Finalize()
+        if meshcat is not None:
+            MeshcatVisualizer.AddToBuilder(
+                builder,
+                scene_graph,
+                meshcat,
+                MeshcatVisualizerParams(delete_on_initialization_event=False),
+            )
+        complete_arm_handles(plant, scene.arm)
+        joints = scene.arm.actuated_joints
+        selector = builder.AddNamedSystem(
+            "state_selector",
+            MatrixGain(plant.MakeStateSelectorMatrix([j.index() for j in joints])),
+        )
+        builder.Connect(plant.get_state_output_port(), selector.get_input_port())
+        contact = builder.AddNamedSystem(
+            "contact",
+            PadStrutContact(
+                plant, scene, parameters.contact.nominal_stiffness, parameters.contact.damping
+            ),
+        )
+        sensor = builder.AddNamedSystem("wrist_sensor", WristForceSensor(plant, scene))
+        assert scenario.stereo is not None  # set by GrabStrutScenario.__post_init__
+        cameras = builder.AddNamedSystem(
+            "cameras", StereoCameras(scenario.stereo, plant, scene.strut)
+        )
+        poses = plant.get_body_poses_output_port()
+        builder.Connect(poses, contact.GetInputPort("body_poses"))
+        builder.Connect(
+            plant.get_body_spatial_velocities_output_port(),
+            contact.GetInputPort("body_spatial_velocities"),
+        )
+        builder.Connect(
+            contact.GetOutputPort("spatial_forces"), plant.get_applied_spatial_force_input_port()
+        )
+        builder.Connect(
+            plant.get_reaction_forces_output_port(), sensor.GetInputPort("reaction_forces")
+        )
+        builder.Connect(poses, sensor.GetInputPort("body_poses"))
+        builder.Connect(poses, cameras.GetInputPort("body_poses"))
+        builder.ExportInput(plant.get_actuation_input_port(), "actuation")
+        builder.ExportOutput(selector.get_output_port(), "measured_state")
+        builder.ExportOutput(sensor.GetOutputPort("wrist_force"), "wrist_force")
+        builder.ExportOutput(contact.GetOutputPort("contact_force"), "contact_force")
+        builder.ExportOutput(cameras.GetOutputPort("image"), "image")
+        builder.ExportOutput(poses, "body_poses")
+        builder.BuildInto(self)
+        self.set_name("grab_strut_station")
+        self.plant = plant
+        self.scene = scene
+        self.contact = contact
+        self.sensor = sensor
+        self.cameras = cameras
+
+    @property
+    def num_joints(self) -> int:
+        """n, the actuated joints (arm then fingers)."""
+        return len(self.scene.arm.actuated_joints)
+
+
+def make_station(
+    scenario: GrabStrutScenario | None = None, meshcat: Meshcat | None = None
+) -> StationDiagram:
+    """The station diagram of ``scenario`` (default: the shipped one), into which a joint
+    controller plugs (:class:`StationDiagram` lists its ports), as
+    ``manipulation.station.MakeHardwareStation(scenario)`` gives one. With ``meshcat`` the scene is
+    drawn there while simulating."""
+    return StationDiagram(scenario if scenario is not None else GrabStrutScenario(), meshcat)
+
+
 @dataclass
 class ArmDiagram:
-    """One built diagram of the arm, its controller chain and its simulator."""
+    """A primitive's diagram: the station, its joint tracker (optionally behind the PAC
+    admittance) following a joint trajectory, and its simulator."""
 
     diagram: Diagram
     simulator: Simulator
-    plant: MultibodyPlant
-    scene: SceneHandles
+    station: StationDiagram
     source: JointTrajectorySource
-    tracker: JointPD | JointPI
-    contact: PadStrutContact
-    sensor: WristForceSensor
+    tracker: JointTracker
     pac: PositionAccommodationController | None
     default_context: Context
+
+    @property
+    def plant(self) -> MultibodyPlant:
+        return self.station.plant
+
+    @property
+    def scene(self) -> SceneHandles:
+        return self.station.scene
+
+    @property
+    def contact(self) -> PadStrutContact:
+        return self.station.contact
+
+    @property
+    def sensor(self) -> WristForceSensor:
+        return self.station.sensor
 
     @property
     def context(self) -> Context:
@@ -123,93 +285,60 @@ class ArmDiagram:
     def plant_context(self) -> Context:
         return self.plant.GetMyMutableContextFromRoot(self.context)
 
-    def subsystem_context(self, system: LeafSystem) -> Context:
+    def subsystem_context(self, system: System) -> Context:
         return system.GetMyMutableContextFromRoot(self.context)
 
 
 def make_arm_diagram(
-    parameters: StationParameters, tracker: str, with_pac: bool, meshcat: Meshcat | None = None
+    scenario: GrabStrutScenario,
+    tracker: JointTracker,
+    with_pac: bool,
+    meshcat: Meshcat | None = None,
+    name: str = "tracker",
 ) -> ArmDiagram:
-    """Build the arm + scene + contact + sensor diagram with ``tracker`` ("PD" or "PI"),
-    optionally behind the PAC admittance, and its RK3 simulator.
+    """A primitive's diagram from :func:`make_station`: ``tracker`` (a :class:`JointTracker`)
+    closes the loop on the station's ``measured_state`` and drives its ``actuation``, following a
+    :class:`JointTrajectorySource`, optionally through the PAC admittance (which reads the
+    station's ``wrist_force``); and its RK3 simulator.
 
     With ``meshcat`` the scene is drawn there while simulating (one primitive after another:
     each starts its own time at 0 and keeps the drawing of the previous one).
     """
+    parameters = scenario.station
     builder = DiagramBuilder()
-    plant, scene_graph = AddMultibodyPlantSceneGraph(builder, time_step=0.0)
-    scene = add_grab_strut_scene(plant, parameters.scene)
-    plant.Finalize()
-    if meshcat is not None:
-        MeshcatVisualizer.AddToBuilder(
-            builder,
-            scene_graph,
-            meshcat,
-            MeshcatVisualizerParams(delete_on_initialization_event=False),
-        )
-    complete_arm_handles(plant, scene.arm)
-    joints = scene.arm.actuated_joints
-    num_joints = len(joints)
-
-    selector = builder.AddSystem(
-        MatrixGain(plant.MakeStateSelectorMatrix([j.index() for j in joints]))
-    )
-    builder.Connect(plant.get_state_output_port(), selector.get_input_port())
-    if tracker == "PD":
-        controller = builder.AddSystem(JointPD(parameters.pd_gains))
-    elif tracker == "PI":
-        controller = builder.AddSystem(JointPI(parameters.pi_gains))
-    else:
-        raise ValueError(f"unknown tracker {tracker!r}; expected one of {TRACKERS}")
-    source = builder.AddSystem(JointTrajectorySource(num_joints))
-    contact = builder.AddSystem(
-        PadStrutContact(
-            plant, scene, parameters.contact.nominal_stiffness, parameters.contact.damping
-        )
-    )
-    sensor = builder.AddSystem(WristForceSensor(plant, scene))
-    builder.Connect(plant.get_body_poses_output_port(), contact.GetInputPort("body_poses"))
+    station = builder.AddNamedSystem("station", make_station(scenario, meshcat))
+    builder.AddNamedSystem("tracker", tracker)
+    source = builder.AddNamedSystem("trajectory", JointTrajectorySource(station.num_joints))
     builder.Connect(
-        plant.get_body_spatial_velocities_output_port(),
-        contact.GetInputPort("body_spatial_velocities"),
+        station.GetOutputPort("measured_state"), tracker.GetInputPort("estimated_state")
     )
-    builder.Connect(
-        contact.GetOutputPort("spatial_forces"), plant.get_applied_spatial_force_input_port()
-    )
-    builder.Connect(plant.get_reaction_forces_output_port(), sensor.GetInputPort("reaction_forces"))
-    builder.Connect(plant.get_body_poses_output_port(), sensor.GetInputPort("body_poses"))
-    builder.Connect(selector.get_output_port(), controller.GetInputPort("estimated_state"))
-    builder.Connect(controller.get_actuation_output_port(), plant.get_actuation_input_port())
+    builder.Connect(tracker.get_actuation_output_port(), station.GetInputPort("actuation"))
+    desired = source.GetOutputPort("desired_state")
     pac = None
     if with_pac:
-        pac = builder.AddSystem(
+        pac = builder.AddNamedSystem(
+            "pac",
             PositionAccommodationController(
-                parameters.scene.arm, parameters.scene.gripper, num_joints
-            )
+                parameters.scene.arm, parameters.scene.gripper, station.num_joints
+            ),
         )
-        builder.Connect(source.GetOutputPort("desired_state"), pac.GetInputPort("nominal_state"))
-        builder.Connect(sensor.GetOutputPort("wrist_force"), pac.GetInputPort("wrist_force"))
-        builder.Connect(
-            pac.GetOutputPort("desired_state"), controller.GetInputPort("desired_state")
-        )
-    else:
-        builder.Connect(
-            source.GetOutputPort("desired_state"), controller.GetInputPort("desired_state")
-        )
+        builder.Connect(desired, pac.GetInputPort("nominal_state"))
+        builder.Connect(station.GetOutputPort("wrist_force"), pac.GetInputPort("wrist_force"))
+        desired = pac.GetOutputPort("desired_state")
+    builder.Connect(desired, tracker.GetInputPort("desired_state"))
     diagram = builder.Build()
-    diagram.set_name(f"grab_strut_{tracker}" + ("_pac" if with_pac else ""))
+    diagram.set_name(f"grab_strut_{name}" + ("_pac" if with_pac else ""))
     simulator = Simulator(diagram)
     fresh_integrator(simulator, parameters.integrator)
-    simulator.set_monitor(_runaway_monitor(diagram, plant, parameters.integrator.runaway_speed))
+    simulator.set_monitor(
+        _runaway_monitor(diagram, station.plant, parameters.integrator.runaway_speed)
+    )
     return ArmDiagram(
         diagram=diagram,
         simulator=simulator,
-        plant=plant,
-        scene=scene,
+        station=station,
         source=source,
-        tracker=controller,
-        contact=contact,
-        sensor=sensor,
+        tracker=tracker,
         pac=pac,
         default_context=simulator.get_context().Clone(),
     )
@@ -270,15 +399,31 @@ def offset_along_approach(pose: np.ndarray, distance: float) -> np.ndarray:
 
 
 class GrabStrutStation:
-    """The diagrams of every primitive, built once; episodes reset their contexts."""
+    """The primitives' diagrams (:func:`make_arm_diagram`, each from :func:`make_station`), built
+    once; episodes reset their contexts.
 
-    def __init__(self, parameters: StationParameters, meshcat: Meshcat | None = None) -> None:
-        self.parameters = parameters
+    ``trackers`` (default :data:`TRACKERS`) gives e1's algorithms; the one named
+    :data:`GRASP_TRACKER` also runs the grasps (e5 alone, e2 behind the PAC admittance). A user's
+    joint controller replaces one by giving its factory under that name.
+    """
+
+    def __init__(
+        self,
+        scenario: GrabStrutScenario,
+        meshcat: Meshcat | None = None,
+        trackers: Mapping[str, TrackerFactory] = TRACKERS,
+    ) -> None:
+        if GRASP_TRACKER not in trackers:
+            raise ValueError(f"the trackers must include the grasps' {GRASP_TRACKER!r}")
+        self.scenario = scenario
+        self.parameters = scenario.station
+        self.trackers = tuple(trackers)
         self.diagrams = {
-            "PD": make_arm_diagram(parameters, "PD", with_pac=False, meshcat=meshcat),
-            "PI": make_arm_diagram(parameters, "PI", with_pac=False, meshcat=meshcat),
-            "PAC": make_arm_diagram(parameters, "PI", with_pac=True, meshcat=meshcat),
+            name: make_arm_diagram(scenario, make(self.parameters), False, meshcat, name)
+            for name, make in trackers.items()
         }
+        grasp_tracker = trackers[GRASP_TRACKER](self.parameters)
+        self.diagrams[PAC] = make_arm_diagram(scenario, grasp_tracker, True, meshcat, GRASP_TRACKER)
         self.episode: Episode | None = None
 
     # ------------------------------------------------------------------ episodes
@@ -301,7 +446,7 @@ class GrabStrutStation:
             )
         finger = self.parameters.finger_open
         q = np.concatenate([Q_HOME, [finger, finger]])
-        arm_diagram = self.diagrams["PI"]
+        arm_diagram = self.diagrams[PAC]
         self._set_plant_state(arm_diagram, q, np.zeros(8), payload=None)
         gravity = arm_diagram.plant.CalcGravityGeneralizedForces(arm_diagram.plant_context())
         joints = arm_diagram.scene.arm.actuated_joints
@@ -338,14 +483,14 @@ class GrabStrutStation:
         tracker: str,
         parameters: MoveParameters | None = None,
     ) -> MoveResult:
-        """e1: track ``plan`` with ``tracker`` ("PD" or "PI") from ``state``.
+        """e1: track ``plan`` with ``tracker`` (a name of the station's trackers) from ``state``.
 
         The fingers hold their current opening. A failed plan is a failed move (``fault``).
         ``parameters`` default to :class:`MoveParameters`'s.
         """
         parameters = MoveParameters() if parameters is None else parameters
-        if tracker not in TRACKERS:
-            raise ValueError(f"unknown tracker {tracker!r}; expected one of {TRACKERS}")
+        if tracker not in self.trackers:
+            raise ValueError(f"unknown tracker {tracker!r}; expected one of {self.trackers}")
         if not plan.success:
             return MoveResult(False, math.inf, state, fault=f"no plan: {plan.failure}")
         started = time.perf_counter()
@@ -392,7 +537,7 @@ class GrabStrutStation:
             return GraspResult(
                 False, math.inf, 0.0, 0.0, state, fault=f"no approach plan: {plan.failure}"
             )
-        arm_diagram = self.diagrams["PI" if algorithm == "PI" else "PAC"]
+        arm_diagram = self.diagrams[GRASP_TRACKER if algorithm == "PI" else PAC]
         window = parameters.approach_time + parameters.hold_time
         closed = self.parameters.scene.strut.radius + parameters.finger_clearance
         fingers = PiecewisePolynomial.CubicWithContinuousSecondDerivatives(
@@ -480,10 +625,9 @@ class GrabStrutStation:
         arm_diagram.contact.reset_impulse(arm_diagram.subsystem_context(arm_diagram.contact))
         if arm_diagram.pac is not None:
             arm_diagram.pac.reset_offset(arm_diagram.subsystem_context(arm_diagram.pac))
-        if isinstance(arm_diagram.tracker, JointPI):
-            arm_diagram.tracker.start_bumpless(
-                arm_diagram.subsystem_context(arm_diagram.tracker), state.actuation
-            )
+        arm_diagram.tracker.start_bumpless(
+            arm_diagram.subsystem_context(arm_diagram.tracker), state.actuation
+        )
 
     def _simulate(
         self, arm_diagram: ArmDiagram, until: float, initialize: bool = False
@@ -528,10 +672,15 @@ class GrabStrutStation:
 
 
 def build_station(
-    parameters: StationParameters | None = None, meshcat: Meshcat | None = None
+    scenario: GrabStrutScenario | None = None,
+    meshcat: Meshcat | None = None,
+    trackers: Mapping[str, TrackerFactory] = TRACKERS,
 ) -> GrabStrutStation:
-    """Build the station's diagrams once (per worker process); re-use it for every episode.
+    """Build the primitives' diagrams once (per worker process); re-use them for every episode.
 
-    ``meshcat`` (optional) draws every primitive's simulation there, e.g. to record a replay.
+    ``meshcat`` (optional) draws every primitive's simulation there, e.g. to record a replay;
+    ``trackers`` see :class:`GrabStrutStation`.
     """
-    return GrabStrutStation(parameters if parameters is not None else StationParameters(), meshcat)
+    return GrabStrutStation(
+        scenario if scenario is not None else GrabStrutScenario(), meshcat, trackers
+    )

@@ -52,6 +52,8 @@ from dataclasses import dataclass
 import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.math import RigidTransform, RotationMatrix
+from pydrake.multibody.plant import MultibodyPlant
+from pydrake.multibody.tree import RigidBody
 from pydrake.systems.framework import BasicVector, Context, DiscreteValues, EventStatus, LeafSystem
 from pydrake.systems.sensors import CameraInfo
 
@@ -527,6 +529,37 @@ class StereoSensor(LeafSystem):
 
 _ESTIMATE_SIZE = 4 + 16
 """The sensor's estimate (x, y, z, yaw) and its 4x4 covariance, as kept in its state."""
+
+
+class StereoCameras(LeafSystem):
+    """e3's two ceiling cameras as a Drake system: the image of the strut's point features in
+    both cameras, as a renderer would show them (no pixel noise: the matcher's frame noise is the
+    algorithm's, :meth:`StereoRig.frame_noise`, added by :func:`locate_strut` and
+    :class:`StereoSensor`).
+
+    Input port ``body_poses`` (abstract, the plant's body poses in W); output port ``image``
+    (vector, 4 M): the pixel coordinates (u, v; px from the image's upper-left corner) of the M
+    features in the left then the right camera, ``(2, M, 2)`` row-major.
+    """
+
+    def __init__(self, params: StereoParams, plant: MultibodyPlant, strut: RigidBody) -> None:
+        super().__init__()
+        self._rig = stereo_rig(params)
+        self._strut = int(strut.index())
+        self._poses = self.DeclareAbstractInputPort(
+            "body_poses", plant.get_body_poses_output_port().Allocate()
+        )
+        self.DeclareVectorOutputPort("image", 4 * self._rig.feature_count, self._calc_image)
+
+    def _calc_image(self, context: Context, output: BasicVector) -> None:
+        X_WB = self._poses.Eval(context)[self._strut]
+        pixels, _ = self._rig.project(self._rig.feature_points_W(X_WB.multiply(_STEREO_FROM_BODY)))
+        output.SetFromVector(pixels.ravel())
+
+
+_STEREO_FROM_BODY = RigidTransform(RotationMatrix.MakeYRotation(-np.pi / 2))
+"""X_BS: the stereo convention's strut frame S (axis along x_S) in the strut body's frame B
+(axis along z_B, :meth:`systems.grab_strut.scene.StrutPose.transform`)."""
 
 
 def yaw_of(R_WS: np.ndarray) -> np.ndarray:

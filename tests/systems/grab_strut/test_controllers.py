@@ -22,6 +22,7 @@ from systems.grab_strut.puma560 import (
     Puma560Parameters,
     palm_pose,
 )
+from systems.grab_strut.scenario import GrabStrutScenario
 from systems.grab_strut.scene import StrutPose
 from systems.grab_strut.station import (
     Episode,
@@ -224,7 +225,7 @@ def test_a_diverging_simulation_is_a_reported_fault_not_an_exception():
     unstable = StationParameters(
         pd_gains=JointPDGains(kp=tuple(-k for k in JointPDGains().kp), kd=JointPDGains().kd)
     )
-    station = build_station(unstable)
+    station = build_station(GrabStrutScenario(station=unstable))
     state = station.start_episode(Episode(STRUT, ArmDynamicsSample(), 5000.0))
     goal = station.palm_pose(state)
     goal[:3, 3] += [0.0, 0.0, -0.02]
