@@ -9,7 +9,6 @@ so that this package never imports them.
 from __future__ import annotations
 
 import argparse
-import functools
 import gc
 import json
 import re
@@ -23,6 +22,7 @@ from typing import NoReturn
 from tqdm import tqdm
 
 from im_drake.checkpoint import Checkpoint
+from im_drake.environment import EnvironmentPlugin
 from im_drake.execution import (
     SCHEDULER_VARIABLE,
     Backend,
@@ -590,7 +590,13 @@ def environment_factory(name: str) -> EnvironmentFactory | None:
         return None
     for entry_point in metadata.entry_points(group=ENVIRONMENT_GROUP):
         if entry_point.name == name:
-            return entry_point.load()
+            plugin = entry_point.load()
+            if not isinstance(plugin, EnvironmentPlugin):
+                raise UsageError(
+                    f"--env {name}: {entry_point.value} is not an "
+                    "im_drake.environment.EnvironmentPlugin (reinstall the package providing it)"
+                )
+            return plugin
     known = ", ".join(["table", *_environment_names()])
     raise UsageError(f"unknown environment {name!r} (known: {known})")
 
@@ -832,13 +838,10 @@ def with_scenario(
     and that scenario (None without ``scenario``)."""
     if scenario is None:
         return factory, None
-    load = getattr(factory, "load_scenario", None)
-    if load is None:
+    if not isinstance(factory, EnvironmentPlugin) or factory.load_scenario is None:
         raise UsageError(f"--scenario: the {env} environment takes no scenario (use --env drake)")
-    loaded = load(scenario)
-    bound = functools.partial(factory, scenario=loaded)
-    bound.name = getattr(factory, "name", env)  # type: ignore[attr-defined]
-    return bound, loaded
+    bound = factory.with_scenario(scenario)
+    return bound, bound.scenario
 
 
 def _state(machine: Machine, text: str, option: str) -> int:

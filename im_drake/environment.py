@@ -9,7 +9,10 @@ primitive's failure: environments report it as ``Outcome(success=False, fault=..
 
 from __future__ import annotations
 
+import dataclasses
+from collections.abc import Callable
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
@@ -41,6 +44,29 @@ class Environment(Protocol):
 
     def execute(self, state: int, event: str, algorithm: str, context: Any) -> Outcome:
         """Run ``algorithm`` for ``event`` in ``state`` within the episode ``context``."""
+
+
+@dataclass(frozen=True)
+class EnvironmentPlugin:
+    """What a package registers under the ``im_drake.environments`` entry point (``--env NAME``):
+    the environment's ``name``, ``make(machine, scenario or None) -> Environment`` and, when the
+    environment takes a scenario file (``--scenario FILE``), ``load_scenario(path) -> scenario``,
+    which raises a ``ValueError`` naming the file and the field. Called with a machine, the plugin
+    is the experiment's environment factory, with ``scenario`` (set by :meth:`with_scenario`)."""
+
+    name: str
+    make: Callable[[Machine, Any], Environment]
+    load_scenario: Callable[[Path], Any] | None = None
+    scenario: Any = None
+
+    def __call__(self, machine: Machine, scenario: Any = None) -> Environment:
+        return self.make(machine, self.scenario if scenario is None else scenario)
+
+    def with_scenario(self, path: Path) -> EnvironmentPlugin:
+        """This plugin with the scenario of the file ``path`` (ValueError when it takes none)."""
+        if self.load_scenario is None:
+            raise ValueError(f"--scenario: the {self.name} environment takes no scenario")
+        return dataclasses.replace(self, scenario=self.load_scenario(path))
 
 
 @dataclass

@@ -6,7 +6,8 @@ The case studies are a registry found on disk (:func:`case_studies`): every pack
 (:class:`systems.case_study.CaseStudy`). :func:`case_study_of` picks one by the machine,
 :func:`make_drake_environment` builds its environment and :func:`load_any_scenario` reads a
 scenario file for the case study whose fields it names. The ``im_drake.environments`` entry
-point ``drake`` is :func:`make_drake_environment`.
+point ``drake`` is :data:`make_drake_environment`, an
+:class:`im_drake.environment.EnvironmentPlugin`.
 """
 
 from __future__ import annotations
@@ -19,7 +20,7 @@ import pkgutil
 from pathlib import Path
 
 import systems
-from im_drake.environment import Environment
+from im_drake.environment import Environment, EnvironmentPlugin
 from im_drake.machine import Machine, MachineError
 from systems.case_study import CaseStudy
 from systems.scenario_files import read_overrides
@@ -47,7 +48,7 @@ def case_study_of(machine: Machine) -> CaseStudy:
     return max(case_studies(), key=lambda study: len(events & study.primitives.keys()))
 
 
-def make_drake_environment(machine: Machine, scenario: object | None = None) -> Environment:
+def drake_environment(machine: Machine, scenario: object | None = None) -> Environment:
     """The environment of ``--env drake``: the machine's case study's (:func:`case_study_of`),
     with its default scenario or the one ``--scenario FILE`` gave (:func:`load_any_scenario`)."""
     study = case_study_of(machine)
@@ -75,5 +76,6 @@ def load_any_scenario(path: str | Path) -> object:
     return max(studies, key=shared).load_scenario(path)
 
 
-make_drake_environment.name = "drake"  # type: ignore[attr-defined]
-make_drake_environment.load_scenario = load_any_scenario  # type: ignore[attr-defined]
+make_drake_environment = EnvironmentPlugin("drake", drake_environment, load_any_scenario)
+"""The ``im_drake.environments`` entry point ``drake``: called with a machine (and optionally a
+scenario), the environment of :func:`drake_environment`."""

@@ -105,7 +105,9 @@ from systems.grab_strut.puma560 import (
 )
 from systems.grab_strut.scenario import GrabStrutScenario
 from systems.grab_strut.scene import StrutPose
-from systems.grab_strut.station import Q_HOME, TRACKERS
+from systems.grab_strut.station import Q_HOME
+from systems.grab_strut.trackers import TRACKERS
+from systems.grab_strut.trackers import tracker as tracker_entry
 
 MASS_GROUPS = 7
 """Mass-factor groups: links 1..6 (``link_mass_scale``) and the gripper (``gripper_mass_scale``)."""
@@ -251,15 +253,16 @@ def decay_rate(matrix: np.ndarray) -> float:
 
 
 def _gains(scenario: GrabStrutScenario, tracker: str) -> tuple[np.ndarray, ...]:
-    """(Kp, Kd, Ki or None) of the arm joints for ``tracker``."""
-    station = scenario.station
-    if tracker == "PD":
-        gains = station.pd_gains
-        return np.array(gains.kp[:6]), np.array(gains.kd[:6]), None
-    if tracker == "PI":
-        gains = station.pi_gains
-        return np.array(gains.kp[:6]), np.array(gains.kd[:6]), np.array(gains.ki[:6])
-    raise ValueError(f"unknown tracker {tracker!r}; expected one of {TRACKERS}")
+    """(Kp, Kd, Ki or None) of the arm joints for ``tracker``: its linear law
+    (:data:`systems.grab_strut.trackers.TRACKERS`)."""
+    law = tracker_entry(tracker).law(scenario.station)
+    return law.kp, law.kd, law.ki
+
+
+def settles_statically(scenario: GrabStrutScenario, tracker: str) -> bool:
+    """Whether ``tracker`` has no integral action: it settles to the static gravity error (the
+    PD model: steady state and the certified mass box), else its window is simulated (PI's)."""
+    return _gains(scenario, tracker)[2] is None
 
 
 def linearised_closed_loop(
@@ -569,6 +572,7 @@ def pd_cell_box(
     model: ArmModel,
     program: _MassBoxProgram,
     margin_mm: float = 0.0,
+    tracker: str = "PD",
 ) -> CellBox:
     """The mass-factor box of one believed-pose cell (the plan's goal) inside PD's success set.
 
@@ -576,8 +580,9 @@ def pd_cell_box(
     nominal factors and exact derivative de/ds_k = (Kp + G)^-1 (tau_k - G_k e) through the palm
     Jacobian; the exact error at the worst vertex is returned as ``linearisation_mm``). The box
     (off-centre allowed) comes from :class:`_MassBoxProgram` with radius eps1 - ``margin_mm``.
+    ``tracker``: one without integral action (:func:`settles_statically`).
     """
-    kp, _, _ = _gains(scenario, "PD")
+    kp, _, _ = _gains(scenario, tracker)
     ranges = mass_factor_ranges(scenario)
     random = ranges > 0.0
     radius = 1e3 * scenario.move.eps1 - margin_mm
@@ -638,6 +643,8 @@ class E1Reliability:
     """
 
     tracker: str
+    settles_statically: bool
+    """The tracker has no integral action (:func:`settles_statically`): the PD model."""
     point: float
     bound: float
     gaussian: float
@@ -681,7 +688,8 @@ def e1_reliability(
     seed: int = 0,
     model: ArmModel | None = None,
 ) -> E1Reliability:
-    """e1's model reliability with ``tracker`` ("PD" or "PI").
+    """e1's model reliability with ``tracker`` (a name of
+    :data:`systems.grab_strut.trackers.TRACKERS`).
 
     The believed pose is integrated by the quadrature of e4 (``feasibility``, whose cells hold
     the plans; by default :func:`analysis.grab_strut.path_feasibility.path_feasibility` on 7×7×5
@@ -697,7 +705,8 @@ def e1_reliability(
     rng = np.random.default_rng(seed)
     settle = scenario.move.settle_time
     fluctuation = scenario.randomness.manipulator
-    draws = draws_per_cell if tracker == "PD" else 1
+    static = settles_statically(scenario, tracker)
+    draws = draws_per_cell if static else 1
     vectors, weights, decays, transients = [], [], [], []
     infeasible = 0.0
     program = _MassBoxProgram(int(np.sum(mass_factor_ranges(scenario) > 0.0)))
@@ -713,9 +722,9 @@ def e1_reliability(
         at_end = window_error(model, plan, cell_draws[0], tracker, settle)
         window_vector = _palm_error_mm(plan, q_goal - at_end, model)
         decays.append(decay_rate(linearised_closed_loop(model, q_goal, cell_draws[0], tracker)))
-        if tracker == "PD":
+        if static:
             groups = model.gravity_groups(q_goal)
-            box = pd_cell_box(scenario, plan, groups, model, program)
+            box = pd_cell_box(scenario, plan, groups, model, program, tracker=tracker)
             certified += check.probability * box.probability
             boxes[box.kind] = boxes.get(box.kind, 0) + 1
             linearisation = max(linearisation, box.linearisation_mm)
@@ -742,6 +751,7 @@ def e1_reliability(
     ellipsoid = largest_confidence_ellipsoid(mean, covariance, eps1_mm)
     return E1Reliability(
         tracker=tracker,
+        settles_statically=static,
         point=min(1.0, float(weights_array @ (norms < eps1_mm))),
         bound=ellipsoid.probability * float(np.clip(feasibility.bound, 0.0, 1.0)),
         gaussian=planned * gaussian_ball_probability(covariance, eps1_mm, mean),
@@ -794,7 +804,7 @@ def model_prediction(
         f"S-lemma ellipsoid of the Gaussian approximation r² = {r.ellipsoid.radius_sq:.3g} "
         f"(P >= {r.ellipsoid.probability:.3f})"
     )
-    if algorithm == "PD":
+    if r.settles_statically:
         method = "linearised gravity steady state (Kp + dtau/dq)^-1 tau(q_goal), exact FK"
         note = f"{common}; window transient ≤ {r.transient_mm * 1e3:.1f} um (neglected)"
         kinds = ", ".join(f"{count} {kind}" for kind, count in sorted(r.cell_boxes.items()))

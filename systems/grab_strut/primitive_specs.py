@@ -40,14 +40,10 @@ from systems.grab_strut.controllers import MSD_ADMITTANCES
 from systems.grab_strut.planner import PlanResult
 from systems.grab_strut.scenario import GrabStrutScenario
 from systems.grab_strut.scene import StrutPose
-from systems.grab_strut.station import (
-    TRACKERS,
-    GrabStrutStation,
-    grasp_palm_pose,
-    offset_along_approach,
-)
+from systems.grab_strut.station import GrabStrutStation, grasp_palm_pose, offset_along_approach
 from systems.grab_strut.station_parameters import Episode, WorldState
-from systems.grab_strut.stereo import locate_strut
+from systems.grab_strut.stereo import STEREO_ALGORITHMS, locate_strut
+from systems.grab_strut.trackers import TRACKERS
 from systems.specs import Condition, PrimitiveSpec
 
 STATE_NAMES = ("lights-on", "lights-off")
@@ -190,7 +186,7 @@ PRIOR = PrimitiveSpec(
 )
 STEREO = PrimitiveSpec(
     "e3",
-    ("M0", "M1"),
+    tuple(STEREO_ALGORITHMS),
     spec="eps3: the pose error inside its box (error over the box <= 1)",
     error_unit="(normalised)",
     execute=localise,

@@ -5,9 +5,10 @@ diagrams assembled from it, built once and re-used per episode.
 ``manipulation.station.MakeHardwareStation`` gives one): the arm in a continuous plant with the
 pad–strut spring–damper contact, the wrist force sensor and the stereo cameras, with exported ports
 ``actuation`` in and ``measured_state``, ``wrist_force``, ``contact_force``, ``image`` and
-``body_poses`` out. :func:`make_arm_diagram` connects a joint tracker (:class:`JointTracker`: e1's
-PD or PI from :data:`TRACKERS`, or a user's own LeafSystem) to it, following a joint trajectory,
-optionally behind the PAC admittance, integrated by error-controlled RK3.
+``body_poses`` out. :func:`make_arm_diagram` connects a joint tracker (a
+:class:`~systems.grab_strut.trackers.JointTracker`: e1's PD or PI from
+:data:`~systems.grab_strut.trackers.TRACKERS`, or a user's own LeafSystem) to it, following a
+joint trajectory, optionally behind the PAC admittance, integrated by error-controlled RK3.
 :class:`GrabStrutStation` holds one such diagram per tracker and one for the PAC (e2 MSD1..MSD4),
 resets their contexts for an episode (:meth:`GrabStrutStation.start_episode`) and runs the
 primitives from a :class:`WorldState`, which each primitive returns updated so that the next one
@@ -30,9 +31,8 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Protocol
 
 import numpy as np
 from pydrake.geometry import Meshcat, MeshcatVisualizer, MeshcatVisualizerParams
@@ -45,8 +45,6 @@ from pydrake.systems.framework import (
     Diagram,
     DiagramBuilder,
     EventStatus,
-    InputPort,
-    OutputPort,
     System,
 )
 from pydrake.systems.primitives import MatrixGain
@@ -55,8 +53,6 @@ from pydrake.trajectories import PiecewisePolynomial
 from systems.grab_strut.contact import PadStrutContact, WristForceSensor
 from systems.grab_strut.controllers import (
     MSD_ADMITTANCES,
-    JointPD,
-    JointPI,
     JointTrajectory,
     JointTrajectorySource,
     PositionAccommodationController,
@@ -83,18 +79,16 @@ from systems.grab_strut.station_parameters import (
     sample_episode,
 )
 from systems.grab_strut.stereo import StereoCameras
+from systems.grab_strut.trackers import GRASP_TRACKER, TRACKERS, JointTracker, Tracker
 
 __all__ = [
     "GRASP_ALGORITHMS",
     "Q_HOME",
-    "TRACKERS",
     "ArmDiagram",
     "Episode",
     "EpisodeRandomness",
-    "GRASP_TRACKER",
     "PAC",
     "GrabStrutStation",
-    "JointTracker",
     "StationDiagram",
     "GraspParameters",
     "GraspResult",
@@ -117,41 +111,10 @@ __all__ = [
 Q_HOME = np.array([0.0, 0.84, -3.28, 0.0, -0.70, np.pi])
 """Arm configuration at the start of an episode (rad): palm facing down above the table."""
 
-GRASP_TRACKER = "PI"
-"""The tracker of the grasps: e5's position grasp and the PAC's inner loop."""
 PAC = "PAC"
 """The key of the grasps' diagram behind the PAC admittance in :attr:`GrabStrutStation.diagrams`."""
 GRASP_ALGORITHMS = (*MSD_ADMITTANCES, "PI")
 """e2's MSD1..MSD4 (PAC) and e5's PI (position grasp)."""
-
-
-class JointTracker(Protocol):
-    """A joint controller the station's primitives can use (e1's trackers, the grasps' inner
-    loop, or a user's own LeafSystem): input ports ``estimated_state`` and ``desired_state``
-    (2 n: q then v of the n actuated joints, rad, m, rad/s, m/s), an actuation output
-    (n: N·m, N) and a bumpless start."""
-
-    def GetInputPort(self, name: str) -> InputPort: ...
-
-    def get_actuation_output_port(self) -> OutputPort:
-        """The actuation (N·m, N) the station's ``actuation`` input takes."""
-        ...
-
-    def start_bumpless(self, context: Context, actuation: np.ndarray) -> None:
-        """Set the controller's state (in its ``context``, inputs connected) so that its output
-        continues ``actuation``, the last applied one, when a primitive starts."""
-        ...
-
-
-TrackerFactory = Callable[[StationParameters], JointTracker]
-"""Builds a tracker from the station's parameters (its gains)."""
-
-TRACKERS: Mapping[str, TrackerFactory] = {
-    "PD": lambda parameters: JointPD(parameters.pd_gains),
-    "PI": lambda parameters: JointPI(parameters.pi_gains),
-}
-"""e1's trackers by algorithm name: a new one adds its line here (its LeafSystem in
-:mod:`systems.grab_strut.controllers`)."""
 
 
 class StationDiagram(Diagram):
@@ -402,16 +365,17 @@ class GrabStrutStation:
     """The primitives' diagrams (:func:`make_arm_diagram`, each from :func:`make_station`), built
     once; episodes reset their contexts.
 
-    ``trackers`` (default :data:`TRACKERS`) gives e1's algorithms; the one named
-    :data:`GRASP_TRACKER` also runs the grasps (e5 alone, e2 behind the PAC admittance). A user's
-    joint controller replaces one by giving its factory under that name.
+    ``trackers`` (default :data:`systems.grab_strut.trackers.TRACKERS`) gives e1's algorithms; the
+    one named :data:`~systems.grab_strut.trackers.GRASP_TRACKER` also runs the grasps (e5 alone,
+    e2 behind the PAC admittance). A user's joint controller replaces one by giving its
+    :class:`~systems.grab_strut.trackers.Tracker` under that name.
     """
 
     def __init__(
         self,
         scenario: GrabStrutScenario,
         meshcat: Meshcat | None = None,
-        trackers: Mapping[str, TrackerFactory] = TRACKERS,
+        trackers: Mapping[str, Tracker] = TRACKERS,
     ) -> None:
         if GRASP_TRACKER not in trackers:
             raise ValueError(f"the trackers must include the grasps' {GRASP_TRACKER!r}")
@@ -419,10 +383,10 @@ class GrabStrutStation:
         self.parameters = scenario.station
         self.trackers = tuple(trackers)
         self.diagrams = {
-            name: make_arm_diagram(scenario, make(self.parameters), False, meshcat, name)
-            for name, make in trackers.items()
+            name: make_arm_diagram(scenario, entry.make(self.parameters), False, meshcat, name)
+            for name, entry in trackers.items()
         }
-        grasp_tracker = trackers[GRASP_TRACKER](self.parameters)
+        grasp_tracker = trackers[GRASP_TRACKER].make(self.parameters)
         self.diagrams[PAC] = make_arm_diagram(scenario, grasp_tracker, True, meshcat, GRASP_TRACKER)
         self.episode: Episode | None = None
 
@@ -674,7 +638,7 @@ class GrabStrutStation:
 def build_station(
     scenario: GrabStrutScenario | None = None,
     meshcat: Meshcat | None = None,
-    trackers: Mapping[str, TrackerFactory] = TRACKERS,
+    trackers: Mapping[str, Tracker] = TRACKERS,
 ) -> GrabStrutStation:
     """Build the primitives' diagrams once (per worker process); re-use them for every episode.
 

@@ -47,6 +47,7 @@ the error vector and the spec (the analysis' units). Randomness only from a nump
 from __future__ import annotations
 
 import functools
+from collections.abc import Mapping
 from dataclasses import dataclass
 
 import numpy as np
@@ -62,6 +63,11 @@ ERROR_COMPONENTS = ("x_mm", "y_mm", "z_mm", "yaw_mrad")
 # Central-difference step for the reported covariance (px); the estimator's curvature makes the
 # truncation error ~(step / disparity)^2 ~ 1e-10 relative, far below anything that matters.
 _JACOBIAN_STEP_PX = 1e-3
+
+
+STEREO_ALGORITHMS: Mapping[str, str] = {"M0": "frames_m0", "M1": "frames_m1"}
+"""e3's algorithms by name: the :class:`StereoParams` field holding the frames each averages (a new
+algorithm adds its field and its line here; its cost is ``cost_per_frame`` times its frames)."""
 
 
 @dataclass(frozen=True)
@@ -105,8 +111,7 @@ class StereoParams:
             "range_m": self.range_m,
             "strut_radius_m": self.strut_radius_m,
             "strut_length_m": self.strut_length_m,
-            "frames_m0": self.frames_m0,
-            "frames_m1": self.frames_m1,
+            **{field: getattr(self, field) for field in STEREO_ALGORITHMS.values()},
             "eps3_yaw_mrad": self.eps3_yaw_mrad,
             "frame_period_s": self.frame_period_s,
         }
@@ -155,12 +160,11 @@ class StereoParams:
         return np.vstack([ends, np.asarray(limbs)])
 
     def frames(self, algorithm: str) -> int:
-        """Frames averaged by ``algorithm`` ("M0" or "M1")."""
-        if algorithm == "M0":
-            return self.frames_m0
-        if algorithm == "M1":
-            return self.frames_m1
-        raise ValueError(f"unknown stereo algorithm {algorithm!r}; expected 'M0' or 'M1'")
+        """Frames averaged by ``algorithm`` (a name of :data:`STEREO_ALGORITHMS`)."""
+        if algorithm not in STEREO_ALGORITHMS:
+            known = ", ".join(repr(name) for name in STEREO_ALGORITHMS)
+            raise ValueError(f"unknown stereo algorithm {algorithm!r}; expected one of {known}")
+        return getattr(self, STEREO_ALGORITHMS[algorithm])
 
     def cost(self, algorithm: str) -> float:
         """The paper's cost C of ``algorithm``: proportional to the frames it averages."""

@@ -17,7 +17,6 @@ from systems.grab_strut.scenario import GrabStrutScenario
 from systems.grab_strut.scene import StrutPose
 from systems.grab_strut.station import (
     Q_HOME,
-    TRACKERS,
     Episode,
     build_station,
     grasp_palm_pose,
@@ -25,6 +24,7 @@ from systems.grab_strut.station import (
     offset_along_approach,
 )
 from systems.grab_strut.stereo import stereo_rig
+from systems.grab_strut.trackers import TRACKERS, Tracker
 
 pytestmark = pytest.mark.drake
 
@@ -163,7 +163,8 @@ def test_a_user_controller_runs_the_station_s_grasps(algorithm: str) -> None:
     """The user's PI replaces the station's (e1 PI, e5's position grasp, the PAC's inner loop):
     the grasp meets eps2 with the force the station's own PI gives."""
     own = _approach_and_grasp(build_station(SCENARIO), algorithm)
-    trackers = {**TRACKERS, "PI": lambda parameters: UserPI(parameters.pi_gains)}
+    user_pi = Tracker("PI", lambda parameters: UserPI(parameters.pi_gains), TRACKERS["PI"].law)
+    trackers = {**TRACKERS, "PI": user_pi}
     station = build_station(SCENARIO, trackers=trackers)
     assert all(isinstance(station.diagrams[name].tracker, UserPI) for name in ("PI", "PAC"))
     user = _approach_and_grasp(station, algorithm)
