@@ -19,6 +19,15 @@ if TYPE_CHECKING:
 
 
 def register(commands: argparse._SubParsersAction) -> None:
+    """Add this package's commands to ``im-drake`` (the ``im_drake.commands`` entry point)."""
+    _add_analyze(commands)
+    _add_primitive(commands)
+    _add_report(commands)
+    _add_verify(commands)
+
+
+def _add_analyze(commands: argparse._SubParsersAction) -> None:
+    """``analyze``: model vs Drake Monte Carlo vs learned, per case study."""
     analyze = commands.add_parser(
         "analyze",
         help="model vs Drake Monte Carlo vs learned reliability of every primitive",
@@ -78,6 +87,9 @@ def register(commands: argparse._SubParsersAction) -> None:
     execution_options(analyze)
     analyze.set_defaults(handler=_analyze)
 
+
+def _add_primitive(commands: argparse._SubParsersAction) -> None:
+    """``primitive``: one Drake primitive's Monte Carlo reliability."""
     primitive = commands.add_parser(
         "primitive",
         help="Monte Carlo reliability of one Drake primitive",
@@ -128,6 +140,9 @@ def register(commands: argparse._SubParsersAction) -> None:
     execution_options(primitive)
     primitive.set_defaults(handler=_primitive)
 
+
+def _add_report(commands: argparse._SubParsersAction) -> None:
+    """``report``: the notebooks executed and written as HTML and results.md."""
     report = commands.add_parser(
         "report",
         help="execute the report notebooks and write them as HTML",
@@ -155,6 +170,9 @@ def register(commands: argparse._SubParsersAction) -> None:
     execution_options(report, resumable=False, workers=None)
     report.set_defaults(handler=_report)
 
+
+def _add_verify(commands: argparse._SubParsersAction) -> None:
+    """``verify``: Storm, the enumeration, a learned machine as a DTMC, the Pareto front."""
     verify = commands.add_parser(
         "verify",
         help="Storm's optimum beside the enumeration, a learned machine as a DTMC, Pareto front",
@@ -191,11 +209,6 @@ def register(commands: argparse._SubParsersAction) -> None:
         help="output folder (default: out/verify)",
     )
     verify.set_defaults(handler=_verify)
-
-
-def _shortened(name: str, width: int = 60) -> str:
-    """``name`` cut to ``width`` characters (ending in "..."), for a figure's title."""
-    return name if len(name) <= width else name[: width - 3] + "..."
 
 
 REPORT_SIZES = {
@@ -270,16 +283,12 @@ def _analyze(arguments: argparse.Namespace) -> int:
 
 
 def _verify(arguments: argparse.Namespace) -> int:
-    from matplotlib.figure import Figure
-
+    """``verify``: parse, :func:`analysis.verify.verify`, write the report's files, print it."""
     from analysis.learned import read_learned
-    from analysis.pareto import pareto_front, plot_pareto_front
-    from analysis.prism import prism_dtmc, prism_mdp
-    from analysis.storm import storm_optimum, verify_learned
+    from analysis.verify import print_verify, verify
     from im_drake.cli import check_output_folder
-    from im_drake.design import TIE_TOLERANCE, enumerate_designs
     from im_drake.machine import MachineError, load_machine
-    from im_drake.publish import Publisher, file_stems
+    from im_drake.publish import Publisher
     from im_drake.results import strict_json
 
     machine = load_machine(arguments.machine)
@@ -291,15 +300,15 @@ def _verify(arguments: argparse.Namespace) -> int:
             "every algorithm (per context value where the event has a context), e.g. the shipped "
             "grab-strut-drake-table"
         )
-    if arguments.state is None:
-        states = list(range(len(machine.states)))
-    else:
-        text = arguments.state
-        try:
-            states = [machine.parse_state(text)]
-        except MachineError as error:
-            raise ValueError(f"--state: {error}") from None
-    learned = None
+    try:
+        states = (
+            list(range(len(machine.states)))
+            if arguments.state is None
+            else [machine.parse_state(arguments.state)]
+        )
+    except MachineError as error:
+        raise ValueError(f"--state: {error}") from None
+    summary, learned = None, None
     if arguments.learned is not None:
         summary = arguments.learned / "summary.json"
         if not summary.is_file():
@@ -308,147 +317,18 @@ def _verify(arguments: argparse.Namespace) -> int:
                 "output folder)"
             )
         learned = read_learned(summary, machine, states)
-
-    def design_record(design) -> dict:
-        return {
-            "design": design.label,
-            "task": design.task_string,
-            "algorithms": list(design.algorithms),
-            "reliability": design.reliability,
-            "cost": design.cost,
-            "J": design.objective,
-        }
-
-    stems = dict(zip(machine.states, file_stems(machine.name, machine.states), strict=True))
-
-    def file_name(state: str, suffix: str) -> str:
-        """Capped and distinct (``s 0`` and ``s_0`` would both be ``s_0``):
-        :func:`im_drake.publish.file_stems`."""
-        return stems[state] + suffix
-
     with Publisher(arguments.out) as publisher:
-        texts: dict[str, str] = {}
-        records: dict[str, dict] = {}
-        figure = Figure(figsize=(5.5 * len(states), 4.2), layout="constrained")
-        axes = figure.subplots(1, len(states), squeeze=False)[0]
-        for ax, index in zip(axes, states, strict=True):
-            state = machine.states[index]
-            designs = enumerate_designs(machine, index)
-            optimum = designs[0]
-            storm = storm_optimum(machine, index)
-            tied = abs(storm.design.objective - optimum.objective) <= TIE_TOLERANCE
-            texts[file_name(state, ".prism")] = prism_mdp(machine, index)
-            front = pareto_front(machine, index)
-            record: dict = {
-                "enumeration": design_record(optimum),
-                "storm": {
-                    "J": storm.value,
-                    "design": design_record(storm.design),
-                    "same_design": storm.design.choice == optimum.choice,
-                    "agrees": abs(storm.value - optimum.objective) <= 1e-9 and tied,
-                    "states": storm.states,
-                    "transitions": storm.transitions,
-                    "seconds": storm.seconds,
-                },
-                "pareto": {
-                    "cost": front.cost.tolist(),
-                    "reliability": front.reliability.tolist(),
-                    "optimum_on_front": bool(
-                        abs(front.max_reliability(optimum.cost) - optimum.reliability) <= 1e-9
-                    ),
-                },
-                "prism": file_name(state, ".prism"),
-            }
-            if learned is not None:
-                check = verify_learned(machine, index, learned[index])
-                texts[file_name(state, "-learned.prism")] = prism_dtmc(
-                    machine, index, learned[index]
-                )
-                record["learned"] = {
-                    "keying": learned[index].keying,
-                    "success_probability": check.success_probability,
-                    "expected_cost": check.expected_cost,
-                    "expected_J": check.expected_objective,
-                    "J_gap": check.objective_gap,
-                    "most_probable": design_record(check.most_probable),
-                    "converged_to_optimum": check.converged_to_optimum,
-                    "states": check.states,
-                }
-                record["prism_learned"] = file_name(state, "-learned.prism")
-            records[state] = record
-            plot_pareto_front(front, designs, machine.rho, ax)
-            ax.set_title(f"{_shortened(machine.name)}, {_shortened(state)}")
-        contexts = {e.id: list(e.context_values) for e in machine.events if e.context is not None}
-        report = {
-            "machine": {
-                "name": machine.name,
-                "file": str(arguments.machine),
-                "rho": machine.rho,
-                "states": list(machine.states),
-                "contexts": contexts,
-            },
-            "learned": None
-            if arguments.learned is None
-            else str(arguments.learned / "summary.json"),
-            "states": records,
-        }
-
+        report = verify(machine, states, learned, str(arguments.machine), summary)
         # Everything is computed: write into the scratch folder inside --out, then publish.
         scratch = publisher.scratch()
-        for name, text in texts.items():
+        for name, text in report.files().items():
             (scratch / name).write_text(text, encoding="utf-8")
-        figure.savefig(scratch / "pareto.png", dpi=120)
-        (scratch / "verify.json").write_text(strict_json(report) + "\n", encoding="utf-8")
-        names = [*texts, "pareto.png", "verify.json"]
+        report.figure().savefig(scratch / "pareto.png", dpi=120)
+        record = strict_json(report.record()) + "\n"
+        (scratch / "verify.json").write_text(record, encoding="utf-8")
+        names = [*report.files(), "pareto.png", "verify.json"]
         written = publisher.publish([scratch / name for name in names], last="verify.json")
-    width = max(len(machine.states[i]) for i in states) + 2
-    where = f", per context value for {', '.join(contexts)}" if contexts else ""
-    print(f"{machine.name} (rho = {machine.rho:g}): reliabilities from the machine file{where}")
-    print()
-    print('optimum per state: the enumeration against Storm\'s R{"J"}min=? [F "done"]')
-    print(f"  {'state':<{width}}{'J enum':>10}{'J Storm':>10}  {'Storm':<11}{'states':>7}  design")
-    for state, record in records.items():
-        storm_record = record["storm"]
-        verdict = (
-            "same"
-            if storm_record["same_design"]
-            else "tied"
-            if storm_record["agrees"]
-            else "DIFFERS"
-        )
-        print(
-            f"  {state:<{width}}{record['enumeration']['J']:>10.6f}{storm_record['J']:>10.6f}  "
-            f"{verdict:<11}{storm_record['states']:>7}  {record['enumeration']['design']}"
-        )
-    if learned is not None:
-        keying = {learned[i].keying for i in states}
-        print()
-        print(
-            f"learned machine ({arguments.learned / 'summary.json'}, automata keyed by "
-            f"{', '.join(sorted(keying))}) as a DTMC"
-        )
-        print(
-            f"  {'state':<{width}}{'P(success)':>11}{'E[cost]':>9}{'E[J]':>8}{'J*':>8}"
-            f"{'E[J]-J*':>9}  most probable design"
-        )
-        for state, record in records.items():
-            row = record["learned"]
-            print(
-                f"  {state:<{width}}{row['success_probability']:>11.4f}"
-                f"{row['expected_cost']:>9.4f}{row['expected_J']:>8.4f}"
-                f"{record['enumeration']['J']:>8.4f}{row['J_gap']:>9.4f}  "
-                f"{row['most_probable']['design']}"
-            )
-    print()
-    print("reliability-cost Pareto front (Storm): vertices C -> R; the J-optimal design on it?")
-    for state, record in records.items():
-        pareto = record["pareto"]
-        vertices = ", ".join(
-            f"{c:.3g} -> {r:.3f}"
-            for c, r in zip(pareto["cost"], pareto["reliability"], strict=True)
-        )
-        on_front = "yes" if pareto["optimum_on_front"] else "NO"
-        print(f"  {state:<{width}}{vertices}; optimum on the front: {on_front}")
+    print_verify(report)
     print()
     for path in written:
         print(f"wrote {path}")

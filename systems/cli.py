@@ -13,6 +13,7 @@ from im_drake.cli import check_output_file, path_argument, seed_int
 from im_drake.machine import MachineError, parse_state
 
 if TYPE_CHECKING:
+    from systems.grab_strut.replay import ReplayEvent
     from systems.grab_strut.scenario import GrabStrutScenario
 
 
@@ -77,9 +78,9 @@ def lights_state(text: str) -> int:
 
 
 def _replay(arguments: argparse.Namespace) -> int:
+    """``replay``: parse, :func:`systems.grab_strut.replay.record_episode`, print."""
     from im_drake.design import design_label
     from im_drake.machine import load_machine
-    from systems.grab_strut.primitive_specs import ERROR_UNITS
     from systems.grab_strut.replay import (
         DEFAULT_DESIGN,
         parse_design,
@@ -97,6 +98,15 @@ def _replay(arguments: argparse.Namespace) -> int:
     episode = record_episode(
         arguments.out, arguments.seed, lights, design, machine=machine, scenario=scenario
     )
+    print_replay(episode)
+    print(f"wrote {arguments.out}")
+    return 0
+
+
+def print_replay(episode: list[ReplayEvent]) -> None:
+    """One line per recorded event: its algorithm, start and duration (s), error and verdict."""
+    from systems.grab_strut.primitive_specs import ERROR_UNITS
+
     for entry in episode:
         outcome = entry.outcome
         verdict = "success" if outcome.success else f"failure {outcome.fault or ''}".rstrip()
@@ -109,5 +119,3 @@ def _replay(arguments: argparse.Namespace) -> int:
             f"  {entry.event} {entry.algorithm:<11s} t = {entry.start:6.3f} s + "
             f"{entry.duration:5.3f} s  error {error:<18s} {verdict}"
         )
-    print(f"wrote {arguments.out}")
-    return 0

@@ -10,18 +10,21 @@ import functools
 from pathlib import Path
 
 from analysis.monte_carlo import Proportion, monte_carlo
+from im_drake.checkpoint import Checkpoint
 from im_drake.cli import backend, check_output_folder, checkpoint, print_resumed
+from im_drake.execution import Backend
 from im_drake.machine import Machine, MachineError
 from im_drake.publish import Publisher
 from im_drake.results import strict_json
 from systems.cli import lights_state, scenario_from
 from systems.grab_strut.primitive_specs import GRASP_EVENTS, POSE_SOURCES, STATE_NAMES
 from systems.grab_strut.primitives import PrimitiveCase, PrimitiveTrials
+from systems.grab_strut.scenario import GrabStrutScenario
 
 
-def primitive(arguments: argparse.Namespace, machine: Machine) -> int:
-    """``im-drake primitive`` for Grab-Strut: one case's Monte Carlo with its Wilson interval,
-    optionally published as ``primitive.json`` into ``--out`` (resumable)."""
+def primitive_case(arguments: argparse.Namespace) -> PrimitiveCase:
+    """The case of ``primitive``'s arguments (a grasp's pose source M0 unless given), or a
+    one-line error naming the option."""
     if arguments.condition is not None:
         raise ValueError("--condition applies to the reactor (--machine reactor-drake)")
     lights = lights_state(arguments.state)
@@ -36,7 +39,47 @@ def primitive(arguments: argparse.Namespace, machine: Machine) -> int:
         raise MachineError(
             f"--pose-source applies to grasps ({', '.join(GRASP_EVENTS)}), not {arguments.event}"
         )
-    case = PrimitiveCase(arguments.event, arguments.algorithm, lights, source or "")
+    return PrimitiveCase(arguments.event, arguments.algorithm, lights, source or "")
+
+
+def measure_primitive(
+    case: PrimitiveCase,
+    episodes: int,
+    seed: int,
+    scenario: GrabStrutScenario | None = None,
+    *,
+    backend: Backend | None = None,
+    checkpoint: Checkpoint | None = None,
+    progress: bool = False,
+) -> Proportion:
+    """``case``'s Drake Monte Carlo: ``episodes`` fresh episodes of ``scenario`` from ``seed``."""
+    return monte_carlo(
+        functools.partial(PrimitiveTrials, scenario),
+        [case],
+        episodes,
+        seed,
+        backend=backend,
+        progress=progress,
+        checkpoint=checkpoint,
+    )[case]
+
+
+def print_primitive(case: PrimitiveCase, result: Proportion) -> None:
+    """The reliability with its Wilson interval and the mean error, as ``primitive`` prints."""
+    low, high = result.interval()
+    condition = f", pose from {case.pose_source}" if case.pose_source else ""
+    print(
+        f"{case.event} {case.algorithm} ({STATE_NAMES[case.lights]}{condition}): "
+        f"R = {result.estimate:.3f}  95% Wilson [{low:.3f}, {high:.3f}]  "
+        f"({result.successes}/{result.trials} episodes)"
+    )
+    print(f"mean measured error: {result.mean_error:.4g}; faults: {result.faults}")
+
+
+def primitive(arguments: argparse.Namespace, machine: Machine) -> int:
+    """``im-drake primitive`` for Grab-Strut: parse, :func:`measure_primitive` (resumable and
+    published as ``primitive.json`` with ``--out``), print."""
+    case = primitive_case(arguments)
     scenario = scenario_from(arguments)
     kept = None
     publisher = contextlib.nullcontext()
@@ -47,26 +90,19 @@ def primitive(arguments: argparse.Namespace, machine: Machine) -> int:
         if arguments.out is not None:
             kept = checkpoint(arguments, arguments.out, {"scenario": repr(scenario)})
             publisher.keep(kept)
-        result = monte_carlo(
-            functools.partial(PrimitiveTrials, scenario),
-            [case],
+        result = measure_primitive(
+            case,
             arguments.episodes,
             arguments.seed,
+            scenario,
             backend=backend(arguments),
-            progress=not arguments.no_progress,
             checkpoint=kept,
-        )[case]
+            progress=not arguments.no_progress,
+        )
         if kept is not None:
             target = _write_primitive(publisher, case, arguments, result)
             kept.remove()
-    low, high = result.interval()
-    condition = f", pose from {case.pose_source}" if case.pose_source else ""
-    state = STATE_NAMES[lights]
-    print(
-        f"{case.event} {case.algorithm} ({state}{condition}): R = {result.estimate:.3f}  "
-        f"95% Wilson [{low:.3f}, {high:.3f}]  ({result.successes}/{result.trials} episodes)"
-    )
-    print(f"mean measured error: {result.mean_error:.4g}; faults: {result.faults}")
+    print_primitive(case, result)
     if kept is not None:
         print_resumed(kept)
         print(f"wrote {target}")

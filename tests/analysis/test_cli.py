@@ -56,3 +56,26 @@ def test_primitive_rejects_bad_input_in_one_line(arguments: list[str], message: 
     err = capsys.readouterr().err
     assert code == 2
     assert message in err and err.startswith("im-drake: error:") and err.count("\n") == 1
+
+
+COMMAND_MODULES = (
+    "analysis/cli.py",
+    "systems/cli.py",
+    "analysis/grab_strut/analyze.py",
+    "analysis/grab_strut/primitive.py",
+    "analysis/verify.py",
+)
+"""The modules of the analysis and systems commands: parse -> one library call -> a printer."""
+
+
+def test_no_command_function_is_over_sixty_lines() -> None:
+    import ast
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[2]
+    long = {}
+    for module in COMMAND_MODULES:
+        for node in ast.walk(ast.parse((root / module).read_text(encoding="utf-8"))):
+            if isinstance(node, ast.FunctionDef) and node.end_lineno - node.lineno >= 60:
+                long[f"{module}:{node.name}"] = node.end_lineno - node.lineno + 1
+    assert long == {}

@@ -171,3 +171,24 @@ def test_bad_input_is_one_clear_line_and_nothing_is_written(
     assert a_file.read_text() == "mine"
     other = ["verify", "grab-strut-drake-table", "--learned", str(learned_folder)]
     _fails(other, "learned on machine 'grab-strut', not 'grab-strut-drake-table'", out, capsys)
+
+
+def test_verify_is_a_library_call_whose_report_the_cli_prints(capsys) -> None:
+    """``analysis.verify.verify`` returns the report (usable from a notebook); its record is what
+    ``verify.json`` holds and its printer what the command prints."""
+    from analysis.verify import print_verify, verify
+
+    machine = load_machine("grab-strut-drake-table")
+    report = verify(machine, [0, 1], source="grab-strut-drake-table")
+    assert [state.name for state in report.states] == list(machine.states)
+    for state in report.states:
+        assert state.optimum == optimal_design(machine, state.index)
+        assert state.storm_agrees and state.optimum_on_front
+        assert state.storm.value == pytest.approx(state.optimum.objective, abs=1e-9)
+    record = report.record()
+    assert record["states"][machine.states[1]]["prism"] in report.files()
+    assert record["learned"] is None
+    print_verify(report)
+    printed = capsys.readouterr().out
+    assert printed.count("optimum on the front: yes") == 2
+    assert report.states[0].optimum.label in printed
