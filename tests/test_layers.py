@@ -147,3 +147,39 @@ def test_only_the_publisher_renames_files_into_place() -> None:
     ]
     assert offenders == []
     assert _renames(ROOT / "im_drake" / "publish.py")  # the check sees renames
+
+
+CASE_STUDIES = ("grab_strut", "reactor")
+"""The case-study folders of systems/ and analysis/ (docs/design.md, "Two case studies")."""
+REGISTERS_A_CASE_STUDY_S_COMMAND = {"systems/cli.py"}
+"""Shared modules allowed to name a case study: ``replay`` is Grab-Strut's command."""
+
+
+def _case_study_imports(path: Path) -> set[str]:
+    """The case-study packages ``path`` imports (``systems.grab_strut``, ``analysis.reactor``)."""
+    found = set()
+    for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+        names = []
+        if isinstance(node, ast.Import):
+            names = [alias.name for alias in node.names]
+        elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+            names = [node.module, *(f"{node.module}.{alias.name}" for alias in node.names)]
+        for name in names:
+            parts = name.split(".")
+            if len(parts) > 1 and parts[0] in ("systems", "analysis") and parts[1] in CASE_STUDIES:
+                found.add(".".join(parts[:2]))
+    return found
+
+
+def test_shared_modules_do_not_import_a_case_study() -> None:
+    """What is shared (the top-level modules of systems/ and analysis/) works for any case study:
+    it finds them through the registry, never by importing one, so a third touches nothing
+    shared."""
+    offenders = {
+        path.relative_to(ROOT).as_posix(): sorted(_case_study_imports(path))
+        for package in ("systems", "analysis")
+        for path in sorted((ROOT / package).glob("*.py"))
+        if path.relative_to(ROOT).as_posix() not in REGISTERS_A_CASE_STUDY_S_COMMAND
+    }
+    assert {name: found for name, found in offenders.items() if found} == {}
+    assert _case_study_imports(ROOT / "systems" / "cli.py") == {"systems.grab_strut"}
