@@ -10,7 +10,7 @@ import os
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from im_drake.cli import execution_options, path_argument, positive_int, seed_int
+from im_drake.options import execution_options, path_argument, positive_int, seed_int
 from systems.cli import scenario_option
 
 if TYPE_CHECKING:
@@ -199,7 +199,7 @@ def _primitive(arguments: argparse.Namespace) -> int:
     import functools
 
     if arguments.machine is not None:
-        from im_drake.machine import load_machine as load
+        from im_drake.machine_file import load_machine as load
         from systems.environment import case_study_of
 
         if case_study_of(load(arguments.machine)).name == "reactor":
@@ -208,8 +208,9 @@ def _primitive(arguments: argparse.Namespace) -> int:
         raise ValueError("--condition applies to the reactor (--machine reactor-drake)")
 
     from analysis.monte_carlo import monte_carlo
-    from im_drake.cli import backend, check_output_folder, checkpoint, print_resumed
+    from im_drake.cli import print_resumed
     from im_drake.machine import MachineError
+    from im_drake.options import backend, check_output_folder, checkpoint
     from im_drake.publish import Publisher
     from systems.cli import lights_state, scenario_from
     from systems.primitive_specs import GRASP_EVENTS, POSE_SOURCES, STATE_NAMES
@@ -290,8 +291,8 @@ def _reactor_primitive(arguments: argparse.Namespace) -> int:
     import functools
 
     from analysis.monte_carlo import monte_carlo
-    from im_drake.cli import backend
     from im_drake.machine import MachineError
+    from im_drake.options import backend
     from systems.reactor.primitive_specs import SPEC_OF, STATE_NAMES
     from systems.reactor.primitives import ReactorCase, ReactorTrials
     from systems.reactor.scenario import load_scenario
@@ -360,8 +361,8 @@ def _report(arguments: argparse.Namespace) -> int:
         results_markdown,
         run_notebook,
     )
-    from im_drake.cli import check_output_folder
     from im_drake.execution import SCHEDULER_VARIABLE, Backend, local_scheduler
+    from im_drake.options import check_output_folder
     from im_drake.publish import Publisher
 
     check_output_folder(arguments.out)
@@ -399,7 +400,7 @@ def _analyze(arguments: argparse.Namespace) -> int:
     if arguments.machine is not None:
         import importlib
 
-        from im_drake.machine import load_machine as load
+        from im_drake.machine_file import load_machine as load
         from systems.environment import case_study_of
 
         machine = load(arguments.machine)
@@ -424,14 +425,9 @@ def _analyze_grab_strut(arguments: argparse.Namespace) -> int:
         read_monte_carlo_cache,
     )
     from analysis.storm import storm_optima_kept
-    from im_drake.cli import (
-        backend,
-        check_output_file,
-        check_output_folder,
-        checkpoint,
-        print_resumed,
-    )
-    from im_drake.machine import load_machine
+    from im_drake.cli import print_resumed
+    from im_drake.machine_file import load_machine
+    from im_drake.options import backend, check_output_file, check_output_folder, checkpoint
     from im_drake.publish import Publisher
     from im_drake.results import strict_json
     from systems.primitives import all_cases
@@ -513,9 +509,10 @@ def _verify(arguments: argparse.Namespace) -> int:
     from analysis.pareto import pareto_front, plot_pareto_front
     from analysis.prism import prism_dtmc, prism_mdp
     from analysis.storm import storm_optimum, verify_learned
-    from im_drake.cli import check_output_folder
     from im_drake.design import TIE_TOLERANCE, enumerate_designs
-    from im_drake.machine import MachineError, load_machine
+    from im_drake.machine import MachineError
+    from im_drake.machine_file import load_machine
+    from im_drake.options import check_output_folder
     from im_drake.publish import Publisher, file_stems
     from im_drake.results import strict_json
 

@@ -35,7 +35,7 @@ from im_drake.execution import (
     tick,
 )
 from im_drake.hierarchy import KEYINGS, Hierarchy, Keying, Propagation
-from im_drake.learner import Learner, PriorBelief
+from im_drake.learner import Footprint, Learner, PriorBelief
 from im_drake.machine import Machine, MachineError
 from im_drake.schemes import Fu, Scheme, parse_scheme
 
@@ -197,15 +197,19 @@ class ExperimentSettings(LearningSettings):
         each unit's record (:class:`_Recorder`: the raw state of its runs, or the sums over them)
         plus the combined curves. ``episodes``: one unit per run (an episode environment, whose
         units keep their raw state), else chunks of table runs."""
-        probe = self.make_learner(machine, 1)
-        per_run = self.iterations * sum(a.nbytes for a in probe.state_arrays())
-        quantities, sets, width, _ = probe.snapshot().shape
+        footprint = self.footprint(machine)
+        per_run = self.iterations * footprint.state_bytes_per_run
+        quantities, sets, width = footprint.snapshot_shape
         moments = self.iterations * 2 * quantities * sets * width * 8
         if episodes:
             return self.runs * per_run + moments
         units = _chunk_count(self.runs)
         raw = per_run * -(-self.runs // units)  # the largest chunk's
         return units * (raw if raw <= _Recorder.RAW_LIMIT_BYTES else moments) + moments
+
+    def footprint(self, machine: Machine) -> Footprint:
+        """The sizes of this experiment's learners' records (:class:`Footprint`)."""
+        return Footprint.of(machine, self.scheme, self.coordination, self.observed)
 
     def make_learner(self, machine: Machine, runs: int) -> Learner:
         """The learner of ``runs`` runs for this experiment."""

@@ -41,6 +41,30 @@ class PriorBelief:
     """Where the belief came from (a file name), for the records."""
 
 
+@dataclass(frozen=True)
+class Footprint:
+    """The sizes of a learner's records, known from its machine and settings before any learner
+    is built (the memory checks of the commands use them)."""
+
+    state_bytes_per_run: int
+    """Bytes per run of :meth:`Learner.state_arrays` (float64)."""
+    snapshot_shape: tuple[int, int, int]
+    """``[quantity, set, alternative]`` of :meth:`Learner.snapshot` (without its run axis)."""
+
+    @classmethod
+    def of(
+        cls, machine: Machine, scheme: Scheme, keying: Keying = "context", observed: bool = False
+    ) -> Footprint:
+        h = hierarchy_of(machine, keying)
+        sets = len(machine.states) if observed else 1
+        A, S = h.valid.shape
+        P, M = h.production_valid.shape
+        deciding = len(scheme.rule(h).deciding_automata)
+        floats = sets * (2 * A * S + 2 * P * M + deciding * S)
+        width = int(h.sizes.sum()) + len(h.production_set)
+        return cls(state_bytes_per_run=8 * floats, snapshot_shape=(2, sets, width))
+
+
 class Learner:
     """``runs`` independent learning machines for one machine, advanced together."""
 

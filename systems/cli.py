@@ -9,8 +9,8 @@ import argparse
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from im_drake.cli import check_output_file, path_argument, seed_int
 from im_drake.machine import MachineError, parse_state
+from im_drake.options import check_output_file, path_argument, seed_int
 
 if TYPE_CHECKING:
     from systems.scenario import GrabStrutScenario
@@ -78,7 +78,7 @@ def lights_state(text: str) -> int:
 
 def _replay(arguments: argparse.Namespace) -> int:
     from im_drake.design import design_label
-    from im_drake.machine import load_machine
+    from im_drake.machine_file import load_machine
     from systems.primitive_specs import ERROR_UNITS
     from systems.replay import DEFAULT_DESIGN, parse_design, record_episode, resolve_design
 

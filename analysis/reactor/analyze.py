@@ -19,9 +19,10 @@ from analysis.reactor.measure import case_key, measured_reliabilities, reliabili
 from analysis.reactor.models import LEFT_OUT, MODELLED_EVENTS, model_predictions
 from analysis.reactor.table import write_table_machine
 from analysis.storm import storm_optima_kept
-from im_drake.cli import backend, check_output_file, check_output_folder, checkpoint, print_resumed
+from im_drake.cli import print_resumed
 from im_drake.design import optimal_designs
 from im_drake.machine import Machine
+from im_drake.options import backend, check_output_file, check_output_folder, checkpoint
 from im_drake.publish import Publisher
 from im_drake.results import strict_json
 from systems.reactor.primitive_specs import STATE_NAMES

@@ -4,14 +4,20 @@ from __future__ import annotations
 
 import csv
 import json
+import os
+import signal
+import subprocess
+import sys
+import time
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 from im_drake.cli import main
-from im_drake.machine import default_machine_path
+from im_drake.machine_file import default_machine_path
 from im_drake.results import CSV_COLUMNS
+from tests.im_drake.workloads import LEARN, ROOT, finish, start, wait_for_units
 
 
 def run(argv: list[str], capsys) -> tuple[int, str, str]:
@@ -162,7 +168,7 @@ def test_the_records_are_sized_before_the_work(tmp_path: Path, capsys, monkeypat
     """A run whose per-iteration records do not fit in the memory available is refused before
     any work, saying how much it needs; the estimate is the records' actual size."""
     from im_drake.experiment import TABLE_CHUNK_RUNS, ExperimentSettings, _Recorder
-    from im_drake.machine import load_machine
+    from im_drake.machine_file import load_machine
 
     machine = load_machine()
     settings = ExperimentSettings(runs=TABLE_CHUNK_RUNS + 1, iterations=300)
@@ -175,10 +181,98 @@ def test_the_records_are_sized_before_the_work(tmp_path: Path, capsys, monkeypat
     assert settings.record_bytes(machine) == 2 * held + moments
     episodes = ExperimentSettings(runs=3, iterations=300).record_bytes(machine, episodes=True)
     assert episodes == 3 * sum(a.nbytes for a in one_run.raw) + moments
-    monkeypatch.setattr("im_drake.cli._available_memory", lambda: settings.record_bytes(machine))
+    monkeypatch.setattr("im_drake.options.available_memory", lambda: settings.record_bytes(machine))
     out = tmp_path / "out"
     argv = ["learn", "grab-strut", "--runs", str(TABLE_CHUNK_RUNS + 1), "--iterations"]
     code, _, stderr = run([*argv, "301", "--out", str(out), "--no-progress"], capsys)
     assert code == 2 and stderr.count("\n") == 1, stderr
     assert f"the records of {TABLE_CHUNK_RUNS + 1} runs x 301 iterations need about" in stderr
     assert "give fewer --runs or --iterations" in stderr and not out.exists()
+
+
+# -- interrupts: one line saying what was kept and how to resume -------------------------------
+
+
+@pytest.mark.parametrize(
+    ("sent", "where"),
+    [
+        (signal.SIGINT, ["--workers", "2"]),
+        (signal.SIGTERM, ["--workers", "2"]),
+        (signal.SIGINT, ["--cluster", "local:2"]),
+    ],
+)
+def test_interrupts_print_one_line_saying_how_to_resume(
+    tmp_path: Path, sent: signal.Signals, where: list[str]
+) -> None:
+    if "--cluster" in where:
+        pytest.importorskip("distributed")
+    out = tmp_path / "out"
+    process = start([*LEARN, *where, "--out", str(out)])
+    wait_for_units(out / ".checkpoint", 2, process)
+    if sent == signal.SIGINT:
+        os.killpg(process.pid, sent)  # Ctrl-C reaches the whole process group
+    else:
+        process.send_signal(sent)  # SIGTERM to the command only, as `kill` sends it
+    _, stderr = process.communicate(timeout=60)
+    assert process.returncode == 130
+    word = "interrupted" if sent == signal.SIGINT else "terminated"
+    assert stderr.count("\n") == 1, stderr
+    assert stderr.startswith(f"im-drake: {word}; ") and "run the same command again" in stderr
+    assert [p.name for p in tmp_path.iterdir()] == ["out"]
+    assert [p.name for p in out.iterdir()] == [".checkpoint"]
+
+
+INTERRUPTED_IN_ZIPFILE = (
+    "import sys, zipfile, im_drake.experiment as e; e.TABLE_CHUNK_RUNS = 20\n"
+    "original, calls = zipfile.ZipFile.__init__, []\n"
+    "def stopped(self, file, *args, **kwargs):\n"
+    "    calls.extend([file] if kwargs.get('mode') == 'w' else [])  # numpy writing an .npz\n"
+    "    if len(calls) == 3:  # the third unit: Ctrl-C arrives once the file is open\n"
+    "        self.fp = file\n"
+    "        raise KeyboardInterrupt\n"
+    "    original(self, file, *args, **kwargs)\n"
+    "zipfile.ZipFile.__init__ = stopped\n"
+    "from im_drake.cli import main; sys.exit(main(sys.argv[1:]))"
+)
+"""A learn command that Ctrl-C stops inside ``zipfile.ZipFile.__init__`` while numpy writes its
+third unit, as a signal can: the half-built ZipFile fails in ``__del__`` when it is freed."""
+
+
+def test_an_interrupt_inside_a_unit_write_is_still_one_line(tmp_path: Path) -> None:
+    out = tmp_path / "out"
+    stopped = subprocess.run(
+        [sys.executable, "-c", INTERRUPTED_IN_ZIPFILE, *LEARN, "--out", str(out)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        env={**os.environ, "PYTHONPATH": str(ROOT)},
+    )
+    assert stopped.returncode == 130
+    assert stopped.stderr.count("\n") == 1, stopped.stderr
+    assert stopped.stderr.startswith("im-drake: interrupted; 2 of 40 units are kept")
+    assert sorted(p.name for p in (out / ".checkpoint").glob("unit-*")) == [
+        "unit-000000.npz",
+        "unit-000001.npz",
+    ]
+    resumed = finish([*LEARN, "--out", str(out)])
+    assert resumed.returncode == 0, resumed.stderr
+    assert "resumed: 2 finished unit(s)" in resumed.stdout
+
+
+@pytest.mark.drake
+def test_ctrl_c_during_primitive_with_two_workers_is_one_line() -> None:
+    process = subprocess.Popen(
+        [sys.executable, "-m", "im_drake.cli", "primitive", "e2", "MSD4", "--episodes", "600"]
+        + ["--workers", "2", "--no-progress"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env={**os.environ, "PYTHONPATH": str(ROOT)},
+        start_new_session=True,
+    )
+    time.sleep(8)  # the workers build their diagrams and simulate
+    assert process.poll() is None
+    os.killpg(process.pid, signal.SIGINT)  # Ctrl-C reaches the whole process group
+    _, stderr = process.communicate(timeout=60)
+    assert process.returncode == 130
+    assert stderr == "im-drake: interrupted; nothing was written\n"

@@ -11,8 +11,9 @@ from hypothesis import strategies as st
 from im_drake.design import conditional_reliabilities, optimal_design
 from im_drake.environment import Outcome, TableEnvironment
 from im_drake.experiment import ExperimentSettings, Schedule, alternatives, run_experiment
-from im_drake.learner import Learner
-from im_drake.machine import Machine, load_machine
+from im_drake.learner import Footprint, Learner
+from im_drake.machine import Machine
+from im_drake.machine_file import load_machine
 from im_drake.schemes import parse_scheme
 from tests.reference import ReferenceHLSA
 from tests.strategies import context_machines, machines
@@ -312,3 +313,19 @@ def test_compiled_iteration_is_the_numpy_iteration_on_random_machines(
             forgetting=0.9,
         )
     )
+
+
+@pytest.mark.parametrize("spec", ["fu", "pursuit", "thompson", "klucb", "klucb:local=1", "escb"])
+@pytest.mark.parametrize("observed", [False, True])
+@pytest.mark.parametrize("name", ["grab-strut", "sense-filter-control"])
+def test_footprint_is_the_size_of_a_learners_records(spec: str, observed: bool, name: str) -> None:
+    """The sizes the memory checks use, computed without building a learner, are those of a
+    built learner's state arrays and snapshot (a deciding automaton's alternative costs counted
+    only under the rule that has them)."""
+    machine = load_machine(name)
+    scheme = parse_scheme(spec)
+    footprint = Footprint.of(machine, scheme, "context", observed)
+    runs = 3
+    learner = Learner(machine, runs, scheme=scheme.fresh(), observed=observed)
+    assert footprint.state_bytes_per_run * runs == sum(a.nbytes for a in learner.state_arrays())
+    assert footprint.snapshot_shape == learner.snapshot().shape[:3]

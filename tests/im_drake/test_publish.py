@@ -299,7 +299,7 @@ def test_a_second_command_on_a_locked_out_is_refused_before_any_work(
     holder = os.open(out, os.O_RDONLY)
     fcntl.flock(holder, fcntl.LOCK_EX | fcntl.LOCK_NB)
     worked = []
-    monkeypatch.setattr("im_drake.cli.run_experiment", lambda *a, **k: worked.append(1))
+    monkeypatch.setattr("im_drake.jobs.run_experiment", lambda *a, **k: worked.append(1))
     monkeypatch.setattr("im_drake.compare.compare", lambda *a, **k: worked.append(1))
     argv = {
         "learn": learn(toy, out),
