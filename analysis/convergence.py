@@ -28,6 +28,7 @@ class Convergence:
     """Per iteration, the fraction of runs whose learned argmin is the optimum; per run, the first
     iteration from which it stays so (``None``: not by the end)."""
 
+    matches: np.ndarray  # [iteration, run]: the run's learned argmin is the optimum
     fraction: np.ndarray  # [iteration]
     settled_from: tuple[int | None, ...]  # per run, iteration counted from 1
 
@@ -100,4 +101,4 @@ def convergence(
             settled.append(None)
         else:
             settled.append(int(failing[-1]) + 2)
-    return Convergence(fraction=fraction, settled_from=tuple(settled))
+    return Convergence(matches=matches, fraction=fraction, settled_from=tuple(settled))

@@ -24,7 +24,7 @@ from analysis.files import write_atomically
 from im_drake.checkpoint import Checkpoint
 from im_drake.experiment import ExperimentResult, ExperimentSettings, Schedule, run_experiment
 from im_drake.hierarchy import Keying
-from im_drake.machine import load_machine
+from im_drake.machine_file import load_machine
 from im_drake.results import strict_json
 from systems.environment import DrakeEnvironment
 from systems.scenario import GrabStrutScenario

@@ -15,7 +15,7 @@ import time
 from analysis.grab_strut import conditional_table, model_predictions
 from analysis.model_checking import pareto_front, storm_optimum, verify_learned
 from im_drake.design import LearnedProbabilities, optimal_design, optimal_designs
-from im_drake.machine import load_machine
+from im_drake.machine_file import load_machine
 from systems.primitives import all_cases
 from systems.scenario import GrabStrutScenario
 

@@ -35,7 +35,7 @@ import numpy as np
 
 from im_drake.design import design_label
 from im_drake.experiment import ExperimentSettings, run_experiment
-from im_drake.machine import load_machine
+from im_drake.machine_file import load_machine
 from systems.environment import DrakeEnvironment
 from systems.planner import PlanResult
 from systems.primitive_specs import LIGHTS_ON, SPEC_OF

@@ -32,7 +32,7 @@ from im_drake.design import conditional_reliabilities
 from im_drake.environment import TableEnvironment
 from im_drake.experiment import ExperimentSettings, run_experiment
 from im_drake.learner import Learner
-from im_drake.machine import load_machine
+from im_drake.machine_file import load_machine
 from im_drake.schemes import Fu
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # the tests' scalar reference

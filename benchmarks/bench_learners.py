@@ -57,7 +57,7 @@ from threadpoolctl import threadpool_limits
 from im_drake.compare import CompareSettings, compare
 from im_drake.design import conditional_reliabilities
 from im_drake.learner import Learner
-from im_drake.machine import load_machine, parse_machine
+from im_drake.machine_file import load_machine, parse_machine
 from im_drake.priors import load_prior
 from im_drake.schemes import parse_scheme
 from im_drake.synthetic import sensed_chain

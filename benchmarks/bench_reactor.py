@@ -22,7 +22,7 @@ import warnings
 
 import numpy as np
 
-from im_drake.machine import load_machine
+from im_drake.machine_file import load_machine
 from systems.reactor.environment import ReactorEnvironment
 from systems.reactor.primitive_specs import CLEAN
 

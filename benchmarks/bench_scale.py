@@ -41,7 +41,7 @@ import numpy as np
 from analysis.monte_carlo import monte_carlo
 from im_drake.execution import Backend
 from im_drake.experiment import ExperimentSettings, run_experiment
-from im_drake.machine import load_machine
+from im_drake.machine_file import load_machine
 from systems.primitives import PrimitiveCase, PrimitiveTrials
 
 ROOT = Path(__file__).resolve().parent.parent

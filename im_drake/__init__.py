@@ -9,7 +9,8 @@ model-based analysis in ``analysis``, both of which build on it.
 from im_drake.environment import Environment, Outcome, TableEnvironment
 from im_drake.experiment import ExperimentResult, ExperimentSettings, Schedule, run_experiment
 from im_drake.learner import Learner
-from im_drake.machine import Machine, MachineError, load_machine, parse_machine
+from im_drake.machine import Machine, MachineError
+from im_drake.machine_file import load_machine, parse_machine
 
 __all__ = [
     "Environment",

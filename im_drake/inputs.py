@@ -8,8 +8,10 @@ between a check and the open cannot slip a special file through.
 
 from __future__ import annotations
 
+import difflib
 import os
 import stat
+from collections.abc import Sequence
 from pathlib import Path
 
 MAX_INPUT_BYTES = 64 * 2**20
@@ -75,3 +77,12 @@ def read_text_input(
 ) -> str:
     """:func:`read_input` decoded as UTF-8 (a :class:`UnicodeDecodeError` is re-raised)."""
     return read_input(path, what, error, limit).decode("utf-8")
+
+
+def did_you_mean(key: str, known: Sequence[str]) -> str:
+    """``"did you mean 'x'? "`` naming the known key closest to the unknown ``key`` (a typo), or
+    ``""`` when none is close or ``key`` is known (a right name in the wrong place)."""
+    if key in known:
+        return ""
+    close = difflib.get_close_matches(key, known, n=1)
+    return f"did you mean {close[0]!r}? " if close else ""

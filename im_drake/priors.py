@@ -35,9 +35,9 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-from im_drake.inputs import read_text_input
+from im_drake.inputs import did_you_mean, read_text_input
 from im_drake.learner import PriorBelief
-from im_drake.machine import Machine, MachineError, did_you_mean
+from im_drake.machine import Machine, MachineError
 
 DEFAULT_STRENGTH = 20.0
 """Pseudo-observations per reliability when neither the file nor a bound says otherwise."""

@@ -19,7 +19,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from im_drake.environment import Outcome
-from im_drake.machine import Task, load_machine
+from im_drake.machine import Task
+from im_drake.machine_file import load_machine
 from systems.environment import DrakeEnvironment
 from systems.primitive_specs import LIGHTS_STATES, PRIMITIVES, SPEC_OF, SPECS
 from systems.primitive_specs import lights_matter as _lights_matter

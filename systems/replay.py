@@ -41,7 +41,8 @@ from pydrake.math import RigidTransform
 from pydrake.systems.framework import Context, EventStatus
 
 from im_drake.environment import Outcome
-from im_drake.machine import Machine, Task, load_machine
+from im_drake.machine import Machine, Task
+from im_drake.machine_file import load_machine
 from im_drake.publish import write_file
 from systems.environment import DrakeEnvironment
 from systems.puma560 import link_frames_in_world

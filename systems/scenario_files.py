@@ -16,8 +16,7 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-from im_drake.inputs import read_text_input
-from im_drake.machine import did_you_mean
+from im_drake.inputs import did_you_mean, read_text_input
 
 
 class ScenarioError(ValueError):

@@ -5,7 +5,8 @@ Scalar Python over dictionaries, one environment call per event, no vectorisatio
 the batched :class:`~im_drake.learner.Learner` with Fu's scheme is tested against (same process,
 same distributions) and a baseline of ``benchmarks/bench_hlsa.py``. It implements Fu's scheme
 with the recursive mean (and forgetting factor), "best" propagation, one shared or one per-state
-automata set.
+automata set. Also ESCB-KL's bound on a product by brute force (:func:`reference_product_bound`),
+the oracle of :func:`im_drake.kl_bounds.escb_upper`.
 """
 
 from __future__ import annotations
@@ -141,3 +142,21 @@ class ReferenceHLSA:
             reliability *= automata.estimates[(event_id, best.name)].value
             cost += best.cost
         return 1.0 - reliability + self.machine.rho * cost
+
+
+def kl(p: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """Bernoulli Kullback-Leibler divergence ``KL(p, x)``."""
+    return p * np.log(p / x) + (1 - p) * np.log((1 - p) / (1 - x))
+
+
+def reference_product_bound(mean: np.ndarray, count: np.ndarray, level: float) -> float:
+    """ESCB-KL's bound by brute force: bisection to machine precision on the shared multiplier
+    of the optimality conditions ``x_i = (1 + u_i p_i) / (1 + u_i)``, ``u_i = lambda n_i``."""
+    low, high = -60.0, 60.0
+    for _ in range(200):
+        middle = 0.5 * (low + high)
+        u = np.exp(middle) * count
+        x = (1 + u * mean) / (1 + u)
+        low, high = (middle, high) if (count * kl(mean, x)).sum() > level else (low, middle)
+    u = np.exp(high) * count
+    return float(np.log((1 + u * mean) / (1 + u)).sum())

@@ -7,7 +7,8 @@ from typing import Any
 
 from hypothesis import strategies as st
 
-from im_drake.machine import Machine, machine_from_dict
+from im_drake.machine import Machine
+from im_drake.machine_file import machine_from_dict
 
 # Names with characters PRISM identifiers cannot hold, and pairs that sanitise alike ("e.2",
 # "e_2"), so that the model-checking tests exercise the identifier mapping too.

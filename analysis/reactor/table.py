@@ -11,7 +11,7 @@ from pathlib import Path
 from analysis.agreement import Key
 from analysis.files import write_atomically
 from analysis.monte_carlo import Proportion
-from im_drake.machine import load_machine, shipped_machine_path
+from im_drake.machine_file import load_machine, shipped_machine_path
 from systems.reactor.primitive_specs import SPEC_OF, STATE_NAMES
 
 _ALGORITHM = re.compile(

@@ -7,7 +7,7 @@ import pytest
 from analysis.convergence import convergence, near_optimal
 from im_drake.design import enumerate_designs, optimal_design
 from im_drake.experiment import ExperimentSettings, Schedule, run_experiment
-from im_drake.machine import load_machine
+from im_drake.machine_file import load_machine
 
 MACHINE = load_machine()
 
@@ -27,8 +27,16 @@ def test_most_runs_settle_on_the_optimum_in_a_stationary_state(coordination: str
     assert report.fraction[0] <= 0.2  # after one task few runs have seen every optimal choice
     assert report.final_fraction >= 0.5
     assert report.fraction[-200:].mean() > report.fraction[:100].mean()
-    assert 0.4 <= report.settled_fraction() <= 1.0
-    assert all(s is None or 1 <= s <= 1500 for s in report.settled_from)
+    assert report.settled_fraction() >= 0.4
+    assert (report.fraction == report.matches.mean(axis=1)).all()
+    for run, settled in enumerate(report.settled_from):
+        matches = report.matches[:, run]
+        if settled is None:  # not at the optimum at the end
+            assert not matches[-1]
+        else:  # at the optimum from iteration `settled` on, and not just before it
+            assert matches[settled - 1 :].all()
+            assert settled == 1 or not matches[settled - 2]
+    assert report.settled_fraction() == report.final_fraction
 
 
 def test_needs_trajectories() -> None:

@@ -8,7 +8,7 @@ import math
 import pytest
 
 from im_drake.design import Design, enumerate_designs, optimal_designs
-from im_drake.machine import load_machine
+from im_drake.machine_file import load_machine
 
 MACHINE = load_machine("grab-strut-drake")
 

@@ -14,7 +14,7 @@ import stormpy
 from analysis.learned import Learned
 from im_drake.cli import main
 from im_drake.design import optimal_design
-from im_drake.machine import load_machine
+from im_drake.machine_file import load_machine
 from tests.analysis.test_model_checking import (
     _context_learned,
     _learned_by_enumeration,

@@ -14,7 +14,8 @@ from im_drake.cli import main
 from im_drake.compare import CSV_COLUMNS, CompareSettings, compare
 from im_drake.design import enumerate_designs
 from im_drake.environment import TableEnvironment
-from im_drake.machine import MachineError, load_machine
+from im_drake.machine import MachineError
+from im_drake.machine_file import load_machine
 from im_drake.priors import MAX_STRENGTH, MIN_STRENGTH, load_prior, strength_from_bound
 
 TABLE = "grab-strut-drake-table"

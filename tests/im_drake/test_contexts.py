@@ -12,7 +12,8 @@ import pytest
 
 from im_drake.design import conditional_reliabilities, enumerate_designs, optimal_design
 from im_drake.hierarchy import Hierarchy
-from im_drake.machine import MachineError, load_machine, parse_machine, shipped_machine_path
+from im_drake.machine import MachineError
+from im_drake.machine_file import load_machine, parse_machine, shipped_machine_path
 
 TOY = (Path(__file__).parent / "data" / "toy-context.toml").read_text()
 """A machine where pooling a grasp's statistics over its contexts misleads (see the file)."""

@@ -10,9 +10,11 @@ from hypothesis import strategies as st
 
 from im_drake.design import conditional_reliabilities, enumerate_designs, optimal_design
 from im_drake.hierarchy import Hierarchy
+from im_drake.kl_bounds import escb_upper
 from im_drake.learner import Learner
-from im_drake.machine import Machine, parse_machine
-from im_drake.schemes import ESCB, SCHEMES, Fu, Observation, Pursuit, escb_upper, parse_scheme
+from im_drake.machine import Machine
+from im_drake.machine_file import parse_machine
+from im_drake.schemes import ESCB, SCHEMES, Fu, Observation, Pursuit, parse_scheme
 from tests.decision_reference import local_rule_choice, reference_choice
 from tests.strategies import context_machines, machines
 

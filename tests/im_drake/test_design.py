@@ -21,7 +21,8 @@ from im_drake.design import (
     reliabilities_in_state,
     table_reliability,
 )
-from im_drake.machine import Machine, MachineError, load_machine, machine_from_dict
+from im_drake.machine import Machine, MachineError
+from im_drake.machine_file import load_machine, machine_from_dict
 from tests.strategies import machines
 
 LIGHTS_ON, LIGHTS_OFF = 0, 1

@@ -12,7 +12,7 @@ import pytest  # noqa: E402
 
 from im_drake.experiment import ExperimentSettings, Schedule, run_experiment  # noqa: E402
 from im_drake.figures import learned_decisions, plot_curves, save_figures  # noqa: E402
-from im_drake.machine import load_machine  # noqa: E402
+from im_drake.machine_file import load_machine
 
 
 @pytest.fixture(scope="module")

@@ -22,7 +22,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from im_drake.cli import main
-from im_drake.machine import MachineError, parse_machine
+from im_drake.machine import MachineError
+from im_drake.machine_file import parse_machine
 from im_drake.results import CSV_COLUMNS
 
 

@@ -18,7 +18,7 @@ from im_drake.checkpoint import Checkpoint
 from im_drake.cli import main
 from im_drake.design import ENUMERATION_LIMIT, design_count, enumerate_designs, optimal_design
 from im_drake.figures import figure_file_names
-from im_drake.machine import MAX_RHO, MAX_TASKS, load_machine, parse_machine
+from im_drake.machine_file import MAX_RHO, MAX_TASKS, load_machine, parse_machine
 from im_drake.results import strict_json
 from im_drake.synthetic import chain_of_choices, wide_task
 

@@ -18,7 +18,8 @@ import pytest
 from im_drake.cli import main
 from im_drake.experiment import ExperimentSettings, Schedule
 from im_drake.inputs import MAX_INPUT_BYTES
-from im_drake.machine import MachineError, machine_from_dict, parse_machine, parse_state
+from im_drake.machine import MachineError, parse_state
+from im_drake.machine_file import machine_from_dict, parse_machine
 from im_drake.synthetic import long_task
 from tests.im_drake.test_hostile_input import assert_one_line_error, learn, machine_text, run
 

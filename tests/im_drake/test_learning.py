@@ -9,7 +9,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from im_drake.learner import Learner
-from im_drake.machine import parse_machine
+from im_drake.machine_file import parse_machine
 from im_drake.schemes import Fu, Observation, Pursuit
 
 BANDIT = """

@@ -6,7 +6,8 @@ import re
 
 import pytest
 
-from im_drake.machine import MachineError, load_machine, parse_machine
+from im_drake.machine import MachineError
+from im_drake.machine_file import load_machine, parse_machine
 
 VALID = """
 [machine]

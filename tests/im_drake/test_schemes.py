@@ -18,7 +18,8 @@ from im_drake import ExperimentSettings, Schedule, run_experiment
 from im_drake.compare import CompareSettings, compare
 from im_drake.design import conditional_reliabilities, optimal_design
 from im_drake.learner import Learner
-from im_drake.machine import Machine, load_machine, parse_machine
+from im_drake.machine import Machine
+from im_drake.machine_file import load_machine, parse_machine
 from im_drake.schemes import (
     ESCB,
     KLUCB,
@@ -32,10 +33,9 @@ from im_drake.schemes import (
     Scheme,
     SlidingKLUCB,
     Thompson,
-    escb_upper,
-    kl_upper,
     parse_scheme,
 )
+from tests.reference import reference_product_bound
 
 TOY = (Path(__file__).parent / "data" / "toy-context.toml").read_text()
 
@@ -255,82 +255,6 @@ def test_scheme_specs_name_their_errors() -> None:
     with pytest.raises(ValueError, match=r"warmup must be >= 1"):
         parse_scheme("cd-thompson:warmup=0")
     assert parse_scheme("pursuit:gain=0.1").spec == "pursuit:gain=0.1"
-
-
-def test_kl_upper_confidence_bound_solves_its_equation() -> None:
-    mean = np.array([0.2, 0.5, 0.9, 1.0])
-    count = np.array([10.0, 40.0, 5.0, 3.0])
-    level = np.full(4, np.log(50.0))
-    upper = kl_upper(mean, count, level)
-    assert np.all(upper >= mean)
-    inside = upper[:3]
-    p = mean[:3]
-    kl = p * np.log(p / inside) + (1 - p) * np.log((1 - p) / (1 - inside))
-    np.testing.assert_allclose(count[:3] * kl, level[:3], rtol=1e-4)
-    assert upper[3] >= 1.0 - 1e-9
-
-
-def kl(p: np.ndarray, x: np.ndarray) -> np.ndarray:
-    return p * np.log(p / x) + (1 - p) * np.log((1 - p) / (1 - x))
-
-
-def reference_product_bound(mean: np.ndarray, count: np.ndarray, level: float) -> float:
-    """ESCB-KL's bound by brute force: bisection to machine precision on the shared multiplier
-    of the optimality conditions ``x_i = (1 + u_i p_i) / (1 + u_i)``, ``u_i = lambda n_i``."""
-    low, high = -60.0, 60.0
-    for _ in range(200):
-        middle = 0.5 * (low + high)
-        u = np.exp(middle) * count
-        x = (1 + u * mean) / (1 + u)
-        low, high = (middle, high) if (count * kl(mean, x)).sum() > level else (low, middle)
-    u = np.exp(high) * count
-    return float(np.log((1 + u * mean) / (1 + u)).sum())
-
-
-def test_escb_product_bound_spends_one_shared_budget() -> None:
-    rng = np.random.default_rng(3)
-    mean = rng.uniform(0.05, 0.99, (300, 3))
-    count = np.exp(rng.uniform(0.0, np.log(2000.0), (300, 3)))
-    level = np.exp(rng.uniform(np.log(0.01), np.log(8.0), 300))
-    exact = np.array(
-        [reference_product_bound(m, n, v) for m, n, v in zip(mean, count, level, strict=True)]
-    )
-    bound, multiplier = escb_upper(mean, count, level)
-    # The dual value is never below the bound and within its stated 1e-4 above it.
-    assert np.all(bound >= exact - 1e-9)
-    assert np.all(bound <= exact + 1e-4)
-    # Warm-started from the multipliers of a nearby problem: the same guarantee.
-    nearby, _ = escb_upper(mean, count * 1.01, level + 0.01, multiplier)
-    moved = [
-        reference_product_bound(m, 1.01 * n, v + 0.01)
-        for m, n, v in zip(mean, count, level, strict=True)
-    ]
-    assert np.all(nearby >= np.array(moved) - 1e-9)
-    assert np.all(nearby <= np.array(moved) + 1e-4)
-    # One budget for all the factors, not one per factor: below the product of KL-UCB bounds.
-    separate = np.log(kl_upper(mean, count, level[:, None] * np.ones((1, 3)))).sum(axis=1)
-    assert np.all(bound < separate - 1e-3)
-
-
-def test_escb_product_bound_special_cases() -> None:
-    mean = np.array([[0.7, 0.4]])
-    count = np.array([[30.0, 80.0]])
-    level = np.array([np.log(40.0)])
-    # One factor: KL-UCB's bound itself.
-    single, _ = escb_upper(mean[:, :1], count[:, :1], level)
-    np.testing.assert_allclose(
-        single, np.log(kl_upper(mean[0, :1], count[0, :1], level)), atol=1e-4
-    )
-    # A count of 0 is no factor.
-    padded, _ = escb_upper(np.array([[0.7, 0.5]]), np.array([[30.0, 0.0]]), level)
-    np.testing.assert_allclose(padded, single, atol=1e-9)
-    # A factor met twice with n observations is as two factors of n / 2 each.
-    twice, _ = escb_upper(mean, count, level, weight=np.array([[2.0, 1.0]]))
-    split, _ = escb_upper(np.array([[0.7, 0.7, 0.4]]), np.array([[15.0, 15.0, 80.0]]), level)
-    np.testing.assert_allclose(twice, split, atol=2e-4)
-    # No budget: the product of the means.
-    none, _ = escb_upper(mean, count, np.array([0.0]))
-    np.testing.assert_allclose(none, np.log(0.7 * 0.4))
 
 
 # A task of two uncertain primitives (a then b) against one of a single one (c), and a task that

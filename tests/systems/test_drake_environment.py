@@ -11,7 +11,8 @@ import numpy as np
 import pytest
 
 from im_drake.cli import main
-from im_drake.machine import MachineError, load_machine, parse_machine
+from im_drake.machine import MachineError
+from im_drake.machine_file import load_machine, parse_machine
 from systems.environment import DrakeEnvironment
 from systems.scene import StrutPose
 

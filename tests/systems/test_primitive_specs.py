@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from im_drake.environment import Outcome
-from im_drake.machine import load_machine
+from im_drake.machine_file import load_machine
 from systems import environment, primitive_specs, primitives, replay
 from systems.cli import lights_state
 from systems.primitive_specs import (

@@ -8,7 +8,7 @@ import pytest
 
 from im_drake.cli import main
 from im_drake.environment import Outcome
-from im_drake.machine import load_machine
+from im_drake.machine_file import load_machine
 from systems.replay import (
     CARRIED_STRUT_PATH,
     DEFAULT_DESIGN,

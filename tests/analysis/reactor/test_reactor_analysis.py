@@ -24,7 +24,7 @@ from analysis.reactor.models import (
 )
 from analysis.reactor.table import table_machine_text
 from im_drake.cli import main
-from im_drake.machine import load_machine
+from im_drake.machine_file import load_machine
 from systems.reactor.estimators import FilterModel
 from systems.reactor.primitive_specs import STATE_NAMES
 from systems.reactor.primitives import all_cases

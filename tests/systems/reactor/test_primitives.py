@@ -11,7 +11,8 @@ import numpy as np
 import pytest
 from filterpy.kalman import KalmanFilter, UnscentedKalmanFilter
 
-from im_drake.machine import MachineError, load_machine, shipped_machine_path
+from im_drake.machine import MachineError
+from im_drake.machine_file import load_machine, shipped_machine_path
 from systems.environment import case_study_of, load_any_scenario, make_drake_environment
 from systems.reactor.controllers import RelayTuner, pi_from_relay
 from systems.reactor.environment import ReactorEnvironment
