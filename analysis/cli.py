@@ -505,11 +505,11 @@ def _analyze_grab_strut(arguments: argparse.Namespace) -> int:
 def _verify(arguments: argparse.Namespace) -> int:
     from matplotlib.figure import Figure
 
-    from analysis.learned import read_learned
     from analysis.pareto import pareto_front, plot_pareto_front
     from analysis.prism import prism_dtmc, prism_mdp
     from analysis.storm import storm_optimum, verify_learned
     from im_drake.design import TIE_TOLERANCE, enumerate_designs
+    from im_drake.learned import read_learned
     from im_drake.machine import MachineError
     from im_drake.machine_file import load_machine
     from im_drake.options import check_output_folder

@@ -2,8 +2,8 @@
 
 The work is split by what it needs:
 
-- :mod:`analysis.learned`: a learned machine's probabilities (:class:`Learned`), read from a
-  ``learn`` output (:func:`read_learned`), and its most probable design;
+- :mod:`im_drake.learned` (the core's): a learned machine's probabilities (:class:`Learned`),
+  read from a ``learn`` output (:func:`read_learned`), and its most probable design;
 - :mod:`analysis.prism`: the PRISM text, an MDP of the designs (:func:`prism_mdp`) and a DTMC of a
   learned machine (:func:`prism_dtmc`), written by :func:`write_prism` (no stormpy);
 - :mod:`analysis.storm`: Storm's checks, the optimum with its scheduler decoded
@@ -15,10 +15,10 @@ Importing this module imports stormpy; import :mod:`analysis.prism` to write mod
 
 from __future__ import annotations
 
-from analysis.learned import Learned, most_probable_design, read_learned
 from analysis.pareto import ParetoFront, pareto_front, plot_pareto_front
 from analysis.prism import prism_dtmc, prism_mdp, write_prism
 from analysis.storm import LearnedVerification, StormOptimum, storm_optimum, verify_learned
+from im_drake.learned import Learned, most_probable_design, read_learned
 
 __all__ = [
     "Learned",

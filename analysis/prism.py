@@ -22,7 +22,7 @@ exactly the designs of :mod:`im_drake.design` (under the same ``per`` reading): 
 ``R{"J"}min=? [F "done"]`` is :func:`im_drake.design.optimal_design`'s optimum
 (:func:`analysis.storm.storm_optimum`). As a DTMC (:func:`prism_dtmc`) the learned machine
 draws: the productions with their probabilities, then each occurrence, when it runs, its
-algorithm from the automaton that serves it (:class:`~analysis.learned.Learned`:
+algorithm from the automaton that serves it (:class:`~im_drake.learned.Learned`:
 one per event, per (event, task) or per (event, context learning key)), as the learner does.
 
 *Contexts* (:class:`im_drake.machine.Context`). An event with a context succeeds with a
@@ -50,14 +50,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
 
-from analysis.learned import Learned, as_learned
-from im_drake.design import (
-    LearnedProbabilities,
-    Per,
-    ReliabilitySource,
-    conditional_reliabilities,
-)
+from im_drake.design import Per, ReliabilitySource, conditional_reliabilities
 from im_drake.hierarchy import Keying
+from im_drake.learned import Learned, automaton_labels
 from im_drake.machine import Context, Event, Machine
 
 DERIVE, CHOOSE, RUN, FAILED, DONE = range(5)
@@ -244,7 +239,7 @@ class Encoding:
         self.draw_constant: dict[tuple[str, str, str], str] = {}
         if kind == "DTMC":
             run_ids = {e.id for e in self.run_events}
-            for event_id, key in Learned({}, {}, keying).automata(machine):
+            for event_id, key in automaton_labels(machine, keying):
                 if event_id not in run_ids:
                     continue
                 self.keys.setdefault(event_id, ())
@@ -642,7 +637,7 @@ def _distribution(names: Sequence[str], probabilities: Sequence[float]) -> list[
 def prism_dtmc(
     machine: Machine,
     state: str | int,
-    learned: Learned | LearnedProbabilities,
+    learned: Learned,
     source: ReliabilitySource | None = None,
     *,
     rho: float | None = None,
@@ -657,7 +652,7 @@ def prism_dtmc(
     weight = check_rho(machine, rho)
     state_index = machine.state_index(state)
     reliabilities = conditional_reliabilities(machine, state_index, source)
-    return dtmc_text(machine, state_index, reliabilities, as_learned(learned), weight)
+    return dtmc_text(machine, state_index, reliabilities, learned, weight)
 
 
 def dtmc_text(
@@ -762,7 +757,7 @@ def write_prism(
     source: ReliabilitySource | None = None,
     *,
     per: Per = "event",
-    learned: Learned | LearnedProbabilities | None = None,
+    learned: Learned | None = None,
     rho: float | None = None,
 ) -> Path:
     """Write the MDP of ``state`` (given ``learned``: the learned machine's DTMC) to ``path``."""

@@ -22,18 +22,17 @@ from typing import Any
 
 import stormpy
 
-from analysis.learned import Learned, as_learned, most_probable_design
 from analysis.prism import RUN, Encoding, check_rho, dtmc_text, mdp_text, write_prism
 from im_drake.design import (
     TIE_TOLERANCE,
     Design,
-    LearnedProbabilities,
     Per,
     ReliabilitySource,
     conditional_reliabilities,
     evaluate_design,
     optimal_design,
 )
+from im_drake.learned import Learned, most_probable_design
 from im_drake.machine import Machine
 
 MINIMAL_J = 'R{"J"}min=? [F "done"]'
@@ -201,7 +200,7 @@ class LearnedVerification:
 def verify_learned(
     machine: Machine,
     state: str | int,
-    learned: Learned | LearnedProbabilities,
+    learned: Learned,
     source: ReliabilitySource | None = None,
     *,
     properties: Sequence[str] = (),
@@ -215,8 +214,7 @@ def verify_learned(
     weight = check_rho(machine, rho)
     state_index = machine.state_index(state)
     reliabilities = conditional_reliabilities(machine, state_index, source)
-    keyed = as_learned(learned)
-    program, model = build_model(dtmc_text(machine, state_index, reliabilities, keyed, weight))
+    program, model = build_model(dtmc_text(machine, state_index, reliabilities, learned, weight))
     initial = model.initial_states[0]
 
     def value(formula: str) -> bool | float:
@@ -229,7 +227,7 @@ def verify_learned(
         success_probability=float(value(SUCCESS_PROBABILITY)),
         expected_cost=float(value(EXPECTED_COST)),
         expected_objective=float(value(EXPECTED_J)),
-        most_probable=most_probable_design(machine, state_index, keyed, source, rho=weight),
+        most_probable=most_probable_design(machine, state_index, learned, source, rho=weight),
         optimum=optimal_design(machine, state_index, source, rho=weight),
         properties={formula: value(formula) for formula in properties},
         states=model.nr_states,

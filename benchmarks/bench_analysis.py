@@ -14,7 +14,8 @@ import time
 
 from analysis.grab_strut import conditional_table, model_predictions
 from analysis.model_checking import pareto_front, storm_optimum, verify_learned
-from im_drake.design import LearnedProbabilities, optimal_design, optimal_designs
+from im_drake.design import optimal_design, optimal_designs
+from im_drake.learned import Learned
 from im_drake.machine_file import load_machine
 from systems.primitives import all_cases
 from systems.scenario import GrabStrutScenario
@@ -60,7 +61,7 @@ def main() -> None:
         "Storm minimal expected J + scheduler, paper machine, both states",
         lambda: [storm_optimum(paper, s) for s in (0, 1)],
     )
-    learned = LearnedProbabilities.converged_on(paper, enumerated[0])
+    learned = Learned.converged_on(paper, enumerated[0])
     timed(
         "Storm DTMC of a learned machine, P>=0.7 [F success]",
         lambda: verify_learned(paper, 0, learned, properties=['P>=0.7 [F "success"]']),
@@ -73,7 +74,7 @@ def main() -> None:
         "Storm conditional optimum + scheduler, Drake machine, both states",
         lambda: [storm_optimum(drake_machine, s, table) for s in (0, 1)],
     )
-    drake_learned = LearnedProbabilities.converged_on(drake_machine, optimum["lights-on"])
+    drake_learned = Learned.converged_on(drake_machine, optimum["lights-on"])
     timed(
         "Storm conditional DTMC of a learned Drake machine",
         lambda: verify_learned(drake_machine, 0, drake_learned, table),

@@ -66,9 +66,6 @@ argument for such events only. Events without a context have the context value `
 TIE_TOLERANCE = 1e-12
 """Designs whose J differ by at most this much are tied (the first in file order wins)."""
 
-PROBABILITY_SUM_TOLERANCE = 1e-6
-"""How far from 1 one automaton's learned probabilities may sum (they are then renormalised)."""
-
 
 # ---------------------------------------------------------------------------------------------
 # Reliability sources
@@ -736,137 +733,6 @@ def evaluate_design(
 # Learned machines
 
 
-def production_keys(machine: Machine) -> list[str]:
-    """The key of each production in learned probabilities: its string, ``"S -> e3 A"`` (unique:
-    the machine file rejects repeated productions)."""
-    return [str(p) for p in machine.grammar.productions]
-
-
-@dataclass(frozen=True)
-class LearnedProbabilities:
-    """The HLSA's probabilities for one environment state.
-
-    ``productions`` maps a production's string (``"S -> e3 A"``, as :class:`Production` prints it)
-    to its probability in its conflict set; ``algorithms`` maps (event id, algorithm name) to its
-    probability in the event's automaton. Conflict sets with one production and events with one
-    algorithm may be left out (their probability is 1).
-    """
-
-    productions: Mapping[str, float]
-    algorithms: Mapping[tuple[str, str], float]
-
-    @classmethod
-    def converged_on(cls, machine: Machine, design: Design) -> LearnedProbabilities:
-        """The probabilities of a machine that has converged on ``design`` (a per-event design):
-        1 on its productions and algorithms, 0 elsewhere. A conflict set the design does not pass
-        through, and an event it does not contain, put probability 1 on their first alternative."""
-        chosen_algorithms = design.algorithm_per_event
-        used = set(design.task.productions)
-        grammar = machine.grammar
-        names = production_keys(machine)
-        productions = {}
-        for lhs in grammar.nonterminals:
-            members = grammar.conflict_set(lhs)
-            preferred = next((k for k in members if k in used), members[0])
-            for k in members:
-                productions[names[k]] = 1.0 if k == preferred else 0.0
-        algorithms = {}
-        for event in machine.events:
-            preferred_name = chosen_algorithms.get(event.id, event.algorithms[0].name)
-            for algorithm in event.algorithms:
-                algorithms[(event.id, algorithm.name)] = float(algorithm.name == preferred_name)
-        return cls(productions, algorithms)
-
-    def production_probabilities(self, machine: Machine) -> tuple[float, ...]:
-        """Validated probability of every production of ``machine``, by production index."""
-        names = production_keys(machine)
-        unknown = sorted(set(self.productions) - set(names))
-        if unknown:
-            raise ValueError(f"unknown production(s) {unknown} (known: {names})")
-        probabilities = [0.0] * len(names)
-        for lhs in machine.grammar.nonterminals:
-            members = machine.grammar.conflict_set(lhs)
-            given = [self.productions.get(names[i]) for i in members]
-            if len(members) == 1 and given[0] is None:
-                given = [1.0]
-            missing = [names[i] for i, p in zip(members, given, strict=True) if p is None]
-            if missing:
-                raise ValueError(f"conflict set {lhs!r}: no probability for {missing}")
-            normalised = normalised_probabilities(
-                [float(p) for p in given if p is not None], f"conflict set {lhs!r}"
-            )
-            for i, p in zip(members, normalised, strict=True):
-                probabilities[i] = p
-        return tuple(probabilities)
-
-    def algorithm_probabilities(self, machine: Machine) -> dict[str, tuple[float, ...]]:
-        """Validated probabilities of each event's algorithms (file order), by event id."""
-        known = {(e.id, a.name) for e in machine.events for a in e.algorithms}
-        unknown = sorted(set(self.algorithms) - known)
-        if unknown:
-            raise ValueError(f"unknown (event, algorithm) pair(s) {unknown}")
-        result: dict[str, tuple[float, ...]] = {}
-        for event in machine.events:
-            given = [self.algorithms.get((event.id, a.name)) for a in event.algorithms]
-            if len(given) == 1 and given[0] is None:
-                given = [1.0]
-            missing = [a.name for a, p in zip(event.algorithms, given, strict=True) if p is None]
-            if missing:
-                raise ValueError(f"event {event.id!r}: no probability for algorithm(s) {missing}")
-            result[event.id] = normalised_probabilities(
-                [float(p) for p in given if p is not None], f"event {event.id!r}"
-            )
-        return result
-
-
-def normalised_probabilities(probabilities: list[float], where: str) -> tuple[float, ...]:
-    """``probabilities`` rescaled to sum to exactly 1; a :class:`ValueError` naming ``where`` if
-    one lies outside [0, 1] or they sum to more than :data:`PROBABILITY_SUM_TOLERANCE` off 1."""
-    if any(not 0.0 <= p <= 1.0 for p in probabilities):
-        raise ValueError(f"{where}: probabilities {probabilities} must lie in [0, 1]")
-    total = math.fsum(probabilities)
-    if abs(total - 1.0) > PROBABILITY_SUM_TOLERANCE:
-        raise ValueError(f"{where}: probabilities {probabilities} sum to {total!r}, not 1")
-    return tuple(p / total for p in probabilities)
-
-
-def most_probable_task(machine: Machine, learned: LearnedProbabilities) -> Task:
-    """The task of the most probable production at each conflict set along the walk (ties: first
-    in file order)."""
-    grammar = machine.grammar
-    production_p = learned.production_probabilities(machine)
-    used: list[int] = []
-    symbol: str | None = grammar.start
-    while symbol is not None:
-        members = grammar.conflict_set(symbol)
-        chosen = max(members, key=lambda i: (production_p[i], -i))
-        used.append(chosen)
-        tail = grammar.productions[chosen].rhs[-1]
-        symbol = tail if tail in grammar.nonterminals else None
-    return grammar.task_of[tuple(used)]
-
-
-def most_probable_design(
-    machine: Machine,
-    state: str | int,
-    learned: LearnedProbabilities,
-    source: ReliabilitySource | None = None,
-    *,
-    rho: float | None = None,
-) -> Design:
-    """The design a learned machine would run most often: the most probable production at each
-    conflict set it passes and the most probable algorithm per event (ties: first in file order)."""
-    task = most_probable_task(machine, learned)
-    algorithm_p = learned.algorithm_probabilities(machine)
-    algorithms = {}
-    for event_id in dict.fromkeys(task.events):
-        event = machine.event(event_id)
-        probabilities = algorithm_p[event_id]
-        best = max(range(len(event.algorithms)), key=lambda j: (probabilities[j], -j))
-        algorithms[event_id] = event.algorithms[best].name
-    return evaluate_design(machine, state, task, algorithms, source, rho=rho)
-
-
 @dataclass(frozen=True)
 class DesignComparison:
     """A learned design against the enumerated optimum of the same state and source.
@@ -895,18 +761,15 @@ class DesignComparison:
 def compare_with_optimum(
     machine: Machine,
     state: str | int,
-    learned: Design | LearnedProbabilities,
+    learned: Design,
     source: ReliabilitySource | None = None,
     *,
     per: Per = "event",
     rho: float | None = None,
 ) -> DesignComparison:
-    """Rank a learned design (or the most probable design of learned probabilities) among all
-    designs of ``state``; a given :class:`Design` is re-scored with ``source`` and ``rho``."""
-    if isinstance(learned, LearnedProbabilities):
-        scored = most_probable_design(machine, state, learned, source, rho=rho)
-    else:
-        scored = evaluate_design(machine, state, learned.task, learned.algorithms, source, rho=rho)
+    """Rank a learned design (e.g. :func:`im_drake.learned.most_probable_design`'s) among all
+    designs of ``state``, re-scored with ``source`` and ``rho``."""
+    scored = evaluate_design(machine, state, learned.task, learned.algorithms, source, rho=rho)
     designs = enumerate_designs(machine, state, source, per=per, rho=rho)
     better = sum(d.objective < scored.objective - TIE_TOLERANCE for d in designs)
     return DesignComparison(

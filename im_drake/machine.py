@@ -434,7 +434,3 @@ class ContextWalk:
         """The occurrence of ``event_id`` here ran ``algorithm``."""
         self._last[event_id] = (self._step, algorithm)
         self._step += 1
-
-
-# ---------------------------------------------------------------------------------------------
-# Loading and validation

@@ -22,16 +22,10 @@ from typing import Any
 
 import numpy as np
 
-from im_drake.design import (
-    Design,
-    LearnedProbabilities,
-    design_label,
-    most_probable_design,
-    most_probable_task,
-)
+from im_drake.design import Design, design_label
 from im_drake.experiment import ExperimentResult
 from im_drake.hierarchy import hierarchy_of
-from im_drake.machine import ContextWalk
+from im_drake.learned import Learned, most_probable_design
 
 CSV_COLUMNS = (
     "iteration",
@@ -100,45 +94,15 @@ def phases(result: ExperimentResult) -> list[Phase]:
     return [Phase(first, last, state) for (first, state), last in zip(changes, ends, strict=True)]
 
 
-def learned_probabilities(
-    result: ExperimentResult, iteration: int, state: int
-) -> LearnedProbabilities:
-    """Mean probabilities over runs after ``iteration`` of the automata used in ``state``.
-
-    With Coordination automata keyed by task, the algorithm probabilities are those of the
-    automata of the most probable task; keyed by context, those of the automaton each occurrence of
-    the most probable task reaches, given the most probable algorithms before it (an event that
-    occurs in two contexts is read in its first).
-    """
-    machine = result.machine
+def learned_probabilities(result: ExperimentResult, iteration: int, state: int) -> Learned:
+    """Mean probabilities over runs after ``iteration`` of the automata of ``state``'s set, keyed
+    as the run keyed its Coordination automata (by event, task or context)."""
     state_set = state if result.settings.observed else 0
     probability = result.mean[iteration - 1, 0, state_set]
     pairs = list(zip(probability, result.alternatives, strict=True))
     productions = {a.name: float(p) for p, a in pairs if a.level == "organization"}
-    coordination = [(a, float(p)) for p, a in pairs if a.level == "coordination"]
-    keyed = {a.key for a, _ in coordination} != {""}
-    if not keyed:
-        algorithms = {(a.event, a.name): p for a, p in coordination}
-        return LearnedProbabilities(productions=productions, algorithms=algorithms)
-    task = most_probable_task(machine, LearnedProbabilities(productions, {}))
-    by_key = {(a.event, a.key, a.name): p for a, p in coordination}
-    algorithms: dict[tuple[str, str], float] = {}
-    walk = ContextWalk(machine)
-    for event_id in task.events:
-        event = machine.event(event_id)
-        if result.settings.coordination == "task":
-            key = str(task)
-        elif event.context is None:
-            key = ""
-        else:
-            key = event.context.learned[walk.value(event_id)]
-        weights = [by_key[(event_id, key, a.name)] for a in event.algorithms]
-        walk.ran(event_id, event.algorithms[int(np.argmax(weights))].name)
-        for a, weight in zip(event.algorithms, weights, strict=True):
-            algorithms.setdefault((event_id, a.name), weight)
-    for a, p in coordination:
-        algorithms.setdefault((a.event, a.name), p)
-    return LearnedProbabilities(productions=productions, algorithms=algorithms)
+    algorithms = {(a.event, a.key, a.name): float(p) for p, a in pairs if a.level == "coordination"}
+    return Learned(productions, algorithms, result.settings.coordination)
 
 
 @dataclass(frozen=True)

@@ -17,19 +17,13 @@ from analysis.model_checking import (
     Learned,
     pareto_front,
 )
-from im_drake.design import (
-    Design,
-    LearnedProbabilities,
-    ReliabilitySource,
-    enumerate_designs,
-    evaluate_design,
-)
+from im_drake.design import Design, ReliabilitySource, enumerate_designs, evaluate_design
 from im_drake.hierarchy import Hierarchy
 from im_drake.machine import Machine
 
 
-def mixed_learned() -> LearnedProbabilities:
-    return LearnedProbabilities(
+def mixed_learned() -> Learned:
+    return Learned.per_event(
         productions={"S -> e3 A": 0.7, "S -> e0 A": 0.3, "B -> e2 C": 0.9, "B -> e5 C": 0.1},
         algorithms={
             ("e1", "PD"): 0.2,
@@ -173,3 +167,37 @@ def assert_front_consistent(
         1 - r + machine.rho * c for c, r in zip(front.cost, front.reliability, strict=True)
     )
     assert vertex_best == pytest.approx(optimum.objective, abs=1e-9)
+
+
+def summary_of(machine: Machine, sets: dict[str, Learned]) -> dict:
+    """A summary.json as `learn` writes it: decisions labelled ``e2``, ``e2 [key]`` (context
+    keying) or ``e2 @ <task>`` (task keying)."""
+    final = {}
+    for name, learned in sets.items():
+        rows = [
+            {
+                "level": "organization",
+                "decision": p.lhs,
+                "alternative": str(p),
+                "probability": learned.productions.get(str(p), 1.0),
+            }
+            for p in machine.grammar.productions
+        ]
+        for (event, key, algorithm), probability in learned.algorithms.items():
+            label = (
+                event
+                if not key
+                else f"{event} @ {key}"
+                if learned.keying == "task"
+                else (f"{event} [{key}]")
+            )
+            rows.append(
+                {
+                    "level": "coordination",
+                    "decision": label,
+                    "alternative": algorithm,
+                    "probability": probability,
+                }
+            )
+        final[name] = rows
+    return {"machine": {"name": machine.name}, "final": final}

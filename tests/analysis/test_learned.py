@@ -1,5 +1,6 @@
-"""Reading a learned machine (analysis.learned): the keyings off summary.json's labels, what is
-wrong with a summary, the most probable design through each occurrence's automaton."""
+"""Reading a learned machine (im_drake.learned.read_learned, on the Drake machine): the keyings
+off summary.json's labels, what is wrong with a summary, the most probable design through each
+occurrence's automaton."""
 
 from __future__ import annotations
 
@@ -21,6 +22,7 @@ from systems.primitive_specs import LIGHTS_OFF, LIGHTS_ON
 from tests.analysis.learned_machines import (
     context_learned,
     mixed_learned,
+    summary_of,
     task_learned,
 )
 
@@ -31,40 +33,6 @@ RANDOM = settings(max_examples=25, deadline=None, suppress_health_check=[HealthC
 
 # ---------------------------------------------------------------------------------------------
 # Reading a learn output's summary.json
-
-
-def _summary(machine: Machine, sets: dict[str, Learned]) -> dict:
-    """A summary.json as `learn` writes it: decisions labelled ``e2``, ``e2 [key]`` (context
-    keying) or ``e2 @ <task>`` (task keying)."""
-    final = {}
-    for name, learned in sets.items():
-        rows = [
-            {
-                "level": "organization",
-                "decision": p.lhs,
-                "alternative": str(p),
-                "probability": learned.productions.get(str(p), 1.0),
-            }
-            for p in machine.grammar.productions
-        ]
-        for (event, key, algorithm), probability in learned.algorithms.items():
-            label = (
-                event
-                if not key
-                else f"{event} @ {key}"
-                if learned.keying == "task"
-                else (f"{event} [{key}]")
-            )
-            rows.append(
-                {
-                    "level": "coordination",
-                    "decision": label,
-                    "alternative": algorithm,
-                    "probability": probability,
-                }
-            )
-        final[name] = rows
-    return {"machine": {"name": machine.name}, "final": final}
 
 
 def test_read_learned_takes_each_keying_off_the_labels(
@@ -81,7 +49,7 @@ def test_read_learned_takes_each_keying_off_the_labels(
     }
     on = Learned(on.productions, with_singletons, "context")
     path = tmp_path / "summary.json"
-    path.write_text(json.dumps(_summary(drake_table, {"lights-on": on, "lights-off": off})))
+    path.write_text(json.dumps(summary_of(drake_table, {"lights-on": on, "lights-off": off})))
     summary = json.loads(path.read_text())
     assert {row["decision"] for row in summary["final"]["lights-on"]} >= {"e2 [stereo]", "e1"}
     learned = read_learned(path, drake_table)
@@ -89,19 +57,19 @@ def test_read_learned_takes_each_keying_off_the_labels(
     assert dict(learned[LIGHTS_ON].algorithms) == with_singletons
     assert learned[LIGHTS_OFF].algorithms[("e2", "stereo", "MSD3")] == 0.3
     task = task_learned(drake_table)
-    path.write_text(json.dumps(_summary(drake_table, {"shared": task})))
+    path.write_text(json.dumps(summary_of(drake_table, {"shared": task})))
     shared = read_learned(path, drake_table)
     assert shared[LIGHTS_ON] == shared[LIGHTS_OFF]
     assert shared[LIGHTS_ON].keying == "task"
     assert dict(shared[LIGHTS_ON].algorithms) == dict(task.algorithms)
-    event = Learned.per_event(mixed_learned())
-    path.write_text(json.dumps(_summary(drake_table, {"shared": event})))
+    event = mixed_learned()
+    path.write_text(json.dumps(summary_of(drake_table, {"shared": event})))
     assert read_learned(path, drake_table)[LIGHTS_ON].keying == "event"
 
 
 def test_read_learned_reports_what_is_wrong(drake_table: Machine, tmp_path: Path) -> None:
     path = tmp_path / "summary.json"
-    good = _summary(drake_table, {"shared": Learned.per_event(mixed_learned())})
+    good = summary_of(drake_table, {"shared": mixed_learned()})
 
     def fails(document: Any, message: str) -> None:
         path.write_text(document if isinstance(document, str) else json.dumps(document))

@@ -19,7 +19,7 @@ from analysis.model_checking import (
     verify_learned,
     write_prism,
 )
-from im_drake.design import LearnedProbabilities
+from im_drake.learned import Learned
 from im_drake.machine import Machine
 from im_drake.machine_file import load_machine
 from tests.analysis.learned_machines import mixed_learned
@@ -38,12 +38,12 @@ WITHOUT_STORMPY = """
 import json, sys
 sys.modules["stormpy"] = None  # as if stormpy were not installed: importing it fails
 from analysis.prism import prism_dtmc, prism_mdp, write_prism
-from im_drake.design import LearnedProbabilities
-from im_drake.machine import load_machine
+from im_drake.learned import Learned
+from im_drake.machine_file import load_machine
 
 machine = load_machine()
 given = json.loads(sys.argv[1])
-learned = LearnedProbabilities(given["productions"], {(e, a): p for e, a, p in given["algorithms"]})
+learned = Learned.per_event(given["productions"], {(e, a): p for e, a, p in given["algorithms"]})
 write_prism(sys.argv[2], machine, "lights-on")
 try:
     import analysis.storm  # noqa: F401
@@ -74,7 +74,7 @@ def test_the_prism_text_is_written_without_stormpy(tmp_path: Path) -> None:
     texts = json.loads(process.stdout)
     assert texts["storm blocked"]  # the block took effect: the Storm calls cannot be imported
     machine = load_machine()
-    learned = LearnedProbabilities(
+    learned = Learned.per_event(
         LEARNED["productions"], {(e, a): p for e, a, p in LEARNED["algorithms"]}
     )
     assert texts["mdp"] == prism_mdp(machine, "lights-off", per="occurrence")

@@ -20,12 +20,7 @@ from analysis.model_checking import (
     storm_optimum,
     verify_learned,
 )
-from im_drake.design import (
-    LearnedProbabilities,
-    enumerate_designs,
-    optimal_design,
-    reliabilities_in_state,
-)
+from im_drake.design import enumerate_designs, optimal_design, reliabilities_in_state
 from im_drake.machine import Machine
 from im_drake.machine_file import load_machine, machine_from_dict
 from systems.primitive_specs import LIGHTS_OFF, LIGHTS_ON
@@ -127,7 +122,7 @@ def test_random_context_machines_have_contexts() -> None:
 
 def test_converged_learned_machine_has_its_designs_j(grab_strut: Machine) -> None:
     for design in enumerate_designs(grab_strut, LIGHTS_ON)[:8]:
-        learned = LearnedProbabilities.converged_on(grab_strut, design)
+        learned = Learned.converged_on(grab_strut, design)
         check = verify_learned(grab_strut, LIGHTS_ON, learned)
         assert check.success_probability == pytest.approx(design.reliability, abs=1e-12)
         assert check.expected_cost == pytest.approx(design.cost, abs=1e-12)
@@ -141,7 +136,7 @@ def test_converged_learned_machine_has_its_designs_j(grab_strut: Machine) -> Non
 def test_mixed_learned_machine_and_pctl(grab_strut: Machine) -> None:
     learned = mixed_learned()
     for state in (LIGHTS_ON, LIGHTS_OFF):
-        success, cost = learned_by_enumeration(grab_strut, state, Learned.per_event(learned))
+        success, cost = learned_by_enumeration(grab_strut, state, learned)
         # By hand as well: without contexts, each occurrence's success is its mean reliability.
         reliability = reliabilities_in_state(grab_strut, state)
         production_p = learned.production_probabilities(grab_strut)
@@ -151,7 +146,9 @@ def test_mixed_learned_machine_and_pctl(grab_strut: Machine) -> None:
             * math.prod(
                 sum(
                     p * reliability[(e, a.name)]
-                    for p, a in zip(algorithm_p[e], grab_strut.event(e).algorithms, strict=True)
+                    for p, a in zip(
+                        algorithm_p[(e, "")], grab_strut.event(e).algorithms, strict=True
+                    )
                 )
                 for e in task.events
             )
@@ -348,7 +345,7 @@ def test_converged_learned_machine_on_random_machines(
     state = data.draw(st.integers(0, len(machine.states) - 1))
     designs = enumerate_designs(machine, state)
     design = data.draw(st.sampled_from(designs))
-    check = verify_learned(machine, state, LearnedProbabilities.converged_on(machine, design))
+    check = verify_learned(machine, state, Learned.converged_on(machine, design))
     assert check.expected_objective == pytest.approx(design.objective, abs=1e-9)
     assert check.success_probability == pytest.approx(design.reliability, abs=1e-9)
     # the gap is to the decision rule's optimum, which may lie above the least J of the designs

@@ -11,15 +11,11 @@ from pathlib import Path
 import pytest
 import stormpy
 
-from analysis.learned import Learned
 from im_drake.cli import main
 from im_drake.design import optimal_design
+from im_drake.learned import Learned
 from im_drake.machine_file import load_machine
-from tests.analysis.test_model_checking import (
-    _context_learned,
-    _learned_by_enumeration,
-    _summary,
-)
+from tests.analysis.learned_machines import context_learned, learned_by_enumeration, summary_of
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -73,7 +69,7 @@ def test_verify_the_paper_machine_with_a_learned_folder(
         assert record["enumeration"]["design"] == optimum.label
         assert record["storm"]["same_design"] and record["storm"]["agrees"]
         assert record["storm"]["J"] == pytest.approx(optimum.objective, abs=1e-9)
-        success, cost = _learned_by_enumeration(machine, index, learned)
+        success, cost = learned_by_enumeration(machine, index, learned)
         assert record["learned"]["keying"] == "event"
         assert record["learned"]["success_probability"] == pytest.approx(success, abs=1e-9)
         assert record["learned"]["expected_cost"] == pytest.approx(cost, abs=1e-9)
@@ -105,10 +101,10 @@ def test_verify_the_drake_table_with_context_keyed_learning(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     machine = load_machine("grab-strut-drake-table")
-    learned = _context_learned([0.7, 0.1, 0.1, 0.1], [0.05, 0.05, 0.2, 0.7])
+    learned = context_learned([0.7, 0.1, 0.1, 0.1], [0.05, 0.05, 0.2, 0.7])
     folder = tmp_path / "learned"
     folder.mkdir()
-    (folder / "summary.json").write_text(json.dumps(_summary(machine, {"lights-off": learned})))
+    (folder / "summary.json").write_text(json.dumps(summary_of(machine, {"lights-off": learned})))
     out = tmp_path / "verify"
     argv = ["verify", "grab-strut-drake-table", "--state", "lights-off", "--learned", str(folder)]
     code, printed, _ = _run(argv + ["--out", str(out)], capsys)
@@ -123,7 +119,7 @@ def test_verify_the_drake_table_with_context_keyed_learning(
     assert record["enumeration"]["design"] == "e0 e4 e1(PI) e2(MSD1) e4 e1(PI)"
     assert record["storm"]["same_design"]
     assert record["learned"]["keying"] == "context"
-    success, _ = _learned_by_enumeration(machine, 1, learned)
+    success, _ = learned_by_enumeration(machine, 1, learned)
     assert record["learned"]["success_probability"] == pytest.approx(success, abs=1e-9)
     text = (out / "grab-strut-drake-table-lights-off-learned.prism").read_text()
     assert "const double Q_e2_MSD4_stereo = " in text

@@ -15,7 +15,7 @@ from im_drake.compare import _mean_se, wilson
 from im_drake.experiment import ExperimentSettings, run_experiment
 from im_drake.machine import MachineError
 from im_drake.machine_file import load_machine, parse_machine
-from tests.im_drake.test_hostile_input import assert_one_line_error, learn, machine_text, run
+from tests.im_drake.commands import assert_one_line_error, learn, machine_text, run
 
 DATA = Path(__file__).parent / "data"
 

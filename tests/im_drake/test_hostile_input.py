@@ -15,65 +15,12 @@ import numpy as np
 import pytest
 
 from im_drake.checkpoint import Checkpoint
-from im_drake.cli import main
 from im_drake.design import ENUMERATION_LIMIT, design_count, enumerate_designs, optimal_design
 from im_drake.figures import figure_file_names
 from im_drake.machine_file import MAX_RHO, MAX_TASKS, load_machine, parse_machine
 from im_drake.results import strict_json
 from im_drake.synthetic import chain_of_choices, wide_task
-
-MACHINE = """
-[machine]
-name = "toy"
-rho = {rho}
-states = {states}
-
-[events.{event}]
-description = "move"
-[events.{event}.algorithms.{algorithm}]
-cost = {cost}
-reliability = {reliability}
-[events.{event}.algorithms.B]
-cost = 0.2
-reliability = {reliability}
-{extra}
-[grammar]
-start = "{start}"
-productions = [{{ lhs = "{start}", rhs = ["{event}"], p = 1.0 }}]
-"""
-
-
-def machine_text(**overrides: str) -> str:
-    fields = {
-        "rho": "1.0",
-        "states": '["on", "off"]',
-        "event": "e1",
-        "algorithm": "A",
-        "cost": "0.1",
-        "reliability": "[0.9, 0.8]",
-        "extra": "",
-        "start": "S",
-    }
-    return MACHINE.format(**{**fields, **overrides})
-
-
-def run(argv: list[str], capsys) -> tuple[int, str, str]:
-    code = main(argv)
-    captured = capsys.readouterr()
-    return code, captured.out, captured.err
-
-
-def assert_one_line_error(code: int, stderr: str, *fragments: str) -> None:
-    assert code == 2, stderr
-    assert stderr.startswith("im-drake: error: ") and stderr.count("\n") == 1, stderr
-    assert "Traceback" not in stderr
-    for fragment in fragments:
-        assert fragment in stderr, stderr
-
-
-def learn(path: Path, out: Path, *options: str) -> list[str]:
-    return ["learn", str(path), "--runs", "2", "--iterations", "4", "--no-progress",
-            "--out", str(out), *options]  # fmt: skip
+from tests.im_drake.commands import assert_one_line_error, learn, machine_text, run
 
 
 def strict_loads(text: str) -> object:

@@ -21,7 +21,7 @@ from im_drake.inputs import MAX_INPUT_BYTES
 from im_drake.machine import MachineError, parse_state
 from im_drake.machine_file import machine_from_dict, parse_machine
 from im_drake.synthetic import long_task
-from tests.im_drake.test_hostile_input import assert_one_line_error, learn, machine_text, run
+from tests.im_drake.commands import assert_one_line_error, learn, machine_text, run
 
 
 @contextlib.contextmanager

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import pytest
 
-from tests.im_drake.test_hostile_input import assert_one_line_error, learn, machine_text, run
+from tests.im_drake.commands import assert_one_line_error, learn, machine_text, run
 
 ROOT = Path(__file__).resolve().parents[2]
 

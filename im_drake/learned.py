@@ -1,30 +1,45 @@
-"""Learned machines for the model checker: a learned machine's probabilities in one state.
+"""A learned machine: the probabilities of its productions and of its Coordination automata in one
+environment state, keyed by automaton as :class:`im_drake.hierarchy.Hierarchy` keys them (by
+event, the paper's; by task; by context learning key).
 
-:class:`Learned` holds the probabilities of a learned machine's productions and of its
-Coordination automata, keyed by event (the paper's), by task or by context learning key, as
-:class:`im_drake.hierarchy.Hierarchy` keys them. :func:`read_learned` reads them from a ``learn``
-output's ``summary.json``; :func:`most_probable_design` is the design the learned machine runs
-along its most probable choices. :func:`analysis.prism.prism_dtmc` writes the learned machine as a
-DTMC and :func:`analysis.storm.verify_learned` checks it.
+:class:`Learned` holds them and validates them against the machine; :func:`most_probable_design`
+is the design the learned machine runs along its most probable choices (an algorithm per
+occurrence, each from the automaton that serves it); :func:`read_learned` reads them from a
+``learn`` output's ``summary.json``, :func:`im_drake.results.learned_probabilities` from a result.
+The model checker writes a learned machine as a DTMC (:func:`analysis.prism.prism_dtmc`) and
+checks it (:func:`analysis.storm.verify_learned`).
 """
 
 from __future__ import annotations
 
 import json
+import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-from im_drake.design import (
-    Design,
-    LearnedProbabilities,
-    ReliabilitySource,
-    evaluate_design,
-    normalised_probabilities,
-)
+from im_drake.design import Design, ReliabilitySource, evaluate_design
 from im_drake.hierarchy import KEYINGS, Hierarchy, Keying
 from im_drake.inputs import read_text_input
-from im_drake.machine import Machine, Task
+from im_drake.machine import ContextWalk, Machine, Task
+
+PROBABILITY_SUM_TOLERANCE = 1e-6
+"""How far from 1 one automaton's learned probabilities may sum (they are then renormalised)."""
+
+
+def production_keys(machine: Machine) -> list[str]:
+    """The key of each production in learned probabilities: its string, ``"S -> e3 A"`` (unique:
+    the machine file rejects repeated productions)."""
+    return [str(p) for p in machine.grammar.productions]
+
+
+def automaton_labels(machine: Machine, keying: Keying) -> dict[tuple[str, str], str]:
+    """Every automaton ``(event, key)`` of the machine under ``keying``, with its label (``e2``,
+    ``e2 @ <task>``, ``e2 [<key>]``)."""
+    if keying not in KEYINGS:
+        raise ValueError(f"keying must be one of {', '.join(KEYINGS)}, got {keying!r}")
+    hierarchy = Hierarchy(machine, keying)
+    return {(machine.events[a.event].id, a.key): a.label for a in hierarchy.automata}
 
 
 @dataclass(frozen=True)
@@ -45,25 +60,60 @@ class Learned:
     keying: Keying = "event"
 
     @classmethod
-    def per_event(cls, learned: LearnedProbabilities) -> Learned:
-        """The same probabilities with one automaton per event."""
-        return cls(
-            learned.productions,
-            {(e, "", a): p for (e, a), p in learned.algorithms.items()},
-            "event",
-        )
+    def per_event(
+        cls, productions: Mapping[str, float], algorithms: Mapping[tuple[str, str], float]
+    ) -> Learned:
+        """One automaton per event (the paper's keying): ``algorithms`` maps (event id,
+        algorithm name) to its probability."""
+        return cls(productions, {(e, "", a): p for (e, a), p in algorithms.items()}, "event")
+
+    @classmethod
+    def converged_on(cls, machine: Machine, design: Design) -> Learned:
+        """The probabilities of a machine that has converged on ``design`` (a per-event design):
+        1 on its productions and algorithms, 0 elsewhere. A conflict set the design does not pass
+        through, and an event it does not contain, put probability 1 on their first alternative."""
+        chosen_algorithms = design.algorithm_per_event
+        used = set(design.task.productions)
+        grammar = machine.grammar
+        names = production_keys(machine)
+        productions = {}
+        for lhs in grammar.nonterminals:
+            members = grammar.conflict_set(lhs)
+            preferred = next((k for k in members if k in used), members[0])
+            for k in members:
+                productions[names[k]] = 1.0 if k == preferred else 0.0
+        algorithms = {}
+        for event in machine.events:
+            preferred_name = chosen_algorithms.get(event.id, event.algorithms[0].name)
+            for algorithm in event.algorithms:
+                algorithms[(event.id, "", algorithm.name)] = float(algorithm.name == preferred_name)
+        return cls(productions, algorithms, "event")
 
     def production_probabilities(self, machine: Machine) -> tuple[float, ...]:
-        """Validated probability of every production, by production index."""
-        return LearnedProbabilities(self.productions, {}).production_probabilities(machine)
+        """Validated probability of every production of ``machine``, by production index."""
+        names = production_keys(machine)
+        unknown = sorted(set(self.productions) - set(names))
+        if unknown:
+            raise ValueError(f"unknown production(s) {unknown} (known: {names})")
+        probabilities = [0.0] * len(names)
+        for lhs in machine.grammar.nonterminals:
+            members = machine.grammar.conflict_set(lhs)
+            given = [self.productions.get(names[i]) for i in members]
+            if len(members) == 1 and given[0] is None:
+                given = [1.0]
+            missing = [names[i] for i, p in zip(members, given, strict=True) if p is None]
+            if missing:
+                raise ValueError(f"conflict set {lhs!r}: no probability for {missing}")
+            normalised = normalised_probabilities(
+                [float(p) for p in given if p is not None], f"conflict set {lhs!r}"
+            )
+            for i, p in zip(members, normalised, strict=True):
+                probabilities[i] = p
+        return tuple(probabilities)
 
     def automata(self, machine: Machine) -> dict[tuple[str, str], str]:
-        """Every automaton ``(event, key)`` of the machine under this keying, with its label
-        (``e2``, ``e2 @ <task>``, ``e2 [<key>]``)."""
-        if self.keying not in KEYINGS:
-            raise ValueError(f"keying must be one of {', '.join(KEYINGS)}, got {self.keying!r}")
-        hierarchy = Hierarchy(machine, self.keying)
-        return {(machine.events[a.event].id, a.key): a.label for a in hierarchy.automata}
+        """Every automaton ``(event, key)`` of the machine under this keying, with its label."""
+        return automaton_labels(machine, self.keying)
 
     def algorithm_probabilities(self, machine: Machine) -> dict[tuple[str, str], tuple[float, ...]]:
         """Validated probabilities of each automaton's algorithms (file order), by (event, key)."""
@@ -106,15 +156,37 @@ class Learned:
         return tuple(keys)
 
 
-def as_learned(learned: Learned | LearnedProbabilities) -> Learned:
-    """``learned`` keyed: per-event probabilities (:mod:`im_drake.design`'s) as :class:`Learned`."""
-    return learned if isinstance(learned, Learned) else Learned.per_event(learned)
+def normalised_probabilities(probabilities: list[float], where: str) -> tuple[float, ...]:
+    """``probabilities`` rescaled to sum to exactly 1; a :class:`ValueError` naming ``where`` if
+    one lies outside [0, 1] or they sum to more than :data:`PROBABILITY_SUM_TOLERANCE` off 1."""
+    if any(not 0.0 <= p <= 1.0 for p in probabilities):
+        raise ValueError(f"{where}: probabilities {probabilities} must lie in [0, 1]")
+    total = math.fsum(probabilities)
+    if abs(total - 1.0) > PROBABILITY_SUM_TOLERANCE:
+        raise ValueError(f"{where}: probabilities {probabilities} sum to {total!r}, not 1")
+    return tuple(p / total for p in probabilities)
+
+
+def most_probable_task(machine: Machine, learned: Learned) -> Task:
+    """The task of the most probable production at each conflict set along the walk (ties: first
+    in file order)."""
+    grammar = machine.grammar
+    production_p = learned.production_probabilities(machine)
+    used: list[int] = []
+    symbol: str | None = grammar.start
+    while symbol is not None:
+        members = grammar.conflict_set(symbol)
+        chosen = max(members, key=lambda i: (production_p[i], -i))
+        used.append(chosen)
+        tail = grammar.productions[chosen].rhs[-1]
+        symbol = tail if tail in grammar.nonterminals else None
+    return grammar.task_of[tuple(used)]
 
 
 def most_probable_design(
     machine: Machine,
     state: str | int,
-    learned: Learned | LearnedProbabilities,
+    learned: Learned,
     source: ReliabilitySource | None = None,
     *,
     rho: float | None = None,
@@ -123,26 +195,22 @@ def most_probable_design(
     probable production at each conflict set it passes, then, occurrence by occurrence, the most
     probable algorithm of the automaton that serves it (ties: first in file order). A design with
     an algorithm per occurrence (two occurrences of an event may be served by two automata)."""
-    keyed = as_learned(learned)
-    production_p = keyed.production_probabilities(machine)
-    algorithm_p = keyed.algorithm_probabilities(machine)
-    grammar = machine.grammar
-    used: list[int] = []
-    symbol: str | None = grammar.start
-    while symbol is not None:
-        chosen = max(grammar.conflict_set(symbol), key=lambda i: (production_p[i], -i))
-        used.append(chosen)
-        tail = grammar.productions[chosen].rhs[-1]
-        symbol = tail if tail in grammar.nonterminals else None
-    task = next(t for t in grammar.tasks() if t.productions == tuple(used))
+    task = most_probable_task(machine, learned)
+    algorithm_p = learned.algorithm_probabilities(machine)
     algorithms: list[str] = []
-    for position, event_id in enumerate(task.events):
+    walk = ContextWalk(machine)  # each occurrence's key from the algorithms before it
+    for event_id in task.events:
         event = machine.event(event_id)
-        padded = algorithms + [machine.event(e).algorithms[0].name for e in task.events[position:]]
-        key = keyed.occurrence_keys(machine, task, padded)[position]
+        if learned.keying == "task":
+            key = str(task)
+        elif learned.keying == "event" or event.context is None:
+            key = ""
+        else:
+            key = event.context.learned[walk.value(event_id)]
         probabilities = algorithm_p[(event_id, key)]
         best = max(range(len(event.algorithms)), key=lambda j: (probabilities[j], -j))
         algorithms.append(event.algorithms[best].name)
+        walk.ran(event_id, algorithms[-1])
     return evaluate_design(machine, state, task, algorithms, source, rho=rho)
 
 
@@ -185,7 +253,7 @@ def read_learned(
             "the machine it was learned on"
         )
     labels = {
-        keying: {label: key for key, label in Learned({}, {}, keying).automata(machine).items()}
+        keying: {label: key for key, label in automaton_labels(machine, keying).items()}
         for keying in ("event", "context", "task")
     }
     result: dict[int, Learned] = {}

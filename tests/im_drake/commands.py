@@ -1,0 +1,66 @@
+"""Helpers of the tests that run ``im-drake`` in this process and check what it prints: a small
+machine file made from a template, a ``learn`` command line on it, the command's exit status and
+output, and the check of a one-line error."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from im_drake.cli import main
+
+MACHINE = """
+[machine]
+name = "toy"
+rho = {rho}
+states = {states}
+
+[events.{event}]
+description = "move"
+[events.{event}.algorithms.{algorithm}]
+cost = {cost}
+reliability = {reliability}
+[events.{event}.algorithms.B]
+cost = 0.2
+reliability = {reliability}
+{extra}
+[grammar]
+start = "{start}"
+productions = [{{ lhs = "{start}", rhs = ["{event}"], p = 1.0 }}]
+"""
+
+
+def machine_text(**overrides: str) -> str:
+    """The template :data:`MACHINE` with ``overrides`` of its fields."""
+    fields = {
+        "rho": "1.0",
+        "states": '["on", "off"]',
+        "event": "e1",
+        "algorithm": "A",
+        "cost": "0.1",
+        "reliability": "[0.9, 0.8]",
+        "extra": "",
+        "start": "S",
+    }
+    return MACHINE.format(**{**fields, **overrides})
+
+
+def run(argv: list[str], capsys) -> tuple[int, str, str]:
+    """``im-drake argv`` in this process: its exit status, stdout and stderr."""
+    code = main(argv)
+    captured = capsys.readouterr()
+    return code, captured.out, captured.err
+
+
+def assert_one_line_error(code: int, stderr: str, *fragments: str) -> None:
+    """Exit status 2 and one line ``im-drake: error: ...`` holding every fragment."""
+    assert code == 2, stderr
+    assert stderr.startswith("im-drake: error: ") and stderr.count("\n") == 1, stderr
+    assert "Traceback" not in stderr
+    for fragment in fragments:
+        assert fragment in stderr, stderr
+
+
+def learn(path: Path, out: Path, *options: str) -> list[str]:
+    """A short ``learn`` command line on the machine file ``path``."""
+    return ["learn", str(path), "--runs", "2", "--iterations", "4", "--no-progress",
+            "--out", str(out), *options]  # fmt: skip
