@@ -30,6 +30,7 @@ over runs it estimates the posterior probability of being the least-J alternativ
 
 from __future__ import annotations
 
+import typing
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, fields, replace
 from typing import ClassVar
@@ -212,11 +213,15 @@ class Scheme(ABC):
         """The scheme as ``--scheme`` writes it, its parameters that differ from their defaults
         included: ``thompson``, ``pursuit:gain=0.1``."""
         values = [
-            f"{f.name}={getattr(self, f.name)!r}"
+            f"{f.name}={_written(getattr(self, f.name))}"
             for f in fields(self)  # type: ignore[arg-type]
             if getattr(self, f.name) != f.default
         ]
         return self.name + (":" + ",".join(values) if values else "")
+
+    def _require_flag(self, parameter: str) -> None:
+        """A flag: ``True``/``False`` (``1``/``0`` as well, as ``--scheme`` writes them)."""
+        self._require(parameter, getattr(self, parameter) in (False, True), "0 or 1")
 
     def _require(self, parameter: str, valid: bool, rule: str) -> None:
         """Raise :class:`ValueError` naming the scheme, ``parameter`` and its ``rule`` unless the
@@ -224,6 +229,11 @@ class Scheme(ABC):
         if not valid:
             value = getattr(self, parameter)
             raise ValueError(f"{self.name}: {parameter} must be {rule}, got {value!r}")
+
+
+def _written(value: object) -> str:
+    """A parameter's value as ``--scheme`` writes it: a flag as 1 or 0."""
+    return str(int(value)) if isinstance(value, bool) else repr(value)
 
 
 def _least(cost: np.ndarray, axis: int) -> np.ndarray:
@@ -367,7 +377,7 @@ class PosteriorScheme(Scheme):
     """With a model-informed prior: its weight in the robust prior ``trust Beta(model) + (1 -
     trust) Beta(base, base)``; the posterior moves the weight to the uninformed part when the
     outcomes contradict the model (1: the model prior alone)."""
-    local: int = 0
+    local: bool = False
     """1: the previous, local rule (every automaton, a context source too, at its own least J as
     the task is walked), for comparison: ``benchmarks/bench_learners.py`` prints it beside the
     rule."""
@@ -375,7 +385,7 @@ class PosteriorScheme(Scheme):
     def __post_init__(self) -> None:
         self._require("base", 0.0 < self.base <= 100.0, "in (0, 100]")
         self._require("trust", 0.0 < self.trust <= 1.0, "in (0, 1]")
-        self._require("local", self.local in (0, 1), "0 or 1")
+        self._require_flag("local")
 
     def rule(self, hierarchy: Hierarchy) -> Hierarchy:
         return hierarchy.without_decisions() if self.local else hierarchy
@@ -509,11 +519,11 @@ class Thompson(PosteriorScheme):
     (combinatorial Thompson sampling with probabilistically triggered arms)."""
 
     name: ClassVar[str] = "thompson"
-    optimistic: int = 0
+    optimistic: bool = False
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        self._require("optimistic", self.optimistic in (0, 1), "0 or 1")
+        self._require_flag("optimistic")
 
     def index(self, q: int, rng: np.random.Generator) -> np.ndarray:
         sample = np.zeros(self._successes.shape[1:])
@@ -538,12 +548,12 @@ class KLUCB(PosteriorScheme):
 
     name: ClassVar[str] = "klucb"
     c: float = 0.0
-    plus: int = 1
+    plus: bool = True
 
     def __post_init__(self) -> None:
         super().__post_init__()
         self._require("c", 0.0 <= self.c <= 10.0, "in [0, 10]")
-        self._require("plus", self.plus in (0, 1), "0 or 1")
+        self._require_flag("plus")
 
     def mean_count(self, q: int) -> tuple[np.ndarray, np.ndarray]:
         """Posterior mean and number of (prior and real) observations of every algorithm
@@ -660,12 +670,12 @@ class DiscountedThompson(Thompson):
 
     name: ClassVar[str] = "discounted-thompson"
     discount: float = 0.99
-    per_arm: int = 0
+    per_arm: bool = False
 
     def __post_init__(self) -> None:
         super().__post_init__()
         self._require("discount", 0.0 < self.discount <= 1.0, "in (0, 1]")
-        self._require("per_arm", self.per_arm in (0, 1), "0 or 1")
+        self._require_flag("per_arm")
 
     def plan(
         self, q: int, rng: np.random.Generator, uniform: np.ndarray | None = None
@@ -837,6 +847,26 @@ SCHEMES: dict[str, type[Scheme]] = {
 """Every scheme, by the name ``--scheme`` selects it by."""
 
 
+def _parameter_value(scheme: str, key: str, kind: type, text: str) -> bool | int | float:
+    """``text`` read as the parameter's declared type: a flag (``bool``: 0, 1, true or false), a
+    whole number (``int``) or a finite number (``float``)."""
+    if kind is bool:
+        flags = {"0": False, "1": True, "false": False, "true": True}
+        if text.lower() not in flags:
+            raise ValueError(f"scheme {scheme!r}: parameter {key} is a flag: 0 or 1, got {text!r}")
+        return flags[text.lower()]
+    try:
+        value = int(text) if kind is int else float(text)
+    except ValueError:
+        what = "a whole number" if kind is int else "a number"
+        raise ValueError(
+            f"scheme {scheme!r}: parameter {key} must be {what}, got {text!r}"
+        ) from None
+    if isinstance(value, float) and not np.isfinite(value):
+        raise ValueError(f"scheme {scheme!r}: parameter {key} must be finite, got {text!r}")
+    return value
+
+
 def parse_scheme(spec: str) -> Scheme:
     """A scheme from ``NAME[:PARAM=VALUE,...]``, e.g. ``thompson``, ``pursuit:gain=0.1``.
 
@@ -847,6 +877,7 @@ def parse_scheme(spec: str) -> Scheme:
         raise ValueError(f"unknown scheme {name!r}: choose one of {', '.join(SCHEMES)}")
     cls = SCHEMES[name]
     known = {f.name: f for f in fields(cls)}  # type: ignore[arg-type]
+    types = typing.get_type_hints(cls)
     values: dict[str, object] = {}
     for item in filter(None, (part.strip() for part in rest.split(","))):
         key, equals, text = item.partition("=")
@@ -863,14 +894,5 @@ def parse_scheme(spec: str) -> Scheme:
             raise ValueError(
                 f"scheme {name!r}: parameter {key} has no value; write {name}:{key}=VALUE"
             )
-        field_type = known[key].type
-        try:
-            value: object = int(text) if field_type in ("int", int) else float(text)
-        except ValueError:
-            raise ValueError(
-                f"scheme {name!r}: parameter {key} must be a number, got {text.strip()!r}"
-            ) from None
-        if isinstance(value, float) and not np.isfinite(value):
-            raise ValueError(f"scheme {name!r}: parameter {key} must be finite, got {text!r}")
-        values[key] = value
+        values[key] = _parameter_value(name, key, types[key], text.strip())
     return cls(**values)  # type: ignore[call-arg]

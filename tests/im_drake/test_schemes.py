@@ -7,6 +7,8 @@ run with its update mutated (successes read as failures), and that run must fail
 
 from __future__ import annotations
 
+import dataclasses
+import typing
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import ClassVar
@@ -209,6 +211,30 @@ def test_same_seed_same_numbers_for_every_scheme_and_worker_count(
     assert not np.array_equal(one.final, other.final)
 
 
+def test_scheme_parameters_are_read_as_their_declared_types() -> None:
+    """Every parameter is declared bool, int or float, read as that type from a spec, written back
+    the same way (a flag as 1 or 0), and checked on the Python side too."""
+    for cls in SCHEMES.values():
+        hints = typing.get_type_hints(cls)
+        assert all(hints[f.name] in (bool, int, float) for f in dataclasses.fields(cls)), cls
+    klucb = parse_scheme("klucb:local=1,plus=false")
+    assert klucb.local is True and klucb.plus is False
+    assert klucb.spec == "klucb:local=1,plus=0"
+    assert parse_scheme(klucb.spec) == klucb
+    window = parse_scheme("sliding-klucb:window=350").window
+    assert window == 350 and isinstance(window, int)
+    gain = parse_scheme("pursuit:gain=1").gain
+    assert gain == 1.0 and isinstance(gain, float)
+    with pytest.raises(ValueError, match=r"parameter window must be a whole number, got '300.5'"):
+        parse_scheme("sliding-klucb:window=300.5")
+    with pytest.raises(ValueError, match=r"parameter local is a flag: 0 or 1, got 'yes'"):
+        parse_scheme("klucb:local=yes")
+    with pytest.raises(ValueError, match=r"^klucb: local must be 0 or 1, got 2"):
+        KLUCB(local=2)  # type: ignore[arg-type]
+    for cls in SCHEMES.values():
+        assert parse_scheme(cls().spec) == cls()
+
+
 def test_scheme_specs_name_their_errors() -> None:
     assert isinstance(parse_scheme("thompson"), Thompson)
     assert parse_scheme("pursuit:gain=0.1").gain == 0.1
@@ -233,9 +259,9 @@ def test_scheme_specs_name_their_errors() -> None:
         ("cd-thompson:trust=2", r"^cd-thompson: trust must be in \(0, 1\]"),
         ("sliding-klucb:base=0", r"^sliding-klucb: base must be"),
         ("escb:c=-1", r"^escb: c must be in \[0, 10\]"),
-        ("escb:plus=2", r"^escb: plus must be 0 or 1"),
-        ("thompson:optimistic=-1", r"^thompson: optimistic must be 0 or 1"),
-        ("discounted-thompson:optimistic=2", r"^discounted-thompson: optimistic must be 0 or 1"),
+        ("escb:plus=2", r"^scheme 'escb': parameter plus is a flag: 0 or 1, got '2'"),
+        ("thompson:optimistic=-1", r"^scheme 'thompson': parameter optimistic is a flag"),
+        ("discounted-thompson:optimistic=2", r"'discounted-thompson': parameter optimistic is"),
     ):
         with pytest.raises(ValueError, match=message):
             parse_scheme(spec)
