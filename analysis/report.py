@@ -19,6 +19,7 @@ import ast
 import base64
 import copy
 import platform
+import tempfile
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from datetime import UTC, datetime
@@ -28,6 +29,7 @@ from typing import Any
 
 import jupytext
 import nbformat
+from jupyter_client.manager import KernelManager
 from nbclient import NotebookClient
 from nbconvert import HTMLExporter
 
@@ -147,12 +149,20 @@ def run_notebook(
     cell, in seconds.
     """
     notebook = prepared_notebook(path, parameters, shared)
-    NotebookClient(
-        notebook,
-        timeout=timeout,
-        kernel_name="python3",
-        resources={"metadata": {"path": str(path.parent)}},
-    ).execute()
+    # The kernel is reached over local (IPC) sockets in a folder of its own, not TCP: no ports,
+    # and no kernel warning about unencrypted TCP on every notebook's standard error.
+    with tempfile.TemporaryDirectory(prefix="im-drake-kernel-") as sockets:
+        kernel = KernelManager(kernel_name="python3", transport="ipc", ip=f"{sockets}/kernel")
+        try:
+            NotebookClient(
+                notebook,
+                km=kernel,
+                timeout=timeout,
+                resources={"metadata": {"path": str(path.parent)}},
+            ).execute()
+        finally:
+            if kernel.has_kernel:
+                kernel.shutdown_kernel()
     run = NotebookRun(
         path.stem,
         notebook,

@@ -1,4 +1,5 @@
-"""The machine file: the shipped Grab-Strut machine and every validation error."""
+"""The machine file (im_drake.machine_file): the shipped Grab-Strut machine, every validation
+error."""
 
 from __future__ import annotations
 
