@@ -43,6 +43,14 @@ class Convergence:
         settled = [s for s in self.settled_from if s is not None]
         return float(np.median(settled)) if settled else None
 
+    def settling(self) -> str:
+        """In words: the fraction of runs settled and the median iteration they settled from,
+        or that no run settled."""
+        median = self.median_settling()
+        if median is None:
+            return "no run settled"
+        return f"{self.settled_fraction():.2f} settled, from iteration {median:g} (median)"
+
 
 def optimal_alternatives(result: ExperimentResult, optimum: Design) -> list[tuple[list[int], int]]:
     """Per decision of the optimum: (the decision's alternative indices, the optimal one)."""

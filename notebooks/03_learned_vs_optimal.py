@@ -182,17 +182,10 @@ for coordination, result in results.items():
         ):
             report = convergence(result, state, target)
             ax.plot(steps, report.fraction[phase], style, label=f"{coordination}-keyed, {name}")
-            settling = report.median_settling()
-            settled = (
-                "no run settled"
-                if settling is None
-                else f"{report.settled_fraction():.2f} settled, from iteration {int(settling)} "
-                "(median)"
-            )
             print(
                 f"{coordination}-keyed, {name}, {what}: {report.fraction[phase][-1]:.2f} of runs "
                 f"at iteration {phase_of[state].last} (most over the phase "
-                f"{report.fraction[phase].max():.2f}); {settled}"
+                f"{report.fraction[phase].max():.2f}); {report.settling()}"
             )
 axes[0].set_title("learned argmin = the optimum")
 axes[1].set_title(f"learned argmin within {tolerance} of J*")

@@ -2,9 +2,10 @@
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 
-from analysis.convergence import convergence, near_optimal
+from analysis.convergence import Convergence, convergence, near_optimal
 from im_drake.design import enumerate_designs, optimal_design
 from im_drake.experiment import ExperimentSettings, Schedule, run_experiment
 from im_drake.machine_file import load_machine
@@ -61,3 +62,11 @@ def test_a_set_of_designs_matches_where_any_of_them_does() -> None:
     assert near_optimal(designs, second.objective - best.objective) == [best, second]
     with pytest.raises(ValueError, match="tolerance"):
         near_optimal(designs, -0.1)
+
+
+def test_settling_is_said_in_words() -> None:
+    matches = np.array([[False, False, False], [False, True, False], [False, True, True]])
+    settled = Convergence(matches, matches.mean(axis=1), (None, 2, 3))
+    assert settled.settling() == "0.67 settled, from iteration 2.5 (median)"
+    none = Convergence(np.zeros((2, 2), bool), np.zeros(2), (None, None))
+    assert none.settling() == "no run settled"

@@ -25,14 +25,6 @@ def test_notebook_runs(name: str, tmp_path, capfd) -> None:
     run = run_notebook(NOTEBOOKS / f"{name}.py", SMALL_PARAMETERS[name], html_dir=tmp_path)
     # The kernel (local sockets, not TCP) prints no transport warning.
     assert "without encryption" not in capfd.readouterr().err
-    printed = "".join(
-        output.get("text", "")
-        for cell in run.notebook.cells
-        if cell.cell_type == "code"
-        for output in cell.get("outputs", [])
-        if output.get("name") == "stdout"
-    )
-    assert "iteration None" not in printed  # what happened is said in words
     errors = [
         output
         for cell in run.notebook.cells
