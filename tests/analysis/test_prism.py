@@ -25,8 +25,8 @@ from im_drake.machine_file import load_machine
 from tests.analysis.learned_machines import mixed_learned
 
 ROOT = Path(__file__).resolve().parents[2]
-LIGHTS_ON, LIGHTS_OFF = 0, 1
-"""The shipped Grab-Strut machines' states."""
+ON, OFF = (load_machine().state_index(name) for name in ("lights-on", "lights-off"))
+"""The shipped Grab-Strut machines' states (by name: the table of them is Drake's)."""
 
 LEARNED = {
     "productions": {"S -> e3 A": 0.7, "S -> e0 A": 0.3, "B -> e2 C": 0.9, "B -> e5 C": 0.1},
@@ -90,10 +90,8 @@ def test_the_prism_text_is_written_without_stormpy(tmp_path: Path) -> None:
 def test_prism_exports_parse_and_carry_labels_and_rewards(
     grab_strut: Machine, tmp_path: Path
 ) -> None:
-    mdp_path = write_prism(tmp_path / "grab_strut_on.prism", grab_strut, LIGHTS_ON)
-    dtmc_path = write_prism(
-        tmp_path / "learned.prism", grab_strut, LIGHTS_ON, learned=mixed_learned()
-    )
+    mdp_path = write_prism(tmp_path / "grab_strut_on.prism", grab_strut, ON)
+    dtmc_path = write_prism(tmp_path / "learned.prism", grab_strut, ON, learned=mixed_learned())
     for path, kind in ((mdp_path, "MDP"), (dtmc_path, "DTMC")):
         text = path.read_text()
         assert text.startswith(f"// {kind} of machine 'grab-strut' in environment state 0")
@@ -104,12 +102,12 @@ def test_prism_exports_parse_and_carry_labels_and_rewards(
         assert "ctx_" not in text  # no context, no context variable
     assert "const double R_e2_MSD4 = 0.95;" in mdp_path.read_text()
     assert "const double R_e0_rough_prior = 0.4;" in mdp_path.read_text()
-    assert prism_mdp(grab_strut, LIGHTS_OFF).count("mdp\n") == 1
-    assert "\ndtmc\n" in prism_dtmc(grab_strut, LIGHTS_OFF, mixed_learned())
+    assert prism_mdp(grab_strut, OFF).count("mdp\n") == 1
+    assert "\ndtmc\n" in prism_dtmc(grab_strut, OFF, mixed_learned())
 
 
 def test_context_constants_and_their_selection(drake_table: Machine) -> None:
-    text = prism_mdp(drake_table, LIGHTS_ON)
+    text = prism_mdp(drake_table, ON)
     lines = text.splitlines()
     # One constant per (event, algorithm, context value), with the machine file's value ...
     assert "const double R_e2_MSD4_prior = 0.36;  // MSD4 in context prior" in lines
@@ -134,16 +132,16 @@ def test_context_constants_and_their_selection(drake_table: Machine) -> None:
     assert e0.count("(ctx_e2'=0)") == 2
     assert sum("ctx_e2'" in line for line in lines) == 3  # only the sources set it
     # The other state's text differs in the constants only.
-    other = prism_mdp(drake_table, LIGHTS_OFF).splitlines()
+    other = prism_mdp(drake_table, OFF).splitlines()
     changed = [a for a, b in zip(lines, other, strict=True) if a != b]
     assert all(line.startswith(("// MDP of", "const double R_")) for line in changed)
 
 
 def test_invalid_arguments_are_reported(grab_strut: Machine, drake_table: Machine) -> None:
     with pytest.raises(ValueError, match="per must be"):
-        prism_mdp(grab_strut, LIGHTS_ON, per="task")  # type: ignore[arg-type]
+        prism_mdp(grab_strut, ON, per="task")  # type: ignore[arg-type]
     with pytest.raises(ValueError, match="rho must be"):
-        prism_mdp(grab_strut, LIGHTS_ON, rho=-1.0)
+        prism_mdp(grab_strut, ON, rho=-1.0)
     table = {
         (e.id, a.name, s, c): a.reliability_in(c, s)
         for e in drake_table.events
@@ -151,14 +149,14 @@ def test_invalid_arguments_are_reported(grab_strut: Machine, drake_table: Machin
         for c in e.context_values
         for s in range(2)
     }
-    missing = {k: v for k, v in table.items() if k != ("e2", "MSD3", LIGHTS_ON, "M1")}
+    missing = {k: v for k, v in table.items() if k != ("e2", "MSD3", ON, "M1")}
     named = "event 'e2', algorithm 'MSD3', context 'M1' in state 0"
     for check in (prism_mdp, storm_optimum, pareto_front):
         with pytest.raises(ValueError, match=named):
-            check(drake_table, LIGHTS_ON, missing)
+            check(drake_table, ON, missing)
     with pytest.raises(ValueError, match=named):
-        verify_learned(drake_table, LIGHTS_ON, mixed_learned(), missing)
+        verify_learned(drake_table, ON, mixed_learned(), missing)
     outside = dict(table)
-    outside[("e5", "PI", LIGHTS_ON, "prior")] = 1.5
+    outside[("e5", "PI", ON, "prior")] = 1.5
     with pytest.raises(ValueError, match="outside"):
-        storm_optimum(drake_table, LIGHTS_ON, outside)
+        storm_optimum(drake_table, ON, outside)
