@@ -11,7 +11,7 @@ from importlib import import_module
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from im_drake.cli import execution_options, path_argument, positive_int, seed_int
+from im_drake.options import execution_options, path_argument, positive_int, seed_int
 from systems.cli import scenario_option
 
 if TYPE_CHECKING:
@@ -230,8 +230,8 @@ def _report(arguments: argparse.Namespace) -> int:
         results_markdown,
         run_notebook,
     )
-    from im_drake.cli import check_output_folder
     from im_drake.execution import SCHEDULER_VARIABLE, Backend, local_scheduler
+    from im_drake.options import check_output_folder
     from im_drake.publish import Publisher
 
     check_output_folder(arguments.out)
@@ -263,7 +263,7 @@ def _report(arguments: argparse.Namespace) -> int:
 def _case_study(arguments: argparse.Namespace) -> tuple[str, Machine]:
     """The package of ``--machine``'s case study (:func:`systems.environment.case_study_of`; the
     default machine is Grab-Strut's) and the machine."""
-    from im_drake.machine import load_machine
+    from im_drake.machine_file import load_machine
     from systems.environment import case_study_of
 
     machine = load_machine("grab-strut-drake" if arguments.machine is None else arguments.machine)
@@ -284,10 +284,11 @@ def _analyze(arguments: argparse.Namespace) -> int:
 
 def _verify(arguments: argparse.Namespace) -> int:
     """``verify``: parse, :func:`analysis.verify.verify`, write the report's files, print it."""
-    from analysis.learned import read_learned
     from analysis.verify import print_verify, verify
-    from im_drake.cli import check_output_folder
-    from im_drake.machine import MachineError, load_machine
+    from im_drake.learned import read_learned
+    from im_drake.machine import MachineError
+    from im_drake.machine_file import load_machine
+    from im_drake.options import check_output_folder
     from im_drake.publish import Publisher
     from im_drake.results import strict_json
 

@@ -28,6 +28,7 @@ class Convergence:
     """Per iteration, the fraction of runs whose learned argmin is the optimum; per run, the first
     iteration from which it stays so (``None``: not by the end)."""
 
+    matches: np.ndarray  # [iteration, run]: the run's learned argmin is the optimum
     fraction: np.ndarray  # [iteration]
     settled_from: tuple[int | None, ...]  # per run, iteration counted from 1
 
@@ -41,6 +42,14 @@ class Convergence:
     def median_settling(self) -> float | None:
         settled = [s for s in self.settled_from if s is not None]
         return float(np.median(settled)) if settled else None
+
+    def settling(self) -> str:
+        """In words: the fraction of runs settled and the median iteration they settled from,
+        or that no run settled."""
+        median = self.median_settling()
+        if median is None:
+            return "no run settled"
+        return f"{self.settled_fraction():.2f} settled, from iteration {median:g} (median)"
 
 
 def optimal_alternatives(result: ExperimentResult, optimum: Design) -> list[tuple[list[int], int]]:
@@ -100,4 +109,4 @@ def convergence(
             settled.append(None)
         else:
             settled.append(int(failing[-1]) + 2)
-    return Convergence(fraction=fraction, settled_from=tuple(settled))
+    return Convergence(matches=matches, fraction=fraction, settled_from=tuple(settled))

@@ -12,11 +12,11 @@ from pathlib import Path
 
 from matplotlib.figure import Figure
 
-from analysis.learned import Learned
 from analysis.pareto import ParetoFront, pareto_front, plot_pareto_front
 from analysis.prism import prism_dtmc, prism_mdp
 from analysis.storm import LearnedVerification, StormOptimum, storm_optimum, verify_learned
 from im_drake.design import TIE_TOLERANCE, Design, enumerate_designs
+from im_drake.learned import Learned
 from im_drake.machine import Machine
 from im_drake.publish import file_stems
 
@@ -167,7 +167,7 @@ def verify(
 ) -> VerifyReport:
     """Check ``machine`` (with reliabilities) in each of ``states`` (indices): the enumeration's
     optimum, Storm's (R{"J"}min=? [F "done"]), the Pareto front and, with ``learned`` (per state
-    index, :func:`analysis.learned.read_learned`), the learned machine as a DTMC."""
+    index, :func:`im_drake.learned.read_learned`), the learned machine as a DTMC."""
     checked = []
     for index in states:
         check = None if learned is None else verify_learned(machine, index, learned[index])

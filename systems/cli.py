@@ -9,8 +9,8 @@ import argparse
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from im_drake.cli import check_output_file, path_argument, seed_int
 from im_drake.machine import MachineError, parse_state
+from im_drake.options import check_output_file, path_argument, seed_int
 
 if TYPE_CHECKING:
     from systems.grab_strut.replay import ReplayEvent
@@ -80,7 +80,7 @@ def lights_state(text: str) -> int:
 def _replay(arguments: argparse.Namespace) -> int:
     """``replay``: parse, :func:`systems.grab_strut.replay.record_episode`, print."""
     from im_drake.design import design_label
-    from im_drake.machine import load_machine
+    from im_drake.machine_file import load_machine
     from systems.grab_strut.replay import (
         DEFAULT_DESIGN,
         parse_design,

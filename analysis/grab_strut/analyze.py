@@ -28,9 +28,10 @@ from analysis.grab_strut.reliability import (
 from analysis.learned_reliability import learned_reliabilities
 from analysis.storm import storm_optima_kept
 from im_drake.checkpoint import Checkpoint
-from im_drake.cli import backend, check_output_file, check_output_folder, checkpoint, print_resumed
+from im_drake.cli import print_resumed
 from im_drake.execution import Backend
 from im_drake.machine import Machine
+from im_drake.options import backend, check_output_file, check_output_folder, checkpoint
 from im_drake.publish import Publisher
 from im_drake.results import strict_json
 from systems.grab_strut.primitive_specs import STATE_NAMES

@@ -11,9 +11,10 @@ from pathlib import Path
 
 from analysis.monte_carlo import Proportion, monte_carlo
 from im_drake.checkpoint import Checkpoint
-from im_drake.cli import backend, check_output_folder, checkpoint, print_resumed
+from im_drake.cli import print_resumed
 from im_drake.execution import Backend
 from im_drake.machine import Machine, MachineError
+from im_drake.options import backend, check_output_folder, checkpoint
 from im_drake.publish import Publisher
 from im_drake.results import strict_json
 from systems.cli import lights_state, scenario_from

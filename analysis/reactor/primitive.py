@@ -8,8 +8,8 @@ import argparse
 import functools
 
 from analysis.monte_carlo import monte_carlo
-from im_drake.cli import backend
 from im_drake.machine import Machine, MachineError
+from im_drake.options import backend
 from systems.reactor.primitive_specs import SPEC_OF, STATE_NAMES
 from systems.reactor.primitives import ReactorCase, ReactorTrials
 from systems.reactor.scenario import load_scenario

@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from im_drake.environment import Outcome
-from im_drake.machine import load_machine
+from im_drake.machine_file import load_machine
 from systems.case_study import run_trial
 from systems.grab_strut.environment import DrakeEnvironment
 from systems.grab_strut.primitive_specs import LIGHTS_STATES, PRIMITIVES, SPEC_OF, SPECS

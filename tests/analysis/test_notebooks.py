@@ -21,8 +21,10 @@ def test_every_notebook_has_small_sizes() -> None:
 
 
 @pytest.mark.parametrize("name", sorted(SMALL_PARAMETERS))
-def test_notebook_runs(name: str, tmp_path) -> None:
+def test_notebook_runs(name: str, tmp_path, capfd) -> None:
     run = run_notebook(NOTEBOOKS / f"{name}.py", SMALL_PARAMETERS[name], html_dir=tmp_path)
+    # The kernel (local sockets, not TCP) prints no transport warning.
+    assert "without encryption" not in capfd.readouterr().err
     errors = [
         output
         for cell in run.notebook.cells

@@ -11,7 +11,7 @@ import pytest
 
 import systems
 from im_drake.environment import EnvironmentPlugin
-from im_drake.machine import load_machine, parse_machine
+from im_drake.machine_file import load_machine, parse_machine
 from systems import environment
 from systems.environment import case_studies, case_study_of, make_drake_environment
 

@@ -1,4 +1,5 @@
-"""The machine file: the shipped Grab-Strut machine and every validation error."""
+"""The machine file (im_drake.machine_file): the shipped Grab-Strut machine, every validation
+error."""
 
 from __future__ import annotations
 
@@ -6,7 +7,8 @@ import re
 
 import pytest
 
-from im_drake.machine import MachineError, load_machine, parse_machine
+from im_drake.machine import MachineError
+from im_drake.machine_file import load_machine, parse_machine
 
 VALID = """
 [machine]
