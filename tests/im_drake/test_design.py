@@ -264,6 +264,54 @@ def test_learned_probabilities_are_validated(grab_strut: Machine) -> None:
         missing.algorithm_probabilities(grab_strut)
 
 
+def test_learned_probabilities_off_by_a_rounding_are_renormalised(grab_strut: Machine) -> None:
+    """Probabilities summing to 1 within the tolerance are rescaled to sum to 1 exactly (each in
+    proportion); beyond it, or outside [0, 1], they are refused."""
+    off = 4e-7  # within PROBABILITY_SUM_TOLERANCE
+    learned = LearnedProbabilities(
+        {**_learned(0.5, 0.25).productions, "S -> e3 A": 0.75 + off, "S -> e0 A": 0.25},
+        {**_learned(0.5, 0.25).algorithms, ("e1", "PD"): 0.5, ("e1", "PI"): 0.5 - off},
+    )
+    production = learned.production_probabilities(grab_strut)
+    assert production[0] == pytest.approx((0.75 + off) / (1 + off), abs=1e-15)
+    assert production[0] + production[1] == 1.0
+    assert production[1] == pytest.approx(0.25 / (1 + off), abs=1e-15)
+    e1 = learned.algorithm_probabilities(grab_strut)["e1"]
+    assert e1 == pytest.approx((0.5 / (1 - off), (0.5 - off) / (1 - off)), abs=1e-15)
+    assert math.fsum(e1) == pytest.approx(1.0, abs=1e-15) and e1[0] > 0.5
+    negative = LearnedProbabilities(
+        _learned(0.5, 0.25).productions,
+        {**_learned(0.5, 0.25).algorithms, ("e1", "PD"): -0.1, ("e1", "PI"): 1.1},
+    )
+    with pytest.raises(ValueError, match=r"event 'e1': probabilities .* must lie in \[0, 1\]"):
+        negative.algorithm_probabilities(grab_strut)
+    far = LearnedProbabilities(
+        _learned(0.5, 0.25).productions,
+        {**_learned(0.5, 0.25).algorithms, ("e1", "PD"): 0.5, ("e1", "PI"): 0.5 + 3e-6},
+    )
+    with pytest.raises(ValueError, match="event 'e1'.*sum to"):
+        far.algorithm_probabilities(grab_strut)
+
+
+def test_equally_probable_alternatives_go_to_the_first_in_file_order(grab_strut: Machine) -> None:
+    """The most probable design of a learned machine with ties: the first production of the
+    conflict set and the first algorithm of the event, in file order."""
+    tied = _learned(stereo=0.5, msd4=0.25)  # S: e3 A and e0 A at 0.5; e2: four at 0.25
+    even = LearnedProbabilities(
+        {**tied.productions, "B -> e2 C": 0.5, "B -> e5 C": 0.5},
+        {**tied.algorithms, ("e1", "PD"): 0.5, ("e1", "PI"): 0.5},
+    )
+    design = most_probable_design(grab_strut, LIGHTS_ON, even)
+    assert design.label == "e3(M0) e4 e1(PD) e2(MSD1) e4 e1(PD)"
+    later = LearnedProbabilities(
+        {**even.productions, "S -> e3 A": 0.4, "S -> e0 A": 0.6},
+        {**even.algorithms, ("e1", "PD"): 0.4, ("e1", "PI"): 0.6},
+    )
+    assert most_probable_design(grab_strut, LIGHTS_ON, later).label == (
+        "e0 e4 e1(PI) e2(MSD1) e4 e1(PI)"
+    )
+
+
 # ---------------------------------------------------------------------------------------------
 # Properties on random machines
 

@@ -12,8 +12,8 @@ from im_drake.design import conditional_reliabilities, optimal_design
 from im_drake.environment import Outcome, TableEnvironment
 from im_drake.experiment import ExperimentSettings, Schedule, alternatives, run_experiment
 from im_drake.learner import Learner
-from im_drake.machine import Machine, load_machine
-from im_drake.schemes import parse_scheme
+from im_drake.machine import Machine, load_machine, parse_machine
+from im_drake.schemes import Fu, parse_scheme
 from tests.reference import ReferenceHLSA
 from tests.strategies import context_machines, machines
 
@@ -311,4 +311,213 @@ def test_compiled_iteration_is_the_numpy_iteration_on_random_machines(
             keying=keying,
             forgetting=0.9,
         )
+    )
+
+
+# -- what each iteration executes and where it is learned ----------------------------------------
+
+# A sensor, then a filter keyed by the sensor's algorithm: after A every filter fails, after B
+# every filter succeeds, so that each outcome says which automaton learned it.
+DECIDING = """
+[machine]
+name = "deciding"
+rho = 1.0
+states = ["s"]
+
+[events.sense]
+description = "read the sensor"
+[events.sense.algorithms.A]
+cost = 0.0
+reliability = [1.0]
+[events.sense.algorithms.B]
+cost = 0.1
+reliability = [1.0]
+
+[events.filter]
+description = "filter the reading"
+[events.filter.context]
+values = { afterA = ["sense:A"], afterB = ["sense:B"] }
+[events.filter.algorithms.free]
+cost = 0.0
+reliability = { afterA = [0.0], afterB = [1.0] }
+[events.filter.algorithms.paid]
+cost = 0.3
+reliability = { afterA = [0.0], afterB = [1.0] }
+
+[grammar]
+start = "S"
+productions = [{ lhs = "S", rhs = ["sense", "filter"], p = 1.0 }]
+"""
+
+# Tasks of three events and of one (padding after the short task's end), an event twice in one
+# task, and a rho that is not 1.
+UNEVEN = """
+[machine]
+name = "uneven"
+rho = 0.5
+states = ["s"]
+
+[events.a]
+description = "twice in the long task"
+[events.a.algorithms.a1]
+cost = 0.4
+reliability = [0.9]
+[events.a.algorithms.a2]
+cost = 0.1
+reliability = [0.6]
+
+[events.b]
+description = "the short task"
+[events.b.algorithms.b1]
+cost = 0.2
+reliability = [0.7]
+[events.b.algorithms.b2]
+cost = 0.0
+reliability = [0.5]
+[events.b.algorithms.b3]
+cost = 0.3
+reliability = [0.8]
+
+[events.c]
+description = "between the two a"
+[events.c.algorithms.c1]
+cost = 0.0
+reliability = [0.95]
+
+[grammar]
+start = "S"
+productions = [
+  { lhs = "S", rhs = ["a", "T"], p = 0.5 },
+  { lhs = "S", rhs = ["b"], p = 0.5 },
+  { lhs = "T", rhs = ["c", "a"], p = 1.0 },
+]
+"""
+
+
+def _protocols(learner: Learner, truth: np.ndarray, iterations: int, seed: int, shared: bool):
+    """``iterations`` table iterations of ``learner``: on the experiments' draws, or (``shared``)
+    on a comparison's environment uniforms; each iteration's tasks, slots and new counts."""
+    rng, environment = np.random.default_rng(seed), np.random.default_rng(seed + 1)
+    h = learner.hierarchy
+    for _ in range(iterations):
+        before = learner.observations.copy()
+        uniforms = environment.random((h.length, learner.runs)) if shared else None
+        tasks, slots = learner.step_table(0, truth, rng, uniforms)
+        yield tasks, slots, learner.observations - before
+
+
+@pytest.mark.parametrize("shared", [False, True], ids=["draws", "uniforms"])
+@pytest.mark.parametrize("scheme", ["fu", "pursuit", "thompson", "klucb", "escb"])
+def test_after_a_deciding_source_the_choice_selects_the_automaton_that_learns(
+    scheme: str, shared: bool
+) -> None:
+    """An occurrence whose automaton depends on an earlier choice, through the learner: the
+    filter after sensor A is learned by ``filter [afterA]`` only, after B by ``filter [afterB]``,
+    each from the outcomes of its own context (all failures, all successes)."""
+    machine = parse_machine(DECIDING)
+    learner = Learner(machine, 30, scheme=parse_scheme(scheme))
+    h = learner.hierarchy
+    assert h.deciding.any()  # the sensor decides which filter automaton serves position 1
+    index = {a.label: i for i, a in enumerate(h.automata)}
+    after = {0: index["filter [afterA]"], 1: index["filter [afterB]"]}
+    truth = h.truth(conditional_reliabilities(machine, 0))
+    expected = np.zeros_like(learner.observations)
+    for tasks, slots, new in _protocols(learner, truth, 40, 5, shared):
+        assert (tasks == 0).all() and (slots >= 0).all()
+        runs = np.arange(learner.runs)
+        expected[0, index["sense"], slots[0], runs] += 1
+        expected[0, [after[s] for s in slots[0]], slots[1], runs] += 1
+        assert new.sum(axis=(0, 1, 2)).tolist() == [2.0] * learner.runs
+    np.testing.assert_array_equal(learner.observations, expected)
+    estimate = learner.scheme.estimate()[0]
+    for automaton, value in ((after[0], 0.0), (after[1], 1.0)):
+        seen = learner.observations[0, automaton] > 0
+        assert seen.any()
+        learned = estimate[automaton][seen]
+        if scheme in ("fu", "pursuit"):
+            assert (learned == value).all()  # the recursive mean of all-equal outcomes
+        else:
+            assert ((learned < 0.5) if value == 0.0 else (learned > 0.5)).all()
+
+
+@pytest.mark.parametrize("compiled", [True, False], ids=["compiled", "numpy"])
+@pytest.mark.parametrize("keying", ["event", "task", "context"])
+def test_each_occurrence_is_learned_by_its_keys_automaton_and_nothing_after_the_end(
+    keying: str, compiled: bool
+) -> None:
+    """Task keying (and the others) beyond the labels: every iteration, each position of the
+    run's task adds one observation to the automaton of its key (the event's, or the (task,
+    event) pair's), nothing past the task's end (slots -1 there, the short task padded), and a
+    run of the short task never touches the long task's automata."""
+    if compiled:
+        pytest.importorskip("numba")
+    machine = parse_machine(UNEVEN)
+    learner = Learner(machine, 25, scheme=Fu(), keying=keying, compiled=compiled)
+    assert (learner._kernel is not None) == compiled
+    h = learner.hierarchy
+    index = {a.label: i for i, a in enumerate(h.automata)}
+    strings = [str(t) for t in h.tasks]
+    assert sorted(strings) == ["a c a", "b"] and h.length == 3
+    truth = h.truth(conditional_reliabilities(machine, 0))
+    lengths = set()
+    for tasks, slots, new in _protocols(learner, truth, 60, 9, shared=False):
+        for run, task in enumerate(tasks):
+            events = h.tasks[task].events
+            lengths.add(len(events))
+            assert (slots[len(events) :, run] == -1).all() and (
+                slots[: len(events), run] >= 0
+            ).all()
+            expected = np.zeros(new.shape[1:3])
+            for position, event in enumerate(events):
+                label = f"{event} @ {strings[task]}" if keying == "task" else event
+                expected[index[label], slots[position, run]] += 1
+            np.testing.assert_array_equal(new[0, :, :, run], expected)
+    assert lengths == {1, 3}
+    if keying == "task":
+        assert sorted(index) == ["a @ a c a", "b @ b", "c @ a c a"]
+
+
+@pytest.mark.parametrize("compiled", [True, False], ids=["compiled", "numpy"])
+@pytest.mark.parametrize("propagation", ["best", "expected"])
+def test_the_learned_costs_follow_the_propagation_rule_and_rho(
+    propagation: str, compiled: bool
+) -> None:
+    """After learning, each production's estimated J is its best task's ``1 - R + rho C`` with
+    each occurrence's R and C its automaton's least-J algorithm's ("best") or the probability-
+    weighted means ("expected"), rho = 0.5; each algorithm's recorded J is ``1 - R + rho C``."""
+    if compiled:
+        pytest.importorskip("numba")
+    machine = parse_machine(UNEVEN)
+    learner = Learner(machine, 20, propagation=propagation, compiled=compiled)
+    h = learner.hierarchy
+    truth = h.truth(conditional_reliabilities(machine, 0))
+    for _ in _protocols(learner, truth, 30, 2, shared=False):
+        pass
+    scheme = learner.scheme
+    p, r = scheme.probability()[0], scheme.estimate()[0]
+    index = {a.label: i for i, a in enumerate(h.automata)}
+    for run in range(learner.runs):
+        occurrence = {}
+        for event in ("a", "b", "c"):
+            k = index[event]
+            size = h.sizes[k]
+            costs = 0.5 * h.cost[k, :size]
+            values = r[k, :size, run]
+            if propagation == "expected":
+                weight = p[k, :size, run]
+                occurrence[event] = (weight @ values, weight @ costs)
+            else:
+                best = int(np.argmin(1.0 - values + costs))
+                occurrence[event] = (values[best], costs[best])
+        (ra, ca), (rb, cb), (rc, cc) = occurrence["a"], occurrence["b"], occurrence["c"]
+        long_task = 1.0 - ra * rc * ra + (2 * ca + cc)
+        short_task = 1.0 - rb + cb
+        production = scheme.production_cost()[0, h.production_set, h.production_slot, run]
+        np.testing.assert_allclose(production, [long_task, short_task, long_task], atol=1e-12)
+    recorded = learner.snapshot()[1, 0]  # J [alternative, run]
+    automaton, slot = h.flat_index()
+    np.testing.assert_allclose(
+        recorded[: len(automaton)],
+        1.0 - r[automaton, slot] + 0.5 * h.cost[automaton, slot][:, None],
+        atol=1e-12,
     )

@@ -66,6 +66,13 @@ def test_a_valid_machine_loads() -> None:
     assert machine.cost_function(0.9, 0.2) == pytest.approx(0.3)
 
 
+def test_the_cost_function_weighs_the_cost_by_rho() -> None:
+    """``J = 1 - R + rho C`` with rho not 1 (the shipped machines have rho = 1)."""
+    machine = parse_machine(VALID.replace("rho = 1.0", "rho = 0.25"))
+    assert machine.rho == 0.25
+    assert machine.cost_function(0.9, 0.2) == pytest.approx(1.0 - 0.9 + 0.25 * 0.2, abs=1e-15)
+
+
 def edit(old: str, new: str) -> str:
     assert old in VALID, old
     return VALID.replace(old, new)
