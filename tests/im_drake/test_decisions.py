@@ -3,6 +3,8 @@ brute-force reference of tests/decision_reference.py."""
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
@@ -356,8 +358,10 @@ def test_every_scheme_decides_as_the_reference(name: str, text: str | None) -> N
         _step_checked(learner, truth, rng, environment.random((h.length, 4)))
 
 
+@functools.cache
 def _random_context_machine() -> Machine:
-    """A fixed machine drawn once from the strategy whose sources decide in two tasks."""
+    """A fixed machine drawn once from the strategy whose sources decide in two tasks (searched
+    for once per session: the search is derandomized, so it always finds the same machine)."""
 
     found: list[Machine] = []
 
