@@ -5,6 +5,7 @@ test_execution.py."""
 
 from __future__ import annotations
 
+import errno
 import json
 from pathlib import Path
 
@@ -127,4 +128,30 @@ def test_the_interrupt_line_says_what_is_kept(tmp_path: Path) -> None:
     kept.save(2, {"x": np.zeros(1)})
     assert interrupted_message(Terminated(), kept, 4) == (
         f"terminated; 2 of 4 units are kept in {folder}: run the same command again to resume"
+    )
+
+
+def test_a_part_that_cannot_be_removed_is_named_with_the_fix(tmp_path: Path, monkeypatch) -> None:
+    folder = tmp_path / ".checkpoint"
+    kept = Checkpoint(folder)
+    kept.open({"run": 1}, 2)
+    kept.save(0, {"x": np.zeros(1)})
+    (folder / "unit-000005.npz").write_bytes(b"")  # not a unit of the run: removed on open
+
+    def refuse(path, *args, **kwargs):
+        raise OSError(errno.EBUSY, "Device or resource busy")
+
+    monkeypatch.setattr("im_drake.checkpoint.shutil.rmtree", refuse)
+    with pytest.raises(CheckpointError) as refused:
+        Checkpoint(folder, restart=True).open({"run": 1}, 2)
+    assert str(refused.value) == (
+        f"{folder}: the checkpoint to discard (--restart), and it cannot be removed (Device or "
+        "resource busy); remove it by hand, or give another --out"
+    )
+    monkeypatch.setattr(Path, "unlink", refuse)
+    with pytest.raises(CheckpointError) as refused:
+        Checkpoint(folder).open({"run": 1}, 2)
+    assert str(refused.value) == (
+        f"{folder / 'unit-000005.npz'}: an unusable unit file of the checkpoint, and it cannot be "
+        "removed (Device or resource busy); remove it by hand, or give another --out"
     )

@@ -395,3 +395,16 @@ def test_the_array_search_equals_the_enumeration(machine: Machine, data: st.Data
         searched = optimal_design(machine, state, per="occurrence")
     assert searched.objective == pytest.approx(per_occurrence[0].objective, abs=1e-12)
     assert searched.task == per_occurrence[0].task  # the first task in file order among ties
+
+
+def test_a_learned_design_is_compared_with_the_rho_given(grab_strut: Machine) -> None:
+    """compare_with_optimum re-scores a given design with ``rho`` (not the machine's), as it
+    ranks every design with it."""
+    learned = optimal_design(grab_strut, LIGHTS_ON)
+    comparison = compare_with_optimum(grab_strut, LIGHTS_ON, learned, rho=0.25)
+    rescored = evaluate_design(grab_strut, LIGHTS_ON, learned.task, learned.algorithms, rho=0.25)
+    assert comparison.learned.objective == pytest.approx(rescored.objective, abs=1e-15)
+    assert comparison.learned.objective == pytest.approx(
+        1.0 - learned.reliability + 0.25 * learned.cost, abs=1e-12
+    )
+    assert comparison.optimum == optimal_design(grab_strut, LIGHTS_ON, rho=0.25)

@@ -187,3 +187,23 @@ def test_too_many_design_rows_are_refused_naming_the_machine(monkeypatch, machin
     with pytest.raises(MachineError, match=r"machine 'sourced': its tasks have more than 1 "):
         Hierarchy(machine, "context")
     assert MAX_DESIGN_ROWS > 1
+
+
+def test_the_true_cost_scores_each_occurrence_in_the_context_its_source_chose(machine) -> None:
+    """A source at position 0: b after a2 is scored in context "two", after a1 in "one"."""
+    h = Hierarchy(machine, "context")
+    truth = h.truth({(e, a, c): r for e, a, c, r in _reliabilities(machine)})
+    tasks = np.array([0, 0, 1])
+    slots = np.array([[1, 0, 0], [0, 2, -1]])  # a2 b1 | a1 b3 | c1
+    reliability, cost = h.true_cost(truth, tasks, slots)
+    np.testing.assert_allclose(reliability, [0.8 * 0.9, 0.9 * 0.3, 0.99])
+    np.testing.assert_allclose(
+        cost, 1.0 - reliability + 0.5 * np.array([0.0 + 0.4, 0.2 + 0.1, 0.3]), atol=1e-12
+    )
+
+
+def _reliabilities(machine):
+    for event in machine.events:
+        for algorithm in event.algorithms:
+            for value in event.context_values:
+                yield event.id, algorithm.name, value, algorithm.reliability_in(value, 0)

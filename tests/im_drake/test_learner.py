@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 from im_drake.design import conditional_reliabilities, optimal_design
 from im_drake.environment import Outcome, TableEnvironment
 from im_drake.experiment import ExperimentSettings, Schedule, alternatives, run_experiment
-from im_drake.learner import Learner
+from im_drake.learner import Learner, PriorBelief
 from im_drake.machine import Machine, load_machine, parse_machine
 from im_drake.schemes import Fu, parse_scheme
 from tests.reference import ReferenceHLSA
@@ -93,6 +93,7 @@ def reference_curves(settings: ExperimentSettings, seed: int) -> np.ndarray:
     return np.stack([mean, se])
 
 
+@pytest.mark.slow
 def test_vectorised_engine_agrees_with_the_plain_reference_loop() -> None:
     settings = ExperimentSettings(
         runs=150, iterations=160, schedule=Schedule.switch(0, 1, at=80), forgetting=0.9, seed=5
@@ -114,6 +115,7 @@ class FlakyTable(TableEnvironment):
         return super().execute(state, event, algorithm, context)
 
 
+@pytest.mark.slow
 def test_episode_path_agrees_with_the_vectorised_path() -> None:
     settings = ExperimentSettings(runs=120, iterations=100, forgetting=0.95, seed=8)
     vectorised = run_experiment(MACHINE, settings)
@@ -521,3 +523,50 @@ def test_the_learned_costs_follow_the_propagation_rule_and_rho(
         1.0 - r[automaton, slot] + 0.5 * h.cost[automaton, slot][:, None],
         atol=1e-12,
     )
+
+
+@pytest.mark.parametrize("observed", [False, True])
+def test_a_prior_starts_each_automaton_at_the_mean_of_the_values_it_pools(observed: bool) -> None:
+    """e2 [stereo] pools the context values M0 and M1: its prior is the mean of their
+    reliabilities and of their strengths, per state (the set of each state when observed, the
+    ``prior_state``'s otherwise); keys the belief leaves out get none."""
+    machine = load_machine("grab-strut-drake-table")
+    belief = PriorBelief(
+        reliability={
+            ("e2", "MSD4", 0, "M0"): 0.9,
+            ("e2", "MSD4", 0, "M1"): 0.5,
+            ("e2", "MSD4", 1, "M0"): 0.3,
+            ("e2", "MSD4", 0, "prior"): 0.2,
+            ("e1", "PI", 1, ""): 0.6,
+        },
+        strength={
+            ("e2", "MSD4", 0, "M0"): 10.0,
+            ("e2", "MSD4", 0, "M1"): 30.0,
+            ("e2", "MSD4", 1, "M0"): 4.0,
+            ("e2", "MSD4", 0, "prior"): 7.0,
+            ("e1", "PI", 1, ""): 5.0,
+        },
+    )
+    learner = Learner(machine, 3, observed=observed, prior=belief, prior_state=1)
+    h, scheme = learner.hierarchy, learner.scheme
+    index = {a.label: i for i, a in enumerate(h.automata)}
+    msd4 = machine.event("e2").algorithm_index("MSD4")
+    pi = machine.event("e1").algorithm_index("PI")
+    estimate, weight = scheme.estimate(), scheme._weight
+    expected = {  # set -> (e2 [stereo] MSD4, e2 [prior] MSD4, e1 PI): (mean, strength)
+        0: ((0.7, 20.0), (0.2, 7.0), (0.0, 0.0)),
+        1: ((0.3, 4.0), (0.0, 0.0), (0.6, 5.0)),
+    }
+    sets = {0: 0, 1: 1} if observed else {0: 1}
+    for q, state in sets.items():
+        for (k, j), (mean, strength) in zip(
+            [(index["e2 [stereo]"], msd4), (index["e2 [prior]"], msd4), (index["e1"], pi)],
+            expected[state],
+            strict=True,
+        ):
+            np.testing.assert_allclose(estimate[q, k, j], mean, atol=1e-12)
+            np.testing.assert_allclose(weight[q, k, j], strength, atol=1e-12)
+    others = np.ones(estimate.shape, dtype=bool)
+    others[:, [index["e2 [stereo]"], index["e2 [prior]"]], msd4] = False
+    others[:, index["e1"], pi] = False
+    assert (estimate[others] == 0.0).all() and (weight[others] == 0.0).all()

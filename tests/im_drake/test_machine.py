@@ -187,3 +187,17 @@ def test_invalid_machines_are_rejected_naming_the_place(case: str) -> None:
 def test_a_missing_file_is_a_machine_error(tmp_path) -> None:
     with pytest.raises(MachineError, match=re.escape(str(tmp_path / "none.toml"))):
         load_machine(tmp_path / "none.toml")
+
+
+def test_missing_reliabilities_are_listed_on_one_line_with_how_many_more() -> None:
+    bare = VALID.replace("reliability = [0.85, 0.85]\n", "").replace(
+        "reliability = [0.95, 0.95]\n", ""
+    )
+    machine = parse_machine(bare.replace("reliability = [0.8, 0.9]\n", ""))
+    assert not machine.has_reliabilities
+    keys = ["events.e1.algorithms.PD", "events.e1.algorithms.PI", "events.e2.algorithms.MSD1"]
+    assert machine.missing_reliabilities == keys
+    assert machine.missing_reliabilities_listed() == ", ".join(keys)  # 3 shown: all
+    assert machine.missing_reliabilities_listed(2) == f"{keys[0]}, {keys[1]} and 1 more"
+    assert machine.missing_reliabilities_listed(1) == f"{keys[0]} and 2 more"
+    assert parse_machine(VALID).missing_reliabilities_listed() == ""

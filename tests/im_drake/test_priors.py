@@ -171,5 +171,50 @@ def test_a_prior_file_that_cannot_be_read_is_refused(tmp_path: Path) -> None:
         load_prior(tmp_path / "missing.toml", MACHINE)
     bad = tmp_path / "bad.toml"
     bad.write_bytes(b"\xff\xfe[e1.PI]\n")
-    with pytest.raises(MachineError, match=rf"^{re.escape(str(bad))}: "):
+    with pytest.raises(MachineError) as refused:
         load_prior(bad, MACHINE)
+    assert str(refused.value).startswith(f"{bad}: cannot read the prior file ('utf-8' codec")
+
+
+@pytest.mark.parametrize(
+    ("name", "text", "message"),
+    [
+        (
+            "a.csv",
+            HEADER + "e22,PI,lights-on,,0.9,\n",
+            "line 2: unknown event 'e22': did you mean 'e2'? (events of 'grab-strut-drake-table': "
+            "e0, e1, e2, e3, e4, e5)",
+        ),
+        (
+            "a.csv",
+            HEADER + "e1,PII,lights-on,,0.9,\n",
+            "line 2: event 'e1' has no algorithm 'PII': did you mean 'PI'? (algorithms: PD, PI)",
+        ),
+        (
+            "p.toml",
+            "[e1.PD]\nreliability = [0.5, 0.5]\nstrenght = 2\n",
+            "[e1.PD]: unknown key(s) strenght: did you mean 'strength'? (keys: reliability, "
+            "strength)",
+        ),
+        (
+            "p.toml",
+            "[e1.PD]\nreliability = [0.5, 0.5]\nweight = 2\nalso = 1\n",
+            "[e1.PD]: unknown key(s) also, weight: ",
+        ),
+    ],
+)
+def test_unknown_names_are_refused_with_what_is_known(
+    tmp_path: Path, name: str, text: str, message: str
+) -> None:
+    path = _write(tmp_path, name, text)
+    with pytest.raises(MachineError) as refused:
+        load_prior(path, MACHINE)
+    assert str(refused.value).startswith(f"{path}: {message}")
+
+
+def test_a_prior_path_that_is_not_a_regular_file_is_refused(tmp_path: Path) -> None:
+    with pytest.raises(MachineError, match=rf"^{re.escape(str(tmp_path))}: is a folder, not a"):
+        load_prior(tmp_path, MACHINE)
+    file = _write(tmp_path, "file.toml", "")
+    with pytest.raises(MachineError, match=r"cannot read the prior file \(Not a directory\)$"):
+        load_prior(file / "prior.toml", MACHINE)
