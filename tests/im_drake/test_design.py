@@ -408,3 +408,77 @@ def test_a_learned_design_is_compared_with_the_rho_given(grab_strut: Machine) ->
         1.0 - learned.reliability + 0.25 * learned.cost, abs=1e-12
     )
     assert comparison.optimum == optimal_design(grab_strut, LIGHTS_ON, rho=0.25)
+
+
+def _twins(first: str, second: str) -> Machine:
+    """One event whose two algorithms are the same (R 0.9, C 0.1), named ``first`` and ``second``
+    in file order."""
+    algorithms = {
+        first: {"cost": 0.1, "reliability": 0.9},
+        second: {"cost": 0.1, "reliability": 0.9},
+    }
+    return machine_from_dict(
+        {
+            "machine": {"name": "twins", "rho": 1.0},
+            "events": {"e": {"algorithms": algorithms}},
+            "grammar": {"start": "S", "productions": [{"lhs": "S", "rhs": ["e"], "p": 1.0}]},
+        }
+    )
+
+
+def test_the_optimum_of_two_equal_algorithms_is_the_first_in_file_order(monkeypatch) -> None:
+    """Two algorithms both most reliable and cheapest: every search takes the first in file
+    order, whatever their names' alphabetical order (also the search beyond the enumeration
+    limit, which takes each event's dominant algorithm)."""
+    for first, second in (("zeta", "alpha"), ("alpha", "zeta")):
+        machine = _twins(first, second)
+        assert optimal_design(machine, 0).label == f"e({first})"
+        assert enumerate_designs(machine, 0)[0].label == f"e({first})"
+        assert optimal_design(machine, 0, per="occurrence").label == f"e({first})"
+        with monkeypatch.context() as beyond:
+            beyond.setattr("im_drake.design.ENUMERATION_LIMIT", 0)
+            assert optimal_design(machine, 0, per="occurrence").label == f"e({first})"
+
+
+SENSOR_FILTER = {
+    "machine": {"name": "sensor-filter", "rho": 1.0},
+    "events": {
+        "sense": {
+            "algorithms": {
+                "A": {"cost": 0.0, "reliability": 0.95},
+                "B": {"cost": 0.0, "reliability": 0.94},
+            }
+        },
+        "filter": {
+            "context": {"values": {"afterA": ["sense:A"], "afterB": ["sense:B"]}},
+            "algorithms": {
+                "free": {"cost": 0.0, "reliability": {"afterA": 0.5, "afterB": 0.99}},
+                "paid": {"cost": 0.3, "reliability": {"afterA": 0.99, "afterB": 0.99}},
+            },
+        },
+    },
+    "grammar": {"start": "S", "productions": [{"lhs": "S", "rhs": ["sense", "filter"], "p": 1.0}]},
+}
+"""Sensor A is better alone, but only after B does the free filter work: the optimum is B free."""
+
+
+@pytest.mark.parametrize(
+    ("name", "state"),
+    [("grab-strut-drake-table", 0), ("grab-strut-drake-table", 1), ("sensor-filter", 0)],
+)
+def test_the_occurrence_optimum_of_a_machine_with_contexts_is_the_enumerations(
+    name: str, state: int, monkeypatch
+) -> None:
+    """Each occurrence scored in the context its source chose: the numpy scoring of every design,
+    and the search beyond the enumeration limit, find the enumeration's least J."""
+    machine = machine_from_dict(SENSOR_FILTER) if name == "sensor-filter" else load_machine(name)
+    listed = enumerate_designs(machine, state, per="occurrence")
+    best = optimal_design(machine, state, per="occurrence")
+    assert best.label == listed[0].label
+    assert best.objective == pytest.approx(listed[0].objective, abs=1e-12)
+    monkeypatch.setattr("im_drake.design.ENUMERATION_LIMIT", 0)
+    searched = optimal_design(machine, state, per="occurrence")
+    assert searched.objective == pytest.approx(listed[0].objective, abs=1e-9)
+    assert searched.task == listed[0].task
+    if name == "sensor-filter":
+        assert best.label == "sense(B) filter(free)"

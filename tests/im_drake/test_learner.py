@@ -570,3 +570,45 @@ def test_a_prior_starts_each_automaton_at_the_mean_of_the_values_it_pools(observ
     others[:, [index["e2 [stereo]"], index["e2 [prior]"]], msd4] = False
     others[:, index["e1"], pi] = False
     assert (estimate[others] == 0.0).all() and (weight[others] == 0.0).all()
+
+
+@pytest.mark.parametrize("scheme", ["fu", "thompson", "klucb"])
+def test_an_environment_executes_each_runs_task_in_order_and_nothing_after_its_end(
+    scheme: str,
+) -> None:
+    """Through ``step_environment``: every run executes its task's events in order with the slots
+    returned (-1 after the end), a posterior scheme the algorithms its plan chose, and each
+    execution is observed once by the automaton of its event."""
+    machine = parse_machine(UNEVEN)
+    learner = Learner(machine, 6, scheme=parse_scheme(scheme))
+    h, chosen = learner.hierarchy, learner.scheme
+    planned: list[np.ndarray] = []
+    if not chosen.probabilistic:
+        plan = chosen.plan
+
+        def spy(q, rng, uniform=None):
+            tasks = plan(q, rng, uniform)
+            planned.append(chosen._planned.copy())
+            return tasks
+
+        chosen.plan = spy  # type: ignore[method-assign]
+    environment = TableEnvironment(machine)
+    rngs = [np.random.default_rng(s) for s in range(learner.runs)]
+    index = {a.label: i for i, a in enumerate(h.automata)}
+    for _ in range(15):
+        before = learner.observations.copy()
+        tasks, slots, executions = learner.step_environment(0, environment, rngs)
+        new = learner.observations - before
+        assert len(executions) == int(new.sum())
+        for run, task in enumerate(tasks):
+            events = h.tasks[task].events
+            assert (slots[len(events) :, run] == -1).all()
+            mine = [(x.event, x.algorithm) for x in executions if x.run == run]
+            names = [machine.event(e).algorithms[slots[p, run]].name for p, e in enumerate(events)]
+            assert mine == list(zip(events, names, strict=True))
+            if planned:
+                assert (slots[: len(events), run] == planned[-1][: len(events), run]).all()
+            expected = np.zeros(new.shape[1:3])
+            for position, event in enumerate(events):
+                expected[index[event], slots[position, run]] += 1
+            np.testing.assert_array_equal(new[0, :, :, run], expected)
