@@ -21,7 +21,7 @@ from im_drake.checkpoint import (
     interrupted_message,
     run_units,
 )
-from im_drake.execution import Backend, Terminated
+from im_drake.execution import Backend, Interrupted, Terminated, tick
 
 
 def test_canonical_values_are_plain_json_data() -> None:
@@ -155,3 +155,69 @@ def test_a_part_that_cannot_be_removed_is_named_with_the_fix(tmp_path: Path, mon
         f"{folder / 'unit-000005.npz'}: an unusable unit file of the checkpoint, and it cannot be "
         "removed (Device or resource busy); remove it by hand, or give another --out"
     )
+
+
+class _Bar:
+    """A progress bar that adds up what it is advanced by."""
+
+    def __init__(self) -> None:
+        self.n = 0
+
+    def update(self, count: int) -> None:
+        self.n += count
+
+
+def _ticking(index: int) -> dict[str, np.ndarray]:
+    tick(index + 1)
+    return {"x": np.array([index * 10.0])}
+
+
+def test_run_units_advances_the_bar_by_the_kept_units_weights_and_the_ticks(tmp_path: Path) -> None:
+    folder = tmp_path / ".checkpoint"
+    units = [(_ticking, (i,)) for i in range(3)]
+    kept = Checkpoint(folder)
+    kept.open({"n": 3}, 3)
+    kept.save(1, {"x": np.array([10.0])})
+    bar = _Bar()
+    records = run_units(
+        Backend(),
+        units,
+        checkpoint=Checkpoint(folder),
+        fingerprint={"n": 3},
+        weights=[2, 5, 7],
+        bar=bar,
+    )
+    assert [float(r["x"][0]) for r in records] == [0.0, 10.0, 20.0]
+    assert bar.n == 5 + 1 + 3  # unit 1 kept (its weight), units 0 and 2 ticked
+
+
+def _stop_at_one(index: int) -> dict[str, np.ndarray]:
+    if index == 1:
+        raise KeyboardInterrupt
+    return {"x": np.array([float(index)])}
+
+
+def test_run_units_interrupted_says_what_is_kept_and_needs_a_fingerprint(tmp_path: Path) -> None:
+    folder = tmp_path / ".checkpoint"
+    units = [(_stop_at_one, (i,)) for i in range(3)]
+    with pytest.raises(Interrupted) as stopped:
+        run_units(Backend(), units, checkpoint=Checkpoint(folder), fingerprint={"n": 3})
+    assert str(stopped.value) == (
+        f"interrupted; 1 of 3 units are kept in {folder}: run the same command again to resume"
+    )
+    with pytest.raises(ValueError) as refused:
+        run_units(Backend(), units, checkpoint=Checkpoint(tmp_path / "other"))
+    assert str(refused.value) == "run_units: a checkpoint needs the run's fingerprint"
+
+
+def test_a_unit_file_holding_a_pickle_is_not_loaded(tmp_path: Path) -> None:
+    """Kept units are arrays only: an object array (a pickle inside the .npz) is refused and its
+    unit runs again."""
+    folder = tmp_path / ".checkpoint"
+    kept = Checkpoint(folder)
+    kept.open({"n": 2}, 2)
+    kept.save(0, {"x": np.zeros(1)})
+    np.savez(folder / "unit-000001.npz", x=np.array([{"a": 1}], dtype=object))
+    again = Checkpoint(folder)
+    assert list(again.open({"n": 2}, 2)) == [0]
+    assert not (folder / "unit-000001.npz").exists()

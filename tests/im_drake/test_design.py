@@ -13,6 +13,7 @@ from im_drake.design import (
     Design,
     LearnedProbabilities,
     compare_with_optimum,
+    design_count,
     enumerate_designs,
     evaluate_design,
     most_probable_design,
@@ -482,3 +483,28 @@ def test_the_occurrence_optimum_of_a_machine_with_contexts_is_the_enumerations(
     assert searched.task == listed[0].task
     if name == "sensor-filter":
         assert best.label == "sense(B) filter(free)"
+
+
+def test_enumerated_designs_are_scored_with_the_rho_given(grab_strut: Machine) -> None:
+    for design in enumerate_designs(grab_strut, LIGHTS_ON, rho=0.25)[:5]:
+        assert design.objective == pytest.approx(
+            1.0 - design.reliability + 0.25 * design.cost, abs=1e-12
+        )
+
+
+def test_a_count_of_designs_beyond_int64_is_exact() -> None:
+    """A task of 20 events of 9 algorithms has 9**20 (> 2**63) designs: counted exactly."""
+    events = {
+        f"e{i}": {"algorithms": {f"a{j}": {"cost": 0.0} for j in range(9)}} for i in range(20)
+    }
+    machine = machine_from_dict(
+        {
+            "machine": {"name": "wide", "rho": 1.0},
+            "events": events,
+            "grammar": {
+                "start": "S",
+                "productions": [{"lhs": "S", "rhs": list(events), "p": 1.0}],
+            },
+        }
+    )
+    assert design_count(machine) == 9**20 and design_count(machine, "occurrence") == 9**20
