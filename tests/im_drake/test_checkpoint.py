@@ -221,3 +221,22 @@ def test_a_unit_file_holding_a_pickle_is_not_loaded(tmp_path: Path) -> None:
     again = Checkpoint(folder)
     assert list(again.open({"n": 2}, 2)) == [0]
     assert not (folder / "unit-000001.npz").exists()
+
+
+def test_save_makes_the_folder_with_its_parents_or_uses_it_and_needs_open(tmp_path: Path) -> None:
+    nested = Checkpoint(tmp_path / "a" / "b" / ".checkpoint")
+    with pytest.raises(AssertionError, match=r"^open\(\) the checkpoint before saving to it$"):
+        nested.save(0, {"x": np.zeros(1)})
+    nested.open({"n": 1}, 1)
+    nested.save(0, {"x": np.zeros(1)})
+    assert len(nested) == 1
+    existing = tmp_path / "existing"
+    (existing / "output").mkdir(parents=True)  # a command's outputs, written first
+    kept = Checkpoint(existing)
+    kept.open({"n": 1}, 1)
+    kept.save(0, {"x": np.zeros(1)})
+    assert sorted(p.name for p in existing.iterdir()) == [
+        "fingerprint.json",
+        "output",
+        "unit-000000.npz",
+    ]

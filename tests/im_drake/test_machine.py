@@ -201,3 +201,20 @@ def test_missing_reliabilities_are_listed_on_one_line_with_how_many_more() -> No
     assert machine.missing_reliabilities_listed(2) == f"{keys[0]}, {keys[1]} and 1 more"
     assert machine.missing_reliabilities_listed(1) == f"{keys[0]} and 2 more"
     assert parse_machine(VALID).missing_reliabilities_listed() == ""
+
+
+def test_a_machine_path_that_is_not_a_regular_file_is_a_machine_error(tmp_path) -> None:
+    with pytest.raises(MachineError) as refused:
+        load_machine(tmp_path)
+    assert str(refused.value) == (
+        f"{tmp_path}: is a folder, not a regular file: give the machine file as a file"
+    )
+
+
+def test_occurrence_contexts_need_one_algorithm_per_occurrence() -> None:
+    machine = load_machine("grab-strut-drake-table")
+    task = machine.grammar.tasks()[0]
+    algorithms = [machine.event(e).algorithms[0].name for e in task.events]
+    assert len(machine.occurrence_contexts(task, algorithms)) == len(task.events)
+    with pytest.raises(ValueError, match="zip"):
+        machine.occurrence_contexts(task, algorithms[:-1])
