@@ -218,3 +218,55 @@ def test_occurrence_contexts_need_one_algorithm_per_occurrence() -> None:
     assert len(machine.occurrence_contexts(task, algorithms)) == len(task.events)
     with pytest.raises(ValueError, match="zip"):
         machine.occurrence_contexts(task, algorithms[:-1])
+
+
+_CONTEXT = '[events.e2.context]\nvalues = { x = ["e1:PD"], y = ["e1:PI"] }\n'
+EXACT = {
+    "missing cost": (
+        edit("[events.e2.algorithms.MSD1]\ncost = 0.2\n", "[events.e2.algorithms.MSD1]\n"),
+        "[events.e2.algorithms.MSD1] missing 'cost': add cost = <number >= 0>",
+    ),
+    "a table of reliabilities without a context": (
+        edit("reliability = [0.8, 0.9]", "reliability = { a = [0.8, 0.9] }"),
+        "[events.e2.algorithms.MSD1.reliability] a table of reliabilities per context value "
+        "needs a [context] on the event; give a list with one reliability per state instead",
+    ),
+    "a table of reliabilities for other context values": (
+        edit("[events.e2.algorithms.MSD1]", _CONTEXT + "[events.e2.algorithms.MSD1]").replace(
+            "reliability = [0.8, 0.9]", "reliability = { x = [0.8, 0.9], z = [0.1, 0.1] }"
+        ),
+        "[events.e2.algorithms.MSD1.reliability] needs one entry per context value (x, y); "
+        "missing y; unknown z",
+    ),
+    "a cost above the limit": (
+        edit("cost = 0.2", "cost = 1e300"),
+        "[events.e2.algorithms.MSD1.cost] must be <= 1e+06 (the limit that keeps J = 1 - R + "
+        "rho C finite), got 1e+300",
+    ),
+    "an unknown algorithm key": (
+        edit("cost = 0.2", "cost = 0.2\ncots = 1"),
+        "[events.e2.algorithms.MSD1] unknown key 'cots': did you mean 'cost'? (known: cost, "
+        "reliability)",
+    ),
+    "an unknown event key": (
+        edit('description = "grab"', 'description = "grab"\ndescriptio = "x"'),
+        "[events.e2] unknown key 'descriptio': did you mean 'description'? (known: "
+        "description, algorithms, context)",
+    ),
+    "an unknown production key": (
+        edit('{ lhs = "B", rhs = ["e2"], p = 1.0 }', '{ lhs = "B", rhs = ["e2"], p = 1.0, q = 2 }'),
+        "[grammar] production 2: unknown key 'q': (known: lhs, rhs, p)",
+    ),
+    "an unknown grammar key": (
+        edit('start = "S"', 'start = "S"\nstrat = "S"'),
+        "[grammar] unknown key 'strat': did you mean 'start'? (known: start, productions)",
+    ),
+}
+
+
+@pytest.mark.parametrize("case", sorted(EXACT))
+def test_invalid_machines_get_their_whole_message(case: str) -> None:
+    text, message = EXACT[case]
+    with pytest.raises(MachineError) as caught:
+        parse_machine(text, source="toy.toml")
+    assert str(caught.value) == f"toy.toml: {message}"
