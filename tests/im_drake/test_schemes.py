@@ -493,3 +493,57 @@ def test_discounted_klucb_discounts_the_outcomes_and_the_iteration_count() -> No
     np.testing.assert_allclose(scheme._iterations[0], 10.0, rtol=1e-6)
     outcomes = scheme._successes[0] + scheme._failures[0] - 2.0 * scheme.base
     np.testing.assert_allclose(outcomes[h.valid].reshape(-1, 3).sum(axis=0), 10.0, rtol=1e-6)
+
+
+@pytest.mark.parametrize(
+    ("spec", "message"),
+    [
+        ("pursuit:gain=0", "pursuit: gain must be in (0, 1], got 0.0"),
+        ("thompson:base=101", "thompson: base must be in (0, 100], got 101.0"),
+        ("klucb:trust=0", "klucb: trust must be in (0, 1], got 0.0"),
+        ("thompson:trust=1.5", "thompson: trust must be in (0, 1], got 1.5"),
+        ("escb:local=2", "escb: local must be 0 or 1, got 2"),
+        ("thompson:optimistic=3", "thompson: optimistic must be 0 or 1, got 3"),
+        ("klucb:c=11", "klucb: c must be in [0, 10], got 11.0"),
+        ("klucb:plus=3", "klucb: plus must be 0 or 1, got 3"),
+        (
+            "discounted-thompson:discount=1.5",
+            "discounted-thompson: discount must be in (0, 1], got 1.5",
+        ),
+        ("discounted-thompson:per_arm=2", "discounted-thompson: per_arm must be 0 or 1, got 2"),
+        ("discounted-klucb:discount=0", "discounted-klucb: discount must be in (0, 1], got 0.0"),
+        ("sliding-klucb:window=0", "sliding-klucb: window must be in [1, 1000000], got 0"),
+        (
+            "sliding-klucb:window=1000001",
+            "sliding-klucb: window must be in [1, 1000000], got 1000001",
+        ),
+        ("cd-thompson:warmup=0", "cd-thompson: warmup must be >= 1, got 0"),
+        ("cd-thompson:drift=1", "cd-thompson: drift must be in [0, 1), got 1.0"),
+        ("cd-thompson:drift=-0.1", "cd-thompson: drift must be in [0, 1), got -0.1"),
+        ("cd-thompson:threshold=0", "cd-thompson: threshold must be > 0, got 0.0"),
+    ],
+)
+def test_every_scheme_parameter_is_refused_outside_its_rule_naming_it(
+    spec: str, message: str
+) -> None:
+    with pytest.raises(ValueError) as refused:
+        parse_scheme(spec)
+    assert str(refused.value) == message
+
+
+@pytest.mark.parametrize(
+    "spec",
+    [
+        "pursuit:gain=1",
+        "thompson:base=100,trust=1,local=1,optimistic=1",
+        "klucb:c=0,plus=1",
+        "klucb:c=10,plus=0",
+        "discounted-thompson:discount=1,per_arm=1",
+        "discounted-klucb:discount=1",
+        "sliding-klucb:window=1",
+        "sliding-klucb:window=1000000",
+        "cd-thompson:warmup=1,drift=0,threshold=0.001",
+    ],
+)
+def test_every_scheme_parameter_is_accepted_at_the_edges_of_its_rule(spec: str) -> None:
+    assert parse_scheme(spec).name == spec.split(":")[0]
