@@ -612,3 +612,22 @@ def test_an_environment_executes_each_runs_task_in_order_and_nothing_after_its_e
             for position, event in enumerate(events):
                 expected[index[event], slots[position, run]] += 1
             np.testing.assert_array_equal(new[0, :, :, run], expected)
+
+
+def test_the_recorded_j_of_a_deciding_algorithm_is_the_best_design_through_it() -> None:
+    """The snapshot's J of the sensor's algorithms (a deciding automaton) is the least estimated
+    J of the designs through each (the scheme's alternative cost); of the filter's, their own."""
+    machine = parse_machine(DECIDING)
+    learner = Learner(machine, 8, scheme=Fu())
+    h = learner.hierarchy
+    truth = h.truth(conditional_reliabilities(machine, 0))
+    for _ in _protocols(learner, truth, 20, 4, shared=False):
+        pass
+    recorded = learner.snapshot()[1, 0]  # [alternative, run]
+    through = learner.scheme.alternative_cost()[0, 0]  # the sensor: [slot, run]
+    np.testing.assert_array_equal(recorded[:2], through[:2])
+    r = learner.scheme.estimate()[0]
+    automaton, slot = h.flat_index()
+    own = 1.0 + h.weighted_cost[automaton, slot][:, None] - r[automaton, slot]
+    np.testing.assert_allclose(recorded[2 : len(automaton)], own[2:], atol=1e-12)
+    assert np.isfinite(recorded).all()

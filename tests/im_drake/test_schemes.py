@@ -547,3 +547,25 @@ def test_every_scheme_parameter_is_refused_outside_its_rule_naming_it(
 )
 def test_every_scheme_parameter_is_accepted_at_the_edges_of_its_rule(spec: str) -> None:
     assert parse_scheme(spec).name == spec.split(":")[0]
+
+
+def test_escb_product_bound_stops_at_its_estimated_excess_and_counts_fractional_factors() -> None:
+    """Newton stops once the estimated excess of the dual value is below 2e-5 (the estimate is
+    accurate near the optimum: the excess found stays below 2.5e-5); a factor observed less than
+    once (a discounted count) is still a factor."""
+    rng = np.random.default_rng(3)
+    mean = rng.uniform(0.05, 0.99, (300, 3))
+    count = np.exp(rng.uniform(0.0, np.log(2000.0), (300, 3)))
+    level = np.exp(rng.uniform(np.log(0.01), np.log(8.0), 300))
+    exact = np.array(
+        [reference_product_bound(m, n, v) for m, n, v in zip(mean, count, level, strict=True)]
+    )
+    bound, _ = escb_upper(mean, count, level)
+    assert np.all(bound >= exact - 1e-9) and np.all(bound <= exact + 2.5e-5)
+    fractional = np.array([[0.6, 0.5]]), np.array([[0.5, 40.0]]), np.array([1.0])
+    bound, _ = escb_upper(*fractional)
+    assert bound[0] == pytest.approx(
+        reference_product_bound(fractional[0][0], fractional[1][0], 1.0), abs=1e-4
+    )
+    alone, _ = escb_upper(fractional[0][:, 1:], fractional[1][:, 1:], fractional[2])
+    assert bound[0] < alone[0] - 0.05  # the factor observed half a time lowers the product
