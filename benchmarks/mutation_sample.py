@@ -17,12 +17,15 @@ Run from the repository root (about 11 mutants a minute on one core)::
     PYTHONPATH=$PWD python3 benchmarks/mutation_sample.py --seed 0
 
 ``--report`` rewrites the report from the results mutmut kept in ``mutants/`` without running;
-``--rerun-survivors`` runs again only the sampled mutants that survived (after a test was added).
+``--rerun-survivors`` runs again only the sampled mutants not killed (after a test was added, or a
+run was stopped: those not yet run are run).
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import os
 import re
 import shlex
 import sys
@@ -154,27 +157,45 @@ def results(names: dict[str, list[str]]) -> dict[str, str]:
     return status
 
 
-def report(
-    command: str, drawn: dict[str, list[str]], status: dict[str, str], seconds: float | None
-) -> str:
+RUNS = Path("mutants") / "mutation_sample_runs.json"
+"""The invocations that produced mutmut's kept results: what each ran, its time, the load."""
+
+
+def record_run(command: str, mutants: int, seconds: float, fresh: bool) -> list[dict]:
+    """Add this invocation to :data:`RUNS` (a full run starts the list again)."""
+    runs = [] if fresh or not RUNS.exists() else json.loads(RUNS.read_text(encoding="utf-8"))
+    load = os.getloadavg()[0]
+    runs.append({"command": command, "mutants": mutants, "seconds": seconds, "load": load})
+    RUNS.write_text(json.dumps(runs, indent=1) + "\n", encoding="utf-8")
+    return runs
+
+
+def report(command: str, drawn: dict[str, list[str]], status: dict[str, str]) -> str:
     equivalent = equivalent_mutants()
+    runs = json.loads(RUNS.read_text(encoding="utf-8")) if RUNS.exists() else []
     lines = [
         f"# {command}",
-        f"# mutmut {_version()}, seed sample of {PER_MODULE} mutants per module"
-        + (f", run in {seconds / 60:.1f} min on one core" if seconds is not None else ""),
+        f"# mutmut {_version()}, a seeded sample of {PER_MODULE} mutants per module, one core",
+        *(
+            f"# ran {r['mutants']} mutants in {r['seconds'] / 60:.1f} min (load average "
+            f"{r['load']:.1f}): {r['command']}"
+            for r in runs
+        ),
         "# kill rate = killed / (sampled - equivalent); a timeout counts as killed, a mutant",
         "# no test calls as survived; equivalent mutants: docs/benchmarks/mutation-equivalent.md",
         "",
         f"{'module':<26}{'sampled':>8}{'killed':>8}{'timeout':>8}{'survived':>9}"
         f"{'equivalent':>11}{'kill rate':>11}",
     ]
-    survivors = []
+    survivors, misjudged = [], []
     totals = Counter()
     for path, sampled in drawn.items():
         counts = Counter()
         for name in sampled:
             s = status[name]
-            if name in equivalent:
+            if name in equivalent and s != "survived":
+                misjudged.append(f"{name} ({s})")  # listed, yet not a survivor: look again
+            if name in equivalent and s == "survived":
                 counts["equivalent"] += 1
             elif s == "killed":
                 counts["killed"] += 1
@@ -189,6 +210,9 @@ def report(
     lines.append(_row("all", totals))
     lines += ["", f"surviving non-equivalent mutants: {len(survivors)}"]
     lines += [f"  {name}" for name in survivors]
+    if misjudged:
+        lines += ["", "listed as equivalent but not surviving (counted by their status):"]
+        lines += [f"  {name}" for name in misjudged]
     stale = sorted(set(equivalent) - {n for names in drawn.values() for n in names})
     if stale:
         lines += ["", "listed as equivalent but not in this sample (source changed?):"]
@@ -218,7 +242,7 @@ def main(argv: list[str] | None = None) -> int:
     what = parser.add_mutually_exclusive_group()
     what.add_argument("--report", action="store_true", help="only rewrite the report")
     what.add_argument(
-        "--rerun-survivors", action="store_true", help="run only the sampled survivors again"
+        "--rerun-survivors", action="store_true", help="run only the sampled mutants not killed"
     )
     parser.add_argument("--out", type=Path, default=REPORT, help="the report (default %(default)s)")
     args = parser.parse_args(argv)
@@ -233,19 +257,23 @@ def main(argv: list[str] | None = None) -> int:
     configure(modules)
     drawn = sample(generate(), args.seed)
     names = [n for sampled in drawn.values() for n in sampled]
-    seconds = None
-    if not args.report:
-        if args.rerun_survivors:
-            names = [n for n, s in results(drawn).items() if s not in ("killed", "timeout")]
-            names = [n for n in names if n not in equivalent_mutants()]
-        start = time.monotonic()
-        if names:
-            run(names, modules)
-        seconds = time.monotonic() - start
     command = "PYTHONPATH=$PWD python3 benchmarks/mutation_sample.py " + shlex.join(
         ["--seed", str(args.seed)]
     )
-    text = report(command, drawn, results(drawn), None if args.rerun_survivors else seconds)
+    if not args.report:
+        if args.rerun_survivors:
+            equivalent = equivalent_mutants()
+            names = [
+                n
+                for n, s in results(drawn).items()
+                if s != "killed" and not (s == "survived" and n in equivalent)
+            ]
+        start = time.monotonic()
+        if names:
+            run(names, modules)
+        this = command + (" --rerun-survivors" if args.rerun_survivors else "")
+        record_run(this, len(names), time.monotonic() - start, not args.rerun_survivors)
+    text = report(command, drawn, results(drawn))
     args.out.write_text(text, encoding="utf-8")
     sys.stdout.write(text)
     return 0
