@@ -240,3 +240,38 @@ def test_save_makes_the_folder_with_its_parents_or_uses_it_and_needs_open(tmp_pa
         "output",
         "unit-000000.npz",
     ]
+
+
+def test_folders_and_files_in_the_wrong_place_are_refused_with_the_fix(
+    tmp_path: Path, monkeypatch
+) -> None:
+    folder = tmp_path / ".checkpoint"
+    folder.mkdir()
+    (folder / "output").write_text("x")
+    with pytest.raises(CheckpointError) as refused:
+        Checkpoint(folder).open({"n": 1}, 1)
+    assert str(refused.value) == (
+        f"{folder / 'output'}: is a file where the checkpoint's output folder belongs; add "
+        "--restart to discard the checkpoint, or remove the file"
+    )
+    (folder / "output").unlink()
+    (folder / "fingerprint.json").mkdir()
+    with pytest.raises(CheckpointError) as refused:
+        Checkpoint(folder).open({"n": 1}, 1)
+    assert str(refused.value) == (
+        f"{folder / 'fingerprint.json'}: is a folder, not the file the checkpoint writes; remove "
+        "it (or add --restart to discard the checkpoint), or give another --out"
+    )
+    (folder / "fingerprint.json").rmdir()
+    (folder / "fingerprint.json").write_text('{"n": 2}')
+
+    def refuse(path, *args, **kwargs):
+        raise OSError(errno.EBUSY, "Device or resource busy")
+
+    monkeypatch.setattr("im_drake.checkpoint.shutil.rmtree", refuse)
+    with pytest.raises(CheckpointError) as refused:
+        Checkpoint(folder, discard_stale=True).open({"n": 1}, 1)
+    assert str(refused.value) == (
+        f"{folder}: the checkpoint of another run, to discard, and it cannot be removed (Device "
+        "or resource busy); remove it by hand, or give another --out"
+    )
