@@ -510,8 +510,8 @@ def test_a_count_of_designs_beyond_int64_is_exact() -> None:
     assert design_count(machine) == 9**20 and design_count(machine, "occurrence") == 9**20
 
 
-def test_the_occurrence_optimum_with_large_costs_is_the_enumerations(grab_strut: Machine) -> None:
-    """Costs of several units (the rounding slack of the numpy scoring grows with them)."""
+def test_the_occurrence_optimum_with_large_costs_is_the_enumerations() -> None:
+    """Costs of a thousand units (the rounding slack of the numpy scoring grows with them)."""
     dear = machine_from_dict(
         {
             "machine": {"name": "dear", "rho": 2.0},
@@ -519,7 +519,7 @@ def test_the_occurrence_optimum_with_large_costs_is_the_enumerations(grab_strut:
                 "a": {
                     "algorithms": {
                         "cheap": {"cost": 0.0, "reliability": 0.5},
-                        "dear": {"cost": 4.0, "reliability": 0.99},
+                        "dear": {"cost": 1000.0, "reliability": 0.99},
                     }
                 },
                 "b": {"algorithms": {"b1": {"cost": 3.0, "reliability": 0.9}}},
