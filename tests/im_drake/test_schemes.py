@@ -17,7 +17,7 @@ import pytest
 from im_drake import ExperimentSettings, Schedule, run_experiment
 from im_drake.compare import CompareSettings, compare
 from im_drake.design import conditional_reliabilities, optimal_design
-from im_drake.learner import Learner
+from im_drake.learner import Learner, PriorBelief
 from im_drake.machine import Machine, load_machine, parse_machine
 from im_drake.schemes import (
     ESCB,
@@ -569,3 +569,66 @@ def test_escb_product_bound_stops_at_its_estimated_excess_and_counts_fractional_
     )
     alone, _ = escb_upper(fractional[0][:, 1:], fractional[1][:, 1:], fractional[2])
     assert bound[0] < alone[0] - 0.05  # the factor observed half a time lowers the product
+
+
+def _one_event_learner(spec: str, prior: PriorBelief | None = None) -> Learner:
+    """A learner of one run on the paper's machine with the scheme ``spec``."""
+    return Learner(load_machine(), 1, scheme=parse_scheme(spec), prior=prior)
+
+
+def _observe(learner: Learner, event: str, slot: int, outcomes: list[float]) -> int:
+    h = learner.hierarchy
+    k = next(i for i, a in enumerate(h.automata) if a.label == event)
+    for z in outcomes:
+        learner.observations[0, k, slot, 0] += 1.0
+        learner.scheme.observe(
+            Observation(
+                0,
+                np.array([k]),
+                np.array([slot]),
+                np.array([z]),
+                np.array([True]),
+                learner.observations[0],
+            )
+        )
+    return k
+
+
+def test_klucb_confidence_level_adds_c_log_log_h() -> None:
+    """``log h + c log log h`` with ``h = t / n`` (KL-UCB+, floored at 1) or ``h = t``."""
+    for plus in (1, 0):
+        learner = _one_event_learner(f"klucb:c=3,plus={plus}")
+        scheme = learner.scheme
+        scheme._iterations[0] = 50.0
+        count = np.array([1.0, 5.0, 100.0])
+        h = np.maximum(50.0 / count, 1.0) if plus else np.full(3, 50.0)
+        expected = np.log(h) + 3.0 * np.log(np.maximum(np.log(h), 1.0))
+        np.testing.assert_allclose(scheme.confidence_level(0, count), expected, atol=1e-12)
+
+
+def test_a_robust_prior_mixes_its_parts_by_their_posterior_weights() -> None:
+    """KL-UCB's mean and count under ``trust Beta(model) + (1 - trust) Beta(base, base)``: the
+    parts' posterior means and counts weighted by the posterior weight of the model part,
+    computed here from the Beta marginal likelihoods."""
+    from scipy.special import betaln, expit
+
+    key = ("e2", "MSD4", 0, "")
+    belief = PriorBelief(reliability={key: 0.8}, strength={key: 10.0})
+    learner = _one_event_learner("klucb:trust=0.6,base=1", belief)
+    k = _observe(learner, "e2", 3, [1.0, 0.0, 0.0, 0.0, 1.0, 0.0])
+    mean, count = learner.scheme.mean_count(0)
+    a, b = 1.0 + 8.0 + 2.0, 1.0 + 2.0 + 4.0  # model part: Beta(1 + 8, 1 + 2) and the outcomes
+    a0, b0 = 1.0 + 2.0, 1.0 + 4.0  # uninformed part
+    log_ratio = betaln(a, b) - betaln(a0, b0) - (betaln(9.0, 3.0) - betaln(1.0, 1.0))
+    weight = expit(np.log(0.6 / 0.4) + log_ratio)
+    assert 0.05 < weight < 0.95
+    assert mean[k, 3, 0] == pytest.approx(weight * a / (a + b) + (1 - weight) * a0 / (a0 + b0))
+    assert count[k, 3, 0] == pytest.approx(weight * (a + b) + (1 - weight) * (a0 + b0))
+    assert mean[k, 0, 0] == pytest.approx(0.5) and count[k, 0, 0] == pytest.approx(2.0)
+
+
+def test_the_alternative_cost_has_one_row_per_deciding_automaton() -> None:
+    paper = _one_event_learner("fu")
+    assert paper.scheme.alternative_cost().shape == (1, 0, paper.hierarchy.slots, 1)
+    coupled = Learner(load_machine("sense-filter-control"), 2, scheme=parse_scheme("thompson"))
+    assert coupled.scheme.alternative_cost().shape == (1, 1, coupled.hierarchy.slots, 2)
