@@ -607,9 +607,9 @@ def test_klucb_confidence_level_adds_c_log_log_h() -> None:
 
 
 def test_a_robust_prior_mixes_its_parts_by_their_posterior_weights() -> None:
-    """KL-UCB's mean and count under ``trust Beta(model) + (1 - trust) Beta(base, base)``: the
-    parts' posterior means and counts weighted by the posterior weight of the model part,
-    computed here from the Beta marginal likelihoods."""
+    """KL-UCB's mean and count (and the point estimate) under ``trust Beta(model) + (1 - trust)
+    Beta(base, base)``: the parts' posterior means and counts weighted by the posterior weight of
+    the model part, computed here from the Beta marginal likelihoods."""
     from scipy.special import betaln, expit
 
     key = ("e2", "MSD4", 0, "")
@@ -624,6 +624,7 @@ def test_a_robust_prior_mixes_its_parts_by_their_posterior_weights() -> None:
     assert 0.05 < weight < 0.95
     assert mean[k, 3, 0] == pytest.approx(weight * a / (a + b) + (1 - weight) * a0 / (a0 + b0))
     assert count[k, 3, 0] == pytest.approx(weight * (a + b) + (1 - weight) * (a0 + b0))
+    assert learner.scheme.estimate(0)[k, 3, 0] == pytest.approx(mean[k, 3, 0])
     assert mean[k, 0, 0] == pytest.approx(0.5) and count[k, 0, 0] == pytest.approx(2.0)
 
 
