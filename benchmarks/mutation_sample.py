@@ -17,8 +17,8 @@ Run from the repository root (about 11 mutants a minute on one core)::
     PYTHONPATH=$PWD python3 benchmarks/mutation_sample.py --seed 0
 
 ``--report`` rewrites the report from the results mutmut kept in ``mutants/`` without running;
-``--rerun-survivors`` runs again only the sampled mutants not killed (after a test was added, or a
-run was stopped: those not yet run are run).
+``--rerun-survivors`` runs again only the sampled mutants neither killed nor timed out (after a
+test was added, or a run was stopped: those not yet run are run).
 """
 
 from __future__ import annotations
@@ -266,7 +266,7 @@ def main(argv: list[str] | None = None) -> int:
             names = [
                 n
                 for n, s in results(drawn).items()
-                if s != "killed" and not (s == "survived" and n in equivalent)
+                if s not in ("killed", "timeout") and not (s == "survived" and n in equivalent)
             ]
         start = time.monotonic()
         if names:
