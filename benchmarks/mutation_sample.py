@@ -76,18 +76,20 @@ def configure(modules: dict[str, list[str]]) -> None:
     )
 
 
-def generate() -> dict[str, list[str]]:
-    """Write every mutant into ``mutants/``; the names of each module's mutants, in order."""
+def generate(create: bool = True) -> dict[str, list[str]]:
+    """Write every mutant into ``mutants/`` (unless not ``create``: those mutmut wrote); the
+    names of each module's mutants, in order."""
     from mutmut.__main__ import create_mutants
     from mutmut.configuration import config
     from mutmut.mutation.data import SourceFileMutationData
     from mutmut.utils.file_utils import copy_also_copy_files, copy_src_dir, setup_source_paths
 
-    Path("mutants").mkdir(exist_ok=True)
-    copy_src_dir()
-    copy_also_copy_files()
-    setup_source_paths()
-    create_mutants(1)
+    if create:
+        Path("mutants").mkdir(exist_ok=True)
+        copy_src_dir()
+        copy_also_copy_files()
+        setup_source_paths()
+        create_mutants(1)
     names = {}
     for path in config().only_mutate:
         data = SourceFileMutationData(path=Path(path))
@@ -178,7 +180,7 @@ def report(command: str, drawn: dict[str, list[str]], status: dict[str, str]) ->
         f"# mutmut {_version()}, a seeded sample of {PER_MODULE} mutants per module, one core",
         *(
             f"# ran {r['mutants']} mutants in {r['seconds'] / 60:.1f} min (load average "
-            f"{r['load']:.1f}): {r['command']}"
+            f"{r['load']:.1f} at its end): {r['command']}"
             for r in runs
         ),
         "# kill rate = killed / (sampled - equivalent); a timeout counts as killed, a mutant",
@@ -253,9 +255,11 @@ def main(argv: list[str] | None = None) -> int:
     if Path.cwd().resolve() != ROOT:
         parser.error(f"run from the repository root, {ROOT}")
 
+    if args.report and not Path("mutants").is_dir():
+        parser.error("--report reads mutmut's mutants/ folder: run the sample first")
     modules = scope()
     configure(modules)
-    drawn = sample(generate(), args.seed)
+    drawn = sample(generate(create=not args.report), args.seed)
     names = [n for sampled in drawn.values() for n in sampled]
     command = "PYTHONPATH=$PWD python3 benchmarks/mutation_sample.py " + shlex.join(
         ["--seed", str(args.seed)]
