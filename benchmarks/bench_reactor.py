@@ -3,22 +3,32 @@ core, side by side in one run.
 
 For every task of ``reactor-drake`` the design with its costliest algorithms (the unscented
 filter; MPC, or the relay and a tuned PI) runs ``--episodes`` episodes through
-:class:`systems.reactor.environment.ReactorEnvironment` in this process, after one warm-up
-episode (which builds the station and compiles the MPC's QP). Printed per design: episodes per
-second from the wall time and from the process's CPU time (what one core spent, which waiting for
-a shared core does not inflate), and the slowest design's figure beside the target.
+:class:`systems.reactor.environment.ReactorEnvironment`, after one warm-up episode (which builds
+the station and compiles the MPC's QP). Printed per design: episodes per second from the wall
+time and from the process's CPU time (what one core spent, which waiting for a shared core does
+not inflate), and the slowest design's figure beside the target.
+
+``--against REV`` measures the code of git revision ``REV`` beside this worktree's, design by
+design, each in a child process of its own (the revision's tree extracted by ``git archive``),
+and prints the ratio: the speed-up measured side by side under the same load.
 
 Target: the slowest design at >= 20 episodes per second on one core (CPU time).
 
-Run: ``python3 benchmarks/bench_reactor.py`` (about a minute).
+Run: ``python3 benchmarks/bench_reactor.py`` (about a minute; twice that with ``--against``).
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import os
+import subprocess
+import sys
+import tarfile
+import tempfile
 import time
 import warnings
+from pathlib import Path
 
 import numpy as np
 
@@ -71,25 +81,79 @@ def episodes_per_second(
     return episodes / wall, episodes / cpu
 
 
+def measure(label: str, episodes: int) -> tuple[float, float]:
+    """(wall, CPU) episodes per second of the design ``label`` with the code this process
+    imports."""
+    warnings.filterwarnings("ignore", message="Solution may be inaccurate")
+    environment = ReactorEnvironment(load_machine("reactor-drake"))
+    return episodes_per_second(environment, DESIGNS[label], episodes)
+
+
+def measure_in_child(tree: Path, label: str, episodes: int) -> tuple[float, float]:
+    """:func:`measure` in a child process importing the code of ``tree``."""
+    environment = {**os.environ, "PYTHONPATH": str(tree)}
+    command = [sys.executable, __file__, "--child", label, "--episodes", str(episodes)]
+    output = subprocess.run(command, env=environment, capture_output=True, text=True, check=True)
+    wall, cpu = json.loads(output.stdout.splitlines()[-1])
+    return wall, cpu
+
+
+def extract(revision: str, into: Path) -> Path:
+    """The tree of git revision ``revision`` of this repository, extracted under ``into``."""
+    repository = Path(__file__).resolve().parent.parent
+    archive = into / "tree.tar"
+    with archive.open("wb") as stream:
+        subprocess.run(
+            ["git", "-C", str(repository), "archive", revision], stdout=stream, check=True
+        )
+    tree = into / "tree"
+    with tarfile.open(archive) as tar:
+        tar.extractall(tree, filter="data")
+    return tree
+
+
+def verdict(rates: dict[str, float]) -> str:
+    slowest = min(rates, key=rates.get)
+    met = "meets" if rates[slowest] >= TARGET else "MISSES"
+    return (
+        f"slowest design: {slowest}: {rates[slowest]:.1f} episodes/s on one core (CPU time); "
+        f"target >= {TARGET:.0f}: {met}"
+    )
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--episodes", type=int, default=40, help="episodes per design")
-    arguments = parser.parse_args()
-    warnings.filterwarnings("ignore", message="Solution may be inaccurate")
-    environment = ReactorEnvironment(load_machine("reactor-drake"))
-    print(f"load average {os.getloadavg()[0]:.2f}; {arguments.episodes} episodes per design")
-    print(f"{'design':<55}{'wall ep/s':>10}{'CPU ep/s':>10}")
-    rates = {}
-    for label, design in DESIGNS.items():
-        wall, cpu = episodes_per_second(environment, design, arguments.episodes)
-        rates[label] = cpu
-        print(f"{label:<55}{wall:>10.1f}{cpu:>10.1f}")
-    slowest = min(rates, key=rates.get)
-    verdict = "meets" if rates[slowest] >= TARGET else "MISSES"
-    print(
-        f"\nslowest design: {slowest}: {rates[slowest]:.1f} episodes/s on one core (CPU time); "
-        f"target >= {TARGET:.0f}: {verdict}"
+    parser.add_argument(
+        "--against", metavar="REV", help="measure git revision REV's code beside this one's"
     )
+    parser.add_argument("--child", metavar="DESIGN", help=argparse.SUPPRESS)
+    arguments = parser.parse_args()
+    if arguments.child is not None:
+        print(json.dumps(measure(arguments.child, arguments.episodes)))
+        return
+    print(f"load average {os.getloadavg()[0]:.2f}; {arguments.episodes} episodes per design")
+    if arguments.against is None:
+        print(f"{'design':<55}{'wall ep/s':>10}{'CPU ep/s':>10}")
+        rates = {}
+        for label in DESIGNS:
+            wall, cpu = measure(label, arguments.episodes)
+            rates[label] = cpu
+            print(f"{label:<55}{wall:>10.1f}{cpu:>10.1f}")
+        print(f"\n{verdict(rates)}")
+        return
+    here = Path(__file__).resolve().parent.parent
+    with tempfile.TemporaryDirectory() as scratch:
+        before_tree = extract(arguments.against, Path(scratch))
+        print(f"CPU episodes/s, {arguments.against} (before) and this worktree (after)")
+        print(f"{'design':<55}{'before':>8}{'after':>8}{'ratio':>7}{'wall after':>12}")
+        rates = {}
+        for label in DESIGNS:
+            _, before = measure_in_child(before_tree, label, arguments.episodes)
+            wall, after = measure_in_child(here, label, arguments.episodes)
+            rates[label] = after
+            print(f"{label:<55}{before:>8.1f}{after:>8.1f}{after / before:>7.2f}{wall:>12.1f}")
+    print(f"load average {os.getloadavg()[0]:.2f} at the end\n\n{verdict(rates)}")
 
 
 if __name__ == "__main__":

@@ -15,7 +15,10 @@ between samples); states (integrators, the last move) update at the samples.
   point at the estimated inlet from the linear model.
 - :class:`MPCController`: linear MPC as a QP in cvxpy (solved by CLARABEL): predicted T_R over
   a horizon against T_set, a move penalty, Q̇ within its limits and T_R below the safety limit
-  less a back-off (softened by a heavily weighted slack). A solver failure is a
+  less a back-off (softened by a heavily weighted slack). cvxpy states and canonicalises the QP
+  once; each sample only the parameters' values change, and :class:`ParametricQP` hands the
+  canonical data, affine in them, to CLARABEL directly (cvxpy's own per-solve path, the same
+  solver on the same data, cost 4 ms a sample in its bookkeeping). A solver failure is a
   :class:`~systems.reactor.plant.ReactorFault`.
 - :class:`RelayTuner`: the relay experiment (Åström & Hägglund, 1984): Q̇ = Q̇_0 ± d switched when
   T̂_R leaves its start value ± a hysteresis; the switching times and the extremes of T̂_R give the
@@ -30,8 +33,12 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import clarabel
 import cvxpy as cp
 import numpy as np
+import scipy.sparse
+from cvxpy.reductions.dcp2cone.cone_matrix_stuffing import ConeMatrixStuffing
+from cvxpy.reductions.solvers.conic_solvers.clarabel_conif import dims_to_solver_cones
 from pydrake.systems.controllers import DiscreteTimeLinearQuadraticRegulator
 from pydrake.systems.framework import BasicVector, LeafSystem
 
@@ -211,6 +218,88 @@ class LQRController(_Controller):
         output.SetAtIndex(0, self.clamp(self._command(context)[0]))
 
 
+class ParametricQP:
+    """A cvxpy problem solved by CLARABEL for many values of its parameters, compiled once.
+
+    cvxpy canonicalises ``problem`` (DPP) to CLARABEL's data: P x²/2 + q x subject to A x + s = b,
+    s in the cones. Here the parameters may move only q and b, affinely (the MPC's: the free
+    response, the set point, the last move and the ceiling are offsets); q and b are read from
+    cvxpy's canonicalisation at θ = 0 and at each unit vector of θ (all parameters' entries
+    flattened in ``parameters``' order), and a ValueError says so when P or A moves. A solve is
+    then q(θ), b(θ), Clarabel's ``update`` and ``solve``: the same solver, settings and data as
+    ``problem.solve(solver=cp.CLARABEL)``, without cvxpy's per-solve reductions.
+    """
+
+    SOLVED = ("Solved", "AlmostSolved")
+    """Clarabel's statuses that cvxpy reports as optimal (or optimal, inaccurate)."""
+
+    def __init__(
+        self, problem: cp.Problem, parameters: list[cp.Parameter], variable: cp.Variable
+    ) -> None:
+        self.problem, self.parameters, self.variable = problem, parameters, variable
+        self.size = sum(parameter.size for parameter in parameters)
+        data, chain, inverse = self._data(np.zeros(self.size))
+        self._p, self._a = data["P"], data["A"].tocsc()
+        self._q0, self._b0 = data["c"].copy(), data["b"].copy()
+        self._dq = np.zeros((len(self._q0), self.size))
+        self._db = np.zeros((len(self._b0), self.size))
+        for j, unit in enumerate(np.eye(self.size)):
+            probe = self._data(unit)[0]
+            if (probe["P"] != self._p).nnz or (probe["A"] != data["A"]).nnz:
+                raise ValueError("ParametricQP: a parameter moves the QP's P or A")
+            self._dq[:, j] = probe["c"] - self._q0
+            self._db[:, j] = probe["b"] - self._b0
+        stuffing = next(
+            data
+            for reduction, data in zip(chain.reductions, inverse, strict=True)
+            if isinstance(reduction, ConeMatrixStuffing)
+        )
+        start = stuffing.var_offsets[variable.id]
+        self._slice = slice(start, start + variable.size)
+        settings = clarabel.DefaultSettings()
+        settings.verbose = False
+        self._solver = clarabel.DefaultSolver(
+            scipy.sparse.triu(self._p).tocsc(),
+            self._q0,
+            self._a,
+            self._b0,
+            dims_to_solver_cones(data["dims"]),
+            settings,
+        )
+
+    def _data(self, theta: np.ndarray):
+        self._assign(theta)
+        return self.problem.get_problem_data(cp.CLARABEL)
+
+    def _assign(self, theta: np.ndarray) -> None:
+        start = 0
+        for parameter in self.parameters:
+            values = theta[start : start + parameter.size]
+            parameter.value = values.reshape(parameter.shape) if parameter.shape else values[0]
+            start += parameter.size
+
+    def solve(self, theta: np.ndarray) -> np.ndarray:
+        """``variable``'s value at the optimum for parameters ``theta``; cp.SolverError when
+        Clarabel fails or ends without a solution (its status in the message)."""
+        try:
+            self._solver.update(q=self._q0 + self._dq @ theta, b=self._b0 + self._db @ theta)
+            solution = self._solver.solve()
+        except Exception as error:  # Clarabel raises its own (PanicException, ValueError)
+            raise cp.SolverError(f"CLARABEL: {error}") from None
+        if str(solution.status) not in self.SOLVED:
+            raise cp.SolverError(f"CLARABEL ended {solution.status}")
+        return np.asarray(solution.x)[self._slice]
+
+    def solve_through_cvxpy(self, theta: np.ndarray) -> np.ndarray:
+        """The same through ``problem.solve`` (cvxpy's whole per-solve path): the reference
+        :meth:`solve` replaces, to check it against."""
+        self._assign(theta)
+        self.problem.solve(solver=cp.CLARABEL)
+        if self.problem.status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE):
+            raise cp.SolverError(f"cvxpy ended {self.problem.status}")
+        return np.asarray(self.variable.value)
+
+
 @dataclass(frozen=True)
 class MPCSettings:
     """The MPC's horizon (samples), weights and safety back-off."""
@@ -274,7 +363,11 @@ class MPCController(_Controller):
             ),
             [u >= low, u <= high, predicted <= self._ceiling + slack],
         )
-        self._u = u
+        self.qp = ParametricQP(
+            self._problem, [self._x0, self._target, self._previous, self._ceiling], u
+        )
+        """The QP compiled once (:class:`ParametricQP`); θ = (free response, set point, last
+        Q̇, ceiling), deviations from the operating point, Q̇ in units of :attr:`SCALE`."""
         self.solves = 0
 
     def reset(self, context, applied_heat: float) -> None:
@@ -283,26 +376,31 @@ class MPCController(_Controller):
     def _update(self, context, discrete_state) -> None:
         discrete_state.get_mutable_vector(self._state).SetAtIndex(0, self._applied.Eval(context)[0])
 
-    def _calc_heat(self, context, output) -> None:
-        estimate = self._estimate.Eval(context)
+    def parameters(self, estimate: np.ndarray, setpoint: float, previous: float) -> np.ndarray:
+        """The QP's θ (:attr:`qp`) for ``estimate``, ``setpoint`` (°C) and the last Q̇ applied
+        ``previous`` (kJ/h)."""
         point = self.model.point
         dx = np.concatenate([estimate[:4] - point.state, [estimate[4] - point.inlet_temperature]])
-        self._x0.value = self._free @ dx
-        self._target.value = self._setpoint.Eval(context)[0] - point.state[2]
-        self._previous.value = (
-            context.get_discrete_state(self._state).GetAtIndex(0) - point.heat
-        ) / self.SCALE
-        self._ceiling.value = (
-            self.scenario.regulate.safety_limit - self.settings.backoff - point.state[2]
+        ceiling = self.scenario.regulate.safety_limit - self.settings.backoff - point.state[2]
+        return np.concatenate(
+            [
+                self._free @ dx,
+                [setpoint - point.state[2], (previous - point.heat) / self.SCALE, ceiling],
+            ]
+        )
+
+    def _calc_heat(self, context, output) -> None:
+        theta = self.parameters(
+            self._estimate.Eval(context),
+            self._setpoint.Eval(context)[0],
+            context.get_discrete_state(self._state).GetAtIndex(0),
         )
         self.solves += 1
         try:
-            self._problem.solve(solver=cp.CLARABEL)
+            u = self.qp.solve(theta)
         except cp.SolverError as error:
             raise ReactorFault(f"MPC: the QP solver failed ({error})") from None
-        if self._problem.status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE):
-            raise ReactorFault(f"MPC: the QP ended {self._problem.status}")
-        output.SetAtIndex(0, self.clamp(point.heat + self.SCALE * float(self._u.value[0])))
+        output.SetAtIndex(0, self.clamp(self.model.point.heat + self.SCALE * float(u[0])))
 
 
 # Relay state layout: [sign, switches, last extreme, running max, running min, times..., peaks...]

@@ -194,22 +194,24 @@ class FilterModel:
         """The readings this configuration uses, from (y_TC, y_RTD)."""
         return readings[[i for i, used in enumerate((self.uses_tc, self.uses_rtd)) if used]]
 
-    def fx(self, z: np.ndarray, dt: float, heat: float) -> np.ndarray:
-        """The nonlinear model over one sample (RK4 of the plant at the estimated T_in)."""
-        out = np.array(z, dtype=float)
+    def fx(self, sigmas: np.ndarray, dt: float, heat: float) -> np.ndarray:
+        """The nonlinear model over one sample (RK4 of the plant at the estimated T_in) of every
+        row of ``sigmas`` (sigma points x z) at once."""
+        z = np.asarray(sigmas, dtype=float).T
+        out = z.copy()
         out[:4] = rk4_step(
             tuple(z[:4]),
             self.point.feed,
             heat,
             self.point.inlet_concentration,
-            float(z[4]),
+            z[4],
             self.scenario.plant,
             dt,
             substeps=1,
         )
         if self.lag is not None:
             out[self.lag] = self.rtd_a * z[self.lag] + (1.0 - self.rtd_a) * z[2]
-        return out
+        return out.T
 
     def hx(self, z: np.ndarray) -> np.ndarray:
         return self.output @ z
@@ -325,6 +327,25 @@ class KalmanEstimator(_SampledEstimator):
         return self.model.estimate(self.model.nominal + state[: self.model.size])
 
 
+def upper_cholesky(matrix: np.ndarray) -> np.ndarray:
+    """U with UᵀU = ``matrix`` (the factor filterpy's sigma points take; numpy's Cholesky,
+    without scipy's input checks); LinAlgError when ``matrix`` is not positive definite."""
+    return np.linalg.cholesky(matrix).T
+
+
+class BatchUnscentedKalmanFilter(UnscentedKalmanFilter):
+    """filterpy's unscented Kalman filter whose process model ``fx`` takes all sigma points at
+    once (an array of one sigma point per row) and whose cross covariance is one product: the
+    filter of filterpy's own loops over the sigma points, vectorised through its methods."""
+
+    def compute_process_sigmas(self, dt, fx=None, **fx_args) -> None:
+        fx = self.fx if fx is None else fx
+        self.sigmas_f = fx(self.points_fn.sigma_points(self.x, self.P), dt, **fx_args)
+
+    def cross_variance(self, x, z, sigmas_f, sigmas_h) -> np.ndarray:
+        return (sigmas_f - x).T @ (self.Wc[:, None] * (sigmas_h - z))
+
+
 class UnscentedEstimator(_SampledEstimator):
     """The unscented Kalman filter (``filterpy.kalman.UnscentedKalmanFilter``, Van der Merwe's
     scaled sigma points) on :class:`FilterModel`'s nonlinear model."""
@@ -333,8 +354,10 @@ class UnscentedEstimator(_SampledEstimator):
         self.model = model = FilterModel(scenario, sensors)
         n, m = model.size, len(model.output)
         super().__init__(scenario, sensors, n + n * n)
-        points = MerweScaledSigmaPoints(n, alpha=1.0, beta=2.0, kappa=0.0)
-        ukf = UnscentedKalmanFilter(
+        points = MerweScaledSigmaPoints(
+            n, alpha=1.0, beta=2.0, kappa=0.0, sqrt_method=upper_cholesky
+        )
+        ukf = BatchUnscentedKalmanFilter(
             dim_x=n, dim_z=m, dt=scenario.sample_period, hx=model.hx, fx=model.fx, points=points
         )
         ukf.Q, ukf.R = model.process_noise, model.measurement_noise

@@ -77,12 +77,14 @@ def cstr_derivatives(
     p: CSTRParameters,
 ) -> tuple[float, float, float, float]:
     """(ċ_A, ċ_B, Ṫ_R, Ṫ_K) in mol/(l h), mol/(l h), K/h, K/h at state ``x`` = (c_A, c_B, T_R,
-    T_K); plain floats (the unscented filter calls it per sigma point)."""
+    T_K): plain floats for one state (the plant), or arrays of many states, one per entry (the
+    unscented filter's sigma points at once; ``inlet_temperature`` may be such an array too)."""
     c_a, c_b, t_r, t_k = x
     absolute = t_r + KELVIN
-    k1 = p.beta * p.k0_ab * math.exp(-p.e_ab / absolute)
-    k2 = p.k0_bc * math.exp(-p.e_bc / absolute)
-    k3 = p.k0_ad * math.exp(-p.alpha * p.e_ad / absolute)
+    exp = math.exp if isinstance(absolute, float) else np.exp
+    k1 = p.beta * p.k0_ab * exp(-p.e_ab / absolute)
+    k2 = p.k0_bc * exp(-p.e_bc / absolute)
+    k3 = p.k0_ad * exp(-p.alpha * p.e_ad / absolute)
     rho_cp = p.density * p.heat_capacity
     wall = p.wall_coefficient * p.wall_area
     return (
@@ -174,18 +176,17 @@ class VanDeVusseCSTR(LeafSystem):
         output.SetAtIndex(0, context.get_continuous_state_vector().GetAtIndex(2))
 
     def DoCalcTimeDerivatives(self, context, derivatives) -> None:  # noqa: N802 (Drake's name)
-        x = context.get_continuous_state_vector().CopyToVector()
-        inlet = self._inlet.Eval(context)
+        # Python floats: the same IEEE arithmetic as numpy's scalars, without their overhead.
+        x = context.get_continuous_state_vector().CopyToVector().tolist()
+        concentration, temperature = self._inlet.Eval(context).tolist()
         derivatives.get_mutable_vector().SetFromVector(
-            np.array(
-                cstr_derivatives(
-                    x,
-                    self._feed.Eval(context)[0],
-                    self._heat.Eval(context)[0],
-                    inlet[0],
-                    inlet[1],
-                    self.parameters,
-                )
+            cstr_derivatives(
+                x,
+                float(self._feed.Eval(context)[0]),
+                float(self._heat.Eval(context)[0]),
+                concentration,
+                temperature,
+                self.parameters,
             )
         )
 
@@ -244,7 +245,8 @@ def rk4_step(
     substeps: int = 2,
 ) -> tuple[float, ...]:
     """The state after ``dt`` hours of constant inputs by ``substeps`` classical Runge-Kutta
-    steps (the unscented filter's model of one sample period)."""
+    steps (the unscented filter's model of one sample period); ``x``'s entries may be arrays of
+    many states (:func:`cstr_derivatives`)."""
     h = dt / substeps
     for _ in range(substeps):
         k1 = cstr_derivatives(x, feed, heat, inlet_concentration, inlet_temperature, p)

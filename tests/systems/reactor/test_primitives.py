@@ -146,7 +146,7 @@ def test_a_solver_failure_is_the_controller_s_failure_and_the_run_goes_on(
     for event, algorithm in trial_setup("regulate", "KF"):
         environment.execute(CLEAN, event, algorithm, context)
     station = context.station
-    monkeypatch.setattr(station.mpc._problem, "solve", fail)
+    monkeypatch.setattr(station.mpc.qp, "solve", fail)
     outcome = environment.execute(CLEAN, "regulate", "MPC", context)
     assert not outcome.success and "QP solver failed" in outcome.fault
     later = environment.execute(CLEAN, "regulate", "LQR", context)
