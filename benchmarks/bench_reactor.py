@@ -12,6 +12,10 @@ not inflate), and the slowest design's figure beside the target.
 design, each in a child process of its own (the revision's tree extracted by ``git archive``),
 and prints the ratio: the speed-up measured side by side under the same load.
 
+On a shared machine a core's speed changes from second to second with the other processes (a
+busy sibling hyperthread, the cache), so every figure is the best of ``--repeats`` measurements,
+the two codes' repeats alternating.
+
 Target: the slowest design at >= 20 episodes per second on one core (CPU time).
 
 Run: ``python3 benchmarks/bench_reactor.py`` (about a minute; twice that with ``--against``).
@@ -127,17 +131,25 @@ def main() -> None:
     parser.add_argument(
         "--against", metavar="REV", help="measure git revision REV's code beside this one's"
     )
+    parser.add_argument(
+        "--repeats", type=int, default=3, help="measurements per figure, the best kept"
+    )
     parser.add_argument("--child", metavar="DESIGN", help=argparse.SUPPRESS)
     arguments = parser.parse_args()
     if arguments.child is not None:
         print(json.dumps(measure(arguments.child, arguments.episodes)))
         return
-    print(f"load average {os.getloadavg()[0]:.2f}; {arguments.episodes} episodes per design")
+    episodes, repeats = arguments.episodes, arguments.repeats
+    print(
+        f"load average {os.getloadavg()[0]:.2f}; {episodes} episodes per design, "
+        f"the best of {repeats} measurements"
+    )
     if arguments.against is None:
         print(f"{'design':<55}{'wall ep/s':>10}{'CPU ep/s':>10}")
         rates = {}
         for label in DESIGNS:
-            wall, cpu = measure(label, arguments.episodes)
+            runs = [measure(label, episodes) for _ in range(repeats)]
+            wall, cpu = max(run[0] for run in runs), max(run[1] for run in runs)
             rates[label] = cpu
             print(f"{label:<55}{wall:>10.1f}{cpu:>10.1f}")
         print(f"\n{verdict(rates)}")
@@ -149,8 +161,11 @@ def main() -> None:
         print(f"{'design':<55}{'before':>8}{'after':>8}{'ratio':>7}{'wall after':>12}")
         rates = {}
         for label in DESIGNS:
-            _, before = measure_in_child(before_tree, label, arguments.episodes)
-            wall, after = measure_in_child(here, label, arguments.episodes)
+            before, after, wall = 0.0, 0.0, 0.0
+            for _ in range(repeats):
+                before = max(before, measure_in_child(before_tree, label, episodes)[1])
+                run = measure_in_child(here, label, episodes)
+                wall, after = max(wall, run[0]), max(after, run[1])
             rates[label] = after
             print(f"{label:<55}{before:>8.1f}{after:>8.1f}{after / before:>7.2f}{wall:>12.1f}")
     print(f"load average {os.getloadavg()[0]:.2f} at the end\n\n{verdict(rates)}")

@@ -35,7 +35,7 @@ from systems.reactor.plant import (
     ReactorFault,
     discretised,
     operating_point,
-    rk4_step,
+    rk4_points,
     steady_state,
 )
 from systems.reactor.scenario import ReactorScenario
@@ -197,21 +197,20 @@ class FilterModel:
     def fx(self, sigmas: np.ndarray, dt: float, heat: float) -> np.ndarray:
         """The nonlinear model over one sample (RK4 of the plant at the estimated T_in) of every
         row of ``sigmas`` (sigma points x z) at once."""
-        z = np.asarray(sigmas, dtype=float).T
+        z = np.asarray(sigmas, dtype=float)
         out = z.copy()
-        out[:4] = rk4_step(
-            tuple(z[:4]),
+        out[:, :4] = rk4_points(
+            z[:, :4],
+            z[:, 4],
             self.point.feed,
             heat,
             self.point.inlet_concentration,
-            z[4],
             self.scenario.plant,
             dt,
-            substeps=1,
         )
         if self.lag is not None:
-            out[self.lag] = self.rtd_a * z[self.lag] + (1.0 - self.rtd_a) * z[2]
-        return out.T
+            out[:, self.lag] = self.rtd_a * z[:, self.lag] + (1.0 - self.rtd_a) * z[:, 2]
+        return out
 
     def hx(self, z: np.ndarray) -> np.ndarray:
         return self.output @ z
@@ -327,16 +326,27 @@ class KalmanEstimator(_SampledEstimator):
         return self.model.estimate(self.model.nominal + state[: self.model.size])
 
 
-def upper_cholesky(matrix: np.ndarray) -> np.ndarray:
-    """U with UᵀU = ``matrix`` (the factor filterpy's sigma points take; numpy's Cholesky,
-    without scipy's input checks); LinAlgError when ``matrix`` is not positive definite."""
-    return np.linalg.cholesky(matrix).T
+class BatchSigmaPoints(MerweScaledSigmaPoints):
+    """filterpy's Van der Merwe scaled sigma points (its weights, its order: the mean, then
+    x + U_k, then x - U_k for the rows U_k of U, UᵀU = (λ + n) P), formed at once rather than row
+    by row, U from numpy's Cholesky without scipy's input checks (LinAlgError when P is not
+    positive definite)."""
+
+    def sigma_points(self, x, P) -> np.ndarray:
+        x = np.asarray(x, dtype=float)
+        if x.shape != (self.n,):
+            raise ValueError(f"expected size(x) {self.n}, but size is {x.size}")
+        n = self.n
+        lambda_ = self.alpha**2 * (n + self.kappa) - n
+        upper = np.linalg.cholesky((lambda_ + n) * np.asarray(P, dtype=float)).T
+        return np.concatenate([x[None, :], x + upper, x - upper])
 
 
 class BatchUnscentedKalmanFilter(UnscentedKalmanFilter):
     """filterpy's unscented Kalman filter whose process model ``fx`` takes all sigma points at
     once (an array of one sigma point per row) and whose cross covariance is one product: the
-    filter of filterpy's own loops over the sigma points, vectorised through its methods."""
+    filter of filterpy's own loops over the sigma points, vectorised through its methods (with
+    :class:`BatchSigmaPoints`)."""
 
     def compute_process_sigmas(self, dt, fx=None, **fx_args) -> None:
         fx = self.fx if fx is None else fx
@@ -354,9 +364,7 @@ class UnscentedEstimator(_SampledEstimator):
         self.model = model = FilterModel(scenario, sensors)
         n, m = model.size, len(model.output)
         super().__init__(scenario, sensors, n + n * n)
-        points = MerweScaledSigmaPoints(
-            n, alpha=1.0, beta=2.0, kappa=0.0, sqrt_method=upper_cholesky
-        )
+        points = BatchSigmaPoints(n, alpha=1.0, beta=2.0, kappa=0.0)
         ukf = BatchUnscentedKalmanFilter(
             dim_x=n, dim_z=m, dt=scenario.sample_period, hx=model.hx, fx=model.fx, points=points
         )

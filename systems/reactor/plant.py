@@ -34,11 +34,17 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 from pydrake.systems.framework import BasicVector, LeafSystem
 from scipy.linalg import expm
 from scipy.optimize import fsolve
+
+try:
+    import numba
+except ImportError:  # the unscented filter's RK4 runs as Python without it
+    numba = None
 
 KELVIN = 273.15
 """0 °C in K."""
@@ -67,6 +73,55 @@ class CSTRParameters:
     alpha: float = 1.0  # factor on E_ad (do-mpc's uncertain parameter)
     beta: float = 1.0  # factor on k0_ab (do-mpc's uncertain parameter)
 
+    @cached_property
+    def coefficients(self) -> tuple[float, ...]:
+        """The constants of the rate equations, in :func:`rates`' order: (β k0_AB, E_AB, k0_BC,
+        E_BC, k0_AD, α E_AD, ΔH_AB, ΔH_BC, ΔH_AD, ρ C_p, K_w A_R, ρ C_p V_R, m_K C_p,K)."""
+        rho_cp = self.density * self.heat_capacity
+        return (
+            self.beta * self.k0_ab,
+            self.e_ab,
+            self.k0_bc,
+            self.e_bc,
+            self.k0_ad,
+            self.alpha * self.e_ad,
+            self.h_ab,
+            self.h_bc,
+            self.h_ad,
+            rho_cp,
+            self.wall_coefficient * self.wall_area,
+            rho_cp * self.volume,
+            self.coolant_mass * self.coolant_heat_capacity,
+        )
+
+
+def rates(
+    c_a: float,
+    c_b: float,
+    t_r: float,
+    t_k: float,
+    feed: float,
+    heat: float,
+    inlet_concentration: float,
+    inlet_temperature: float,
+    k: tuple[float, ...],
+) -> tuple[float, float, float, float]:
+    """The module docstring's equations on plain floats, with the constants ``k`` of
+    :attr:`CSTRParameters.coefficients`; numba compiles the same function for
+    :func:`rk4_points`."""
+    absolute = t_r + KELVIN
+    k1 = k[0] * math.exp(-k[1] / absolute)
+    k2 = k[2] * math.exp(-k[3] / absolute)
+    k3 = k[4] * math.exp(-k[5] / absolute)
+    return (
+        feed * (inlet_concentration - c_a) - k1 * c_a - k3 * c_a * c_a,
+        -feed * c_b + k1 * c_a - k2 * c_b,
+        (k1 * c_a * k[6] + k2 * c_b * k[7] + k3 * c_a * c_a * k[8]) / (-k[9])
+        + feed * (inlet_temperature - t_r)
+        + k[10] * (t_k - t_r) / k[11],
+        (heat + k[10] * (t_r - t_k)) / k[12],
+    )
+
 
 def cstr_derivatives(
     x: tuple[float, ...] | np.ndarray,
@@ -77,23 +132,10 @@ def cstr_derivatives(
     p: CSTRParameters,
 ) -> tuple[float, float, float, float]:
     """(ċ_A, ċ_B, Ṫ_R, Ṫ_K) in mol/(l h), mol/(l h), K/h, K/h at state ``x`` = (c_A, c_B, T_R,
-    T_K): plain floats for one state (the plant), or arrays of many states, one per entry (the
-    unscented filter's sigma points at once; ``inlet_temperature`` may be such an array too)."""
+    T_K)."""
     c_a, c_b, t_r, t_k = x
-    absolute = t_r + KELVIN
-    exp = math.exp if isinstance(absolute, float) else np.exp
-    k1 = p.beta * p.k0_ab * exp(-p.e_ab / absolute)
-    k2 = p.k0_bc * exp(-p.e_bc / absolute)
-    k3 = p.k0_ad * exp(-p.alpha * p.e_ad / absolute)
-    rho_cp = p.density * p.heat_capacity
-    wall = p.wall_coefficient * p.wall_area
-    return (
-        feed * (inlet_concentration - c_a) - k1 * c_a - k3 * c_a * c_a,
-        -feed * c_b + k1 * c_a - k2 * c_b,
-        (k1 * c_a * p.h_ab + k2 * c_b * p.h_bc + k3 * c_a * c_a * p.h_ad) / (-rho_cp)
-        + feed * (inlet_temperature - t_r)
-        + wall * (t_k - t_r) / (rho_cp * p.volume),
-        (heat + wall * (t_r - t_k)) / (p.coolant_mass * p.coolant_heat_capacity),
+    return rates(
+        c_a, c_b, t_r, t_k, feed, heat, inlet_concentration, inlet_temperature, p.coefficients
     )
 
 
@@ -234,33 +276,73 @@ def operating_point(
     )
 
 
-def rk4_step(
-    x: tuple[float, ...],
+def _rk4_points(
+    states: np.ndarray,
+    inlet_temperatures: np.ndarray,
     feed: float,
     heat: float,
     inlet_concentration: float,
-    inlet_temperature: float,
+    k: tuple[float, ...],
+    dt: float,
+) -> np.ndarray:
+    out = np.empty_like(states)
+    for i in range(states.shape[0]):
+        x0, x1, x2, x3 = states[i, 0], states[i, 1], states[i, 2], states[i, 3]
+        t_in = inlet_temperatures[i]
+        a0, a1, a2, a3 = _rates(x0, x1, x2, x3, feed, heat, inlet_concentration, t_in, k)
+        h = 0.5 * dt
+        b0, b1, b2, b3 = _rates(
+            x0 + h * a0, x1 + h * a1, x2 + h * a2, x3 + h * a3,
+            feed, heat, inlet_concentration, t_in, k,
+        )  # fmt: skip
+        c0, c1, c2, c3 = _rates(
+            x0 + h * b0, x1 + h * b1, x2 + h * b2, x3 + h * b3,
+            feed, heat, inlet_concentration, t_in, k,
+        )  # fmt: skip
+        d0, d1, d2, d3 = _rates(
+            x0 + dt * c0, x1 + dt * c1, x2 + dt * c2, x3 + dt * c3,
+            feed, heat, inlet_concentration, t_in, k,
+        )  # fmt: skip
+        w = dt / 6.0
+        out[i, 0] = x0 + w * (a0 + 2.0 * b0 + 2.0 * c0 + d0)
+        out[i, 1] = x1 + w * (a1 + 2.0 * b1 + 2.0 * c1 + d1)
+        out[i, 2] = x2 + w * (a2 + 2.0 * b2 + 2.0 * c2 + d2)
+        out[i, 3] = x3 + w * (a3 + 2.0 * b3 + 2.0 * c3 + d3)
+    return out
+
+
+def _compiled(function):
+    """``function`` compiled by numba (at its first call, cached on disk) when numba is installed
+    (the ``fast`` extra), else itself."""
+    return function if numba is None else numba.njit(cache=True, error_model="numpy")(function)
+
+
+_rates = _compiled(rates)
+_rk4_kernel = _compiled(_rk4_points)
+
+
+def rk4_points(
+    states: np.ndarray,
+    inlet_temperatures: np.ndarray,
+    feed: float,
+    heat: float,
+    inlet_concentration: float,
     p: CSTRParameters,
     dt: float,
-    substeps: int = 2,
-) -> tuple[float, ...]:
-    """The state after ``dt`` hours of constant inputs by ``substeps`` classical Runge-Kutta
-    steps (the unscented filter's model of one sample period); ``x``'s entries may be arrays of
-    many states (:func:`cstr_derivatives`)."""
-    h = dt / substeps
-    for _ in range(substeps):
-        k1 = cstr_derivatives(x, feed, heat, inlet_concentration, inlet_temperature, p)
-        x2 = tuple(xi + 0.5 * h * ki for xi, ki in zip(x, k1, strict=True))
-        k2 = cstr_derivatives(x2, feed, heat, inlet_concentration, inlet_temperature, p)
-        x3 = tuple(xi + 0.5 * h * ki for xi, ki in zip(x, k2, strict=True))
-        k3 = cstr_derivatives(x3, feed, heat, inlet_concentration, inlet_temperature, p)
-        x4 = tuple(xi + h * ki for xi, ki in zip(x, k3, strict=True))
-        k4 = cstr_derivatives(x4, feed, heat, inlet_concentration, inlet_temperature, p)
-        x = tuple(
-            xi + h / 6.0 * (a + 2.0 * b + 2.0 * c + d)
-            for xi, a, b, c, d in zip(x, k1, k2, k3, k4, strict=True)
-        )
-    return x
+) -> np.ndarray:
+    """One classical Runge-Kutta step of ``dt`` hours with constant inputs from each row of
+    ``states`` (n x 4: c_A, c_B, T_R, T_K), row i at inlet temperature ``inlet_temperatures[i]``
+    (°C): the unscented filter's model of one sample period, all its sigma points at once. A
+    numba kernel when numba is installed, the same code in Python otherwise."""
+    return _rk4_kernel(
+        np.ascontiguousarray(states, dtype=float),
+        np.ascontiguousarray(inlet_temperatures, dtype=float),
+        float(feed),
+        float(heat),
+        float(inlet_concentration),
+        p.coefficients,
+        float(dt),
+    )
 
 
 def discretised(point: OperatingPoint, dt: float) -> tuple[np.ndarray, np.ndarray]:

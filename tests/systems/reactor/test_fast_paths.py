@@ -11,7 +11,7 @@ from filterpy.kalman import MerweScaledSigmaPoints, UnscentedKalmanFilter
 
 from systems.reactor.controllers import MPCController, ParametricQP
 from systems.reactor.estimators import FilterModel, UnscentedEstimator
-from systems.reactor.plant import cstr_derivatives, rk4_step
+from systems.reactor.plant import cstr_derivatives, rk4_points
 from systems.reactor.scenario import ReactorScenario
 
 pytestmark = pytest.mark.drake
@@ -60,16 +60,33 @@ def test_an_infeasible_qp_is_a_solver_error() -> None:
         qp.solve(np.array([1.0]))
 
 
-def test_the_derivatives_of_many_states_at_once_are_those_of_each() -> None:
+def rk4_reference(x, feed, heat, inlet_concentration, inlet_temperature, dt):
+    """One classical RK4 step of :func:`cstr_derivatives` on plain floats: the per-sigma-point
+    model the unscented filter ran before :func:`rk4_points`."""
+    plant = SCENARIO.plant
+
+    def f(state):
+        return cstr_derivatives(state, feed, heat, inlet_concentration, inlet_temperature, plant)
+
+    k1 = f(x)
+    k2 = f([xi + 0.5 * dt * ki for xi, ki in zip(x, k1, strict=True)])
+    k3 = f([xi + 0.5 * dt * ki for xi, ki in zip(x, k2, strict=True)])
+    k4 = f([xi + dt * ki for xi, ki in zip(x, k3, strict=True)])
+    return [
+        xi + dt / 6.0 * (a + 2.0 * b + 2.0 * c + d)
+        for xi, a, b, c, d in zip(x, k1, k2, k3, k4, strict=True)
+    ]
+
+
+def test_the_rk4_of_many_states_at_once_is_that_of_each() -> None:
     rng = np.random.default_rng(1)
-    states = np.array([1.0, 0.9, 135.0, 130.0])[:, None] + rng.normal(0.0, 0.5, (4, 9))
+    states = np.array([1.0, 0.9, 135.0, 130.0]) + rng.normal(0.0, 0.5, (9, 4))
     inlet = 130.0 + rng.normal(0.0, 2.0, 9)
-    batch = np.array(cstr_derivatives(tuple(states), 14.19, -4000.0, 5.1, inlet, SCENARIO.plant))
+    dt = SCENARIO.sample_period
+    batch = rk4_points(states, inlet, 14.19, -4000.0, 5.1, SCENARIO.plant, dt)
     for i in range(9):
-        one = cstr_derivatives(
-            tuple(states[:, i].tolist()), 14.19, -4000.0, 5.1, float(inlet[i]), SCENARIO.plant
-        )
-        assert batch[:, i] == pytest.approx(one, rel=1e-13)
+        one = rk4_reference(states[i].tolist(), 14.19, -4000.0, 5.1, float(inlet[i]), dt)
+        assert batch[i] == pytest.approx(one, rel=1e-13)
 
 
 @pytest.mark.parametrize("sensors", ["TC", "RTD", "both"])
@@ -82,15 +99,9 @@ def test_the_batch_unscented_filter_is_filterpy_s_stock_filter(sensors: str) -> 
 
     def fx(z: np.ndarray, dt: float, heat: float) -> np.ndarray:
         out = np.array(z, dtype=float)
-        out[:4] = rk4_step(
-            tuple(z[:4].tolist()),
-            model.point.feed,
-            heat,
-            model.point.inlet_concentration,
-            float(z[4]),
-            SCENARIO.plant,
-            dt,
-            substeps=1,
+        point = model.point
+        out[:4] = rk4_reference(
+            z[:4].tolist(), point.feed, heat, point.inlet_concentration, float(z[4]), dt
         )
         if model.lag is not None:
             out[model.lag] = model.rtd_a * z[model.lag] + (1.0 - model.rtd_a) * z[2]
