@@ -46,6 +46,15 @@ SMALL_PARAMETERS: dict[str, dict[str, Any]] = {
         "compare_runs": 2,
         "prediction_runs": 20,
     },
+    "04_reactor": {
+        "episodes": 2,
+        "workers": 2,
+        "shortfall_episodes": 2,
+        "distribution_free": False,
+        "compare_runs": 1,
+        "iterations": 6,
+        "prediction_runs": 10,
+    },
 }
 """Sizes for a quick end-to-end run (the tests, ``im-drake report --small``); the notebooks'
 own parameter cells hold the full sizes."""

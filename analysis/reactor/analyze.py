@@ -3,8 +3,10 @@ Carlo and as learned, side by side, judged by Holm's correction; the off-line op
 from the model and from the Monte Carlo, and Storm's on the Monte Carlo; optionally the table
 twin ``reactor-drake-table`` written from the same Monte Carlo (``--table FILE``).
 
-The agreement table holds the rows with a model (:data:`analysis.reactor.models.MODELLED_EVENTS`);
-``measured.csv`` every case's Monte Carlo with its Wilson interval. The model optimum takes the
+The agreement table holds the rows with a model (:data:`analysis.reactor.models.MODELLED_EVENTS`),
+then the shortfall of the regulation rows it rejects, part by part of the spec
+(:mod:`analysis.reactor.shortfall`); ``measured.csv`` every case's Monte Carlo with its Wilson
+interval. The model optimum takes the
 Monte Carlo's values where the model has none (the relay and the PI it tunes).
 """
 
@@ -17,6 +19,7 @@ from analysis.agreement import agreement_rows, family_verdict, markdown_table, w
 from analysis.grab_strut import learned_reliabilities
 from analysis.reactor.measure import case_key, measured_reliabilities, reliability_table
 from analysis.reactor.models import LEFT_OUT, MODELLED_EVENTS, model_predictions
+from analysis.reactor.shortfall import shortfall_markdown, shortfalls
 from analysis.reactor.table import write_table_machine
 from analysis.storm import storm_optima_kept
 from im_drake.cli import backend, check_output_file, check_output_folder, checkpoint, print_resumed
@@ -68,8 +71,10 @@ def analyze(arguments: argparse.Namespace, machine: Machine) -> int:
         verdict = family_verdict(rows)
         left_out = "\n".join(f"- {item}" for item in LEFT_OUT)
         table = markdown_table(rows)
+        shortfall = shortfall_markdown(shortfalls(rows, seed=arguments.seed))
         (scratch / "agreement.md").write_text(
-            f"{table}\n\nWhat the linear model leaves out:\n\n{left_out}\n", encoding="utf-8"
+            f"{table}\n\n{shortfall}\n\nWhat the linear model leaves out:\n\n{left_out}\n",
+            encoding="utf-8",
         )
         with (scratch / "measured.csv").open("w", newline="", encoding="utf-8") as handle:
             writer = csv.writer(handle)
@@ -117,7 +122,7 @@ def analyze(arguments: argparse.Namespace, machine: Machine) -> int:
         kept.remove()
     print_resumed(kept)
     print(table)
-    print(f"\n{sum(r.agrees for r in rows)}/{len(rows)} rows agree")
+    print(f"\n{sum(r.agrees for r in rows)}/{len(rows)} rows agree\n\n{shortfall}")
     for state in machine.states:
         print(
             f"optimum, {state}: model {optimum['model'][state]['design']} "

@@ -7,15 +7,22 @@ their own: they succeed by definition (reliability 1) and have no case.
 
 from __future__ import annotations
 
+import dataclasses
+import json
+import math
 from collections.abc import Mapping, Sequence
+from pathlib import Path
 
 from analysis.agreement import Key
+from analysis.files import write_atomically
 from analysis.monte_carlo import Proportion, monte_carlo
 from im_drake.checkpoint import Checkpoint
 from im_drake.execution import Backend
 from im_drake.machine import Machine
+from im_drake.results import strict_json
 from systems.reactor.primitive_specs import SPECS, STATE_NAMES
 from systems.reactor.primitives import ReactorCase, ReactorTrials
+from systems.reactor.scenario import ReactorScenario
 
 
 def case_key(case: ReactorCase) -> Key:
@@ -31,8 +38,33 @@ def measured_reliabilities(
     progress: bool = False,
     backend: Backend | None = None,
     checkpoint: Checkpoint | None = None,
+    cache: Path | None = None,
 ) -> dict[Key, Proportion]:
-    """``trials`` Drake episodes of every case (default scenario), on ``backend``."""
+    """``trials`` Drake episodes of every case (default scenario), on ``backend``.
+
+    With ``cache`` (a JSON file) the proportions are read from it when it holds this very
+    measurement (the same cases, trials, seed and scenario), else measured and written to it:
+    notebook 04 keeps its Monte Carlo in the report's folder this way. A file that is not such a
+    cache is a ValueError naming it."""
+    fingerprint = {
+        "format": CACHE_FORMAT,
+        "cases": [list(case_key(case)) for case in cases],
+        "trials": trials,
+        "seed": seed,
+        "scenario": repr(ReactorScenario()),
+    }
+    if cache is not None and cache.is_file():
+        try:
+            stored = json.loads(cache.read_text(encoding="utf-8"))
+            if stored["fingerprint"] == fingerprint:
+                return {
+                    case_key(case): Proportion(**_finite(fields))
+                    for case, fields in zip(cases, stored["proportions"], strict=True)
+                }
+        except (OSError, UnicodeDecodeError, ValueError, KeyError, TypeError) as error:
+            raise ValueError(
+                f"{cache}: not a reactor Monte Carlo cache ({error}): delete it to measure again"
+            ) from None
     results = monte_carlo(
         ReactorTrials,
         cases,
@@ -43,7 +75,24 @@ def measured_reliabilities(
         backend=backend,
         checkpoint=checkpoint,
     )
-    return {case_key(case): results[case] for case in cases}
+    measured = {case_key(case): results[case] for case in cases}
+    if cache is not None:
+        proportions = [dataclasses.asdict(results[case]) for case in cases]
+        text = strict_json({"fingerprint": fingerprint, "proportions": proportions})
+        write_atomically(cache, text.encode("utf-8"))
+    return measured
+
+
+CACHE_FORMAT = "im-drake reactor Monte Carlo 1"
+"""The ``format`` of a reactor Monte Carlo cache's fingerprint."""
+
+
+def _finite(fields: Mapping) -> dict:
+    """A cached proportion's fields (strict JSON writes an unknown mean error, NaN, as null)."""
+    values = dict(fields)
+    if values.get("mean_error") is None:
+        values["mean_error"] = math.nan
+    return values
 
 
 def reliability_table(

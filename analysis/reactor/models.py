@@ -33,6 +33,7 @@ they are measured only (their rows are not in the agreement table).
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -146,7 +147,7 @@ class LinearReactor:
         ``controller`` ``(estimate, previous estimate, setpoint) -> Q̇`` (the station's
         controllers update their states from the previous sample's estimate), the regulation
         window. Returns per sample
-        T_R, T̂_R and c_B (absolute values)."""
+        T_R, T̂_R and c_B (absolute values) and the Q̇ applied from it (kJ/h)."""
         s = self.scenario
         tc, rtd = s.thermocouple, s.rtd
         a_tc, a_rtd = self._lag(tc), self._lag(rtd)
@@ -156,13 +157,12 @@ class LinearReactor:
         offset = (tc.fouled_offset_mean + tc.fouled_offset_sd * w[2]) if self.fouled else 0.0
         z = np.concatenate([self.start + self.start_sensitivity @ inlet, inlet])
         lag_tc = lag_rtd = z[2]
-        est = ESTIMATORS[estimator]
-        system = (KalmanEstimator if estimator == "UKF" else est)(s, sensors)
+        system = _estimator(s, estimator, sensors)
         filter_state = system.initial_state()
         base = self.point.state[2]
         observe = s.samples(s.estimate.duration)
         heat = s.estimate.heat
-        t_r, t_hat, c_b = [], [], []
+        t_r, t_hat, c_b, applied = [], [], [], []
         for k in range(self.samples if controller else observe):
             if controller is not None and k == observe + s.samples(s.regulate.duration) // 2:
                 z[5] += s.regulate.load_step
@@ -182,8 +182,14 @@ class LinearReactor:
             t_r.append(base + z[2])
             t_hat.append(estimate[2])
             c_b.append(self.point.state[1] + z[1])
+            applied.append(heat)
             z = self.phi @ z + self.gamma * (heat - self.point.heat)
-        return {"T_R": np.array(t_r), "T_hat": np.array(t_hat), "c_B": np.array(c_b)}
+        return {
+            "T_R": np.array(t_r),
+            "T_hat": np.array(t_hat),
+            "c_B": np.array(c_b),
+            "heat": np.array(applied),
+        }
 
     def window(self, outputs: Callable[[np.ndarray], np.ndarray]) -> Window:
         """``outputs`` linearised about the mean trajectory (``w = 0``): its mean, and its
@@ -228,9 +234,23 @@ def pi_law(scenario: ReactorScenario, tuning: PITuning) -> Law:
     return law
 
 
+@functools.lru_cache(maxsize=16)
+def _controller(scenario: ReactorScenario, kind: str) -> LQRController | MPCController:
+    """The station's LQR or MPC for ``scenario``, built once (the laws read only its gain and
+    model, which hold no state of an episode)."""
+    return LQRController(scenario) if kind == "LQR" else MPCController(scenario)
+
+
+@functools.lru_cache(maxsize=16)
+def _estimator(scenario: ReactorScenario, estimator: str, sensors: str):
+    """The station's estimator system, built once: its :meth:`step` is a function of the state
+    it is handed (the UKF stands as the Kalman filter, its first-order equal)."""
+    return (KalmanEstimator if estimator == "UKF" else ESTIMATORS[estimator])(scenario, sensors)
+
+
 def lqr_law(scenario: ReactorScenario) -> Law:
     """The station's LQR with its integral state (conditional integration, the limits)."""
-    lqr = LQRController(scenario)
+    lqr = _controller(scenario, "LQR")
     state = {"z": 0.0}
     low, high = scenario.operation.heat_range
 
@@ -251,7 +271,7 @@ def lqr_law(scenario: ReactorScenario) -> Law:
 def mpc_law(scenario: ReactorScenario) -> Law:
     """The MPC's unconstrained optimum within the input limits: the first move of the QP's
     minimiser without its inequality constraints, clipped."""
-    mpc = MPCController(scenario)
+    mpc = _controller(scenario, "MPC")
     free, g = mpc.prediction
     s, n = mpc.settings, mpc.settings.horizon
     weights = np.full(n, s.tracking)
@@ -314,12 +334,17 @@ left out of the joint integration (its tail is subtracted for the certified boun
 
 
 def box_probabilities(
-    mean: np.ndarray, covariance: np.ndarray, lower: np.ndarray, upper: np.ndarray
+    mean: np.ndarray,
+    covariance: np.ndarray,
+    lower: np.ndarray,
+    upper: np.ndarray,
+    distribution_free: bool = True,
 ) -> tuple[float, float, float]:
     """(point, certified, distribution-free) for ``P(lower <= x <= upper)``: the exact Gaussian
     probability over the binding coordinates (those whose marginal tail exceeds
     :data:`SLACK_TAIL`), itself less the others' Gaussian tails (a certified lower bound), and
-    the Chebyshev SDP of the binding box less the others' Cantelli tails (distribution-free)."""
+    the Chebyshev SDP of the binding box less the others' Cantelli tails (distribution-free;
+    NaN without ``distribution_free``: the SDP is most of the model's cost)."""
     sd = np.sqrt(np.diag(covariance))
     below = stats.norm.cdf((lower - mean) / sd)
     above = stats.norm.sf((upper - mean) / sd)
@@ -331,7 +356,8 @@ def box_probabilities(
             if np.isfinite(gap):
                 cantelli += sd[i] ** 2 / (sd[i] ** 2 + gap**2)
     if not binding.any():
-        return 1.0, max(0.0, 1.0 - slack_tail), max(0.0, 1.0 - cantelli)
+        free = max(0.0, 1.0 - cantelli) if distribution_free else math.nan
+        return 1.0, max(0.0, 1.0 - slack_tail), free
     index = np.ix_(binding, binding)
     point = gaussian_box_probability(
         mean[binding],
@@ -340,18 +366,21 @@ def box_probabilities(
         upper[binding],
         absolute_error=GENZ_ERROR,
     )
-    chebyshev = chebyshev_box_bound(
-        mean[binding], covariance[index], lower[binding], upper[binding]
-    ).probability_lower_bound
-    return (
-        float(np.clip(point, 0.0, 1.0)),
-        float(np.clip(point - slack_tail, 0.0, 1.0)),
-        float(np.clip(chebyshev - cantelli, 0.0, 1.0)),
-    )
+    free = math.nan
+    if distribution_free:
+        chebyshev = chebyshev_box_bound(
+            mean[binding], covariance[index], lower[binding], upper[binding]
+        ).probability_lower_bound
+        free = float(np.clip(chebyshev - cantelli, 0.0, 1.0))
+    return float(np.clip(point, 0.0, 1.0)), float(np.clip(point - slack_tail, 0.0, 1.0)), free
 
 
 def estimate_prediction(
-    scenario: ReactorScenario, state: int, estimator: str, sensors: str
+    scenario: ReactorScenario,
+    state: int,
+    estimator: str,
+    sensors: str,
+    distribution_free: bool = True,
 ) -> ModelPrediction:
     linear = LinearReactor(scenario, state)
     window = linear.window(
@@ -363,7 +392,7 @@ def estimate_prediction(
     covariance = window.covariance + 1e-12 * np.eye(n)
     point = gaussian_ball_probability(covariance, eps * math.sqrt(n), window.mean)
     box = np.full(n, eps)
-    _, certified, free = box_probabilities(window.mean, covariance, -box, box)
+    _, certified, free = box_probabilities(window.mean, covariance, -box, box, distribution_free)
     return ModelPrediction(
         point=float(np.clip(point, 0.0, 1.0)),
         bound=float(np.clip(min(certified, point), 0.0, 1.0)),
@@ -376,9 +405,18 @@ def estimate_prediction(
     )
 
 
-def regulate_prediction(
+REGULATION_PARTS = ("final band", "safety limit", "product band")
+"""The regulation spec's three parts: every sample of the final window within ±ΔT of T_set; T_R
+never above the safety limit; c_B within its band over the final window."""
+
+
+@functools.lru_cache(maxsize=64)
+def regulation_window(
     scenario: ReactorScenario, state: int, controller: str, estimator: str
-) -> ModelPrediction:
+) -> tuple[Window, dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]]]:
+    """The regulation window's outputs (T_R over the regulation, then c_B over its final window)
+    as a :class:`Window`, and each of :data:`REGULATION_PARTS` as (the outputs it bounds, lower,
+    upper); kept for the process (the prediction and :func:`regulation_parts` share it)."""
     from systems.reactor.primitive_specs import CONTROL_SETUP, SENSORS
 
     sensors = next(v for v, execution in SENSORS.values if execution == CONTROL_SETUP[0])
@@ -393,13 +431,40 @@ def regulate_prediction(
 
     window = linear.window(outputs)
     n_t = len(window.mean) - final
+    band = np.arange(n_t - final, n_t)
+    parts = {
+        "final band": (
+            band,
+            np.full(final, spec.setpoint - spec.tolerance),
+            np.full(final, spec.setpoint + spec.tolerance),
+        ),
+        "safety limit": (np.arange(n_t), np.full(n_t, -np.inf), np.full(n_t, spec.safety_limit)),
+        "product band": (
+            np.arange(n_t, n_t + final),
+            np.full(final, spec.product_band[0]),
+            np.full(final, spec.product_band[1]),
+        ),
+    }
+    return window, parts
+
+
+def regulate_prediction(
+    scenario: ReactorScenario,
+    state: int,
+    controller: str,
+    estimator: str,
+    distribution_free: bool = True,
+) -> ModelPrediction:
+    window, parts = regulation_window(scenario, state, controller, estimator)
     lower = np.full(len(window.mean), -np.inf)
-    upper = np.full(len(window.mean), spec.safety_limit)
-    lower[n_t - final : n_t] = spec.setpoint - spec.tolerance
-    upper[n_t - final : n_t] = min(spec.safety_limit, spec.setpoint + spec.tolerance)
-    lower[n_t:], upper[n_t:] = spec.product_band
+    upper = np.full(len(window.mean), np.inf)
+    for index, low, high in parts.values():
+        lower[index] = np.maximum(lower[index], low)
+        upper[index] = np.minimum(upper[index], high)
     covariance = window.covariance + 1e-12 * np.eye(len(window.mean))
-    point, certified, free = box_probabilities(window.mean, covariance, lower, upper)
+    point, certified, free = box_probabilities(
+        window.mean, covariance, lower, upper, distribution_free
+    )
     return ModelPrediction(
         point=point,
         bound=certified,
@@ -413,10 +478,43 @@ def regulate_prediction(
     )
 
 
+def regulation_parts(
+    scenario: ReactorScenario, state: int, controller: str, estimator: str
+) -> dict[str, float]:
+    """The model's Gaussian probability of each of :data:`REGULATION_PARTS` on its own (Genz);
+    ``"hottest mean"``, the highest T_R of the mean trajectory (°C), and ``"spread there"``, the
+    standard deviation of T_R at that sample (K)."""
+    window, parts = regulation_window(scenario, state, controller, estimator)
+    covariance = window.covariance + 1e-12 * np.eye(len(window.mean))
+    probabilities = {}
+    for name, (index, low, high) in parts.items():
+        probabilities[name] = float(
+            np.clip(
+                gaussian_box_probability(
+                    window.mean[index],
+                    covariance[np.ix_(index, index)],
+                    low,
+                    high,
+                    absolute_error=GENZ_ERROR,
+                ),
+                0.0,
+                1.0,
+            )
+        )
+    t_r = parts["safety limit"][0]
+    hottest = t_r[np.argmax(window.mean[t_r])]
+    probabilities["hottest mean"] = float(window.mean[hottest])
+    probabilities["spread there"] = float(np.sqrt(covariance[hottest, hottest]))
+    return probabilities
+
+
 def model_predictions(
-    keys: Sequence[Key], scenario: ReactorScenario | None = None
+    keys: Sequence[Key],
+    scenario: ReactorScenario | None = None,
+    distribution_free: bool = True,
 ) -> dict[Key, ModelPrediction]:
-    """The model row of every key of a modelled event (:data:`MODELLED_EVENTS`)."""
+    """The model row of every key of a modelled event (:data:`MODELLED_EVENTS`); without
+    ``distribution_free`` the rows have no distribution-free bound (NaN)."""
     scenario = scenario or ReactorScenario()
     predictions: dict[Key, ModelPrediction] = {}
     computed: dict[Key, ModelPrediction] = {}
@@ -427,11 +525,15 @@ def model_predictions(
         if event == "estimate":
             memo = (event, "KF" if algorithm == "UKF" else algorithm, state_name, condition)
             if memo not in computed:
-                computed[memo] = estimate_prediction(scenario, state, memo[1], condition)
+                computed[memo] = estimate_prediction(
+                    scenario, state, memo[1], condition, distribution_free
+                )
         elif event == "regulate":
             memo = (event, algorithm, state_name, "KF" if condition == "UKF" else condition)
             if memo not in computed:
-                computed[memo] = regulate_prediction(scenario, state, algorithm, memo[3])
+                computed[memo] = regulate_prediction(
+                    scenario, state, algorithm, memo[3], distribution_free
+                )
         else:
             continue
         predictions[key] = computed[memo]

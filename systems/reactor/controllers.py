@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import cached_property
 
 import clarabel
 import cvxpy as cp
@@ -363,12 +364,17 @@ class MPCController(_Controller):
             ),
             [u >= low, u <= high, predicted <= self._ceiling + slack],
         )
-        self.qp = ParametricQP(
-            self._problem, [self._x0, self._target, self._previous, self._ceiling], u
-        )
-        """The QP compiled once (:class:`ParametricQP`); θ = (free response, set point, last
-        Q̇, ceiling), deviations from the operating point, Q̇ in units of :attr:`SCALE`."""
+        self._u = u
         self.solves = 0
+
+    @cached_property
+    def qp(self) -> ParametricQP:
+        """The QP compiled once, at the first solve (:class:`ParametricQP`); θ = (free response,
+        set point, last Q̇, ceiling), deviations from the operating point, Q̇ in units of
+        :attr:`SCALE`."""
+        return ParametricQP(
+            self._problem, [self._x0, self._target, self._previous, self._ceiling], self._u
+        )
 
     def reset(self, context, applied_heat: float) -> None:
         context.SetDiscreteState(self._state, [applied_heat])

@@ -133,10 +133,17 @@ def tune(scenario: ReactorScenario, algorithm: str, context: ReactorContext) -> 
     return Outcome(success=success, error=hottest, details=details)
 
 
-def _regulate(scenario: ReactorScenario, station: ReactorStation) -> Outcome:
+def run_regulation(scenario: ReactorScenario, station: ReactorStation) -> PhaseLog:
+    """The regulation window on ``station`` under the controller it has: the inlet temperature
+    steps by the load step half way."""
     spec = scenario.regulate
     samples = scenario.samples(spec.duration)
-    log = station.run(spec.duration, inlet_step_at=samples // 2, step=spec.load_step)
+    return station.run(spec.duration, inlet_step_at=samples // 2, step=spec.load_step)
+
+
+def regulation_outcome(scenario: ReactorScenario, log: PhaseLog) -> Outcome:
+    """The regulation spec on a regulation window's log (regulate's and regulate-tuned's)."""
+    spec = scenario.regulate
     final = log.states[-scenario.samples(spec.final) :]
     deviation = float(np.max(np.abs(final[:, 2] - spec.setpoint)))
     hottest = float(np.max(log.states[:, 2]))
@@ -148,6 +155,10 @@ def _regulate(scenario: ReactorScenario, station: ReactorStation) -> Outcome:
         error=deviation,
         details={"hottest": hottest, "product_in_band": in_band},
     )
+
+
+def _regulate(scenario: ReactorScenario, station: ReactorStation) -> Outcome:
+    return regulation_outcome(scenario, run_regulation(scenario, station))
 
 
 @_guarded

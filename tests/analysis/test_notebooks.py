@@ -59,4 +59,5 @@ def test_shared_parameters_reach_only_the_notebooks_that_declare_them() -> None:
         "01_paper_reproduction": False,
         "02_primitive_reliability": True,
         "03_learned_vs_optimal": True,
+        "04_reactor": True,
     }

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import math
+from dataclasses import dataclass
 
 import numpy as np
 import pytest
@@ -159,3 +160,75 @@ def test_primitive_measures_a_reactor_case(capsys) -> None:
     assert "needs a sensors among" in capsys.readouterr().err
     assert main(["primitive", "e1", "PI", "--condition", "KF", "--episodes", "1"]) == 2
     assert "--condition applies to the reactor" in capsys.readouterr().err
+
+
+def test_a_controller_response_is_the_primitive_s_episode() -> None:
+    """The report's trajectories run the phases the primitives run: the same outcome as the
+    environment's for the same seed, a tuned PI after its relay experiment."""
+    from analysis.reactor.responses import Stations, controller_response
+    from systems.reactor.environment import ReactorEnvironment
+    from systems.reactor.primitive_specs import trial_setup
+
+    stations, environment = Stations(SCENARIO), ReactorEnvironment(None, SCENARIO)
+    for controller, event in (("LQR", "regulate"), ("PI-ZN", "regulate-tuned")):
+        response = controller_response(stations, 1, 5, controller)
+        context = environment.start_episode(1, None, np.random.default_rng(5))
+        for setup_event, algorithm in trial_setup(event, "KF"):
+            environment.execute(1, setup_event, algorithm, context)
+        outcome = environment.execute(1, event, controller, context)
+        assert (response.outcome.success, response.outcome.error) == (
+            outcome.success,
+            outcome.error,
+        )
+        assert (response.tune is not None) == (event == "regulate-tuned")
+
+
+def test_the_shortfall_names_the_part_the_model_misses() -> None:
+    """LQR after the Kalman filter, clean: the model's final band and product band agree with
+    Drake's episodes, its probability of staying below the safety limit is far lower (the
+    spread of T_R at the overshoot's peak too wide); the spec's probability is at most each
+    part's."""
+    from analysis.reactor.models import regulate_prediction, regulation_parts
+    from analysis.reactor.shortfall import shortfall_markdown, shortfalls
+
+    model = regulation_parts(SCENARIO, 0, "LQR", "KF")
+    point = regulate_prediction(SCENARIO, 0, "LQR", "KF").point
+    assert point <= min(model[p] for p in ("final band", "safety limit", "product band")) + 1e-3
+    row = AgreementRowStub(event="regulate", algorithm="LQR", state="clean", condition="KF")
+    (found,) = shortfalls([row], SCENARIO, seed=0, episodes=12)
+    assert found.worst_part == "safety limit"
+    assert found.drake["safety limit"] - found.model["safety limit"] > 0.3
+    assert abs(found.drake["final band"] - found.model["final band"]) < 0.2
+    assert found.model["spread there"] > 2 * found.drake["spread there"]
+    assert "| LQR after KF, clean |" in shortfall_markdown([found])
+
+
+@dataclass(frozen=True)
+class AgreementRowStub:
+    """The fields of an agreement row the shortfall reads (a rejected row)."""
+
+    event: str
+    algorithm: str
+    state: str
+    condition: str
+    model_point: float = 0.38
+    mc_estimate: float = 0.85
+    agrees: bool = False
+
+
+def test_the_monte_carlo_cache_is_read_back_only_for_the_same_measurement(tmp_path) -> None:
+    from analysis.reactor.measure import measured_reliabilities
+
+    cases = [c for c in all_cases() if c.event == "estimate" and c.condition == "TC"][:2]
+    cache = tmp_path / "mc.json"
+    first = measured_reliabilities(cases, 2, seed=4, cache=cache)
+    stored = json.loads(cache.read_text())
+    stored["proportions"][0]["successes"] = 7  # a changed file shows it was read
+    cache.write_text(json.dumps(stored))
+    again = measured_reliabilities(cases, 2, seed=4, cache=cache)
+    assert again[next(iter(again))].successes == 7 and list(again) == list(first)
+    other = measured_reliabilities(cases, 2, seed=5, cache=cache)  # another seed: measured
+    assert other[next(iter(other))].successes <= 2
+    cache.write_text("not json")
+    with pytest.raises(ValueError, match="not a reactor Monte Carlo cache"):
+        measured_reliabilities(cases, 2, seed=4, cache=cache)
