@@ -257,16 +257,16 @@ class ParametricQP:
         )
         start = stuffing.var_offsets[variable.id]
         self._slice = slice(start, start + variable.size)
+        self._cones = dims_to_solver_cones(data["dims"])
+        self._solver = self._new_solver(self._q0, self._b0)
+        # Clarabel refuses a data update where its presolve removed rows: a solver per solve.
+        self._updates = self._solver.is_data_update_allowed()
+
+    def _new_solver(self, q: np.ndarray, b: np.ndarray) -> clarabel.DefaultSolver:
         settings = clarabel.DefaultSettings()
         settings.verbose = False
-        self._solver = clarabel.DefaultSolver(
-            scipy.sparse.triu(self._p).tocsc(),
-            self._q0,
-            self._a,
-            self._b0,
-            dims_to_solver_cones(data["dims"]),
-            settings,
-        )
+        p = scipy.sparse.triu(self._p).tocsc()
+        return clarabel.DefaultSolver(p, q, self._a, b, self._cones, settings)
 
     def _data(self, theta: np.ndarray):
         self._assign(theta)
@@ -283,7 +283,11 @@ class ParametricQP:
         """``variable``'s value at the optimum for parameters ``theta``; cp.SolverError when
         Clarabel fails or ends without a solution (its status in the message)."""
         try:
-            self._solver.update(q=self._q0 + self._dq @ theta, b=self._b0 + self._db @ theta)
+            q, b = self._q0 + self._dq @ theta, self._b0 + self._db @ theta
+            if self._updates:
+                self._solver.update(q=q, b=b)
+            else:
+                self._solver = self._new_solver(q, b)
             solution = self._solver.solve()
         except Exception as error:  # Clarabel raises its own (PanicException, ValueError)
             raise cp.SolverError(f"CLARABEL: {error}") from None

@@ -44,6 +44,20 @@ def test_the_compiled_qp_gives_cvxpy_s_answers_with_and_without_active_constrain
     assert at_limits >= 5 and at_ceiling >= 5
 
 
+def test_without_data_updates_each_solve_builds_its_solver() -> None:
+    """Where Clarabel refuses a data update (its presolve removed rows) each solve builds the
+    solver afresh, with the same answers."""
+    mpc = MPCController(SCENARIO)
+    point = mpc.model.point
+    estimate = np.concatenate([point.state, [point.inlet_temperature]]) + 1.0
+    theta = mpc.parameters(estimate, 135.0, point.heat)
+    updated = mpc.qp.solve(theta)
+    mpc.qp._updates = False
+    first = mpc.qp._solver
+    assert mpc.qp.solve(theta) == pytest.approx(updated, abs=1e-9)
+    assert mpc.qp._solver is not first
+
+
 def test_a_parameter_in_the_qp_s_matrices_is_refused() -> None:
     x, gain = cp.Variable(2), cp.Parameter(nonneg=True)
     problem = cp.Problem(cp.Minimize(cp.sum_squares(x)), [gain * x[0] >= 1.0])
