@@ -482,8 +482,9 @@ def regulation_parts(
     scenario: ReactorScenario, state: int, controller: str, estimator: str
 ) -> dict[str, float]:
     """The model's Gaussian probability of each of :data:`REGULATION_PARTS` on its own (Genz);
-    ``"hottest mean"``, the highest T_R of the mean trajectory (°C), and ``"spread there"``, the
-    standard deviation of T_R at that sample (K)."""
+    ``"binding sample"``, the regulation's sample where T_R is likeliest above the safety limit
+    under the model, and T_R's ``"mean there"`` (°C) and ``"spread there"`` (its standard
+    deviation, K)."""
     window, parts = regulation_window(scenario, state, controller, estimator)
     covariance = window.covariance + 1e-12 * np.eye(len(window.mean))
     probabilities = {}
@@ -502,9 +503,13 @@ def regulation_parts(
             )
         )
     t_r = parts["safety limit"][0]
-    hottest = t_r[np.argmax(window.mean[t_r])]
-    probabilities["hottest mean"] = float(window.mean[hottest])
-    probabilities["spread there"] = float(np.sqrt(covariance[hottest, hottest]))
+    sd = np.sqrt(np.diag(covariance)[t_r])
+    binding = int(
+        np.argmax(stats.norm.sf((scenario.regulate.safety_limit - window.mean[t_r]) / sd))
+    )
+    probabilities["binding sample"] = binding
+    probabilities["mean there"] = float(window.mean[t_r][binding])
+    probabilities["spread there"] = float(sd[binding])
     return probabilities
 
 

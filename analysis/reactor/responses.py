@@ -110,14 +110,18 @@ def controller_response(
 
 
 def regulation_parts(
-    stations: Stations, state: int, seeds: Sequence, controller: str, estimator: str
+    stations: Stations,
+    state: int,
+    seeds: Sequence,
+    controller: str,
+    estimator: str,
+    sample: int,
 ) -> dict[str, float]:
     """The Drake side of :func:`analysis.reactor.models.regulation_parts` over the episodes of
     ``seeds`` (anything ``numpy.random.default_rng`` takes): the fraction of episodes meeting
-    each of :data:`~analysis.reactor.models.REGULATION_PARTS` on its own; ``"hottest mean"``,
-    the highest T_R of the episodes' mean trajectory (°C), and ``"spread there"``, the standard
-    deviation of T_R over the episodes at that sample (K). An episode whose relay found no
-    oscillation meets none."""
+    each of :data:`~analysis.reactor.models.REGULATION_PARTS` on its own, and T_R's ``"mean
+    there"`` (°C) and ``"spread there"`` (its standard deviation over the episodes, K) at the
+    regulation's sample ``sample``. An episode whose relay found no oscillation meets none."""
     scenario = stations.scenario
     spec = scenario.regulate
     final = scenario.samples(spec.final)
@@ -134,8 +138,7 @@ def regulation_parts(
         met["product band"] += bool(np.all((c_b >= low) & (c_b <= high)))
         trajectories.append(t_r)
     parts = {name: count / len(seeds) for name, count in met.items()}
-    t_r = np.array(trajectories)
-    hottest = int(np.argmax(t_r.mean(axis=0)))
-    parts["hottest mean"] = float(t_r[:, hottest].mean())
-    parts["spread there"] = float(t_r[:, hottest].std(ddof=1))
+    there = np.array(trajectories)[:, sample]
+    parts["mean there"] = float(there.mean())
+    parts["spread there"] = float(there.std(ddof=1))
     return parts

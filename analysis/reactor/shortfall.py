@@ -3,10 +3,11 @@
 A regulation row's spec has three parts (:data:`analysis.reactor.models.REGULATION_PARTS`). For
 every rejected row this module sets the model's Gaussian probability of each part on its own
 beside the fraction of Drake episodes meeting it (:func:`analysis.reactor.responses.
-regulation_parts`, episodes drawn from the run's seed), and the hottest T_R of the mean
-trajectory with the spread of T_R at that sample, model against Drake: the part whose
-probabilities differ is where the linear model falls short, and the spread at the peak says by
-how much. ``im-drake analyze --machine reactor-drake`` appends the table to ``agreement.md``.
+regulation_parts`, episodes drawn from the run's seed), and, at the sample where the model puts
+T_R likeliest above the safety limit, T_R's mean and spread there, model against Drake: the part
+whose probabilities differ is where the linear model falls short, and the mean and spread at
+that sample say how. ``im-drake analyze --machine reactor-drake`` appends the table to
+``agreement.md``.
 """
 
 from __future__ import annotations
@@ -34,6 +35,8 @@ class Shortfall:
     model: dict[str, float]
     drake: dict[str, float]
     episodes: int
+    sample_period: float
+    """h."""
 
     @property
     def worst_part(self) -> str:
@@ -59,8 +62,9 @@ def shortfalls(
         state = STATE_NAMES.index(row.state)
         model = models.regulation_parts(scenario, state, row.algorithm, row.condition)
         seeds = [np.random.SeedSequence([seed, number, i]) for i in range(episodes)]
-        drake = regulation_parts(stations, state, seeds, row.algorithm, row.condition)
-        found.append(Shortfall(row, model, drake, episodes))
+        sample = int(model["binding sample"])
+        drake = regulation_parts(stations, state, seeds, row.algorithm, row.condition, sample)
+        found.append(Shortfall(row, model, drake, episodes, scenario.sample_period))
     return found
 
 
@@ -70,19 +74,22 @@ def shortfall_markdown(found: Sequence[Shortfall]) -> str:
         return "No regulation row is rejected."
     episodes = found[0].episodes
     parts = models.REGULATION_PARTS
+    minutes = found[0].sample_period * 60.0
     header = (
         "| row | model | MC | "
         + " | ".join(f"{part}: model / Drake" for part in parts)
-        + " | hottest mean T_R °C: model / Drake | spread there K: model / Drake | worst part |"
+        + " | binding sample (min) | T_R there °C: model / Drake | spread there K: model / Drake"
+        + " | worst part |"
     )
     lines = [
         f"The model's shortfall on the rejected regulation rows: each part of the spec on its "
         f"own, the model's Gaussian probability against the fraction of {episodes} Drake "
-        f"episodes meeting it (episodes of their own, trajectories kept); the hottest sample of "
-        f"the mean trajectory and the standard deviation of T_R there.",
+        f"episodes meeting it (episodes of their own, trajectories kept); the regulation's sample "
+        f"where the model puts T_R likeliest above the safety limit (minutes into the "
+        f"regulation), and T_R's mean and standard deviation there.",
         "",
         header,
-        "|" + "---|" * (len(parts) + 6),
+        "|" + "---|" * (len(parts) + 7),
     ]
     for item in found:
         row = item.row
@@ -91,7 +98,8 @@ def shortfall_markdown(found: Sequence[Shortfall]) -> str:
             f"{row.model_point:.3f}",
             f"{row.mc_estimate:.3f}",
             *(f"{item.model[part]:.3f} / {item.drake[part]:.3f}" for part in parts),
-            f"{item.model['hottest mean']:.2f} / {item.drake['hottest mean']:.2f}",
+            f"{item.model['binding sample'] * minutes:.1f}",
+            f"{item.model['mean there']:.2f} / {item.drake['mean there']:.2f}",
             f"{item.model['spread there']:.2f} / {item.drake['spread there']:.2f}",
             item.worst_part,
         ]

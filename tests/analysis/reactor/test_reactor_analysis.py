@@ -185,9 +185,8 @@ def test_a_controller_response_is_the_primitive_s_episode() -> None:
 
 def test_the_shortfall_names_the_part_the_model_misses() -> None:
     """LQR after the Kalman filter, clean: the model's final band and product band agree with
-    Drake's episodes, its probability of staying below the safety limit is far lower (the
-    spread of T_R at the overshoot's peak too wide); the spec's probability is at most each
-    part's."""
+    Drake's episodes, its probability of staying below the safety limit is far lower (its spread
+    of T_R after the set point step too wide); the spec's probability is at most each part's."""
     from analysis.reactor.models import regulate_prediction, regulation_parts
     from analysis.reactor.shortfall import shortfall_markdown, shortfalls
 
@@ -199,6 +198,7 @@ def test_the_shortfall_names_the_part_the_model_misses() -> None:
     assert found.worst_part == "safety limit"
     assert found.drake["safety limit"] - found.model["safety limit"] > 0.3
     assert abs(found.drake["final band"] - found.model["final band"]) < 0.2
+    assert abs(found.model["mean there"] - found.drake["mean there"]) < 0.5
     assert found.model["spread there"] > 2 * found.drake["spread there"]
     assert "| LQR after KF, clean |" in shortfall_markdown([found])
 
