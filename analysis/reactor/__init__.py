@@ -6,5 +6,9 @@ of ``analysis`` (Monte Carlo, agreement and Holm's verdict, bounds, the off-line
   covariances, cvxpy's distribution-free bounds), and what the linearisation leaves out;
 - ``measure.py``: the Drake Monte Carlo of every case, keyed as the agreement table keys rows,
   and the reliability tables of the off-line optimum and of Storm;
-- ``table.py``: the table twin ``reactor-drake-table`` written from a Monte Carlo.
+- ``table.py``: the table twin ``reactor-drake-table`` written from a Monte Carlo;
+- ``responses.py``: the station's trajectories under each estimator and controller in one
+  episode, as the primitives run them (notebook 04, and the Drake side of the shortfall);
+- ``shortfall.py``: the rejected regulation rows taken apart by the parts of their spec, model
+  against Drake episodes (appended to ``analyze``'s ``agreement.md``).
 """
