@@ -35,7 +35,7 @@ from systems.reactor.plant import (
     ReactorFault,
     discretised,
     operating_point,
-    rk4_step,
+    rk4_points,
     steady_state,
 )
 from systems.reactor.scenario import ReactorScenario
@@ -194,21 +194,22 @@ class FilterModel:
         """The readings this configuration uses, from (y_TC, y_RTD)."""
         return readings[[i for i, used in enumerate((self.uses_tc, self.uses_rtd)) if used]]
 
-    def fx(self, z: np.ndarray, dt: float, heat: float) -> np.ndarray:
-        """The nonlinear model over one sample (RK4 of the plant at the estimated T_in)."""
-        out = np.array(z, dtype=float)
-        out[:4] = rk4_step(
-            tuple(z[:4]),
+    def fx(self, sigmas: np.ndarray, dt: float, heat: float) -> np.ndarray:
+        """The nonlinear model over one sample (RK4 of the plant at the estimated T_in) of every
+        row of ``sigmas`` (sigma points x z) at once."""
+        z = np.asarray(sigmas, dtype=float)
+        out = z.copy()
+        out[:, :4] = rk4_points(
+            z[:, :4],
+            z[:, 4],
             self.point.feed,
             heat,
             self.point.inlet_concentration,
-            float(z[4]),
             self.scenario.plant,
             dt,
-            substeps=1,
         )
         if self.lag is not None:
-            out[self.lag] = self.rtd_a * z[self.lag] + (1.0 - self.rtd_a) * z[2]
+            out[:, self.lag] = self.rtd_a * z[:, self.lag] + (1.0 - self.rtd_a) * z[:, 2]
         return out
 
     def hx(self, z: np.ndarray) -> np.ndarray:
@@ -325,6 +326,36 @@ class KalmanEstimator(_SampledEstimator):
         return self.model.estimate(self.model.nominal + state[: self.model.size])
 
 
+class BatchSigmaPoints(MerweScaledSigmaPoints):
+    """filterpy's Van der Merwe scaled sigma points (its weights, its order: the mean, then
+    x + U_k, then x - U_k for the rows U_k of U, UᵀU = (λ + n) P), formed at once rather than row
+    by row, U from numpy's Cholesky without scipy's input checks (LinAlgError when P is not
+    positive definite)."""
+
+    def sigma_points(self, x, P) -> np.ndarray:
+        x = np.asarray(x, dtype=float)
+        if x.shape != (self.n,):
+            raise ValueError(f"expected size(x) {self.n}, but size is {x.size}")
+        n = self.n
+        lambda_ = self.alpha**2 * (n + self.kappa) - n
+        upper = np.linalg.cholesky((lambda_ + n) * np.asarray(P, dtype=float)).T
+        return np.concatenate([x[None, :], x + upper, x - upper])
+
+
+class BatchUnscentedKalmanFilter(UnscentedKalmanFilter):
+    """filterpy's unscented Kalman filter whose process model ``fx`` takes all sigma points at
+    once (an array of one sigma point per row) and whose cross covariance is one product: the
+    filter of filterpy's own loops over the sigma points, vectorised through its methods (with
+    :class:`BatchSigmaPoints`)."""
+
+    def compute_process_sigmas(self, dt, fx=None, **fx_args) -> None:
+        fx = self.fx if fx is None else fx
+        self.sigmas_f = fx(self.points_fn.sigma_points(self.x, self.P), dt, **fx_args)
+
+    def cross_variance(self, x, z, sigmas_f, sigmas_h) -> np.ndarray:
+        return (sigmas_f - x).T @ (self.Wc[:, None] * (sigmas_h - z))
+
+
 class UnscentedEstimator(_SampledEstimator):
     """The unscented Kalman filter (``filterpy.kalman.UnscentedKalmanFilter``, Van der Merwe's
     scaled sigma points) on :class:`FilterModel`'s nonlinear model."""
@@ -333,8 +364,8 @@ class UnscentedEstimator(_SampledEstimator):
         self.model = model = FilterModel(scenario, sensors)
         n, m = model.size, len(model.output)
         super().__init__(scenario, sensors, n + n * n)
-        points = MerweScaledSigmaPoints(n, alpha=1.0, beta=2.0, kappa=0.0)
-        ukf = UnscentedKalmanFilter(
+        points = BatchSigmaPoints(n, alpha=1.0, beta=2.0, kappa=0.0)
+        ukf = BatchUnscentedKalmanFilter(
             dim_x=n, dim_z=m, dt=scenario.sample_period, hx=model.hx, fx=model.fx, points=points
         )
         ukf.Q, ukf.R = model.process_noise, model.measurement_noise
