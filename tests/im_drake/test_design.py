@@ -11,6 +11,8 @@ from hypothesis import strategies as st
 
 from im_drake.design import (
     Design,
+    compare_with_optimum,
+    design_count,
     enumerate_designs,
     evaluate_design,
     optimal_design,
@@ -278,3 +280,137 @@ def test_the_array_search_equals_the_enumeration(machine: Machine, data: st.Data
         searched = optimal_design(machine, state, per="occurrence")
     assert searched.objective == pytest.approx(per_occurrence[0].objective, abs=1e-12)
     assert searched.task == per_occurrence[0].task  # the first task in file order among ties
+
+
+def test_a_learned_design_is_compared_with_the_rho_given(grab_strut: Machine) -> None:
+    """compare_with_optimum re-scores a given design with ``rho`` (not the machine's), as it
+    ranks every design with it."""
+    learned = optimal_design(grab_strut, LIGHTS_ON)
+    comparison = compare_with_optimum(grab_strut, LIGHTS_ON, learned, rho=0.25)
+    rescored = evaluate_design(grab_strut, LIGHTS_ON, learned.task, learned.algorithms, rho=0.25)
+    assert comparison.learned.objective == pytest.approx(rescored.objective, abs=1e-15)
+    assert comparison.learned.objective == pytest.approx(
+        1.0 - learned.reliability + 0.25 * learned.cost, abs=1e-12
+    )
+    assert comparison.optimum == optimal_design(grab_strut, LIGHTS_ON, rho=0.25)
+
+
+def _twins(first: str, second: str) -> Machine:
+    """One event whose two algorithms are the same (R 0.9, C 0.1), named ``first`` and ``second``
+    in file order."""
+    algorithms = {
+        first: {"cost": 0.1, "reliability": 0.9},
+        second: {"cost": 0.1, "reliability": 0.9},
+    }
+    return machine_from_dict(
+        {
+            "machine": {"name": "twins", "rho": 1.0},
+            "events": {"e": {"algorithms": algorithms}},
+            "grammar": {"start": "S", "productions": [{"lhs": "S", "rhs": ["e"], "p": 1.0}]},
+        }
+    )
+
+
+def test_the_optimum_of_two_equal_algorithms_is_the_first_in_file_order(monkeypatch) -> None:
+    """Two algorithms both most reliable and cheapest: every search takes the first in file
+    order, whatever their names' alphabetical order (also the search beyond the enumeration
+    limit, which takes each event's dominant algorithm)."""
+    for first, second in (("zeta", "alpha"), ("alpha", "zeta")):
+        machine = _twins(first, second)
+        assert optimal_design(machine, 0).label == f"e({first})"
+        assert enumerate_designs(machine, 0)[0].label == f"e({first})"
+        assert optimal_design(machine, 0, per="occurrence").label == f"e({first})"
+        with monkeypatch.context() as beyond:
+            beyond.setattr("im_drake.design.ENUMERATION_LIMIT", 0)
+            assert optimal_design(machine, 0, per="occurrence").label == f"e({first})"
+
+
+SENSOR_FILTER = {
+    "machine": {"name": "sensor-filter", "rho": 1.0},
+    "events": {
+        "sense": {
+            "algorithms": {
+                "A": {"cost": 0.0, "reliability": 0.95},
+                "B": {"cost": 0.0, "reliability": 0.94},
+            }
+        },
+        "filter": {
+            "context": {"values": {"afterA": ["sense:A"], "afterB": ["sense:B"]}},
+            "algorithms": {
+                "free": {"cost": 0.0, "reliability": {"afterA": 0.5, "afterB": 0.99}},
+                "paid": {"cost": 0.3, "reliability": {"afterA": 0.99, "afterB": 0.99}},
+            },
+        },
+    },
+    "grammar": {"start": "S", "productions": [{"lhs": "S", "rhs": ["sense", "filter"], "p": 1.0}]},
+}
+"""Sensor A is better alone, but only after B does the free filter work: the optimum is B free."""
+
+
+@pytest.mark.parametrize(
+    ("name", "state"),
+    [("grab-strut-drake-table", 0), ("grab-strut-drake-table", 1), ("sensor-filter", 0)],
+)
+def test_the_occurrence_optimum_of_a_machine_with_contexts_is_the_enumerations(
+    name: str, state: int, monkeypatch
+) -> None:
+    """Each occurrence scored in the context its source chose: the numpy scoring of every design,
+    and the search beyond the enumeration limit, find the enumeration's least J."""
+    machine = machine_from_dict(SENSOR_FILTER) if name == "sensor-filter" else load_machine(name)
+    listed = enumerate_designs(machine, state, per="occurrence")
+    best = optimal_design(machine, state, per="occurrence")
+    assert best.label == listed[0].label
+    assert best.objective == pytest.approx(listed[0].objective, abs=1e-12)
+    monkeypatch.setattr("im_drake.design.ENUMERATION_LIMIT", 0)
+    searched = optimal_design(machine, state, per="occurrence")
+    assert searched.objective == pytest.approx(listed[0].objective, abs=1e-9)
+    assert searched.task == listed[0].task
+    if name == "sensor-filter":
+        assert best.label == "sense(B) filter(free)"
+
+
+def test_enumerated_designs_are_scored_with_the_rho_given(grab_strut: Machine) -> None:
+    for design in enumerate_designs(grab_strut, LIGHTS_ON, rho=0.25)[:5]:
+        assert design.objective == pytest.approx(
+            1.0 - design.reliability + 0.25 * design.cost, abs=1e-12
+        )
+
+
+def test_a_count_of_designs_beyond_int64_is_exact() -> None:
+    """A task of 20 events of 9 algorithms has 9**20 (> 2**63) designs: counted exactly."""
+    events = {
+        f"e{i}": {"algorithms": {f"a{j}": {"cost": 0.0} for j in range(9)}} for i in range(20)
+    }
+    machine = machine_from_dict(
+        {
+            "machine": {"name": "wide", "rho": 1.0},
+            "events": events,
+            "grammar": {
+                "start": "S",
+                "productions": [{"lhs": "S", "rhs": list(events), "p": 1.0}],
+            },
+        }
+    )
+    assert design_count(machine) == 9**20 and design_count(machine, "occurrence") == 9**20
+
+
+def test_the_occurrence_optimum_with_large_costs_is_the_enumerations() -> None:
+    """Costs of a thousand units (the rounding slack of the numpy scoring grows with them)."""
+    dear = machine_from_dict(
+        {
+            "machine": {"name": "dear", "rho": 2.0},
+            "events": {
+                "a": {
+                    "algorithms": {
+                        "cheap": {"cost": 0.0, "reliability": 0.5},
+                        "dear": {"cost": 1000.0, "reliability": 0.99},
+                    }
+                },
+                "b": {"algorithms": {"b1": {"cost": 3.0, "reliability": 0.9}}},
+            },
+            "grammar": {"start": "S", "productions": [{"lhs": "S", "rhs": ["a", "b"], "p": 1.0}]},
+        }
+    )
+    best = optimal_design(dear, 0, per="occurrence")
+    assert best.label == enumerate_designs(dear, 0, per="occurrence")[0].label == "a(cheap) b"
+    assert best.objective == pytest.approx(1.0 - 0.5 * 0.9 + 2.0 * 3.0, abs=1e-12)

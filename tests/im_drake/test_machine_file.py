@@ -68,6 +68,13 @@ def test_a_valid_machine_loads() -> None:
     assert machine.cost_function(0.9, 0.2) == pytest.approx(0.3)
 
 
+def test_the_cost_function_weighs_the_cost_by_rho() -> None:
+    """``J = 1 - R + rho C`` with rho not 1 (the shipped machines have rho = 1)."""
+    machine = parse_machine(VALID.replace("rho = 1.0", "rho = 0.25"))
+    assert machine.rho == 0.25
+    assert machine.cost_function(0.9, 0.2) == pytest.approx(1.0 - 0.9 + 0.25 * 0.2, abs=1e-15)
+
+
 def edit(old: str, new: str) -> str:
     assert old in VALID, old
     return VALID.replace(old, new)
@@ -182,3 +189,86 @@ def test_invalid_machines_are_rejected_naming_the_place(case: str) -> None:
 def test_a_missing_file_is_a_machine_error(tmp_path) -> None:
     with pytest.raises(MachineError, match=re.escape(str(tmp_path / "none.toml"))):
         load_machine(tmp_path / "none.toml")
+
+
+def test_missing_reliabilities_are_listed_on_one_line_with_how_many_more() -> None:
+    bare = VALID.replace("reliability = [0.85, 0.85]\n", "").replace(
+        "reliability = [0.95, 0.95]\n", ""
+    )
+    machine = parse_machine(bare.replace("reliability = [0.8, 0.9]\n", ""))
+    assert not machine.has_reliabilities
+    keys = ["events.e1.algorithms.PD", "events.e1.algorithms.PI", "events.e2.algorithms.MSD1"]
+    assert machine.missing_reliabilities == keys
+    assert machine.missing_reliabilities_listed() == ", ".join(keys)  # 3 shown: all
+    assert machine.missing_reliabilities_listed(2) == f"{keys[0]}, {keys[1]} and 1 more"
+    assert machine.missing_reliabilities_listed(1) == f"{keys[0]} and 2 more"
+    assert parse_machine(VALID).missing_reliabilities_listed() == ""
+
+
+def test_a_machine_path_that_is_not_a_regular_file_is_a_machine_error(tmp_path) -> None:
+    with pytest.raises(MachineError) as refused:
+        load_machine(tmp_path)
+    assert str(refused.value) == (
+        f"{tmp_path}: is a folder, not a regular file: give the machine file as a file"
+    )
+
+
+def test_occurrence_contexts_need_one_algorithm_per_occurrence() -> None:
+    machine = load_machine("grab-strut-drake-table")
+    task = machine.grammar.tasks()[0]
+    algorithms = [machine.event(e).algorithms[0].name for e in task.events]
+    assert len(machine.occurrence_contexts(task, algorithms)) == len(task.events)
+    with pytest.raises(ValueError, match="zip"):
+        machine.occurrence_contexts(task, algorithms[:-1])
+
+
+_CONTEXT = '[events.e2.context]\nvalues = { x = ["e1:PD"], y = ["e1:PI"] }\n'
+EXACT = {
+    "missing cost": (
+        edit("[events.e2.algorithms.MSD1]\ncost = 0.2\n", "[events.e2.algorithms.MSD1]\n"),
+        "[events.e2.algorithms.MSD1] missing 'cost': add cost = <number >= 0>",
+    ),
+    "a table of reliabilities without a context": (
+        edit("reliability = [0.8, 0.9]", "reliability = { a = [0.8, 0.9] }"),
+        "[events.e2.algorithms.MSD1.reliability] a table of reliabilities per context value "
+        "needs a [context] on the event; give a list with one reliability per state instead",
+    ),
+    "a table of reliabilities for other context values": (
+        edit("[events.e2.algorithms.MSD1]", _CONTEXT + "[events.e2.algorithms.MSD1]").replace(
+            "reliability = [0.8, 0.9]", "reliability = { x = [0.8, 0.9], z = [0.1, 0.1] }"
+        ),
+        "[events.e2.algorithms.MSD1.reliability] needs one entry per context value (x, y); "
+        "missing y; unknown z",
+    ),
+    "a cost above the limit": (
+        edit("cost = 0.2", "cost = 1e300"),
+        "[events.e2.algorithms.MSD1.cost] must be <= 1e+06 (the limit that keeps J = 1 - R + "
+        "rho C finite), got 1e+300",
+    ),
+    "an unknown algorithm key": (
+        edit("cost = 0.2", "cost = 0.2\ncots = 1"),
+        "[events.e2.algorithms.MSD1] unknown key 'cots': did you mean 'cost'? (known: cost, "
+        "reliability)",
+    ),
+    "an unknown event key": (
+        edit('description = "grab"', 'description = "grab"\ndescriptio = "x"'),
+        "[events.e2] unknown key 'descriptio': did you mean 'description'? (known: "
+        "description, algorithms, context)",
+    ),
+    "an unknown production key": (
+        edit('{ lhs = "B", rhs = ["e2"], p = 1.0 }', '{ lhs = "B", rhs = ["e2"], p = 1.0, q = 2 }'),
+        "[grammar] production 2: unknown key 'q': (known: lhs, rhs, p)",
+    ),
+    "an unknown grammar key": (
+        edit('start = "S"', 'start = "S"\nstrat = "S"'),
+        "[grammar] unknown key 'strat': did you mean 'start'? (known: start, productions)",
+    ),
+}
+
+
+@pytest.mark.parametrize("case", sorted(EXACT))
+def test_invalid_machines_get_their_whole_message(case: str) -> None:
+    text, message = EXACT[case]
+    with pytest.raises(MachineError) as caught:
+        parse_machine(text, source="toy.toml")
+    assert str(caught.value) == f"toy.toml: {message}"

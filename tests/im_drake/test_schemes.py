@@ -19,7 +19,7 @@ import pytest
 from im_drake import ExperimentSettings, Schedule, run_experiment
 from im_drake.compare import CompareSettings, compare
 from im_drake.design import conditional_reliabilities, optimal_design
-from im_drake.learner import Learner
+from im_drake.learner import Learner, PriorBelief
 from im_drake.machine import Machine
 from im_drake.machine_file import load_machine, parse_machine
 from im_drake.schemes import (
@@ -443,3 +443,127 @@ def test_discounted_klucb_discounts_the_outcomes_and_the_iteration_count() -> No
     np.testing.assert_allclose(scheme._iterations[0], 10.0, rtol=1e-6)
     outcomes = scheme._successes[0] + scheme._failures[0] - 2.0 * scheme.base
     np.testing.assert_allclose(outcomes[h.valid].reshape(-1, 3).sum(axis=0), 10.0, rtol=1e-6)
+
+
+@pytest.mark.parametrize(
+    ("spec", "message"),
+    [
+        ("pursuit:gain=0", "pursuit: gain must be in (0, 1], got 0.0"),
+        ("thompson:base=101", "thompson: base must be in (0, 100], got 101.0"),
+        ("klucb:trust=0", "klucb: trust must be in (0, 1], got 0.0"),
+        ("thompson:trust=1.5", "thompson: trust must be in (0, 1], got 1.5"),
+        ("escb:local=2", "scheme 'escb': parameter local is a flag: 0 or 1, got '2'"),
+        (
+            "thompson:optimistic=3",
+            "scheme 'thompson': parameter optimistic is a flag: 0 or 1, got '3'",
+        ),
+        ("klucb:c=11", "klucb: c must be in [0, 10], got 11.0"),
+        ("klucb:plus=3", "scheme 'klucb': parameter plus is a flag: 0 or 1, got '3'"),
+        (
+            "discounted-thompson:discount=1.5",
+            "discounted-thompson: discount must be in (0, 1], got 1.5",
+        ),
+        (
+            "discounted-thompson:per_arm=2",
+            "scheme 'discounted-thompson': parameter per_arm is a flag: 0 or 1, got '2'",
+        ),
+        ("discounted-klucb:discount=0", "discounted-klucb: discount must be in (0, 1], got 0.0"),
+        ("sliding-klucb:window=0", "sliding-klucb: window must be in [1, 1000000], got 0"),
+        (
+            "sliding-klucb:window=1000001",
+            "sliding-klucb: window must be in [1, 1000000], got 1000001",
+        ),
+        ("cd-thompson:warmup=0", "cd-thompson: warmup must be >= 1, got 0"),
+        ("cd-thompson:drift=1", "cd-thompson: drift must be in [0, 1), got 1.0"),
+        ("cd-thompson:drift=-0.1", "cd-thompson: drift must be in [0, 1), got -0.1"),
+        ("cd-thompson:threshold=0", "cd-thompson: threshold must be > 0, got 0.0"),
+    ],
+)
+def test_every_scheme_parameter_is_refused_outside_its_rule_naming_it(
+    spec: str, message: str
+) -> None:
+    with pytest.raises(ValueError) as refused:
+        parse_scheme(spec)
+    assert str(refused.value) == message
+
+
+@pytest.mark.parametrize(
+    "spec",
+    [
+        "pursuit:gain=1",
+        "thompson:base=100,trust=1,local=1,optimistic=1",
+        "klucb:c=0,plus=1",
+        "klucb:c=10,plus=0",
+        "discounted-thompson:discount=1,per_arm=1",
+        "discounted-klucb:discount=1",
+        "sliding-klucb:window=1",
+        "sliding-klucb:window=1000000",
+        "cd-thompson:warmup=1,drift=0,threshold=0.001",
+    ],
+)
+def test_every_scheme_parameter_is_accepted_at_the_edges_of_its_rule(spec: str) -> None:
+    assert parse_scheme(spec).name == spec.split(":")[0]
+
+
+def _one_event_learner(spec: str, prior: PriorBelief | None = None) -> Learner:
+    """A learner of one run on the paper's machine with the scheme ``spec``."""
+    return Learner(load_machine(), 1, scheme=parse_scheme(spec), prior=prior)
+
+
+def _observe(learner: Learner, event: str, slot: int, outcomes: list[float]) -> int:
+    h = learner.hierarchy
+    k = next(i for i, a in enumerate(h.automata) if a.label == event)
+    for z in outcomes:
+        learner.observations[0, k, slot, 0] += 1.0
+        learner.scheme.observe(
+            Observation(
+                0,
+                np.array([k]),
+                np.array([slot]),
+                np.array([z]),
+                np.array([True]),
+                learner.observations[0],
+            )
+        )
+    return k
+
+
+def test_klucb_confidence_level_adds_c_log_log_h() -> None:
+    """``log h + c log log h`` with ``h = t / n`` (KL-UCB+, floored at 1) or ``h = t``."""
+    for plus in (1, 0):
+        learner = _one_event_learner(f"klucb:c=3,plus={plus}")
+        scheme = learner.scheme
+        scheme._iterations[0] = 50.0
+        count = np.array([1.0, 5.0, 100.0])
+        h = np.maximum(50.0 / count, 1.0) if plus else np.full(3, 50.0)
+        expected = np.log(h) + 3.0 * np.log(np.maximum(np.log(h), 1.0))
+        np.testing.assert_allclose(scheme.confidence_level(0, count), expected, atol=1e-12)
+
+
+def test_a_robust_prior_mixes_its_parts_by_their_posterior_weights() -> None:
+    """KL-UCB's mean and count (and the point estimate) under ``trust Beta(model) + (1 - trust)
+    Beta(base, base)``: the parts' posterior means and counts weighted by the posterior weight of
+    the model part, computed here from the Beta marginal likelihoods."""
+    from scipy.special import betaln, expit
+
+    key = ("e2", "MSD4", 0, "")
+    belief = PriorBelief(reliability={key: 0.8}, strength={key: 10.0})
+    learner = _one_event_learner("klucb:trust=0.6,base=1", belief)
+    k = _observe(learner, "e2", 3, [1.0, 0.0, 0.0, 0.0, 1.0, 0.0])
+    mean, count = learner.scheme.mean_count(0)
+    a, b = 1.0 + 8.0 + 2.0, 1.0 + 2.0 + 4.0  # model part: Beta(1 + 8, 1 + 2) and the outcomes
+    a0, b0 = 1.0 + 2.0, 1.0 + 4.0  # uninformed part
+    log_ratio = betaln(a, b) - betaln(a0, b0) - (betaln(9.0, 3.0) - betaln(1.0, 1.0))
+    weight = expit(np.log(0.6 / 0.4) + log_ratio)
+    assert 0.05 < weight < 0.95
+    assert mean[k, 3, 0] == pytest.approx(weight * a / (a + b) + (1 - weight) * a0 / (a0 + b0))
+    assert count[k, 3, 0] == pytest.approx(weight * (a + b) + (1 - weight) * (a0 + b0))
+    assert learner.scheme.estimate(0)[k, 3, 0] == pytest.approx(mean[k, 3, 0])
+    assert mean[k, 0, 0] == pytest.approx(0.5) and count[k, 0, 0] == pytest.approx(2.0)
+
+
+def test_the_alternative_cost_has_one_row_per_deciding_automaton() -> None:
+    paper = _one_event_learner("fu")
+    assert paper.scheme.alternative_cost().shape == (1, 0, paper.hierarchy.slots, 1)
+    coupled = Learner(load_machine("sense-filter-control"), 2, scheme=parse_scheme("thompson"))
+    assert coupled.scheme.alternative_cost().shape == (1, 1, coupled.hierarchy.slots, 2)
