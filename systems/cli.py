@@ -13,7 +13,8 @@ from im_drake.machine import MachineError, parse_state
 from im_drake.options import check_output_file, path_argument, seed_int
 
 if TYPE_CHECKING:
-    from systems.scenario import GrabStrutScenario
+    from systems.grab_strut.replay import ReplayEvent
+    from systems.grab_strut.scenario import GrabStrutScenario
 
 
 def register(commands: argparse._SubParsersAction) -> None:
@@ -52,22 +53,22 @@ def scenario_option(parser: argparse.ArgumentParser) -> None:
         default=None,
         metavar="FILE",
         help="TOML file of overrides of the Grab-Strut scenario (fields of "
-        "systems.scenario.GrabStrutScenario, e.g. [station.contact] stiffness_range = "
+        "systems.grab_strut.scenario.GrabStrutScenario, e.g. [station.contact] stiffness_range = "
         "[1e9, 1e9]; see docs/drake-station.md) (default: the shipped scenario)",
     )
 
 
 def scenario_from(arguments: argparse.Namespace) -> GrabStrutScenario | None:
     """The scenario of ``--scenario FILE`` (None: the default), read before any simulation."""
-    from systems.scenario import load_scenario
+    from systems.grab_strut.scenario import load_scenario
 
     return None if arguments.scenario is None else load_scenario(arguments.scenario)
 
 
 def lights_state(text: str) -> int:
     """The lights state index (0 on, 1 off) of a ``--state`` value
-    (:data:`systems.primitive_specs.LIGHTS_NAMES`)."""
-    from systems.primitive_specs import LIGHTS_NAMES, LIGHTS_STATES, STATE_NAMES
+    (:data:`systems.grab_strut.primitive_specs.LIGHTS_NAMES`)."""
+    from systems.grab_strut.primitive_specs import LIGHTS_NAMES, LIGHTS_STATES, STATE_NAMES
 
     try:  # the one state parser, with the short names 'on' and 'off'
         return parse_state(STATE_NAMES, text, LIGHTS_NAMES)
@@ -77,10 +78,15 @@ def lights_state(text: str) -> int:
 
 
 def _replay(arguments: argparse.Namespace) -> int:
+    """``replay``: parse, :func:`systems.grab_strut.replay.record_episode`, print."""
     from im_drake.design import design_label
     from im_drake.machine_file import load_machine
-    from systems.primitive_specs import ERROR_UNITS
-    from systems.replay import DEFAULT_DESIGN, parse_design, record_episode, resolve_design
+    from systems.grab_strut.replay import (
+        DEFAULT_DESIGN,
+        parse_design,
+        record_episode,
+        resolve_design,
+    )
 
     lights = lights_state(arguments.state)
     scenario = scenario_from(arguments)
@@ -92,6 +98,15 @@ def _replay(arguments: argparse.Namespace) -> int:
     episode = record_episode(
         arguments.out, arguments.seed, lights, design, machine=machine, scenario=scenario
     )
+    print_replay(episode)
+    print(f"wrote {arguments.out}")
+    return 0
+
+
+def print_replay(episode: list[ReplayEvent]) -> None:
+    """One line per recorded event: its algorithm, start and duration (s), error and verdict."""
+    from systems.grab_strut.primitive_specs import ERROR_UNITS
+
     for entry in episode:
         outcome = entry.outcome
         verdict = "success" if outcome.success else f"failure {outcome.fault or ''}".rstrip()
@@ -104,5 +119,3 @@ def _replay(arguments: argparse.Namespace) -> int:
             f"  {entry.event} {entry.algorithm:<11s} t = {entry.start:6.3f} s + "
             f"{entry.duration:5.3f} s  error {error:<18s} {verdict}"
         )
-    print(f"wrote {arguments.out}")
-    return 0

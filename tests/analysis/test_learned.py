@@ -18,7 +18,7 @@ from analysis.model_checking import (
     verify_learned,
 )
 from im_drake.machine import Machine
-from systems.primitive_specs import LIGHTS_OFF, LIGHTS_ON
+from systems.grab_strut.primitive_specs import LIGHTS_OFF, LIGHTS_ON
 from tests.analysis.learned_machines import (
     context_learned,
     mixed_learned,

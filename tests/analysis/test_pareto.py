@@ -18,7 +18,7 @@ from im_drake.design import (
 )
 from im_drake.machine import Machine
 from im_drake.machine_file import load_machine
-from systems.primitive_specs import LIGHTS_OFF, LIGHTS_ON
+from systems.grab_strut.primitive_specs import LIGHTS_OFF, LIGHTS_ON
 from tests.analysis.learned_machines import (
     assert_front_consistent,
 )

@@ -12,7 +12,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from analysis.grab_strut import conditional_table, model_predictions
+from analysis.grab_strut.reliability import conditional_table, model_predictions
 from analysis.model_checking import (
     Learned,
     prism_dtmc,
@@ -23,9 +23,9 @@ from analysis.model_checking import (
 from im_drake.design import enumerate_designs, optimal_design, reliabilities_in_state
 from im_drake.machine import Machine
 from im_drake.machine_file import load_machine, machine_from_dict
-from systems.primitive_specs import LIGHTS_OFF, LIGHTS_ON
-from systems.primitives import all_cases
-from systems.scenario import GrabStrutScenario
+from systems.grab_strut.primitive_specs import LIGHTS_OFF, LIGHTS_ON
+from systems.grab_strut.primitives import all_cases
+from systems.grab_strut.scenario import GrabStrutScenario
 from tests.analysis.learned_machines import (
     assert_front_consistent,
     assert_is_the_optimum,
