@@ -59,13 +59,18 @@ def test_primitive_rejects_bad_input_in_one_line(arguments: list[str], message: 
 
 
 COMMAND_MODULES = (
+    "im_drake/cli.py",
+    "im_drake/jobs.py",
     "analysis/cli.py",
     "systems/cli.py",
     "analysis/grab_strut/analyze.py",
     "analysis/grab_strut/primitive.py",
     "analysis/verify.py",
+    "analysis/reactor/analyze.py",
+    "analysis/reactor/primitive.py",
 )
-"""The modules of the analysis and systems commands: parse -> one library call -> a printer."""
+"""The modules of the commands (the core's, and those analysis and systems register): parse ->
+one library call -> a printer."""
 
 
 def test_no_command_function_is_over_sixty_lines() -> None:

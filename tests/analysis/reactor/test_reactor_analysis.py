@@ -150,6 +150,9 @@ def test_analyze_writes_the_agreement_the_optimum_and_the_table_twin(tmp_path, m
     assert len(rows) == 1 + sum(c.event in ("estimate", "regulate") for c in all_cases())
     assert load_machine(table).name == "reactor-drake-table"
     assert "What the linear model leaves out" in (out / "agreement.md").read_text()
+    measured = (out / "measured.csv").read_text().splitlines()
+    assert measured[0].split(",") == list(reactor_analyze.MEASURED_COLUMNS)
+    assert len(measured) == 1 + len(all_cases())
 
 
 def test_primitive_measures_a_reactor_case(capsys) -> None:
