@@ -12,6 +12,19 @@ from analysis.agreement import Learned
 from im_drake.inputs import read_text_input
 
 
+def learned_option(
+    folder: Path | None, state_names: Sequence[str]
+) -> dict[tuple[str, str, str], Learned] | None:
+    """``analyze --learned FOLDER``: the learned reliabilities of that learning run's output
+    folder (None without the option); a folder without a ``summary.json`` is a ValueError."""
+    if folder is None:
+        return None
+    summary = folder / "summary.json"
+    if not summary.is_file():
+        raise ValueError(f"--learned: no summary.json in {folder}")
+    return learned_reliabilities(summary, state_names)
+
+
 def learned_reliabilities(
     summary_path: Path, state_names: Sequence[str]
 ) -> dict[tuple[str, str, str], Learned]:

@@ -439,42 +439,39 @@ def _compare(arguments: argparse.Namespace) -> int:
     return 0
 
 
+def _learning_settings(arguments: argparse.Namespace, machine: Machine) -> dict[str, object]:
+    """The :class:`~im_drake.experiment.LearningSettings` fields ``learn`` and ``compare`` share."""
+    return {
+        "runs": arguments.runs,
+        "iterations": arguments.iterations,
+        "schedule": _schedule(machine, arguments),
+        "observed": arguments.observed,
+        "coordination": arguments.coordination,
+        "forgetting": forgetting_option(arguments.forgetting),
+        "seed": arguments.seed,
+        "prior": _prior(arguments, machine),
+    }
+
+
 def _learn_settings(arguments: argparse.Namespace, machine: Machine) -> ExperimentSettings:
     return ExperimentSettings(
-        runs=arguments.runs,
-        iterations=arguments.iterations,
-        schedule=_schedule(machine, arguments),
-        observed=arguments.observed,
-        forgetting=forgetting_option(arguments.forgetting),
+        **_learning_settings(arguments, machine),  # type: ignore[arg-type]
         propagation=arguments.propagation,
-        coordination=arguments.coordination,
         scheme=_scheme(arguments.scheme),
-        seed=arguments.seed,
-        prior=_prior(arguments, machine),
     )
 
 
 def _compare_settings(arguments: argparse.Namespace, machine: Machine) -> CompareSettings:
     from im_drake.compare import CompareSettings
 
-    schedule = _schedule(machine, arguments)
+    common = _learning_settings(arguments, machine)
     specs = tuple(_compare_entry(entry) for entry in split_list(arguments.schemes))
     if not specs:
         raise UsageError("--schemes: name at least one scheme")
     if len(set(specs)) != len(specs):
         raise UsageError(f"--schemes: a scheme is named twice ({arguments.schemes})")
     iterations_list(arguments.at, arguments.iterations)
-    return CompareSettings(
-        schemes=specs,
-        runs=arguments.runs,
-        iterations=arguments.iterations,
-        schedule=schedule,
-        observed=arguments.observed,
-        coordination=arguments.coordination,
-        forgetting=forgetting_option(arguments.forgetting),
-        seed=arguments.seed,
-        prior=_prior(arguments, machine),
-    )
+    return CompareSettings(schemes=specs, **common)  # type: ignore[arg-type]
 
 
 def _scheme(spec: str, option: str = "--scheme") -> Scheme:

@@ -25,7 +25,7 @@ from analysis.grab_strut.reliability import (
     optima,
     read_monte_carlo_cache,
 )
-from analysis.learned_reliability import learned_reliabilities
+from analysis.learned_reliability import learned_option
 from analysis.storm import storm_optima_kept
 from im_drake.checkpoint import Checkpoint
 from im_drake.cli import print_resumed
@@ -139,12 +139,7 @@ def analyze(arguments: argparse.Namespace, machine: Machine) -> int:
         raise ValueError(
             "--table: only the reactor's table twin is written (--machine reactor-drake)"
         )
-    learned = None
-    if arguments.learned is not None:
-        summary = arguments.learned / "summary.json"
-        if not summary.is_file():
-            raise ValueError(f"--learned: no summary.json in {arguments.learned}")
-        learned = learned_reliabilities(summary, STATE_NAMES)
+    learned = learned_option(arguments.learned, STATE_NAMES)
     check_output_folder(arguments.out)
     if arguments.cache is not None:
         check_output_file(arguments.cache, "--cache")

@@ -24,7 +24,7 @@ from analysis.agreement import (
     markdown_table,
     write_csv,
 )
-from analysis.learned_reliability import learned_reliabilities
+from analysis.learned_reliability import learned_option
 from analysis.monte_carlo import Proportion
 from analysis.reactor.measure import case_key, measured_reliabilities, reliability_table
 from analysis.reactor.models import LEFT_OUT, MODELLED_EVENTS, model_predictions
@@ -146,12 +146,7 @@ def analyze(arguments: argparse.Namespace, machine: Machine) -> int:
     """``im-drake analyze --machine reactor-drake``: check the options, :func:`analyze_reactor`
     into the output folder's scratch space, publish (``optimum.json`` last), write the table twin
     with ``--table``, print."""
-    learned = None
-    if arguments.learned is not None:
-        summary = arguments.learned / "summary.json"
-        if not summary.is_file():
-            raise ValueError(f"--learned: no summary.json in {arguments.learned}")
-        learned = learned_reliabilities(summary, STATE_NAMES)
+    learned = learned_option(arguments.learned, STATE_NAMES)
     check_output_folder(arguments.out)
     if arguments.table is not None:
         check_output_file(arguments.table, "--table")
