@@ -138,7 +138,7 @@ def _from_csv(text: str, path: Path, machine: Machine) -> dict:
         event_id, algorithm, context = row["event"], row["algorithm"], row["condition"] or ""
         _check(machine, path, where, event_id, algorithm, context)
         try:
-            state = machine.state_index(row["state"])
+            state = machine.parse_state(row["state"])
         except MachineError as error:
             raise MachineError(f"{path}: {where}: {error}") from None
         point = _probability(row["model_point"], path, where + ", model_point")

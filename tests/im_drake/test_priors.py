@@ -219,3 +219,15 @@ def test_a_prior_path_that_is_not_a_regular_file_is_refused(tmp_path: Path) -> N
     file = _write(tmp_path, "file.toml", "")
     with pytest.raises(MachineError, match=r"cannot read the prior file \(Not a directory\)$"):
         load_prior(file / "prior.toml", MACHINE)
+
+
+def test_an_agreement_table_names_a_state_by_name_or_index(tmp_path: Path) -> None:
+    """The state column is read by the one state parser: a name, or an index as the error's list
+    of known states offers it."""
+    by_index = _write(tmp_path, "index.csv", HEADER + "e1,PI,1,,0.9,\n")
+    by_name = _write(tmp_path, "name.csv", HEADER + "e1,PI,lights-off,,0.9,\n")
+    assert load_prior(by_index, MACHINE).reliability == load_prior(by_name, MACHINE).reliability
+    assert load_prior(by_index, MACHINE).reliability == {("e1", "PI", 1, ""): 0.9}
+    out_of_range = _write(tmp_path, "two.csv", HEADER + "e1,PI,2,,0.9,\n")
+    with pytest.raises(MachineError, match=r"line 2: unknown environment state '2' \(known: 0"):
+        load_prior(out_of_range, MACHINE)
