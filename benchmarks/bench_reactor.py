@@ -18,7 +18,12 @@ the two codes' repeats alternating.
 
 Target: the slowest design at >= 20 episodes per second on one core (CPU time).
 
-Run: ``python3 benchmarks/bench_reactor.py`` (about a minute; twice that with ``--against``).
+``--analyze N`` times instead ``im-drake analyze --machine reactor-drake --episodes N --workers
+2`` (the report's size is N = 200) in a child process: its wall time and the CPU time of it and
+its workers, against the target of 10 minutes (wall) on 2 cores.
+
+Run: ``python3 benchmarks/bench_reactor.py`` (about a minute; twice that with ``--against``;
+``--analyze 200`` takes several minutes).
 """
 
 from __future__ import annotations
@@ -125,6 +130,32 @@ def verdict(rates: dict[str, float]) -> str:
     )
 
 
+ANALYZE_TARGET_SECONDS = 600.0
+"""``analyze`` for the reactor at the report's size: within 10 minutes on 2 cores (wall)."""
+
+
+def time_analyze(episodes: int) -> None:
+    """Run and time ``analyze --machine reactor-drake`` at ``episodes`` per case on 2 workers."""
+    import resource
+    import time
+
+    with tempfile.TemporaryDirectory() as out:
+        options = ["--episodes", str(episodes), "--workers", "2", "--no-progress", "--out", out]
+        command = [sys.executable, "-m", "im_drake.cli", "analyze", "--machine", "reactor-drake"]
+        command += options
+        print(f"$ python3 {' '.join(command[1:-1])} OUT")
+        print(f"load average {os.getloadavg()[0]:.2f} at the start")
+        start = time.perf_counter()
+        subprocess.run(command, check=True, stdout=subprocess.DEVNULL)
+        wall = time.perf_counter() - start
+    usage = resource.getrusage(resource.RUSAGE_CHILDREN)
+    cpu = usage.ru_utime + usage.ru_stime
+    met = "met" if wall <= ANALYZE_TARGET_SECONDS else "MISSED"
+    print(f"load average {os.getloadavg()[0]:.2f} at the end")
+    print(f"wall {wall / 60:.1f} min, CPU {cpu / 60:.1f} min (the command and its workers)")
+    print(f"analyze at {episodes} episodes per case: {wall:.0f} s wall; target <= 600 s: {met}")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--episodes", type=int, default=40, help="episodes per design")
@@ -134,8 +165,14 @@ def main() -> None:
     parser.add_argument(
         "--repeats", type=int, default=3, help="measurements per figure, the best kept"
     )
+    parser.add_argument(
+        "--analyze", type=int, metavar="N", help="time analyze at N episodes per case instead"
+    )
     parser.add_argument("--child", metavar="DESIGN", help=argparse.SUPPRESS)
     arguments = parser.parse_args()
+    if arguments.analyze is not None:
+        time_analyze(arguments.analyze)
+        return
     if arguments.child is not None:
         print(json.dumps(measure(arguments.child, arguments.episodes)))
         return
