@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from analysis.agreement import AgreementRow, Learned, agreement_rows, markdown_table, write_csv
+from analysis.analyze_command import analyze_into_out
 from analysis.grab_strut.reliability import (
     Optima,
     conditional_table,
@@ -28,11 +29,9 @@ from analysis.grab_strut.reliability import (
 from analysis.learned_reliability import learned_option
 from analysis.storm import storm_optima_kept
 from im_drake.checkpoint import Checkpoint
-from im_drake.cli import print_resumed
 from im_drake.execution import Backend
 from im_drake.machine import Machine
-from im_drake.options import backend, check_output_file, check_output_folder, checkpoint
-from im_drake.publish import Publisher
+from im_drake.options import backend, check_output_file, check_output_folder
 from im_drake.results import strict_json
 from systems.grab_strut.primitive_specs import STATE_NAMES
 from systems.grab_strut.primitives import all_cases
@@ -145,12 +144,9 @@ def analyze(arguments: argparse.Namespace, machine: Machine) -> int:
         check_output_file(arguments.cache, "--cache")
         if arguments.cache.is_file():  # a foreign file is refused before any work
             read_monte_carlo_cache(arguments.cache)
-    with Publisher(arguments.out) as publisher:
-        kept = checkpoint(arguments, arguments.out)
-        publisher.keep(kept)
-        # Written into the scratch folder, then published (optimum.json last): never half a table.
-        scratch = publisher.scratch()
-        analysis = analyze_grab_strut(
+    analysis, written = analyze_into_out(
+        arguments,
+        lambda scratch, kept: analyze_grab_strut(
             machine,
             arguments.episodes,
             arguments.seed,
@@ -160,13 +156,8 @@ def analyze(arguments: argparse.Namespace, machine: Machine) -> int:
             backend=backend(arguments),
             checkpoint=kept,
             progress=not arguments.no_progress,
-        )
-        written = analysis.write(scratch)
-        # An earlier run's optimum.json goes first: killed while the files move in, the folder holds
-        # no optimum.json beside the checkpoint that resumes it, never one beside other files.
-        publisher.publish([scratch / name for name in written], last="optimum.json")
-        kept.remove()
-    print_resumed(kept)
+        ),
+    )
     print_analysis(analysis)
     for name in written:
         print(f"wrote {arguments.out / name}")

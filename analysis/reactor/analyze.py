@@ -24,6 +24,7 @@ from analysis.agreement import (
     markdown_table,
     write_csv,
 )
+from analysis.analyze_command import analyze_into_out
 from analysis.learned_reliability import learned_option
 from analysis.monte_carlo import Proportion
 from analysis.reactor.measure import case_key, measured_reliabilities, reliability_table
@@ -32,12 +33,10 @@ from analysis.reactor.shortfall import shortfall_markdown, shortfalls
 from analysis.reactor.table import write_table_machine
 from analysis.storm import storm_optima_kept
 from im_drake.checkpoint import Checkpoint
-from im_drake.cli import print_resumed
 from im_drake.design import optimal_designs
 from im_drake.execution import Backend
 from im_drake.machine import Machine
-from im_drake.options import backend, check_output_file, check_output_folder, checkpoint
-from im_drake.publish import Publisher
+from im_drake.options import backend, check_output_file, check_output_folder
 from im_drake.results import strict_json
 from systems.reactor.primitive_specs import STATE_NAMES
 from systems.reactor.primitives import all_cases
@@ -150,11 +149,13 @@ def analyze(arguments: argparse.Namespace, machine: Machine) -> int:
     check_output_folder(arguments.out)
     if arguments.table is not None:
         check_output_file(arguments.table, "--table")
-    with Publisher(arguments.out) as publisher:
-        kept = checkpoint(arguments, arguments.out)
-        publisher.keep(kept)
-        scratch = publisher.scratch()
-        analysis = analyze_reactor(
+
+    def write_table(analysis: ReactorAnalysis) -> None:
+        write_table_machine(arguments.table, analysis.measured, arguments.episodes, arguments.seed)
+
+    analysis, written = analyze_into_out(
+        arguments,
+        lambda scratch, kept: analyze_reactor(
             machine,
             arguments.episodes,
             arguments.seed,
@@ -163,15 +164,9 @@ def analyze(arguments: argparse.Namespace, machine: Machine) -> int:
             backend=backend(arguments),
             checkpoint=kept,
             progress=not arguments.no_progress,
-        )
-        written = analysis.write(scratch)
-        publisher.publish([scratch / name for name in written], last="optimum.json")
-        if arguments.table is not None:
-            write_table_machine(
-                arguments.table, analysis.measured, arguments.episodes, arguments.seed
-            )
-        kept.remove()
-    print_resumed(kept)
+        ),
+        None if arguments.table is None else write_table,
+    )
     print_reactor_analysis(analysis, machine)
     for name in written:
         print(f"wrote {arguments.out / name}")
