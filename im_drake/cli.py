@@ -576,15 +576,18 @@ def with_scenario(
 
 
 def print_resumed(kept: Checkpoint) -> None:
-    if kept.resumed:
-        print(f"resumed: {kept.resumed} finished unit(s) re-used from {kept.folder}")
+    _print_resumed(kept.resumed, kept.folder)
+
+
+def _print_resumed(units: int, folder: Path) -> None:
+    if units:
+        print(f"resumed: {units} finished unit(s) re-used from {folder}")
 
 
 def print_learn_report(report: LearnReport) -> None:
     """What ``learn`` and ``reproduce`` print: the resumed units, the run, the off-line optimum
     per state against the learned design, the files written."""
-    if report.resumed:
-        print(f"resumed: {report.resumed} finished unit(s) re-used from {report.checkpoint}")
+    _print_resumed(report.resumed, report.checkpoint)
     print_report(report.result, report.written)
 
 

@@ -34,7 +34,7 @@ from tqdm import tqdm
 
 from im_drake.checkpoint import run_units
 from im_drake.design import Design, conditional_reliabilities, design_label, optimal_design
-from im_drake.environment import Environment
+from im_drake.environment import Environment, environment_name
 from im_drake.execution import (
     Backend,
     Record,
@@ -266,12 +266,7 @@ def compare(
                 progress,
             )
         curves.append(SchemeCurves(spec, within, gap, time.perf_counter() - start, final))
-    name = (
-        "table"
-        if environment is None
-        else getattr(environment, "name", getattr(environment, "__name__", "environment"))
-    )
-    return CompareResult(machine, truth, settings, name, optimum, curves)
+    return CompareResult(machine, truth, settings, environment_name(environment), optimum, curves)
 
 
 def _chunks(runs: int) -> list[int]:

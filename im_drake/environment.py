@@ -46,6 +46,14 @@ class Environment(Protocol):
         """Run ``algorithm`` for ``event`` in ``state`` within the episode ``context``."""
 
 
+def environment_name(factory: object | None) -> str:
+    """The name an environment factory goes by in results: ``"table"`` for none, else its
+    ``name`` (an :class:`EnvironmentPlugin`'s) or its function name."""
+    if factory is None:
+        return "table"
+    return getattr(factory, "name", getattr(factory, "__name__", "environment"))
+
+
 @dataclass(frozen=True)
 class EnvironmentPlugin:
     """What a package registers under the ``im_drake.environments`` entry point (``--env NAME``):

@@ -22,7 +22,13 @@ from tqdm import tqdm
 
 from im_drake.checkpoint import Checkpoint, holds_arrays, run_units
 from im_drake.design import Design, conditional_reliabilities, optimal_design
-from im_drake.environment import Environment, Execution, Outcome, TableEnvironment
+from im_drake.environment import (
+    Environment,
+    Execution,
+    Outcome,
+    TableEnvironment,
+    environment_name,
+)
 from im_drake.execution import (
     Backend,
     Record,
@@ -369,14 +375,13 @@ def run_experiment(
             (_table_chunk, (machine, settings, size, seed, keep_trajectories))
             for size, seed in zip(sizes, spawn_seeds(settings.seed, len(sizes)), strict=True)
         ]
-        name = "table"
     else:
         sizes = [1] * settings.runs
         seeds = spawn_seeds(settings.seed, settings.runs)
         jobs = [
             (_episode_run, (machine, settings, run, seeds[run])) for run in range(settings.runs)
         ]
-        name = getattr(environment, "name", getattr(environment, "__name__", "environment"))
+    name = environment_name(environment)
     backend = backend or default_backend(workers)
     fingerprint = {
         "command": "experiment",
