@@ -139,22 +139,6 @@ class Learned:
             )
         return result
 
-    def occurrence_keys(
-        self, machine: Machine, task: Task, algorithms: Sequence[str]
-    ) -> tuple[str, ...]:
-        """The key of the automaton serving each occurrence of ``task`` run with ``algorithms``
-        (an occurrence's key depends on the algorithms of earlier occurrences only)."""
-        if self.keying == "event":
-            return ("",) * len(task.events)
-        if self.keying == "task":
-            return (str(task),) * len(task.events)
-        contexts = machine.occurrence_contexts(task, algorithms)
-        keys = []
-        for event_id, value in zip(task.events, contexts, strict=True):
-            context = machine.event(event_id).context
-            keys.append("" if context is None else context.learned[value])
-        return tuple(keys)
-
 
 def normalised_probabilities(probabilities: list[float], where: str) -> tuple[float, ...]:
     """``probabilities`` rescaled to sum to exactly 1; a :class:`ValueError` naming ``where`` if
