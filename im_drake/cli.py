@@ -424,8 +424,8 @@ def _learn(arguments: argparse.Namespace) -> int:
 def _compare(arguments: argparse.Namespace) -> int:
     machine = load_machine(arguments.machine)
     truth = machine if arguments.truth is None else load_machine(arguments.truth)
-    settings = _compare_settings(arguments, machine)
     at = iterations_list(arguments.at, arguments.iterations)
+    settings = _compare_settings(arguments, machine)
     report = compare_into(
         arguments.out,
         machine,
@@ -470,7 +470,6 @@ def _compare_settings(arguments: argparse.Namespace, machine: Machine) -> Compar
         raise UsageError("--schemes: name at least one scheme")
     if len(set(specs)) != len(specs):
         raise UsageError(f"--schemes: a scheme is named twice ({arguments.schemes})")
-    iterations_list(arguments.at, arguments.iterations)
     return CompareSettings(schemes=specs, **common)  # type: ignore[arg-type]
 
 
