@@ -110,8 +110,9 @@ def escb_upper(
     ``g`` it spends is decreasing and convex in ``s = log lambda``. Every ``D(lambda)`` is at or
     above the bound (weak duality), by about ``(g - level)^2 lambda / (2 |dg/ds|)`` near the
     optimum. From ``start`` (0 without one), Newton steps on ``s`` (each at most 2) on the
-    entries whose estimated excess is above ``2e-5`` (bisection over ``[-40, 40]`` for any left
-    after six), then the dual value. A level of 0 gives the means' product.
+    entries whose estimated excess is above ``2e-5`` or whose next step is longer than 1
+    (bisection over ``[-40, 40]`` for any left after six), then the dual value. A level of 0
+    gives the means' product.
     """
     eps = 1e-12
     factor = count > 0
@@ -126,8 +127,12 @@ def escb_upper(
     budget, slope, log_r = _bound_parts(s, *factors)
 
     def excess(at: tuple[np.ndarray, ...]) -> np.ndarray:
+        """Not yet solved: the estimated excess is above the accuracy, or Newton's next step is
+        longer than 1 (far from the optimum, where the estimate, which scales with the
+        multiplier, can be tiny below it while the dual value is far above the bound)."""
         gap = budget[at] - level[at]
-        return gap * gap * np.exp(s[at]) / (2.0 * np.maximum(slope[at], eps)) > 2e-5
+        step = gap / np.maximum(slope[at], eps)
+        return (gap * step * np.exp(s[at]) / 2.0 > 2e-5) | (np.abs(step) > 1.0)
 
     unsolved = spends.copy()
     unsolved[spends] = excess(np.nonzero(spends))
