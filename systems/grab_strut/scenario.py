@@ -62,7 +62,7 @@ from systems.grab_strut.station_parameters import (
     StationParameters,
 )
 from systems.grab_strut.stereo import StereoParams
-from systems.scenario_files import overridden, read_overrides
+from systems.scenario_files import ScenarioError, overridden, read_overrides
 
 
 def stereo_params_for(
@@ -118,7 +118,10 @@ def load_scenario(path: str | Path) -> GrabStrutScenario:
 def scenario_from_overrides(overrides: Mapping[str, Any], source: str) -> GrabStrutScenario:
     """The default scenario with ``overrides`` (nested mappings of field names; see
     :func:`load_scenario`); ``source`` names the file in errors."""
-    scenario = GrabStrutScenario()
-    if "stereo" not in overrides:
-        scenario = dataclasses.replace(scenario, stereo=None)  # re-derived from the new scene
-    return overridden(scenario, overrides, source)
+    scenario = overridden(GrabStrutScenario(), overrides, source)
+    if "stereo" not in overrides:  # re-derived from the new scene and placement
+        try:
+            scenario = dataclasses.replace(scenario, stereo=None)
+        except ValueError as error:
+            raise ScenarioError(f"{source}: the stereo rig of this scene: {error}") from None
+    return scenario
