@@ -8,14 +8,18 @@ do not depend on the number of workers.
 
 from __future__ import annotations
 
+import dataclasses
+import json
 import math
 from collections.abc import Callable, Hashable, Sequence
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 from scipy.stats import binomtest
 from tqdm import tqdm
 
+from analysis.files import write_atomically
 from im_drake.checkpoint import Checkpoint, holds_arrays, run_units
 from im_drake.environment import Outcome
 from im_drake.execution import (
@@ -27,6 +31,8 @@ from im_drake.execution import (
     spawn_seeds,
     tick,
 )
+from im_drake.inputs import read_text_input
+from im_drake.results import strict_json
 
 Trial = Callable[[Hashable, np.random.Generator], Outcome]
 TrialFactory = Callable[[], Trial]
@@ -164,3 +170,61 @@ def monte_carlo(
 def _named(factory: TrialFactory) -> TrialFactory:
     """The function behind a trial factory (a ``functools.partial`` names its function)."""
     return getattr(factory, "func", factory)
+
+
+def read_monte_carlo_cache(cache: Path, kind: str = "Monte Carlo cache of im-drake") -> dict:
+    """The stored fingerprint and proportions of a Monte Carlo cache file; raises
+    :class:`ValueError` naming the file (``not a <kind>``) when it is not one."""
+    try:
+        stored = json.loads(read_text_input(cache, "Monte Carlo cache"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as error:
+        raise _foreign_cache(cache, kind, str(error)) from None
+    if not isinstance(stored, dict) or not {"fingerprint", "proportions"} <= stored.keys():
+        raise _foreign_cache(cache, kind, "no 'fingerprint' and 'proportions'")
+    return stored
+
+
+def cached_proportions(
+    cache: Path | None,
+    fingerprint: dict,
+    cases: Sequence[Hashable],
+    key: Callable[[Hashable], Hashable],
+    kind: str = "Monte Carlo cache of im-drake",
+) -> dict[Hashable, Proportion] | None:
+    """The proportions of ``cases`` (keyed by ``key(case)``) that ``cache`` holds for this very
+    measurement (``fingerprint``), or None (no cache, no file, or another measurement's)."""
+    if cache is None or not cache.is_file():
+        return None
+    stored = read_monte_carlo_cache(cache, kind)
+    if stored["fingerprint"] != fingerprint:
+        return None
+    try:
+        return {
+            key(case): _cached_proportion(fields)
+            for case, fields in zip(cases, stored["proportions"], strict=True)
+        }
+    except (TypeError, ValueError, AttributeError, KeyError):
+        raise _foreign_cache(cache, kind, "malformed proportions") from None
+
+
+def store_proportions(
+    cache: Path, fingerprint: dict, cases: Sequence[Hashable], results: dict
+) -> None:
+    """Write ``results`` (a :class:`Proportion` per case) to ``cache`` under ``fingerprint``."""
+    stored = {
+        "fingerprint": fingerprint,
+        "proportions": [dataclasses.asdict(results[case]) for case in cases],
+    }
+    write_atomically(cache, (strict_json(stored, indent=1) + "\n").encode("utf-8"))
+
+
+def _cached_proportion(fields: dict) -> Proportion:
+    """A cached proportion (strict JSON writes an unknown mean error, NaN, as null)."""
+    values = dict(fields)
+    if values.get("mean_error") is None:
+        values["mean_error"] = math.nan
+    return Proportion(**values)
+
+
+def _foreign_cache(cache: Path, kind: str, why: str) -> ValueError:
+    return ValueError(f"{cache}: not a {kind} ({why}): delete it to measure again")

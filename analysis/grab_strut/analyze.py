@@ -24,9 +24,9 @@ from analysis.grab_strut.reliability import (
     measured_reliabilities,
     model_predictions,
     optima,
-    read_monte_carlo_cache,
 )
 from analysis.learned_reliability import learned_option
+from analysis.monte_carlo import read_monte_carlo_cache
 from analysis.storm import storm_optima_kept
 from im_drake.checkpoint import Checkpoint
 from im_drake.execution import Backend

@@ -10,8 +10,6 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-import json
-import math
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 
@@ -20,16 +18,13 @@ from pydrake.math import RigidTransform, RotationMatrix
 
 from analysis.agreement import Key, ModelPrediction
 from analysis.bounds import gaussian_inscribed_box_bound_of_box
-from analysis.files import write_atomically
 from analysis.grab_strut import arm_reliability, grasp_reliability, path_feasibility
 from analysis.grab_strut.stereo_reliability import model_reliability, pose_error_covariance
-from analysis.monte_carlo import Proportion, monte_carlo
+from analysis.monte_carlo import Proportion, cached_proportions, monte_carlo, store_proportions
 from im_drake.checkpoint import Checkpoint
 from im_drake.design import Design, optimal_designs
 from im_drake.execution import Backend
-from im_drake.inputs import read_text_input
 from im_drake.machine import Machine
-from im_drake.results import strict_json
 from systems.grab_strut.primitive_specs import STATE_NAMES
 from systems.grab_strut.primitives import PrimitiveCase, PrimitiveTrials
 from systems.grab_strut.scenario import GrabStrutScenario
@@ -192,16 +187,9 @@ def measured_reliabilities(
         "seed": seed,
         "scenario": repr(GrabStrutScenario()),
     }
-    if cache is not None and cache.is_file():
-        stored = read_monte_carlo_cache(cache)
-        if stored["fingerprint"] == fingerprint:
-            try:
-                return {
-                    case_key(case): _proportion(fields)
-                    for case, fields in zip(cases, stored["proportions"], strict=True)
-                }
-            except (TypeError, ValueError, AttributeError):
-                raise _foreign_cache(cache, "malformed proportions") from None
+    stored = cached_proportions(cache, fingerprint, cases, case_key)
+    if stored is not None:
+        return stored
     own_checkpoint = checkpoint is None and cache is not None
     if own_checkpoint:
         checkpoint = Checkpoint(cache.with_name(cache.name + ".checkpoint"), discard_stale=True)
@@ -219,40 +207,10 @@ def measured_reliabilities(
     )
     measured = {case_key(case): results[case] for case in cases}
     if cache is not None:
-        stored = {
-            "fingerprint": fingerprint,
-            "proportions": [dataclasses.asdict(results[case]) for case in cases],
-        }
-        write_atomically(cache, (strict_json(stored, indent=1) + "\n").encode("utf-8"))
+        store_proportions(cache, fingerprint, cases, results)
     if own_checkpoint:
         checkpoint.remove()
     return measured
-
-
-def read_monte_carlo_cache(cache: Path) -> dict:
-    """The stored fingerprint and proportions of a Monte Carlo cache file; raises
-    :class:`ValueError` naming the file when it is not one."""
-    try:
-        stored = json.loads(read_text_input(cache, "Monte Carlo cache"))
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as error:
-        raise _foreign_cache(cache, str(error)) from None
-    if not isinstance(stored, dict) or not {"fingerprint", "proportions"} <= stored.keys():
-        raise _foreign_cache(cache, "no 'fingerprint' and 'proportions'")
-    return stored
-
-
-def _proportion(fields: Mapping) -> Proportion:
-    """A cached proportion (strict JSON writes an unknown mean error, NaN, as null)."""
-    values = dict(fields)
-    if values.get("mean_error") is None:
-        values["mean_error"] = math.nan
-    return Proportion(**values)
-
-
-def _foreign_cache(cache: Path, why: str) -> ValueError:
-    return ValueError(
-        f"{cache}: not a Monte Carlo cache of im-drake ({why}): delete it to measure again"
-    )
 
 
 def conditional_table(

@@ -7,19 +7,14 @@ their own: they succeed by definition (reliability 1) and have no case.
 
 from __future__ import annotations
 
-import dataclasses
-import json
-import math
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 from analysis.agreement import Key
-from analysis.files import write_atomically
-from analysis.monte_carlo import Proportion, monte_carlo
+from analysis.monte_carlo import Proportion, cached_proportions, monte_carlo, store_proportions
 from im_drake.checkpoint import Checkpoint
 from im_drake.execution import Backend
 from im_drake.machine import Machine
-from im_drake.results import strict_json
 from systems.reactor.primitive_specs import SPECS, STATE_NAMES
 from systems.reactor.primitives import ReactorCase, ReactorTrials
 from systems.reactor.scenario import ReactorScenario
@@ -53,18 +48,9 @@ def measured_reliabilities(
         "seed": seed,
         "scenario": repr(ReactorScenario()),
     }
-    if cache is not None and cache.is_file():
-        try:
-            stored = json.loads(cache.read_text(encoding="utf-8"))
-            if stored["fingerprint"] == fingerprint:
-                return {
-                    case_key(case): Proportion(**_finite(fields))
-                    for case, fields in zip(cases, stored["proportions"], strict=True)
-                }
-        except (OSError, UnicodeDecodeError, ValueError, KeyError, TypeError) as error:
-            raise ValueError(
-                f"{cache}: not a reactor Monte Carlo cache ({error}): delete it to measure again"
-            ) from None
+    stored = cached_proportions(cache, fingerprint, cases, case_key, CACHE_KIND)
+    if stored is not None:
+        return stored
     results = monte_carlo(
         ReactorTrials,
         cases,
@@ -77,22 +63,14 @@ def measured_reliabilities(
     )
     measured = {case_key(case): results[case] for case in cases}
     if cache is not None:
-        proportions = [dataclasses.asdict(results[case]) for case in cases]
-        text = strict_json({"fingerprint": fingerprint, "proportions": proportions})
-        write_atomically(cache, text.encode("utf-8"))
+        store_proportions(cache, fingerprint, cases, results)
     return measured
 
 
 CACHE_FORMAT = "im-drake reactor Monte Carlo 1"
 """The ``format`` of a reactor Monte Carlo cache's fingerprint."""
-
-
-def _finite(fields: Mapping) -> dict:
-    """A cached proportion's fields (strict JSON writes an unknown mean error, NaN, as null)."""
-    values = dict(fields)
-    if values.get("mean_error") is None:
-        values["mean_error"] = math.nan
-    return values
+CACHE_KIND = "reactor Monte Carlo cache"
+"""What a reactor Monte Carlo cache is called when a file is not one."""
 
 
 def reliability_table(

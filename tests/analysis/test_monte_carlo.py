@@ -1,4 +1,5 @@
-"""Monte Carlo reliability: Wilson intervals, seeding across workers, faults as failures."""
+"""Monte Carlo reliability (analysis.monte_carlo): Wilson intervals, seeding across workers, faults
+as failures."""
 
 from __future__ import annotations
 
@@ -49,3 +50,11 @@ def test_other_seed_other_numbers() -> None:
     a = monte_carlo(bernoulli_trials, ["low"], trials=200, seed=1)["low"]
     b = monte_carlo(bernoulli_trials, ["low"], trials=200, seed=2)["low"]
     assert a != b and np.isfinite(a.mean_error)
+
+
+def test_monte_carlo_intervals_are_the_same_wilson_values() -> None:
+    Proportion = pytest.importorskip("analysis.monte_carlo").Proportion
+
+    assert Proportion(7, 10).interval() == pytest.approx((0.396778, 0.892209), abs=1e-6)
+    assert Proportion(0, 10).interval() == pytest.approx((0.0, 0.277533), abs=1e-6)
+    assert Proportion(0, 0).interval() == (0.0, 1.0)
