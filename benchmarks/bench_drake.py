@@ -17,21 +17,35 @@ Every one-core figure is given twice, from the wall time and from the process's 
 core spent on it, which waiting for a shared core does not inflate); the targets are judged on
 both.
 
-Run: ``python3 benchmarks/bench_drake.py`` (about 1-2 minutes; ``--full`` adds the 8 x 400 run).
+``--against REV`` then measures the full episode of git revision ``REV``'s code beside this
+worktree's: each code's own copy of this script runs in a child process (the revision's tree
+extracted by ``git archive``), the two alternating ``--repeats`` times, and the best CPU time per
+episode of each is printed with their ratio. A core's speed differs from machine to machine and
+day to day; the ratio, measured under the same load, says whether the code kept its speed.
+
+Run: ``python3 benchmarks/bench_drake.py`` (about 1-2 minutes; ``--full`` adds the 8 x 400 run;
+``--against REV`` about 40 s more per repeat).
 """
 
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import platform
+import re
 import statistics
+import subprocess
+import sys
+import tempfile
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from importlib.metadata import version
+from pathlib import Path
 
 import numpy as np
+from revisions import extract
 
 from im_drake.design import design_label
 from im_drake.experiment import ExperimentSettings, run_experiment
@@ -226,6 +240,50 @@ def verdict(met: bool) -> str:
     return "met" if met else "MISSED"
 
 
+FULL_EPISODE_LINE = re.compile(
+    r"wall (\d+) ms mean, (\d+) ms min, CPU (\d+) ms mean; simulated ([0-9.]+) s"
+)
+"""The full-episode line every revision of this script prints (its figures in ms, ms, ms, s)."""
+
+
+def full_episode_in_child(tree: Path, episodes: int) -> tuple[float, float]:
+    """(CPU ms per full episode, simulated s per episode) by the copy of this script in ``tree``,
+    run in a child process importing ``tree``'s code (one trial per primitive)."""
+    command = [sys.executable, str(tree / "benchmarks" / "bench_drake.py")]
+    command += ["--trials", "1", "--episodes", str(episodes)]
+    environment = {**os.environ, "PYTHONPATH": str(tree)}
+    output = subprocess.run(
+        command, env=environment, cwd=tree, capture_output=True, text=True, check=True
+    ).stdout
+    match = FULL_EPISODE_LINE.search(output)
+    if match is None:
+        raise RuntimeError(f"no full-episode line in the output of {tree}'s bench_drake.py")
+    return float(match.group(3)), float(match.group(4))
+
+
+def compare_with(revision: str, episodes: int, repeats: int) -> None:
+    """The full episode of ``revision``'s code beside this worktree's, alternating, best of
+    ``repeats`` each."""
+    here = Path(__file__).resolve().parent.parent
+    with tempfile.TemporaryDirectory() as scratch:
+        before_tree = extract(revision, Path(scratch))
+        best = {revision: math.inf, "this worktree": math.inf}
+        simulated = {}
+        for _ in range(repeats):
+            for name, tree in ((revision, before_tree), ("this worktree", here)):
+                cpu, simulated[name] = full_episode_in_child(tree, episodes)
+                best[name] = min(best[name], cpu)
+    print(
+        f"\nfull episode, {revision} beside this worktree ({episodes} episodes a measurement, "
+        f"best of {repeats}, alternating; load average {os.getloadavg()[0]:.2f} at the end):"
+    )
+    for name, cpu in best.items():
+        factor = 1e3 * simulated[name] / cpu
+        print(f"  {name:<16s} CPU {cpu:4.0f} ms per episode, real-time factor {factor:5.1f}x")
+    ratio = best[revision] / best["this worktree"]
+    print(f"  speed of this worktree relative to {revision}: {ratio:.2f}x")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument(
@@ -233,6 +291,12 @@ def main() -> None:
     )
     parser.add_argument("--trials", type=int, default=8, help="episodes per primitive (8)")
     parser.add_argument("--episodes", type=int, default=20, help="full-task episodes (20)")
+    parser.add_argument(
+        "--against", metavar="REV", help="also time git revision REV's full episode beside this"
+    )
+    parser.add_argument(
+        "--repeats", type=int, default=3, help="measurements per code with --against (3)"
+    )
     arguments = parser.parse_args()
 
     load = os.getloadavg()[0]
@@ -319,6 +383,8 @@ def main() -> None:
             f"{full_episodes / measured:.2f} episodes/s (target <= "
             f"{FULL_TARGET_SECONDS / 60:.0f} min: {verdict(measured <= FULL_TARGET_SECONDS)})"
         )
+    if arguments.against is not None:
+        compare_with(arguments.against, arguments.episodes, arguments.repeats)
 
 
 if __name__ == "__main__":

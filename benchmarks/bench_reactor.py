@@ -33,13 +33,13 @@ import json
 import os
 import subprocess
 import sys
-import tarfile
 import tempfile
 import time
 import warnings
 from pathlib import Path
 
 import numpy as np
+from revisions import extract
 
 from im_drake.machine_file import load_machine
 from systems.reactor.environment import ReactorEnvironment
@@ -105,20 +105,6 @@ def measure_in_child(tree: Path, label: str, episodes: int) -> tuple[float, floa
     output = subprocess.run(command, env=environment, capture_output=True, text=True, check=True)
     wall, cpu = json.loads(output.stdout.splitlines()[-1])
     return wall, cpu
-
-
-def extract(revision: str, into: Path) -> Path:
-    """The tree of git revision ``revision`` of this repository, extracted under ``into``."""
-    repository = Path(__file__).resolve().parent.parent
-    archive = into / "tree.tar"
-    with archive.open("wb") as stream:
-        subprocess.run(
-            ["git", "-C", str(repository), "archive", revision], stdout=stream, check=True
-        )
-    tree = into / "tree"
-    with tarfile.open(archive) as tar:
-        tar.extractall(tree, filter="data")
-    return tree
 
 
 def verdict(rates: dict[str, float]) -> str:
