@@ -1,5 +1,6 @@
-"""Machine files of hostile size, generated: the grammars the size limits are tested and
-benchmarked on (``tests/im_drake/test_hostile_input.py``, ``benchmarks/bench_size.py``).
+"""Machine files of hostile size, generated: the grammars the size limits are tested on (the
+machine file's, the design's and the contexts' tests) and benchmarked on
+(``benchmarks/bench_size.py``).
 
 Each function returns the TOML text of a valid machine file with one environment state.
 """

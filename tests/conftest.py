@@ -1,5 +1,5 @@
-"""What every test folder shares: Drake tests left out once when pydrake is absent, and a headless
-system Chromium driven by Playwright, offline.
+"""What every test folder shares: the shipped machines as fixtures, Drake tests left out once when
+pydrake is absent, and a headless system Chromium driven by Playwright, offline.
 
 A test file that needs Drake says so with a module-level ``pytestmark = pytest.mark.drake`` (all of
 ``tests/systems``, and the analysis tests of the Drake scenario). Without pydrake those files are
@@ -23,6 +23,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from im_drake.machine import Machine
+from im_drake.machine_file import load_machine
+
 CHROMIUM = Path("/usr/bin/chromium")
 CHROMIUM_ARGUMENTS = ["--no-sandbox", "--use-gl=swiftshader", "--enable-unsafe-swiftshader"]
 """Root in a container needs no sandbox; WebGL runs on the software rasteriser (no GPU)."""
@@ -30,6 +33,19 @@ CHROMIUM_ARGUMENTS = ["--no-sandbox", "--use-gl=swiftshader", "--enable-unsafe-s
 
 HAVE_DRAKE = importlib.util.find_spec("pydrake") is not None
 _left_out: list[Path] = []
+
+
+@pytest.fixture(scope="module")
+def grab_strut() -> Machine:
+    """The paper's Grab-Strut machine (Table 1)."""
+    return load_machine()
+
+
+@pytest.fixture(scope="module")
+def drake_table() -> Machine:
+    """Grab-Strut with contexts (e2 and e5 keyed by the pose source: the prior, or stereo M0/M1)
+    and the Drake Monte Carlo's reliabilities per pose source."""
+    return load_machine("grab-strut-drake-table")
 
 
 def marked_drake(path: Path) -> bool:

@@ -33,9 +33,10 @@ class IntegratorParameters:
 
     The accuracy is what the instantaneous wrist-sensor reading needs (the PAC feeds it back):
     from 2e-3 on, the reading at rest leaves the contact force by more than the 0.01 N that
-    ``tests/test_grasp.py`` allows, although the mean forces hardly move. Longer steps than
-    ``max_step`` save almost nothing: a grasp's steps are bounded by the stiffness of the PAC's
-    admittance and of the contact, and at this accuracy a move's steps are as well.
+    ``tests/systems/grab_strut/test_station.py`` allows, although the mean forces hardly move.
+    Longer steps than ``max_step`` save almost nothing: a grasp's steps are bounded by the
+    stiffness of the PAC's admittance and of the contact, and at this accuracy a move's steps are
+    as well.
     """
 
     accuracy: float = 1e-3

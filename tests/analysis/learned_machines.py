@@ -167,37 +167,3 @@ def assert_front_consistent(
         1 - r + machine.rho * c for c, r in zip(front.cost, front.reliability, strict=True)
     )
     assert vertex_best == pytest.approx(optimum.objective, abs=1e-9)
-
-
-def summary_of(machine: Machine, sets: dict[str, Learned]) -> dict:
-    """A summary.json as `learn` writes it: decisions labelled ``e2``, ``e2 [key]`` (context
-    keying) or ``e2 @ <task>`` (task keying)."""
-    final = {}
-    for name, learned in sets.items():
-        rows = [
-            {
-                "level": "organization",
-                "decision": p.lhs,
-                "alternative": str(p),
-                "probability": learned.productions.get(str(p), 1.0),
-            }
-            for p in machine.grammar.productions
-        ]
-        for (event, key, algorithm), probability in learned.algorithms.items():
-            label = (
-                event
-                if not key
-                else f"{event} @ {key}"
-                if learned.keying == "task"
-                else (f"{event} [{key}]")
-            )
-            rows.append(
-                {
-                    "level": "coordination",
-                    "decision": label,
-                    "alternative": algorithm,
-                    "probability": probability,
-                }
-            )
-        final[name] = rows
-    return {"machine": {"name": machine.name}, "final": final}

@@ -1,11 +1,10 @@
-"""The agreement table's flags."""
+"""The agreement table (analysis.agreement): its flags and learned columns, Holm's correction, how
+often a correct model is flagged and an injected error is found, the bound's and the chi-square's
+rules."""
 
 from __future__ import annotations
 
-import csv
-import json
 import math
-import os
 
 import numpy as np
 import pytest
@@ -46,106 +45,6 @@ def test_missing_model_and_bad_values_are_errors() -> None:
         agreement_rows({}, {("e1", "PI", "on", ""): Proportion(1, 2)})
     with pytest.raises(ValueError, match="outside"):
         ModelPrediction(point=1.2, bound=0.5, method="x")
-
-
-@pytest.mark.drake
-def test_analyze_writes_the_table_the_optima_and_the_storm_models(
-    tmp_path, capsys, monkeypatch
-) -> None:
-    pytest.importorskip("pydrake")
-    import stormpy
-
-    from im_drake.cli import main
-
-    out = tmp_path / "analyze"
-    argv = ["analyze", "--episodes", "2", "--workers", "2", "--out", str(out), "--no-progress"]
-    argv += ["--cache", str(tmp_path / "monte-carlo.npz")]
-    assert main(argv) == 0
-    stdout = capsys.readouterr().out
-    assert "rows agree; the bound holds in" in stdout
-    names = sorted(p.name for p in out.iterdir())
-    assert names == [
-        "agreement.csv",
-        "agreement.md",
-        "grab-strut-drake-lights-off.prism",
-        "grab-strut-drake-lights-on.prism",
-        "optimum.json",
-    ]
-    with (out / "agreement.csv").open() as handle:
-        assert len(list(csv.DictReader(handle))) == 42
-    optimum = json.loads((out / "optimum.json").read_text())
-    for state in ("lights-on", "lights-off"):
-        storm, enumerated = optimum["storm_monte_carlo"][state], optimum["monte_carlo"][state]
-        assert storm["J"] == pytest.approx(enumerated["J"], abs=1e-9)
-        assert "model" in optimum and state in optimum["model"]
-        text = (out / f"grab-strut-drake-{state}.prism").read_text()
-        assert "R_e2_MSD4_prior" in text and text.startswith("// MDP")
-        stormpy.parse_prism_program(str(out / f"grab-strut-drake-{state}.prism"))
-
-    # Run again (from the cache) and killed while its files move in: the earlier optimum.json,
-    # the mark of a finished run, is gone before any new file lands beside it.
-    moves: list[str] = []
-    replace = os.replace
-
-    def killed_at_the_second_move(source, target) -> None:
-        moves.append(str(target))
-        if len(moves) == 2:
-            raise KeyboardInterrupt
-        replace(source, target)
-
-    monkeypatch.setattr(os, "replace", killed_at_the_second_move)
-    assert main(argv) != 0
-    assert len(moves) == 2 and not (out / "optimum.json").exists()
-
-
-@pytest.mark.drake
-def test_analyze_reads_its_monte_carlo_from_a_cache_and_refuses_a_foreign_one(
-    tmp_path, capsys, monkeypatch
-) -> None:
-    pytest.importorskip("pydrake")
-    from analysis.grab_strut import analyze as grab_strut_analyze
-    from analysis.grab_strut import reliability as grab_strut
-    from im_drake.cli import main
-    from systems.grab_strut.primitives import all_cases
-    from systems.grab_strut.scenario import GrabStrutScenario
-
-    cases = all_cases()
-    keys = [grab_strut.case_key(case) for case in cases]
-    models = {key: ModelPrediction(0.5, 0.4, "synthetic") for key in keys}
-    monkeypatch.setattr(grab_strut_analyze, "model_predictions", lambda cases, scenario: models)
-
-    def measured_again(*args, **kwargs):
-        raise AssertionError("work done that the cache (or its refusal) should have saved")
-
-    monkeypatch.setattr(grab_strut, "monte_carlo", measured_again)
-    cache = tmp_path / "monte-carlo.json"
-    fingerprint = {
-        "cases": [list(key) for key in keys],
-        "trials": 7,
-        "seed": 0,
-        "scenario": repr(GrabStrutScenario()),
-    }
-    proportions = [
-        {"successes": i % 8, "trials": 7, "mean_error": None, "faults": 0}
-        for i in range(len(cases))
-    ]
-    cache.write_text(json.dumps({"fingerprint": fingerprint, "proportions": proportions}))
-    out = tmp_path / "analyze"
-    argv = ["analyze", "--episodes", "7", "--cache", str(cache), "--no-progress"]
-    assert main([*argv, "--out", str(out)]) == 0
-    with (out / "agreement.csv").open() as handle:
-        successes = [int(row["mc_successes"]) for row in csv.DictReader(handle)]
-    assert successes == [i % 8 for i in range(len(cases))]
-    capsys.readouterr()
-    cache.write_text("[]")
-    # refused before work:
-    monkeypatch.setattr(grab_strut_analyze, "model_predictions", measured_again)
-    other = tmp_path / "other"
-    assert main([*argv, "--out", str(other)]) == 2
-    err = capsys.readouterr().err
-    assert err.startswith("im-drake: error:") and err.count("\n") == 1
-    assert f"{cache}: not a Monte Carlo cache of im-drake" in err
-    assert not other.exists()
 
 
 def test_holm_matches_a_hand_computed_example() -> None:

@@ -1,5 +1,5 @@
-"""Generic probability bounds: the SDP against the classical inequalities, Imhof against closed
-forms and Monte Carlo, and the ordering bound <= Gaussian value <= bracket."""
+"""Generic probability bounds (analysis.bounds): the SDP against the classical inequalities, Imhof
+against closed forms and Monte Carlo, and the ordering bound <= Gaussian value <= bracket."""
 
 from __future__ import annotations
 

@@ -1,4 +1,5 @@
-"""The plug-in commands: every help page, and ``primitive`` end to end."""
+"""The plug-in commands (analysis.cli): every one registered, every help page, and no command
+function over sixty lines."""
 
 from __future__ import annotations
 
@@ -29,33 +30,6 @@ def test_help_pages_print_percent_signs_as_written(command: str, capsys) -> None
     assert "%%" not in text
     if command in ("primitive", "analyze"):
         assert "95% Wilson interval" in " ".join(text.split())
-
-
-@pytest.mark.drake
-def test_primitive_prints_the_reliability_with_its_interval(capsys) -> None:
-    pytest.importorskip("pydrake")
-    code = main(["primitive", "e4", "Paul", "--episodes", "3", "--no-progress"])
-    out = capsys.readouterr().out
-    assert code == 0
-    first = out.splitlines()[0]
-    assert first.startswith("e4 Paul (lights-on): R = ")
-    assert "95% Wilson [" in first and "/3 episodes)" in first
-
-
-@pytest.mark.parametrize(
-    ("arguments", "message"),
-    [
-        (["e1", "PI", "--pose-source", "M0"], "--pose-source applies to grasps (e2, e5), not e1"),
-        (["e1", "PI", "--state", "dusk"], "--state: unknown lights state 'dusk'"),
-        (["e2", "MSD4", "--pose-source", "M9"], "--pose-source: unknown pose source 'M9' (prior"),
-    ],
-)
-def test_primitive_rejects_bad_input_in_one_line(arguments: list[str], message: str, capsys):
-    pytest.importorskip("pydrake")
-    code = main(["primitive", *arguments, "--episodes", "1", "--no-progress"])
-    err = capsys.readouterr().err
-    assert code == 2
-    assert message in err and err.startswith("im-drake: error:") and err.count("\n") == 1
 
 
 COMMAND_MODULES = (

@@ -1,4 +1,5 @@
-"""Learned argmin against the off-line optimum, run by run."""
+"""Convergence (analysis.convergence): the learned argmin against the off-line optimum, run by
+run."""
 
 from __future__ import annotations
 

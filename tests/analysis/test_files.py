@@ -1,4 +1,4 @@
-"""Cache files are written whole or not at all."""
+"""Writing files (analysis.files): cache files are written whole or not at all."""
 
 from __future__ import annotations
 

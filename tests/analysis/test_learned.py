@@ -19,12 +19,8 @@ from analysis.model_checking import (
 )
 from im_drake.machine import Machine
 from systems.grab_strut.primitive_specs import LIGHTS_OFF, LIGHTS_ON
-from tests.analysis.learned_machines import (
-    context_learned,
-    mixed_learned,
-    summary_of,
-    task_learned,
-)
+from tests.analysis.learned_machines import context_learned, mixed_learned, task_learned
+from tests.summaries import summary_of
 
 pytestmark = pytest.mark.drake
 

@@ -1,4 +1,4 @@
-"""The report notebooks run end to end at small sizes."""
+"""The report notebooks (notebooks/, run by analysis.report) run end to end at small sizes."""
 
 from __future__ import annotations
 

@@ -1,4 +1,5 @@
-"""results.md and the HTML report, from a notebook built here (no kernel)."""
+"""The report (analysis.report): results.md and the HTML report, from a notebook built here (no
+kernel)."""
 
 from __future__ import annotations
 

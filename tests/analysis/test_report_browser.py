@@ -1,4 +1,4 @@
-"""The HTML report as a reader sees it: opened offline in headless Chromium."""
+"""The HTML report (analysis.report) as a reader sees it: opened offline in headless Chromium."""
 
 from __future__ import annotations
 

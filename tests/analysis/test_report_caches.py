@@ -1,4 +1,5 @@
-"""The report notebooks keep their Drake runs (Monte Carlo, learning) in cache files."""
+"""The report notebooks' Drake runs in cache files: the Monte Carlo
+(analysis.grab_strut.reliability) and the learning runs (analysis.grab_strut.drake_learning)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""``im-drake verify`` end to end (analysis.cli)."""
+"""``im-drake verify`` (analysis.verify, registered by analysis.cli) end to end."""
 
 from __future__ import annotations
 
@@ -15,7 +15,8 @@ from im_drake.cli import main
 from im_drake.design import optimal_design
 from im_drake.learned import Learned
 from im_drake.machine_file import load_machine
-from tests.analysis.learned_machines import context_learned, learned_by_enumeration, summary_of
+from tests.analysis.learned_machines import context_learned, learned_by_enumeration
+from tests.summaries import summary_of
 
 REPO = Path(__file__).resolve().parents[1]
 

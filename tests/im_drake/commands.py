@@ -1,9 +1,14 @@
 """Helpers of the tests that run ``im-drake`` in this process and check what it prints: a small
 machine file made from a template, a ``learn`` command line on it, the command's exit status and
-output, and the check of a one-line error."""
+output, the check of a one-line error; a strict JSON reader and a deadline for a block that could
+hang."""
 
 from __future__ import annotations
 
+import contextlib
+import json
+import signal
+from collections.abc import Iterator
 from pathlib import Path
 
 from im_drake.cli import main
@@ -64,3 +69,28 @@ def learn(path: Path, out: Path, *options: str) -> list[str]:
     """A short ``learn`` command line on the machine file ``path``."""
     return ["learn", str(path), "--runs", "2", "--iterations", "4", "--no-progress",
             "--out", str(out), *options]  # fmt: skip
+
+
+def strict_loads(text: str) -> object:
+    """``json.loads`` refusing NaN and the infinities, which strict JSON has not."""
+
+    def refuse(constant: str) -> None:
+        raise AssertionError(f"not strict JSON: {constant}")
+
+    return json.loads(text, parse_constant=refuse)
+
+
+@contextlib.contextmanager
+def deadline(seconds: int) -> Iterator[None]:
+    """Fail (instead of hanging the suite) when the block takes longer than ``seconds``."""
+
+    def expire(signum: int, frame: object) -> None:
+        raise AssertionError(f"still running after {seconds} s")
+
+    previous = signal.signal(signal.SIGALRM, expire)
+    signal.alarm(seconds)
+    try:
+        yield
+    finally:
+        signal.alarm(0)
+        signal.signal(signal.SIGALRM, previous)

@@ -31,7 +31,8 @@ from im_drake.checkpoint import (
 from im_drake.cli import main
 from im_drake.execution import Backend, Interrupted, Terminated, tick
 from im_drake.experiment import ExperimentSettings, run_experiment
-from im_drake.machine_file import load_machine
+from im_drake.machine_file import load_machine, parse_machine
+from tests.im_drake.commands import assert_one_line_error, learn, run
 from tests.im_drake.workloads import (
     LEARN,
     ROOT,
@@ -87,6 +88,52 @@ def test_an_unreadable_fingerprint_is_another_run(tmp_path: Path) -> None:
     assert folder.exists()
     assert Checkpoint(folder, discard_stale=True).open({"seed": 1}, 1) == {}
     assert not folder.exists()  # a cache's stale checkpoint is removed
+
+
+def test_the_fingerprint_is_read_as_utf8_whatever_the_locale(tmp_path: Path) -> None:
+    """A fingerprint.json in UTF-8 with a non-ASCII text (as another writer than json's default
+    may leave it) is the same run under an ASCII locale too: it is resumed, not refused."""
+    folder = tmp_path / ".checkpoint"
+    kept = Checkpoint(folder)
+    kept.open({"place": "café"}, 1)
+    kept.save(0, {"x": np.zeros(1)})
+    text = json.dumps(kept.fingerprint, ensure_ascii=False)
+    (folder / "fingerprint.json").write_bytes(text.encode("utf-8"))
+    resume = (
+        "import sys; from im_drake.checkpoint import Checkpoint; kept = Checkpoint(sys.argv[1]); "
+        "print(sorted(kept.open({'place': 'caf\\u00e9'}, 1)), kept.resumed)"
+    )
+    ascii_locale = {"LC_ALL": "C", "PYTHONUTF8": "0", "PYTHONCOERCECLOCALE": "0"}
+    done = subprocess.run(
+        [sys.executable, "-c", resume, str(folder)],
+        env={**os.environ, "PYTHONPATH": str(ROOT), **ascii_locale},
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert (done.returncode, done.stdout) == (0, "[0] 1\n"), done.stderr
+
+
+def test_the_fingerprint_is_read_with_utf8_named(tmp_path: Path, monkeypatch) -> None:
+    """In this process too: the stored fingerprint is read as UTF-8 by name, not by the locale's
+    default (the child above shows what the locale would do; a mutation-testing run cannot pass
+    its mutant's non-ASCII name to a child under an ASCII locale)."""
+    folder = tmp_path / ".checkpoint"
+    kept = Checkpoint(folder)
+    kept.open({"place": "café"}, 1)
+    kept.save(0, {"x": np.zeros(1)})
+    encodings = []
+    read_text = Path.read_text
+
+    def spy(self: Path, *args, **kwargs) -> str:
+        if self.name == "fingerprint.json":
+            encodings.append(kwargs.get("encoding", args[0] if args else None))
+        return read_text(self, *args, **kwargs)
+
+    monkeypatch.setattr(Path, "read_text", spy)
+    resumed = Checkpoint(folder)
+    assert sorted(resumed.open({"place": "café"}, 1)) == [0]
+    assert encodings == ["utf-8"]
 
 
 def test_kept_units_beyond_the_run_or_refused_by_usable_run_again(tmp_path: Path) -> None:
@@ -211,6 +258,25 @@ def test_run_units_advances_the_bar_by_the_kept_units_weights_and_the_ticks(tmp_
     )
     assert [float(r["x"][0]) for r in records] == [0.0, 10.0, 20.0]
     assert bar.n == 5 + 1 + 3  # unit 1 kept (its weight), units 0 and 2 ticked
+
+
+class _NamingBackend(Backend):
+    """A serial backend that keeps the name each ``map`` was given for its units."""
+
+    def map(self, units, **options):
+        self.names = [*getattr(self, "names", []), options["name"]]
+        return super().map(units, **options)
+
+
+def test_run_units_hands_the_units_name_to_the_backend(tmp_path: Path) -> None:
+    """The backend names the units by it (Dask's keys, the line of a unit lost with its workers):
+    ``unit`` unless the caller names them (``run``, ``chunk``, ``trials``)."""
+    backend = _NamingBackend()
+    units = [(_unit, (i,)) for i in range(2)]
+    run_units(backend, units)
+    run_units(backend, units, name="trials")
+    run_units(backend, units, checkpoint=Checkpoint(tmp_path / "c"), fingerprint={}, name="run")
+    assert backend.names == ["unit", "trials", "run"]
 
 
 def _stop_at_one(index: int) -> dict[str, np.ndarray]:
@@ -608,3 +674,40 @@ def test_primitive_runs_a_kept_batch_of_other_arrays_again(
     assert "resumed: 1 finished unit(s)" in capsys.readouterr().out  # the damaged one ran again
     assert (out / "primitive.json").read_bytes() == (tmp_path / "whole/primitive.json").read_bytes()
     assert not (out / ".checkpoint").exists()
+
+
+DATA = Path(__file__).parent / "data"
+
+
+def test_a_checkpoint_of_another_context_is_refused(tmp_path: Path, capsys, monkeypatch) -> None:
+    """The same machine but for its context (pooled, or its values swapped) is another run: its
+    kept units are not resumed."""
+    text = (DATA / "toy-context.toml").read_text()
+    variants = {
+        "declared": text,
+        "pooled": text.replace(
+            'values = { after-a = ["a"], after-b = ["b"] }',
+            'values = { after-a = ["a"], after-b = ["b"] }\n'
+            'learn = { both = ["after-a", "after-b"] }',
+        ),
+        "swapped": text.replace(
+            'values = { after-a = ["a"], after-b = ["b"] }',
+            'values = { after-a = ["b"], after-b = ["a"] }',
+        ),
+    }
+    machines = {name: parse_machine(variant) for name, variant in variants.items()}
+    assert machines["declared"].events[2].context != machines["pooled"].events[2].context
+    out = tmp_path / "out"
+    path = tmp_path / "m.toml"
+    path.write_text(variants["declared"])
+    with monkeypatch.context() as keep:
+        keep.setattr(Checkpoint, "remove", lambda self: None)
+        code, _, stderr = run(learn(path, out), capsys)
+        assert code == 0, stderr
+    for name in ("pooled", "swapped"):
+        path.write_text(variants[name])
+        code, _, stderr = run(learn(path, out), capsys)
+        assert_one_line_error(code, stderr, "holds the checkpoint of another run", "machine")
+    path.write_text(variants["declared"])
+    code, stdout, stderr = run(learn(path, out), capsys)
+    assert code == 0 and "resumed: 1 finished unit(s)" in stdout, stderr

@@ -15,15 +15,19 @@ import numpy as np
 import pytest
 
 from im_drake.cli import main
-from im_drake.machine_file import default_machine_path
+from im_drake.experiment import ExperimentSettings
+from im_drake.machine_file import (
+    default_machine_path,
+    load_machine,
+)
 from im_drake.results import CSV_COLUMNS
+from tests.im_drake.commands import (
+    assert_one_line_error,
+    learn,
+    machine_text,
+    run,
+)
 from tests.im_drake.workloads import LEARN, ROOT, finish, start, wait_for_units
-
-
-def run(argv: list[str], capsys) -> tuple[int, str, str]:
-    code = main(argv)
-    captured = capsys.readouterr()
-    return code, captured.out, captured.err
 
 
 def test_reproduce_writes_curves_summary_figures_and_the_report(tmp_path: Path, capsys) -> None:
@@ -167,8 +171,7 @@ def test_help_explains_every_option(capsys) -> None:
 def test_the_records_are_sized_before_the_work(tmp_path: Path, capsys, monkeypatch) -> None:
     """A run whose per-iteration records do not fit in the memory available is refused before
     any work, saying how much it needs; the estimate is the records' actual size."""
-    from im_drake.experiment import TABLE_CHUNK_RUNS, ExperimentSettings, _Recorder
-    from im_drake.machine_file import load_machine
+    from im_drake.experiment import TABLE_CHUNK_RUNS, _Recorder
 
     machine = load_machine()
     settings = ExperimentSettings(runs=TABLE_CHUNK_RUNS + 1, iterations=300)
@@ -276,3 +279,79 @@ def test_ctrl_c_during_primitive_with_two_workers_is_one_line() -> None:
     _, stderr = process.communicate(timeout=60)
     assert process.returncode == 130
     assert stderr == "im-drake: interrupted; nothing was written\n"
+
+
+@pytest.mark.parametrize(
+    ("argv", "fragment"),
+    [
+        (["learn", "grab-strut", "--seed", "-1"], "argument --seed: a seed must be >= 0, got -1"),
+        (
+            ["reproduce", "--iterations", "1"],
+            "argument --iterations: reproduce switches the lights",
+        ),
+        (["learn", "grab-strut"], "the following arguments are required: --out"),
+        (["learn", "grab-strut", "--runs", "x"], "argument --runs: expected a whole number"),
+        (["learn", "grab-strut", "--propagation", "x"], "argument --propagation: invalid choice"),
+        (["moon"], "argument COMMAND: invalid choice: 'moon'"),
+        ([], "the following arguments are required: COMMAND"),
+        (["report", "--bogus"], "unrecognized arguments: --bogus"),
+        (["analyze", "--seed", "-3"], "argument --seed: a seed must be >= 0"),
+        (["primitive", "e1"], "the following arguments are required: algorithm"),
+        (["replay", "--seed", "x"], "argument --seed: expected a whole number"),
+    ],
+)
+def test_argument_errors_are_one_line_naming_the_option(
+    capsys, argv: list[str], fragment: str
+) -> None:
+    code, stdout, stderr = run(argv, capsys)
+    assert_one_line_error(code, stderr, fragment)
+    assert "usage:" not in stderr and " learn: error" not in stderr and not stdout
+
+
+def test_switch_at_beyond_iterations_is_an_error(tmp_path: Path, capsys) -> None:
+    argv = learn(Path("grab-strut"), tmp_path / "out", "--switch-at", "4")
+    code, _, stderr = run(argv, capsys)
+    assert_one_line_error(code, stderr, "--switch-at 4 must be below --iterations 4")
+    assert not (tmp_path / "out").exists()
+
+
+UNSAFE = ["\x1b[2J", "\x0b", "\u2028", "\x85", "\u202e", "\x07", "\u200b"]
+"""ESC (clears the screen), VT, LINE SEPARATOR, NEXT LINE, RIGHT-TO-LEFT OVERRIDE, BEL, ZERO WIDTH
+SPACE: characters a terminal acts on, or that hide or reorder text."""
+
+
+def assert_escaped(stderr: str) -> None:
+    assert stderr.count("\n") == 1 and stderr.endswith("\n"), stderr
+    assert all(c.isprintable() for c in stderr[:-1]), ascii(stderr)
+
+
+@pytest.mark.parametrize("unsafe", UNSAFE)
+def test_control_and_format_characters_in_a_key_are_escaped_in_the_error(
+    tmp_path: Path, capsys, unsafe: str
+) -> None:
+    path = tmp_path / "m.toml"
+    name = f"e{unsafe}1"
+    toml_name = "".join(c if c.isprintable() else f"\\u{ord(c):04x}" for c in name)
+    text = machine_text(event=f'"{toml_name}"')
+    path.write_text(text.replace(f'[""{toml_name}""]', f'["{toml_name}"]'))
+    code, _, stderr = run(learn(path, tmp_path / "out"), capsys)
+    assert code == 2 and stderr.startswith("im-drake: error: "), stderr
+    assert_escaped(stderr)
+    assert ascii(unsafe)[1:-1].lower() in stderr.lower()  # shown as its escape
+    assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize("unsafe", UNSAFE)
+def test_control_and_format_characters_in_a_path_are_escaped_in_the_error(
+    tmp_path: Path, capsys, unsafe: str
+) -> None:
+    path = tmp_path / f"m{unsafe}.toml"
+    path.write_text("not = [toml")
+    code, _, stderr = run(learn(path, tmp_path / "out"), capsys)
+    assert code == 2 and "not valid TOML" in stderr, stderr
+    assert_escaped(stderr)
+    code, _, stderr = run(
+        ["learn", "grab-strut", "--state", f"x{unsafe}", "--out", str(path)], capsys
+    )
+    assert code == 2 and "--state" in stderr, stderr
+    assert_escaped(stderr)

@@ -5,13 +5,14 @@ from __future__ import annotations
 
 import csv
 import json
+import math
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 from im_drake.cli import main
-from im_drake.compare import CSV_COLUMNS, CompareSettings, compare
+from im_drake.compare import CSV_COLUMNS, CompareSettings, _mean_se, compare, wilson
 from im_drake.design import enumerate_designs
 from im_drake.environment import TableEnvironment
 from im_drake.machine import MachineError
@@ -313,3 +314,27 @@ def test_a_robust_prior_recovers_from_a_wrong_model_and_a_blind_one_does_not(
         results[trust] = compare(machine, settings).curves[0].within[-1].mean()
     assert results["0.7"] >= 0.45
     assert results["1.0"] <= 0.05
+
+
+def test_wilson_intervals_are_the_textbook_values() -> None:
+    """Wilson score intervals at 95% (z = 1.959964), from the formula (p + z^2/2n -/+
+    z sqrt(p(1-p)/n + z^2/4n^2)) / (1 + z^2/n): 7/10 -> (0.396778, 0.892209), 0/10 ->
+    (0, 0.277533), 10/10 -> (0.722467, 1), 50/100 -> (0.403832, 0.596168)."""
+    low, high = wilson(np.array([7, 0, 10]), 10)
+    np.testing.assert_allclose(low, [0.396778, 0.0, 0.722467], atol=1e-6)
+    np.testing.assert_allclose(high, [0.892209, 0.277533, 1.0], atol=1e-6)
+    low, high = wilson(np.array([50]), 100)
+    np.testing.assert_allclose([low[0], high[0]], [0.403832, 0.596168], atol=1e-6)
+    low, high = wilson(np.array([7]), 10, confidence=0.5)
+    z = 0.6744897501960817
+    centre = (0.7 + z**2 / 20) / (1 + z**2 / 10)
+    half = z * math.sqrt(0.7 * 0.3 / 10 + z**2 / 400) / (1 + z**2 / 10)
+    np.testing.assert_allclose([low[0], high[0]], [centre - half, centre + half], atol=1e-9)
+
+
+def test_standard_errors_are_the_sample_deviation_over_root_n() -> None:
+    mean, se = _mean_se(np.array([[1.0, 2.0, 3.0, 4.0], [5.0, 5.0, 5.0, 5.0]]))
+    np.testing.assert_allclose(mean, [2.5, 5.0])
+    np.testing.assert_allclose(se, [math.sqrt(5.0 / 3.0) / 2.0, 0.0])  # s = sqrt(5/3), n = 4
+    _, single = _mean_se(np.array([[3.0]]))
+    assert np.isnan(single).all()

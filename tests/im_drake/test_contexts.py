@@ -13,7 +13,13 @@ import pytest
 from im_drake.design import conditional_reliabilities, enumerate_designs, optimal_design
 from im_drake.hierarchy import Hierarchy
 from im_drake.machine import MachineError
-from im_drake.machine_file import load_machine, parse_machine, shipped_machine_path
+from im_drake.machine_file import (
+    load_machine,
+    parse_machine,
+    shipped_machine_path,
+)
+from im_drake.synthetic import long_task
+from tests.im_drake.commands import deadline, learn, run
 
 TOY = (Path(__file__).parent / "data" / "toy-context.toml").read_text()
 """A machine where pooling a grasp's statistics over its contexts misleads (see the file)."""
@@ -260,3 +266,14 @@ def test_the_context_arrays_give_each_occurrence_the_value_of_its_last_source() 
                     )
                     found = values[row[events[d, position]], source_event, slot]
                     assert event.context_values[found] == expected[position]
+
+
+def test_a_long_task_with_a_context_loads_and_learns_without_hanging(
+    tmp_path: Path, capsys
+) -> None:
+    path = tmp_path / "long.toml"
+    path.write_text(long_task(20_000))
+    with deadline(60):  # quadratic: minutes; cubic: hours
+        code, stdout, stderr = run(learn(path, tmp_path / "out"), capsys)
+    assert code == 0, stderr
+    assert "learned  J=" in stdout

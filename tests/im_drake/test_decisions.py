@@ -110,17 +110,21 @@ def test_the_engine_decides_as_the_reference_on_random_machines_with_contexts(
 
 
 def test_the_random_machines_have_deciding_positions() -> None:
-    """The strategy does produce machines whose sources decide (so the test above tests rows)."""
+    """The strategy does produce machines whose sources decide (so the test above tests rows).
+
+    Which machines a derandomised Hypothesis draws depends on the project's modules imported so
+    far (it mixes their literal constants into its draws), hence on the tests run before: of 60
+    draws, 4 to 22 decided by test order; of 200, 42 whatever was imported (measured)."""
     found = 0
 
-    @settings(max_examples=60, deadline=None, database=None, derandomize=True)
+    @settings(max_examples=200, deadline=None, database=None, derandomize=True)
     @given(machine=context_machines())
     def count(machine: Machine) -> None:
         nonlocal found
         found += bool(Hierarchy(machine, "value").decides.any())
 
     count()
-    assert found >= 5
+    assert found >= 10
 
 
 @settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from pathlib import Path
 from unittest.mock import patch
 
 import pytest
@@ -10,26 +11,26 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from im_drake.design import (
+    ENUMERATION_LIMIT,
     Design,
     compare_with_optimum,
+    conditional_reliabilities,
     design_count,
     enumerate_designs,
     evaluate_design,
     optimal_design,
     optimal_designs,
     reliabilities_in_state,
+    resolve_task,
     table_reliability,
 )
 from im_drake.machine import Machine, MachineError
-from im_drake.machine_file import load_machine, machine_from_dict
+from im_drake.machine_file import load_machine, machine_from_dict, parse_machine
+from im_drake.synthetic import chain_of_choices, wide_task
+from tests.im_drake.commands import learn, run
 from tests.strategies import machines
 
 LIGHTS_ON, LIGHTS_OFF = 0, 1
-
-
-@pytest.fixture(scope="module")
-def grab_strut() -> Machine:
-    return load_machine()
 
 
 # ---------------------------------------------------------------------------------------------
@@ -174,6 +175,89 @@ def test_source_errors_name_what_is_missing(grab_strut: Machine) -> None:
     with pytest.raises(MachineError, match="events.a.algorithms.X"):
         optimal_design(bare, 0)
     assert optimal_design(bare, 0, {("a", "X", 0): 0.5}).objective == pytest.approx(0.6)
+
+
+def test_a_source_is_used_for_every_state(grab_strut: Machine) -> None:
+    """optimal_designs looks each state up in the source given (the flipped table swaps them)."""
+    table = table_reliability(grab_strut)
+    flipped = {(e, a, s): table[(e, a, 1 - s)] for e, a, s in table}
+    optima = optimal_designs(grab_strut, flipped)
+    assert [d.label for d in optima.values()] == [
+        optimal_design(grab_strut, state).label for state in (LIGHTS_OFF, LIGHTS_ON)
+    ]
+
+
+def test_the_table_keys_an_event_with_a_context_by_its_value() -> None:
+    machine = load_machine("grab-strut-drake-table")
+    table = table_reliability(machine)
+    assert table[("e2", "MSD4", LIGHTS_ON, "prior")] == 0.36
+    assert table[("e2", "MSD4", LIGHTS_ON, "M0")] == 0.94
+    assert table[("e1", "PD", LIGHTS_OFF)] == 0.88
+    assert ("e2", "MSD4", LIGHTS_ON) not in table and ("e1", "PD", LIGHTS_OFF, "") not in table
+    for state in (LIGHTS_ON, LIGHTS_OFF):
+        assert conditional_reliabilities(machine, state, table) == conditional_reliabilities(
+            machine, state
+        )
+
+
+def test_a_callable_source_gets_the_state_and_the_context_value_of_contextual_events() -> None:
+    machine = load_machine("grab-strut-drake-table")
+    table = table_reliability(machine)
+    calls: set[tuple[str, int, tuple[str, ...]]] = set()
+
+    def source(event_id: str, algorithm: str, state: int, *context: str) -> float:
+        calls.add((event_id, state, context))
+        return table[(event_id, algorithm, state, *context)]
+
+    for state in (LIGHTS_ON, LIGHTS_OFF):
+        assert conditional_reliabilities(machine, state, source) == conditional_reliabilities(
+            machine, state
+        )
+    assert ("e1", LIGHTS_OFF, ()) in calls and ("e2", LIGHTS_ON, ("M1",)) in calls
+    assert {e for e, _, context in calls if context} == {"e2", "e5"}
+
+
+def test_reliabilities_in_state_drop_the_context_only_where_none_matters(
+    grab_strut: Machine,
+) -> None:
+    expected = {(e, a): r for (e, a, _), r in conditional_reliabilities(grab_strut, 1).items()}
+    assert reliabilities_in_state(grab_strut, LIGHTS_OFF) == expected
+    assert expected[("e2", "MSD1")] == 0.95 and len(expected) == 11
+    with pytest.raises(
+        ValueError,
+        match=r"event 'e2', algorithm 'MSD1' depends on its context \(value 'M0'\): use "
+        "conditional_reliabilities",
+    ):
+        reliabilities_in_state(load_machine("grab-strut-drake-table"), LIGHTS_ON)
+
+
+def test_a_task_string_with_two_derivations_is_refused() -> None:
+    def event(reliability: float) -> dict:
+        return {"algorithms": {"X": {"cost": 0.1, "reliability": reliability}}}
+
+    def production(lhs: str, *rhs: str) -> dict:
+        return {"lhs": lhs, "rhs": list(rhs), "p": 0.5 if lhs == "S" else 1.0}
+
+    machine = machine_from_dict(
+        {
+            "machine": {"name": "twice", "rho": 1.0},
+            "events": {"a": event(0.9), "b": event(0.8)},
+            "grammar": {
+                "start": "S",
+                "productions": [
+                    production("S", "a", "T"),
+                    production("S", "a", "U"),
+                    production("T", "b"),
+                    production("U", "b"),
+                ],
+            },
+        }
+    )
+    with pytest.raises(ValueError, match=r"'a b' has several derivations \(productions \(0, 2\); "):
+        resolve_task(machine, "a b")
+    second = machine.grammar.tasks()[1]
+    assert resolve_task(machine, second) is second
+    assert evaluate_design(machine, 0, second, ["X", "X"]).task.productions == (1, 3)
 
 
 def test_evaluate_design_by_mapping_or_sequence(grab_strut: Machine) -> None:
@@ -414,3 +498,83 @@ def test_the_occurrence_optimum_with_large_costs_is_the_enumerations() -> None:
     best = optimal_design(dear, 0, per="occurrence")
     assert best.label == enumerate_designs(dear, 0, per="occurrence")[0].label == "a(cheap) b"
     assert best.objective == pytest.approx(1.0 - 0.5 * 0.9 + 2.0 * 3.0, abs=1e-12)
+
+
+def test_twenty_events_of_four_algorithms_find_their_optimum_without_listing(
+    tmp_path: Path, capsys
+) -> None:
+    machine = parse_machine(wide_task(20, 4))
+    assert design_count(machine) == 4**20 > ENUMERATION_LIMIT
+    with pytest.raises(ValueError, match=r"has 1099511627776 designs, more than the 50000"):
+        enumerate_designs(machine, 0)
+    best = optimal_design(machine, 0)
+    # the events are alike, and here the best design gives all of them one algorithm
+    assert best.objective == pytest.approx(
+        min(1 - (0.99 - 0.9 * j / 4) ** 20 + 20 * 0.01 * j for j in range(4))
+    )
+    path = tmp_path / "wide.toml"
+    path.write_text(wide_task(20, 4))
+    code, stdout, _ = run(learn(path, tmp_path / "out"), capsys)
+    assert code == 0 and f"J={best.objective:.3f}" in stdout
+
+
+def test_the_front_search_equals_the_enumeration_with_and_without_contexts(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    import im_drake.design as design
+
+    machines = [
+        load_machine(),
+        load_machine("grab-strut-drake-table"),
+        parse_machine(wide_task(3, 3)),
+    ]
+    expected = {
+        (m.name, s, per): design.enumerate_designs(m, s, per=per)[0]
+        for m in machines
+        for s in range(len(m.states))
+        for per in ("event", "occurrence")
+    }
+    monkeypatch.setattr(design, "ENUMERATION_LIMIT", 0)
+    for (name, state, per), optimum in expected.items():
+        machine = next(m for m in machines if m.name == name)
+        found = design.optimal_design(machine, state, per=per)
+        assert found.objective == pytest.approx(optimum.objective, abs=1e-12)
+        assert found.label == optimum.label
+
+
+def test_ten_thousand_algorithms_on_one_event(tmp_path: Path, capsys) -> None:
+    path = tmp_path / "many.toml"
+    path.write_text(wide_task(1, 10_000))
+    machine = parse_machine(path.read_text())
+    assert optimal_design(machine, 0).label == "e0(A0)"
+    argv = ["learn", str(path), "--runs", "5", "--iterations", "20", "--no-progress"]
+    code, stdout, _ = run(argv + ["--out", str(tmp_path / "out")], capsys)
+    assert code == 0 and "e0(A0)" in stdout
+
+
+def test_the_search_over_many_tasks_visits_only_those_whose_bound_can_win(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    import im_drake.design as design
+
+    # a0 gets a second algorithm, cheaper and less reliable: the 256 tasks through a0 have no
+    # algorithm both most reliable and cheapest there, so they need the programme, but only
+    # those whose lower bound of J is below the best J found are searched
+    text = chain_of_choices(9).replace(
+        "[events.a0.algorithms.X]", "[events.a0.algorithms.W]\ncost = 0.0\nreliability = [0.5]\n"
+        "[events.a0.algorithms.X]"
+    )  # fmt: skip
+    machine = parse_machine(text)
+    expected = design.enumerate_designs(machine, 0, per="occurrence")[0]
+    searched = []
+    search = design._best_in_task
+    monkeypatch.setattr(design, "ENUMERATION_LIMIT", 0)
+    monkeypatch.setattr(
+        design,
+        "_best_in_task",
+        lambda m, task, *rest: searched.append(task) or search(m, task, *rest),
+    )
+    found = design.optimal_design(machine, 0, per="occurrence")
+    assert found.objective == pytest.approx(expected.objective, abs=1e-12)
+    assert found.task == expected.task
+    assert 0 < len(searched) < len(machine.grammar.tasks()) // 2

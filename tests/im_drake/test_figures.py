@@ -6,13 +6,18 @@ import matplotlib
 
 matplotlib.use("Agg")
 
+import csv
+from pathlib import Path
+
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
 from im_drake.experiment import ExperimentSettings, Schedule, run_experiment  # noqa: E402
-from im_drake.figures import learned_decisions, plot_curves, save_figures  # noqa: E402
-from im_drake.machine_file import load_machine
+from im_drake.figures import figure_file_names, learned_decisions, plot_curves, save_figures  # noqa: E402
+from im_drake.machine_file import load_machine, parse_machine
+from im_drake.synthetic import wide_task
+from tests.im_drake.commands import assert_one_line_error, learn, machine_text, run
 
 
 @pytest.fixture(scope="module")
@@ -54,3 +59,79 @@ def test_one_png_per_automata_set(result, tmp_path) -> None:
     for path in paths:
         assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert plt.get_fignums() == []  # every figure closed
+
+
+def test_state_names_unsafe_in_file_names_give_distinct_safe_figures(
+    tmp_path: Path, capsys
+) -> None:
+    assert figure_file_names(["lights-on", "lights-off"]) == [
+        "curves-lights-on.png",
+        "curves-lights-off.png",
+    ]
+    assert figure_file_names(["A", "a"]) == ["curves-0-A.png", "curves-1-a.png"]
+    assert figure_file_names(["..", "ok"]) == ["curves-0-state.png", "curves-1-ok.png"]
+    path = tmp_path / "slash.toml"
+    path.write_text(machine_text(states='["a/b", "a_b", "../up"]', reliability="[0.9, 0.8, 0.7]"))
+    out = tmp_path / "out"
+    code, _, stderr = run(learn(path, out, "--observed"), capsys)
+    assert code == 0, stderr
+    assert sorted(p.name for p in out.glob("curves-*.png")) == [
+        "curves-0-a_b.png",
+        "curves-1-a_b.png",
+        "curves-2-up.png",
+    ]
+    assert not list(tmp_path.glob("*.png")) and not (tmp_path / "up").exists()
+    states = {row["state"] for row in csv.DictReader((out / "curves.csv").open())}
+    assert states == {"a/b", "a_b", "../up"}
+
+    path.write_text(machine_text(states='["on\\u0000", "off"]'))
+    code, _, stderr = run(learn(path, tmp_path / "nul", "--observed"), capsys)
+    assert_one_line_error(code, stderr, "[machine.states] state name 'on\\x00' holds a control")
+    assert not (tmp_path / "nul").exists()
+
+
+def wide(events: int, algorithms: int) -> str:
+    """One task of ``events`` events with ``algorithms`` algorithms each."""
+    lines = ['[machine]\nname = "wide"\nrho = 1.0']
+    for e in range(events):
+        for a in range(algorithms):
+            lines.append(f"[events.e{e}.algorithms.A{a}]\ncost = 0.1\nreliability = [0.{a + 5}]")
+    rhs = ", ".join(f'"e{e}"' for e in range(events))
+    lines.append(f'[grammar]\nstart = "S"\nproductions = [{{ lhs = "S", rhs = [{rhs}], p = 1.0 }}]')
+    return "\n".join(lines) + "\n"
+
+
+def test_figures_of_a_machine_without_a_choice_and_of_one_with_many_decisions(
+    tmp_path: Path, capsys
+) -> None:
+    from im_drake.experiment import ExperimentSettings, run_experiment
+    from im_drake.figures import MAX_COLUMNS, plot_curves
+
+    path = tmp_path / "single.toml"
+    path.write_text(wide(3, 1))
+    code, _, stderr = run(learn(path, tmp_path / "single"), capsys)
+    assert code == 0, stderr
+    assert (tmp_path / "single" / "curves-shared.png").is_file()
+
+    machine = parse_machine(wide(MAX_COLUMNS + 3, 2))
+    result = run_experiment(machine, ExperimentSettings(runs=2, iterations=2))
+    figure = plot_curves(result)
+    assert len(figure.axes) == 2 * MAX_COLUMNS
+    assert "(the first 12 decisions; 3 more in curves.csv)" in figure.texts[0].get_text()
+
+
+def test_an_event_with_many_algorithms_draws_its_best_and_says_what_is_left_out(
+    tmp_path: Path,
+) -> None:
+    from im_drake import ExperimentSettings, run_experiment
+    from im_drake.figures import MAX_LINES, plot_curves
+
+    machine = parse_machine(wide_task(1, 30))
+    result = run_experiment(machine, ExperimentSettings(runs=3, iterations=40, scheme="thompson"))
+    figure = plot_curves(result)
+    top = figure.axes[0]
+    assert len(top.get_lines()) == MAX_LINES
+    assert "10 of least final J left out" in top.get_title()
+    final = result.mean[-1, 1, 0, :30]
+    best = result.alternatives[int(np.argmin(final))].name
+    assert best in [line.get_label() for line in top.get_lines()]

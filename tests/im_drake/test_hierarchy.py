@@ -191,7 +191,8 @@ def test_too_many_design_rows_are_refused_naming_the_machine(monkeypatch, machin
 
 
 def test_the_true_cost_scores_each_occurrence_in_the_context_its_source_chose(machine) -> None:
-    """A source at position 0: b after a2 is scored in context "two", after a1 in "one"."""
+    """A source at position 0: b after a2 is scored in context "two", after a1 in "one"; runs
+    whose tasks all end early are scored to their end."""
     h = Hierarchy(machine, "context")
     truth = h.truth({(e, a, c): r for e, a, c, r in _reliabilities(machine)})
     tasks = np.array([0, 0, 1])
@@ -201,6 +202,10 @@ def test_the_true_cost_scores_each_occurrence_in_the_context_its_source_chose(ma
     np.testing.assert_allclose(
         cost, 1.0 - reliability + 0.5 * np.array([0.0 + 0.4, 0.2 + 0.1, 0.3]), atol=1e-12
     )
+    # All the runs' tasks end before the longest task (c alone): each scored up to its end.
+    reliability, cost = h.true_cost(truth, np.array([1, 1]), np.array([[0, 0], [-1, -1]]))
+    np.testing.assert_allclose(reliability, [0.99, 0.99])
+    np.testing.assert_allclose(cost, 1.0 - 0.99 + 0.5 * 0.3, atol=1e-12)
 
 
 def _reliabilities(machine):

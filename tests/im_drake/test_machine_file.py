@@ -4,11 +4,15 @@ error."""
 from __future__ import annotations
 
 import re
+import sys
+from pathlib import Path
 
 import pytest
 
 from im_drake.machine import MachineError
-from im_drake.machine_file import load_machine, parse_machine
+from im_drake.machine_file import MAX_RHO, MAX_TASKS, load_machine, machine_from_dict, parse_machine
+from im_drake.synthetic import chain_of_choices
+from tests.im_drake.commands import assert_one_line_error, learn, machine_text, run
 
 VALID = """
 [machine]
@@ -255,9 +259,38 @@ EXACT = {
         "[events.e2] unknown key 'descriptio': did you mean 'description'? (known: "
         "description, algorithms, context)",
     ),
+    "an unknown event key after an event that is not a table": (
+        edit("[events.e1]\n", '[events]\ne0 = "x"\n\n[events.e1]\n').replace(
+            'description = "grab"', 'description = "grab"\ndescriptio = "x"'
+        ),
+        "[events.e2] unknown key 'descriptio': did you mean 'description'? (known: "
+        "description, algorithms, context)",
+    ),
+    "two unreachable non-terminals": (
+        edit(
+            "productions = [",
+            'productions = [\n  { lhs = "Z", rhs = ["e1"], p = 1.0 },\n'
+            '  { lhs = "Y", rhs = ["e2"], p = 1.0 },',
+        ),
+        "[grammar] non-terminal(s) 'Z', 'Y' cannot be reached from the start symbol 'S': remove "
+        "their productions or derive them from 'S'",
+    ),
     "an unknown production key": (
         edit('{ lhs = "B", rhs = ["e2"], p = 1.0 }', '{ lhs = "B", rhs = ["e2"], p = 1.0, q = 2 }'),
         "[grammar] production 2: unknown key 'q': (known: lhs, rhs, p)",
+    ),
+    "a context that is not a table": (
+        edit('description = "grab"', 'description = "grab"\ncontext = 1'),
+        '[events.e2.context] must be a table such as { values = { prior = ["e0"], stereo = '
+        '["e3:M0", "e3:M1"] } }',
+    ),
+    "an empty list of productions": (
+        VALID.split("productions = [")[0] + "productions = []\n",
+        "[grammar] 'productions' must be a non-empty list of {lhs, rhs, p} tables",
+    ),
+    "productions that are not a list": (
+        VALID.split("productions = [")[0] + 'productions = "S -> e1"\n',
+        "[grammar] 'productions' must be a non-empty list of {lhs, rhs, p} tables",
     ),
     "an unknown grammar key": (
         edit('start = "S"', 'start = "S"\nstrat = "S"'),
@@ -272,3 +305,201 @@ def test_invalid_machines_get_their_whole_message(case: str) -> None:
     with pytest.raises(MachineError) as caught:
         parse_machine(text, source="toy.toml")
     assert str(caught.value) == f"toy.toml: {message}"
+
+
+def _per_state(states: str) -> str:
+    return "[" + ", ".join(["0.9"] * (states.count(",") + 1)) + "]"
+
+
+@pytest.mark.parametrize("states", ['["on", "on"]', '["a", "b", "a"]'])
+def test_duplicate_state_names_are_refused(states: str) -> None:
+    with pytest.raises(MachineError, match=r"\[machine.states\] state names must be distinct"):
+        parse_machine(machine_text(states=states, reliability=_per_state(states)))
+
+
+@pytest.mark.parametrize("states", ['["", "off"]', '["on", "   "]', '["\\t"]'])
+def test_blank_state_names_are_refused(states: str) -> None:
+    with pytest.raises(MachineError, match=r"\[machine.states\] must be a non-empty list of state"):
+        parse_machine(machine_text(states=states, reliability=_per_state(states)))
+
+
+@pytest.mark.parametrize(
+    ("old", "new", "key"),
+    [
+        ('name = "toy"', 'name = "   "', "[machine] 'name' must be a non-empty string"),
+        ('name = "toy"', 'name = ""', "[machine] 'name' must be a non-empty string"),
+        ('start = "S"', 'start = " "', "[grammar] 'start' must be a non-empty string"),
+    ],
+)
+def test_blank_machine_and_start_names_are_refused(old: str, new: str, key: str) -> None:
+    with pytest.raises(MachineError, match=re.escape(key)):
+        parse_machine(machine_text().replace(old, new))
+
+
+@pytest.mark.parametrize(
+    ("overrides", "key"),
+    [
+        ({"rho": "nan"}, "[machine.rho] the value must be a finite number, got nan"),
+        ({"cost": "nan"}, "[events.e1.algorithms.A.cost] the value must be a finite number"),
+        ({"reliability": "[nan, 0.5]"}, "each reliability must be a finite number, got nan"),
+        ({"reliability": "[0.5, inf]"}, "each reliability must be a finite number, got inf"),
+    ],
+)
+def test_non_finite_numbers_are_refused_as_such(overrides: dict[str, str], key: str) -> None:
+    """nan passes every comparison (``nan < 0`` and ``nan > 1e6`` are both false): only the
+    finiteness check refuses a rho or a cost of nan."""
+    with pytest.raises(MachineError, match=re.escape(key)):
+        parse_machine(machine_text(**overrides))
+
+
+def test_a_production_probability_of_nan_is_refused_as_such() -> None:
+    text = machine_text().replace("p = 1.0", "p = nan")
+    with pytest.raises(MachineError, match=r"production 0 \(S -> e1\): 'p' must be a finite"):
+        parse_machine(text)
+
+
+def chain(levels: int, cyclic: bool = False) -> str:
+    """A chain grammar N0 -> e1 N1 -> ... of ``levels`` non-terminals (closed into a cycle)."""
+    productions = [f'{{ lhs = "N{i}", rhs = ["e1", "N{i + 1}"], p = 1.0 }}' for i in range(levels)]
+    last = f'{{ lhs = "N{levels}", rhs = ["e1"], p = {0.5 if cyclic else 1.0} }}'
+    productions.append(last)
+    if cyclic:
+        productions.append(f'{{ lhs = "N{levels}", rhs = ["e1", "N0"], p = 0.5 }}')
+    return (
+        '[machine]\nname = "chain"\nrho = 1.0\n'
+        "[events.e1.algorithms.A]\ncost = 0.1\nreliability = [0.9]\n"
+        "[events.e1.algorithms.B]\ncost = 0.1\nreliability = [0.8]\n"
+        '[grammar]\nstart = "N0"\nproductions = [\n' + ",\n".join(productions) + "\n]\n"
+    )
+
+
+def test_deep_grammar_loads(tmp_path: Path, capsys) -> None:
+    assert sys.getrecursionlimit() <= 1000 * 3  # so a recursive derivation would fail here
+    machine = parse_machine(chain(3000))
+    (task,) = machine.grammar.tasks()
+    assert task.productions == tuple(range(3001)) and len(task.events) == 3001
+    with pytest.raises(ValueError, match=r"the grammar is recursive \(N0 -> N1 -> .* -> N0\)"):
+        parse_machine(chain(3000, cyclic=True))
+    path = tmp_path / "chain.toml"
+    path.write_text(chain(1000))
+    code, stdout, _ = run(learn(path, tmp_path / "out"), capsys)
+    assert code == 0 and (tmp_path / "out" / "summary.json").is_file()
+
+
+@pytest.mark.parametrize(
+    ("overrides", "fragment"),
+    [
+        ({"event": '"e1 @ x"'}, "event id 'e1 @ x' contains '@'"),
+        ({"event": '"e(1)"'}, "event id 'e(1)' contains '('"),
+        ({"event": '"e1:x"'}, "event id 'e1:x' contains ':'"),
+        ({"event": '"e->1"'}, "event id 'e->1' contains '->'"),
+        ({"event": '"e 1"'}, "event id 'e 1' holds white space"),
+        ({"algorithm": '"M(0)"'}, "algorithm name 'M(0)' contains '('"),
+        ({"algorithm": '"M0:1"'}, "algorithm name 'M0:1' contains ':'"),
+        ({"start": "S @ T"}, "non-terminal 'S @ T' contains '@'"),
+        ({"start": "S\\tT"}, "non-terminal 'S\\tT' holds white space"),
+    ],
+)
+def test_reserved_separators_in_names_are_refused_at_load(
+    tmp_path: Path, capsys, overrides: dict[str, str], fragment: str
+) -> None:
+    path = tmp_path / "m.toml"
+    text = machine_text(**overrides)
+    if "event" in overrides:  # the rhs names the event by its bare id
+        text = text.replace(f'["{overrides["event"]}"]', f"[{overrides['event']}]")
+    path.write_text(text)
+    out = tmp_path / "deep" / "out"
+    code, _, stderr = run(learn(path, out, "--coordination", "task"), capsys)
+    assert_one_line_error(code, stderr, str(path), fragment, "rename it")
+    assert not (tmp_path / "deep").exists()
+
+
+@pytest.mark.parametrize(
+    ("overrides", "fragment"),
+    [
+        ({"rho": "1e308"}, "[machine.rho] must be <= 1e+06"),
+        ({"rho": str(MAX_RHO * 1.5)}, "[machine.rho] must be <= 1e+06"),
+        ({"cost": "1e300"}, "[events.e1.algorithms.A.cost] must be <= 1e+06"),
+    ],
+)
+def test_numbers_that_overflow_J_are_refused_naming_the_limit(
+    tmp_path: Path, capsys, overrides: dict[str, str], fragment: str
+) -> None:
+    path = tmp_path / "m.toml"
+    path.write_text(machine_text(**overrides))
+    code, _, stderr = run(learn(path, tmp_path / "out"), capsys)
+    assert_one_line_error(code, stderr, fragment, "keeps J = 1 - R + rho C finite")
+    assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize(
+    ("extra", "fragment"),
+    [
+        (
+            "relability = [0.5, 0.5]",
+            "[events.e1.algorithms.B] unknown key 'relability': did you mean 'reliability'?",
+        ),  # fmt: skip
+        ("colour = 1", "[events.e1.algorithms.B] unknown key 'colour': (known: cost, reliability)"),
+        ("[events.e1.contxt]", "[events.e1] unknown key 'contxt': did you mean 'context'?"),
+        ("[machin]", "unknown key 'machin': did you mean 'machine'?"),
+    ],
+)
+def test_unknown_keys_are_errors_with_a_suggestion(
+    tmp_path: Path, capsys, extra: str, fragment: str
+) -> None:
+    path = tmp_path / "m.toml"
+    path.write_text(machine_text(extra=extra))
+    code, _, stderr = run(learn(path, tmp_path / "out"), capsys)
+    assert_one_line_error(code, stderr, f"{path}: ", fragment)
+    assert not (tmp_path / "out").exists()
+
+
+def test_every_known_key_is_accepted() -> None:
+    assert parse_machine(machine_text()).event("e1").algorithms[0].name == "A"
+    assert load_machine().name == "grab-strut" and load_machine("grab-strut-drake").rho == 0.5
+    assert load_machine("grab-strut-drake-table").event("e2").context is not None
+
+
+def test_a_grammar_beyond_the_task_limit_is_refused_naming_its_count(
+    tmp_path: Path, capsys
+) -> None:
+    path = tmp_path / "chain20.toml"
+    path.write_text(chain_of_choices(20))
+    code, _, stderr = run(learn(path, tmp_path / "out"), capsys)
+    assert_one_line_error(code, stderr, "derives 1048576 tasks", f"limit of {MAX_TASKS}")
+    assert not (tmp_path / "out").exists()
+    small = tmp_path / "chain10.toml"
+    small.write_text(chain_of_choices(10))
+    assert len(parse_machine(small.read_text()).grammar.tasks()) == 1024
+    code, stdout, _ = run(learn(small, tmp_path / "out10"), capsys)
+    assert code == 0 and "optimum" in stdout
+
+
+@pytest.mark.parametrize(
+    ("overrides", "fragment"),
+    [
+        ({"algorithm": '""'}, "[events.e1.algorithms.] algorithm name is empty"),
+        ({"event": '""'}, "[events.] event id is empty"),
+    ],
+)
+def test_an_empty_name_is_refused_naming_the_key(
+    tmp_path: Path, capsys, overrides: dict[str, str], fragment: str
+) -> None:
+    path = tmp_path / "m.toml"
+    text = machine_text(**overrides)
+    path.write_text(text.replace('[""""]', '[""]'))
+    code, _, stderr = run(learn(path, tmp_path / "out"), capsys)
+    assert_one_line_error(code, stderr, fragment, "give it a name")
+    assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize("document", [[], None, "text", 3])
+def test_machine_from_something_not_a_table_is_a_machine_error(document: object) -> None:
+    with pytest.raises(MachineError, match=r"<machine>: the document must be a table"):
+        machine_from_dict(document)  # type: ignore[arg-type]
+
+
+@pytest.mark.parametrize("text", [None, b"[machine]", 3])
+def test_parse_machine_of_something_not_text_is_a_machine_error(text: object) -> None:
+    with pytest.raises(MachineError, match=r"<machine>: the machine text must be a str"):
+        parse_machine(text)  # type: ignore[arg-type]

@@ -10,6 +10,7 @@ import pytest
 
 from im_drake.cli import main
 from im_drake.machine_file import load_machine
+from tests.im_drake.commands import assert_one_line_error, machine_text, run
 
 MACHINE = load_machine()
 
@@ -71,3 +72,22 @@ def test_replay_out_is_checked_before_any_work(tmp_path: Path, capsys) -> None:
     assert (
         code == 2 and error == f"im-drake: error: --out {tmp_path}: is a folder; give a file path\n"
     )
+
+
+@pytest.mark.parametrize("command", ["learn", "compare", "verify"])
+@pytest.mark.parametrize("option", ["--state", "--switch-to"])
+def test_a_digit_that_is_not_an_ascii_digit_names_the_option(
+    tmp_path: Path, capsys, command: str, option: str
+) -> None:
+    if command == "verify":
+        pytest.importorskip("stormpy")
+        if option == "--switch-to":
+            pytest.skip("verify has no --switch-to")
+    path = tmp_path / "m.toml"
+    path.write_text(machine_text())
+    argv = [command, str(path), "--out", str(tmp_path / "out"), option, "²"]
+    if option == "--switch-to":
+        argv += ["--switch-at", "2", "--iterations", "4"]
+    code, _, stderr = run(argv, capsys)
+    assert_one_line_error(code, stderr, f"{option}: unknown environment state '²' (known: 0 (on)")
+    assert not (tmp_path / "out").exists()

@@ -18,6 +18,7 @@ from im_drake.priors import (
     load_prior,
     strength_from_bound,
 )
+from tests.im_drake.commands import assert_one_line_error, learn, machine_text, run
 
 MACHINE = load_machine("grab-strut-drake-table")
 HEADER = "event,algorithm,state,condition,model_point,model_bound\n"
@@ -199,6 +200,11 @@ def test_a_prior_file_that_cannot_be_read_is_refused(tmp_path: Path) -> None:
         ),
         (
             "p.toml",
+            "[e2.MSD4]\nreliability = { M7 = [0.5, 0.5] }\n",
+            "[e2.MSD4]: e2 has no context value 'M7': (values: 'prior', 'M0', 'M1')",
+        ),
+        (
+            "p.toml",
             "[e1.PD]\nreliability = [0.5, 0.5]\nweight = 2\nalso = 1\n",
             "[e1.PD]: unknown key(s) also, weight: ",
         ),
@@ -231,3 +237,35 @@ def test_an_agreement_table_names_a_state_by_name_or_index(tmp_path: Path) -> No
     out_of_range = _write(tmp_path, "two.csv", HEADER + "e1,PI,2,,0.9,\n")
     with pytest.raises(MachineError, match=r"line 2: unknown environment state '2' \(known: 0"):
         load_prior(out_of_range, MACHINE)
+
+
+@pytest.mark.parametrize("strength", ["-1", "-0.5", "nan", "inf"])
+def test_a_negative_or_non_finite_prior_strength_is_one_line(
+    tmp_path: Path, capsys, strength: str
+) -> None:
+    path = tmp_path / "m.toml"
+    path.write_text(machine_text())
+    prior = tmp_path / "prior.toml"
+    prior.write_text("[e1.A]\nreliability = [0.9, 0.8]\n")
+    out = tmp_path / "out"
+    argv = learn(path, out, "--prior", str(prior), "--prior-strength", strength)
+    code, _, stderr = run(argv, capsys)
+    assert_one_line_error(code, stderr, "--prior-strength must be a finite number >= 0, got")
+    assert not out.exists()
+    code, _, stderr = run(learn(path, out, "--prior", str(prior), "--prior-strength", "0"), capsys)
+    assert code == 0, stderr  # zero pseudo-observations: the bound itself
+
+
+def test_a_prior_row_given_twice_is_refused_naming_both_lines(tmp_path: Path, capsys) -> None:
+    path = tmp_path / "m.toml"
+    path.write_text(machine_text())
+    prior = tmp_path / "prior.csv"
+    prior.write_text(
+        "event,algorithm,state,condition,model_point,model_bound\n"
+        "e1,A,on,,0.9,0.8\ne1,B,on,,0.7,0.6\ne1,A,on,,0.2,0.1\n"
+    )
+    code, _, stderr = run(learn(path, tmp_path / "out", "--prior", str(prior)), capsys)
+    assert_one_line_error(
+        code, stderr, f"{prior}: line 4: e1 A in state 'on' is given twice (lines 2 and 4)"
+    )
+    assert not (tmp_path / "out").exists()

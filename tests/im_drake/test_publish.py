@@ -1,4 +1,4 @@
-"""Publishing output (issue 24, rows 4-9 and 14): one helper for every command, a lock on --out,
+"""Publishing output (im_drake.publish): one helper for every command, a lock on --out,
 scratch space inside --out, write failures in one line, the mark of a finished run written last,
 and nothing left behind after kill -9 but what resumes."""
 

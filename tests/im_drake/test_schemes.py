@@ -435,8 +435,10 @@ def test_sliding_klucb_holds_exactly_the_outcomes_of_its_last_window_iterations(
 
 
 def test_discounted_klucb_discounts_the_outcomes_and_the_iteration_count() -> None:
+    """The posteriors move back toward a prior of 2.5 pseudo-outcomes each (not 1, where
+    multiplying and dividing by it are alike)."""
     machine = parse_machine(BANDIT)
-    scheme = DiscountedKLUCB(discount=0.9)
+    scheme = DiscountedKLUCB(discount=0.9, base=2.5)
     learner, _, _ = learn_stationary(machine, scheme, 3, 200, seed=0)
     h = learner.hierarchy
     # t -> 1 / (1 - 0.9) = 10, and the observations (one a run per iteration) to the same sum.

@@ -1,5 +1,5 @@
-"""The shared Drake plugin: the registry of case studies is found on disk (a third case study
-touches nothing shared), and the entry point is a typed EnvironmentPlugin."""
+"""The shared Drake plugin (systems.environment): the registry of case studies is found on disk (a
+third case study touches nothing shared), and the entry point is a typed EnvironmentPlugin."""
 
 from __future__ import annotations
 
@@ -11,9 +11,17 @@ import pytest
 
 import systems
 from im_drake.environment import EnvironmentPlugin
+from im_drake.machine import MachineError
 from im_drake.machine_file import load_machine, parse_machine
 from systems import environment
-from systems.environment import case_studies, case_study_of, make_drake_environment
+from systems.environment import (
+    case_studies,
+    case_study_of,
+    load_any_scenario,
+    make_drake_environment,
+)
+from systems.reactor.environment import ReactorEnvironment
+from systems.reactor.scenario import ReactorScenario
 
 pytestmark = pytest.mark.drake
 
@@ -104,3 +112,16 @@ def test_a_plugin_without_a_scenario_reader_refuses_a_scenario(tmp_path) -> None
     plugin = EnvironmentPlugin("plain", lambda machine, scenario: None)
     with pytest.raises(ValueError, match="the plain environment takes no scenario"):
         plugin.with_scenario(tmp_path / "any.toml")
+
+
+def test_the_environment_plugin_picks_the_station_by_the_machine(tmp_path) -> None:
+    reactor, grab = load_machine("reactor-drake"), load_machine("grab-strut-drake")
+    assert case_study_of(reactor).name == "reactor"
+    assert case_study_of(grab).name == "Grab-Strut"
+    assert isinstance(make_drake_environment(reactor), ReactorEnvironment)
+    scenario = tmp_path / "reactor.toml"
+    scenario.write_text("[regulate]\ntolerance = 1.0\n")
+    loaded = load_any_scenario(scenario)
+    assert isinstance(loaded, ReactorScenario) and loaded.regulate.tolerance == 1.0
+    with pytest.raises(MachineError, match="is a Grab-Strut machine"):
+        make_drake_environment(grab, loaded)

@@ -1,4 +1,5 @@
-"""Model-based reliability of e1 (PD, PI): closed forms, certificates, and the Drake Monte Carlo."""
+"""Model-based reliability of e1 (PD, PI) (analysis.grab_strut.arm_reliability): closed forms,
+certificates, and the Drake Monte Carlo."""
 
 from __future__ import annotations
 

@@ -1,5 +1,6 @@
-"""The certified bounds hold under their assumptions and fail when the simulation breaks them:
-so "the bound holds" in the agreement table can come out false."""
+"""A suite across modules: the certified bounds (analysis.grab_strut.grasp_reliability,
+analysis.grab_strut.reliability) hold under their assumptions and fail when the simulation breaks
+them: so "the bound holds" in the agreement table can come out false."""
 
 from __future__ import annotations
 

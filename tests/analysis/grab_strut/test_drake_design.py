@@ -1,5 +1,6 @@
-"""Optimal design of the Drake machine, whose grasps' reliability depends on the pose source (the
-grasps' context): im_drake.design scores each design with its grasp in its own context."""
+"""Optimal design (im_drake.design) of the Drake machine, whose grasps' reliability depends on the
+pose source (the grasps' context): im_drake.design scores each design with its grasp in its own
+context."""
 
 from __future__ import annotations
 

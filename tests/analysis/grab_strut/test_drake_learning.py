@@ -1,6 +1,10 @@
-"""The reports' Drake learning runs: their settings, and a cache used only for the same run."""
+"""The reports' Drake learning runs (analysis.grab_strut.drake_learning): their settings, and a
+cache used only for the same run."""
 
 from __future__ import annotations
+
+import pickle
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -63,3 +67,28 @@ def test_a_short_run_in_drake(tmp_path) -> None:
     assert result.observations.sum() > 0  # Drake primitives were executed and observed
     again = drake_learning("event", runs=1, iterations=2, seed=0, cache=tmp_path / "c.npz")
     np.testing.assert_array_equal(again.trajectories, result.trajectories)
+
+
+class _Planted:
+    """A pickle that, when loaded, writes a marker file: it must never be loaded."""
+
+    def __init__(self, marker: Path) -> None:
+        self.marker = marker
+
+    def __reduce__(self):
+        return (Path.write_text, (self.marker, "code ran"))
+
+
+@pytest.mark.drake
+def test_learning_caches_are_data_never_code(tmp_path: Path) -> None:
+    pytest.importorskip("pydrake")
+    marker = tmp_path / "marker"
+    foreign = tmp_path / "drake-learning-event.npz"
+    foreign.write_bytes(pickle.dumps({"fingerprint": {}, "result": _Planted(marker)}))
+    with pytest.raises(ValueError, match="not a learning-run cache of im-drake") as raised:
+        drake_learning("event", 1, 2, cache=foreign)
+    assert str(foreign) in str(raised.value) and not marker.exists()
+    corrupt = tmp_path / "corrupt.npz"
+    corrupt.write_bytes(b"PK\x03\x04 truncated")
+    with pytest.raises(ValueError, match="corrupt.npz: not a learning-run cache"):
+        drake_learning("event", 1, 2, cache=corrupt)

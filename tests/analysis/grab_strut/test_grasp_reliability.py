@@ -1,4 +1,5 @@
-"""The grasp reliability model (e2 PAC MSD1..4, e5 PI) against closed forms, trends and Drake."""
+"""The grasp reliability model (analysis.grab_strut.grasp_reliability: e2 PAC MSD1..4, e5 PI)
+against closed forms, trends and Drake."""
 
 from __future__ import annotations
 

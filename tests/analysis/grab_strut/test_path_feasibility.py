@@ -1,5 +1,6 @@
-"""Model-based reliability of e4 (Paul's straight line): the believed-pose law, the reach test, the
-quadrature against sampling, and against the Drake Monte Carlo."""
+"""Model-based reliability of e4, Paul's straight line (analysis.grab_strut.path_feasibility): the
+believed-pose law, the reach test, the quadrature against sampling, and against the Drake Monte
+Carlo."""
 
 from __future__ import annotations
 

@@ -1,5 +1,6 @@
-"""The Drake Grab-Strut analysis reads the primitive specs: a model per spec'd event, the cases'
-keys in the specs' state names, one prediction for cases the lights do not enter."""
+"""The Drake Grab-Strut analysis (analysis.grab_strut.reliability) reads the primitive specs: a
+model per spec'd event, the cases' keys in the specs' state names, one prediction for cases the
+lights do not enter."""
 
 from __future__ import annotations
 

@@ -1,4 +1,5 @@
-"""Model-based reliability of e3 against the simulated sensor's Monte Carlo."""
+"""Model-based reliability of e3 (analysis.grab_strut.stereo_reliability) against the simulated
+sensor's Monte Carlo."""
 
 from __future__ import annotations
 

@@ -1,4 +1,5 @@
-"""e1: the joint PD leaves the gravity error the linearisation predicts; the PI removes it."""
+"""e1's controllers (systems.grab_strut.controllers): the joint PD leaves the gravity error the
+linearisation predicts; the PI removes it."""
 
 import math
 

@@ -1,4 +1,5 @@
-"""e4: Paul's straight line, sampled and solved by IK; IK failure is e4's failure."""
+"""e4's planner (systems.grab_strut.planner): Paul's straight line, sampled and solved by IK; IK
+failure is e4's failure."""
 
 import numpy as np
 import pytest

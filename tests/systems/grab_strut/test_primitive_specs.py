@@ -1,15 +1,14 @@
-"""Each primitive declared once: the specs against the shipped machine files, the tables derived
-from them (and nowhere declared again), the trial set-up they give, the lights encoding."""
+"""Grab-Strut's primitive specs (systems.grab_strut.primitive_specs): each primitive declared once,
+the specs against the shipped machine files, the tables derived from them (and nowhere declared
+again), where the lights enter, the lights encoding."""
 
 from __future__ import annotations
 
 import ast
 from pathlib import Path
 
-import numpy as np
 import pytest
 
-from im_drake.environment import Outcome
 from im_drake.machine_file import load_machine
 from systems.cli import lights_state
 from systems.grab_strut import environment, primitive_specs, primitives, replay
@@ -27,7 +26,7 @@ from systems.grab_strut.primitive_specs import (
     SPECS,
     STATE_NAMES,
 )
-from systems.grab_strut.primitives import PrimitiveCase, PrimitiveTrials, all_cases
+from systems.grab_strut.primitives import PrimitiveCase, all_cases
 
 pytestmark = pytest.mark.drake
 
@@ -154,33 +153,6 @@ def test_no_table_is_declared_twice() -> None:
     assert _module_level_names(SPECS_FILE) >= DERIVED.keys()
 
 
-def test_a_trial_is_set_up_from_the_spec() -> None:
-    assert PrimitiveCase("e0", "rough-prior", LIGHTS_ON).setup() == ()
-    assert PrimitiveCase("e3", "M1", LIGHTS_OFF).setup() == ()
-    assert PrimitiveCase("e4", "Paul", LIGHTS_ON).setup() == ()
-    assert PrimitiveCase("e1", "PD", LIGHTS_ON).setup() == (("e4", "Paul"),)
-    approach = (("e4", "Paul"), ("e1", "PI"))
-    assert PrimitiveCase("e2", "MSD4", LIGHTS_ON, "M1").setup() == (("e3", "M1"), *approach)
-    assert PrimitiveCase("e5", "PI", LIGHTS_ON, "prior").setup() == (
-        ("e0", "rough-prior"),
-        *approach,
-    )
-    for case in all_cases():
-        for event, algorithm in case.setup():
-            assert algorithm in PRIMITIVES[event]
-
-
-def test_a_case_is_checked_against_the_specs() -> None:
-    with pytest.raises(ValueError, match="unknown primitive e3 M9"):
-        PrimitiveCase("e3", "M9", LIGHTS_ON)
-    with pytest.raises(ValueError, match="pose source among"):
-        PrimitiveCase("e2", "MSD1", LIGHTS_ON)
-    with pytest.raises(ValueError, match="does not take a pose source"):
-        PrimitiveCase("e1", "PI", LIGHTS_ON, "M0")
-    with pytest.raises(ValueError, match="lights state"):
-        PrimitiveCase("e1", "PI", 2)
-
-
 def test_the_lights_enter_stereo_and_what_follows_it() -> None:
     assert PrimitiveCase("e3", "M0", LIGHTS_ON).lights_matter
     assert PrimitiveCase("e2", "MSD1", LIGHTS_ON, "M0").lights_matter
@@ -198,38 +170,3 @@ def test_the_lights_encoding() -> None:
     assert [lights_state(text) for text in ("lights-off", "on", "1")] == [1, 0, 1]
     with pytest.raises(ValueError, match="unknown lights state 'dusk' .0, 1, lights-on"):
         lights_state("dusk")
-
-
-@pytest.fixture(scope="module")
-def trials() -> PrimitiveTrials:
-    return PrimitiveTrials()
-
-
-def _recording(trials: PrimitiveTrials, monkeypatch, faulty: str = "") -> list[tuple[str, str]]:
-    """Record every execution of ``trials``' environment; ``faulty`` events return a fault."""
-    executed: list[tuple[str, str]] = []
-    execute = trials.environment.execute
-
-    def recorded(state: int, event: str, algorithm: str, context) -> Outcome:
-        executed.append((event, algorithm))
-        if event == faulty:
-            return Outcome(success=False, fault="IK: unreachable")
-        return execute(state, event, algorithm, context)
-
-    monkeypatch.setattr(trials.environment, "execute", recorded)
-    return executed
-
-
-def test_a_trial_runs_its_set_up_then_the_primitive(trials, monkeypatch) -> None:
-    executed = _recording(trials, monkeypatch)
-    case = PrimitiveCase("e2", "MSD4", LIGHTS_ON, "M0")
-    outcome = trials(case, np.random.default_rng(3))
-    assert executed == [("e3", "M0"), ("e4", "Paul"), ("e1", "PI"), ("e2", "MSD4")]
-    assert outcome.details["source"] == "M0"
-
-
-def test_a_faulty_set_up_step_fails_the_trial(trials, monkeypatch) -> None:
-    executed = _recording(trials, monkeypatch, faulty="e4")
-    outcome = trials(PrimitiveCase("e1", "PD", LIGHTS_ON), np.random.default_rng(3))
-    assert executed == [("e4", "Paul")]
-    assert not outcome.success and outcome.fault == "set-up: IK: unreachable"

@@ -1,8 +1,10 @@
-"""Replays: one task recorded from Drake into a self-contained Meshcat HTML file."""
+"""Replays (systems.grab_strut.replay): one task recorded from Drake into a self-contained Meshcat
+HTML file."""
 
 import base64
 import math
 import re
+from pathlib import Path
 
 import pytest
 
@@ -16,6 +18,7 @@ from systems.grab_strut.replay import (
     record_episode,
     resolve_design,
 )
+from tests.im_drake.commands import assert_one_line_error, run
 
 pytestmark = pytest.mark.drake
 
@@ -138,3 +141,13 @@ def test_the_command_line_records_a_replay(tmp_path, capsys):
     assert path.stat().st_size > 0
     assert printed.startswith("e0 e4 e1(PD) e5 e4 e1(PD)\n")
     assert printed.count("\n  e") == 6
+
+
+@pytest.mark.drake
+@pytest.mark.parametrize("design", ["", "   "])
+def test_replay_refuses_an_empty_design(tmp_path: Path, capsys, design: str) -> None:
+    pytest.importorskip("pydrake")
+    out = tmp_path / "episode.html"
+    code, _, stderr = run(["replay", "--design", design, "--out", str(out)], capsys)
+    assert_one_line_error(code, stderr, f"empty design {design!r}")
+    assert not out.exists()

@@ -1,4 +1,5 @@
-"""The replay as a user sees it: the HTML file opened offline in headless Chromium."""
+"""The replay (systems.grab_strut.replay) as a user sees it: the HTML file opened offline in
+headless Chromium."""
 
 from __future__ import annotations
 

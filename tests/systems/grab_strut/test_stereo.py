@@ -1,6 +1,6 @@
-"""The e3 stereo sensor: geometry against pydrake, exactness without noise, 1/N averaging, the
-Table 1 ordering by Monte Carlo, and the LeafSystem, a wrapper of the same rig, against the fast
-path."""
+"""The e3 stereo sensor (systems.grab_strut.stereo): geometry against pydrake, exactness without
+noise, 1/N averaging, the Table 1 ordering by Monte Carlo, and the LeafSystem, a wrapper of the same
+rig, against the fast path."""
 
 from __future__ import annotations
 

@@ -1,6 +1,7 @@
-"""The typed registries of Grab-Strut's algorithms: e1's trackers (TRACKERS) and e3's stereo
-algorithms (STEREO_ALGORITHMS) are where the station, the primitives' specs and the analysis
-read them, so a new one is one line there."""
+"""The typed registries of Grab-Strut's algorithms (systems.grab_strut.trackers,
+systems.grab_strut.stereo): e1's trackers (TRACKERS) and e3's stereo algorithms (STEREO_ALGORITHMS)
+are where the station, the primitives' specs and the analysis read them, so a new one is one line
+there."""
 
 from __future__ import annotations
 

@@ -1,5 +1,6 @@
-"""The Van de Vusse plant in Drake against two peers: scipy's solve_ivp on an independent
-transcription of the benchmark's equations, and (when installed) do-mpc's own simulator."""
+"""The Van de Vusse plant in Drake (systems.reactor.plant) against two peers: scipy's solve_ivp on
+an independent transcription of the benchmark's equations, and (when installed) do-mpc's own
+simulator."""
 
 from __future__ import annotations
 
@@ -9,7 +10,8 @@ import numpy as np
 import pytest
 from pydrake.systems.analysis import Simulator
 
-from systems.reactor.plant import CSTRParameters, VanDeVusseCSTR, steady_state
+from systems.reactor.plant import CSTRParameters, VanDeVusseCSTR, rk4_points, steady_state
+from tests.systems.reactor.episodes import SCENARIO, rk4_reference
 
 pytestmark = pytest.mark.drake
 
@@ -147,3 +149,14 @@ def test_steady_state_is_an_equilibrium_of_the_system() -> None:
     derivatives = plant.EvalTimeDerivatives(context).CopyToVector()
     assert np.max(np.abs(derivatives)) < 1e-7
     assert plant.GetOutputPort("temperature").Eval(context)[0] == pytest.approx(x[2])
+
+
+def test_the_rk4_of_many_states_at_once_is_that_of_each() -> None:
+    rng = np.random.default_rng(1)
+    states = np.array([1.0, 0.9, 135.0, 130.0]) + rng.normal(0.0, 0.5, (9, 4))
+    inlet = 130.0 + rng.normal(0.0, 2.0, 9)
+    dt = SCENARIO.sample_period
+    batch = rk4_points(states, inlet, 14.19, -4000.0, 5.1, SCENARIO.plant, dt)
+    for i in range(9):
+        one = rk4_reference(states[i].tolist(), 14.19, -4000.0, 5.1, float(inlet[i]), dt)
+        assert batch[i] == pytest.approx(one, rel=1e-13)

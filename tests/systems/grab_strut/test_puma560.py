@@ -1,4 +1,5 @@
-"""The PUMA 560 model: DH kinematics, the toolbox's gravity load, the inertias Drake really uses."""
+"""The PUMA 560 model (systems.grab_strut.puma560): DH kinematics, the toolbox's gravity load, the
+inertias Drake really uses."""
 
 import numpy as np
 import pytest
@@ -17,14 +18,6 @@ from systems.grab_strut.puma560 import (
     palm_jacobian,
     palm_pose,
     sample_arm_dynamics,
-)
-from systems.grab_strut.scene import (
-    PriorPoseError,
-    SceneParameters,
-    StrutPlacement,
-    StrutPose,
-    sample_prior_pose,
-    sample_strut_pose,
 )
 
 pytestmark = pytest.mark.drake
@@ -155,28 +148,6 @@ def test_mass_matrix_includes_the_reflected_motor_inertia(arm_plant):
     reflected = np.diag(with_motors - without)[columns]
     expected = [link.rotor_inertia * link.gear_ratio**2 for link in PUMA560_LINKS]
     np.testing.assert_allclose(reflected, expected, rtol=1e-9)
-
-
-def test_strut_and_prior_sampling_use_the_generator_passed_in():
-    scene = SceneParameters()
-    placement = StrutPlacement()
-    poses = [sample_strut_pose(np.random.default_rng(3), scene, placement) for _ in range(2)]
-    assert poses[0] == poses[1]
-    rng = np.random.default_rng(11)
-    cx, cy = scene.table.top_center
-    true_poses = [sample_strut_pose(rng, scene, placement) for _ in range(500)]
-    for pose in true_poses:
-        assert placement.x_range[0] <= pose.x - cx <= placement.x_range[1]
-        assert placement.y_range[0] <= pose.y - cy <= placement.y_range[1]
-        assert pose.z == pytest.approx(scene.table.top_height + scene.strut.radius)
-    error = PriorPoseError()
-    true_pose = StrutPose(0.5, -0.1, 0.315, 1.5)
-    priors = [sample_prior_pose(rng, true_pose, error) for _ in range(4000)]
-    dx = np.array([p.x - true_pose.x for p in priors])
-    dyaw = np.array([p.yaw - true_pose.yaw for p in priors])
-    # Sample standard deviations of 4000 Gaussian draws: within 5 % (> 4 standard errors).
-    assert np.std(dx) == pytest.approx(error.sigma_xy, rel=0.05)
-    assert np.std(dyaw) == pytest.approx(error.sigma_yaw, rel=0.05)
 
 
 def test_arm_dynamics_fluctuation_stays_in_its_interval():

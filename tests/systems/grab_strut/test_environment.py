@@ -1,20 +1,24 @@
-"""The Drake environment: machine checks, world state flowing through an episode, IK failure as
-e4's failure, and a short Drake-in-the-loop learning run end to end."""
+"""The Drake environment (systems.grab_strut.environment): machine checks, world state flowing
+through an episode, IK failure as e4's failure, and a short Drake-in-the-loop learning run end to
+end."""
 
 from __future__ import annotations
 
 import csv
 import json
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pytest
 
+from im_drake.checkpoint import Checkpoint
 from im_drake.cli import main
 from im_drake.machine import MachineError
 from im_drake.machine_file import load_machine, parse_machine
 from systems.grab_strut.environment import DrakeEnvironment
 from systems.grab_strut.scene import StrutPose
+from tests.im_drake.commands import assert_one_line_error, learn, run, strict_loads
 
 pytestmark = pytest.mark.drake
 
@@ -112,3 +116,57 @@ def test_drake_in_the_loop_learning_end_to_end(tmp_path, capsys) -> None:
         r["algorithm"]: r["observations"] for r in summary["learned_reliability"]["lights-on"]
     }
     assert counts["Paul"] == 6.0  # two e4 per task, three tasks per run
+
+
+STIFF = "[station.contact]\nstiffness_range = [1e12, 1e12]\n"
+"""A pad stiffness so high that the grasp's error-controlled integrator fails (step below its
+minimum): a Drake fault inside e2 and e5."""
+
+
+@pytest.mark.drake
+def test_a_drake_fault_from_a_scenario_is_the_primitives_failure_and_the_run_goes_on(
+    tmp_path: Path, capsys
+) -> None:
+    pytest.importorskip("pydrake")
+    scenario = tmp_path / "stiff.toml"
+    scenario.write_text(STIFF)
+    argv = ["primitive", "e2", "MSD4", "--episodes", "2", "--no-progress"]
+    code, stdout, _ = run([*argv, "--scenario", str(scenario)], capsys)
+    assert code == 0 and "(0/2 episodes)" in stdout and "faults: 2" in stdout
+    code, stdout, _ = run(argv, capsys)
+    assert code == 0 and "faults: 0" in stdout  # the default scenario: no fault
+
+    out = tmp_path / "learn"
+    argv = learn(Path("grab-strut-drake"), out, "--env", "drake", "--scenario", str(scenario))
+    code, _, stderr = run([*argv, "--runs", "1", "--iterations", "2", "--observed"], capsys)
+    assert code == 0, stderr
+    summary = strict_loads((out / "summary.json").read_text())
+    rows = [row for rows in summary["learned_reliability"].values() for row in rows]
+    grasps = [r for r in rows if r["event"] in ("e2", "e5") and r["observations"] > 0]
+    assert grasps and all(r["estimate"] == 0.0 for r in grasps)
+    moves = [r for r in rows if r["event"] == "e4" and r["observations"] > 0]
+    assert moves and any(r["estimate"] > 0.0 for r in moves)  # the rest of the task still ran
+
+
+@pytest.mark.drake
+def test_a_drake_run_is_not_resumed_with_another_scenario(
+    tmp_path: Path, capsys, monkeypatch
+) -> None:
+    pytest.importorskip("pydrake")
+    scenario = tmp_path / "stiff.toml"
+    scenario.write_text(STIFF)
+    out = tmp_path / "learn"
+    argv = learn(Path("grab-strut-drake"), out, "--env", "drake", "--runs", "1")
+    argv += ["--iterations", "1"]
+    with monkeypatch.context() as keep:
+        keep.setattr(Checkpoint, "remove", lambda self: None)  # as if interrupted at the end
+        code, _, stderr = run([*argv, "--scenario", str(scenario)], capsys)
+    assert code == 0, stderr
+    looser = tmp_path / "looser.toml"
+    looser.write_text("[grasp]\neps2 = 1.0\n")
+    for other in ([], ["--scenario", str(looser)]):
+        code, _, stderr = run([*argv, *other], capsys)
+        assert_one_line_error(code, stderr, "holds the checkpoint of another run")
+        assert "scenario" in stderr
+    code, stdout, _ = run([*argv, "--scenario", str(scenario)], capsys)
+    assert code == 0 and "resumed: 1 finished unit(s)" in stdout

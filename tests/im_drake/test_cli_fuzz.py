@@ -363,7 +363,7 @@ def test_a_deep_grammar_and_a_valid_run_finish_in_a_subprocess(tmp_path: Path) -
     strict_json((tmp_path / "o" / "summary.json").read_text())
 
 
-# -- issue 24: names a terminal acts on, long tasks with contexts, concurrent runs ---------------
+# -- names a terminal acts on, long tasks with contexts, concurrent runs ------------------------
 
 TERMINAL_CHARACTERS = st.characters(categories=["Cc", "Cf", "Zl", "Zp"], exclude_characters="\x00")
 """Controls (ESC, VT, BEL, NEL ...), format characters (U+202E, U+200B ...) and the line and
