@@ -40,7 +40,7 @@ ROOT = Path(__file__).resolve().parents[1]
 EQUIVALENT = ROOT / "docs" / "benchmarks" / "mutation-equivalent.md"
 REPORT = ROOT / "docs" / "benchmarks" / "mutation.txt"
 PER_MODULE = 46
-"""Mutants sampled per module (7 modules: 322 in all)."""
+"""Mutants sampled per module (the 10 modules of the scope: 460 in all)."""
 
 
 def scope() -> dict[str, list[str]]:
