@@ -73,17 +73,27 @@ def test_an_episode_starts_at_the_steady_state_of_its_inlet_under_the_start_heat
 
 
 def test_an_episode_s_log_does_not_depend_on_what_ran_before(station: ReactorStation) -> None:
-    def observed(seed: int, fouled: bool):
+    """The observe phase, then the LQR through the regulation window's load step: the step size
+    the integrator ends an episode with (after a step of the inlet it is not the one it starts
+    with) must not carry into the next episode (kept, the log moves by about 2e-5)."""
+    regulate = SCENARIO.regulate
+    samples = SCENARIO.samples(regulate.duration)
+
+    def episode(seed: int, fouled: bool):
         station.start(sample_episode(np.random.default_rng(seed), SCENARIO, fouled))
         station.open_loop(SCENARIO.estimate.heat)
-        return station.run(SCENARIO.estimate.duration)
+        observed = station.run(SCENARIO.estimate.duration)
+        station.start_controller("LQR")
+        regulated = station.run(regulate.duration, samples // 2, regulate.load_step)
+        return observed, regulated
 
-    first = observed(2, False)
-    observed(3, True)  # another episode between
-    again = observed(2, False)
-    np.testing.assert_array_equal(first.states, again.states)
-    np.testing.assert_array_equal(first.estimates, again.estimates)
-    np.testing.assert_array_equal(first.times, again.times)
+    first = episode(2, False)
+    episode(3, True)  # another episode between
+    again = episode(2, False)
+    for log, log_again in zip(first, again, strict=True):
+        np.testing.assert_array_equal(log.states, log_again.states)
+        np.testing.assert_array_equal(log.estimates, log_again.estimates)
+        np.testing.assert_array_equal(log.times, log_again.times)
 
 
 def test_a_pi_without_a_tuning_is_refused(station: ReactorStation) -> None:
