@@ -31,17 +31,16 @@ def table_machine_text(measured: Mapping[Key, Proportion], trials: int, seed: in
         f"# seed {seed}; a controller's trials read both sensors). The sensing events have no spec",
         "# of their own (reliability 1). Each list is [clean, fouled]. Generated: do not edit.",
     ]
-    lines, event, algorithm = [], None, None
+    lines, table_algorithm = [], None  # (event, algorithm) of the algorithm table we are in
     for line in body:
         if line.startswith('name = "reactor-drake"'):
             line = 'name = "reactor-drake-table"'
-        match = _ALGORITHM.match(line)
-        if match:
-            event, algorithm = match["event"], match["algorithm"].strip('"')
+        if line.startswith("["):
+            match = _ALGORITHM.match(line)
+            table_algorithm = (match["event"], match["algorithm"].strip('"')) if match else None
         lines.append(line)
-        if match is None and event is not None and line.startswith("cost ="):
-            lines.append(f"reliability = {_reliability(measured, event, algorithm)}")
-            event = None
+        if table_algorithm is not None and line.startswith("cost ="):
+            lines.append(f"reliability = {_reliability(measured, *table_algorithm)}")
     return "\n".join(header + lines) + "\n"
 
 
