@@ -13,10 +13,7 @@ from typing import Any
 import pytest
 from hypothesis import strategies as st
 
-from analysis.model_checking import (
-    Learned,
-    pareto_front,
-)
+from analysis.model_checking import Learned, pareto_front
 from im_drake.design import Design, ReliabilitySource, enumerate_designs, evaluate_design
 from im_drake.hierarchy import Hierarchy
 from im_drake.machine import Machine

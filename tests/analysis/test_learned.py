@@ -11,12 +11,7 @@ from typing import Any
 import pytest
 from hypothesis import HealthCheck, settings
 
-from analysis.model_checking import (
-    Learned,
-    most_probable_design,
-    read_learned,
-    verify_learned,
-)
+from analysis.model_checking import Learned, most_probable_design, read_learned, verify_learned
 from im_drake.machine import Machine
 from systems.grab_strut.primitive_specs import LIGHTS_OFF, LIGHTS_ON
 from tests.analysis.learned_machines import context_learned, mixed_learned, task_learned

@@ -16,17 +16,9 @@ import pytest
 
 from im_drake.cli import main
 from im_drake.experiment import ExperimentSettings
-from im_drake.machine_file import (
-    default_machine_path,
-    load_machine,
-)
+from im_drake.machine_file import default_machine_path, load_machine
 from im_drake.results import CSV_COLUMNS
-from tests.im_drake.commands import (
-    assert_one_line_error,
-    learn,
-    machine_text,
-    run,
-)
+from tests.im_drake.commands import assert_one_line_error, learn, machine_text, run
 from tests.im_drake.workloads import LEARN, ROOT, finish, start, wait_for_units
 
 

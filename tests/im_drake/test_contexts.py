@@ -13,11 +13,7 @@ import pytest
 from im_drake.design import conditional_reliabilities, enumerate_designs, optimal_design
 from im_drake.hierarchy import Hierarchy
 from im_drake.machine import MachineError
-from im_drake.machine_file import (
-    load_machine,
-    parse_machine,
-    shipped_machine_path,
-)
+from im_drake.machine_file import load_machine, parse_machine, shipped_machine_path
 from im_drake.synthetic import long_task
 from tests.im_drake.commands import deadline, learn, run
 

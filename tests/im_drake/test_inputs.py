@@ -11,13 +11,7 @@ import pytest
 
 from im_drake.cli import main
 from im_drake.inputs import MAX_INPUT_BYTES, did_you_mean
-from tests.im_drake.commands import (
-    assert_one_line_error,
-    deadline,
-    learn,
-    machine_text,
-    run,
-)
+from tests.im_drake.commands import assert_one_line_error, deadline, learn, machine_text, run
 
 
 def test_a_binary_machine_file_is_named(tmp_path: Path, capsys) -> None:

@@ -21,11 +21,7 @@ from im_drake.machine import (
 )
 from im_drake.machine_file import parse_machine
 from im_drake.synthetic import long_task
-from tests.im_drake.commands import (
-    learn,
-    machine_text,
-    run,
-)
+from tests.im_drake.commands import learn, machine_text, run
 
 TOY = (Path(__file__).parent / "data" / "toy-context.toml").read_text()
 """g's context: after-a when source a (algorithm A) ran last, after-b when b (algorithm B) did."""

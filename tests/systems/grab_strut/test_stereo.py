@@ -31,13 +31,7 @@ from pydrake.systems.sensors import RgbdSensor
 from scipy import stats
 
 from systems.grab_strut.primitive_specs import LIGHTS_OFF, LIGHTS_ON
-from systems.grab_strut.stereo import (
-    StereoParams,
-    StereoSensor,
-    locate_strut,
-    stereo_rig,
-    yaw_of,
-)
+from systems.grab_strut.stereo import StereoParams, StereoSensor, locate_strut, stereo_rig, yaw_of
 
 pytestmark = pytest.mark.drake
 
