@@ -1,7 +1,7 @@
 """Helpers of the tests that run ``im-drake`` in this process and check what it prints: a small
 machine file made from a template, a ``learn`` command line on it, the command's exit status and
-output, the check of a one-line error; a strict JSON reader and a deadline for a block that could
-hang."""
+output, the checks of a one-line error and of a printable line; a strict JSON reader and a
+deadline for a block that could hang."""
 
 from __future__ import annotations
 
@@ -63,6 +63,13 @@ def assert_one_line_error(code: int, stderr: str, *fragments: str) -> None:
     assert "Traceback" not in stderr
     for fragment in fragments:
         assert fragment in stderr, stderr
+
+
+def assert_printable_line(stderr: str) -> None:
+    """One line, ending in its newline, every character of it printable (what a name held that a
+    terminal acts on is shown escaped)."""
+    assert stderr.count("\n") == 1 and stderr.endswith("\n"), ascii(stderr)
+    assert all(c.isprintable() for c in stderr[:-1]), ascii(stderr)
 
 
 def learn(path: Path, out: Path, *options: str) -> list[str]:

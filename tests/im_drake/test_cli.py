@@ -18,7 +18,13 @@ from im_drake.cli import main
 from im_drake.experiment import ExperimentSettings
 from im_drake.machine_file import default_machine_path, load_machine
 from im_drake.results import CSV_COLUMNS
-from tests.im_drake.commands import assert_one_line_error, learn, machine_text, run
+from tests.im_drake.commands import (
+    assert_one_line_error,
+    assert_printable_line,
+    learn,
+    machine_text,
+    run,
+)
 from tests.im_drake.workloads import LEARN, ROOT, finish, start, wait_for_units
 
 
@@ -312,11 +318,6 @@ UNSAFE = ["\x1b[2J", "\x0b", "\u2028", "\x85", "\u202e", "\x07", "\u200b"]
 SPACE: characters a terminal acts on, or that hide or reorder text."""
 
 
-def assert_escaped(stderr: str) -> None:
-    assert stderr.count("\n") == 1 and stderr.endswith("\n"), stderr
-    assert all(c.isprintable() for c in stderr[:-1]), ascii(stderr)
-
-
 @pytest.mark.parametrize("unsafe", UNSAFE)
 def test_control_and_format_characters_in_a_key_are_escaped_in_the_error(
     tmp_path: Path, capsys, unsafe: str
@@ -328,7 +329,7 @@ def test_control_and_format_characters_in_a_key_are_escaped_in_the_error(
     path.write_text(text.replace(f'[""{toml_name}""]', f'["{toml_name}"]'))
     code, _, stderr = run(learn(path, tmp_path / "out"), capsys)
     assert code == 2 and stderr.startswith("im-drake: error: "), stderr
-    assert_escaped(stderr)
+    assert_printable_line(stderr)
     assert ascii(unsafe)[1:-1].lower() in stderr.lower()  # shown as its escape
     assert not (tmp_path / "out").exists()
 
@@ -341,9 +342,9 @@ def test_control_and_format_characters_in_a_path_are_escaped_in_the_error(
     path.write_text("not = [toml")
     code, _, stderr = run(learn(path, tmp_path / "out"), capsys)
     assert code == 2 and "not valid TOML" in stderr, stderr
-    assert_escaped(stderr)
+    assert_printable_line(stderr)
     code, _, stderr = run(
         ["learn", "grab-strut", "--state", f"x{unsafe}", "--out", str(path)], capsys
     )
     assert code == 2 and "--state" in stderr, stderr
-    assert_escaped(stderr)
+    assert_printable_line(stderr)

@@ -25,6 +25,8 @@ from im_drake.cli import main
 from im_drake.machine import MachineError
 from im_drake.machine_file import parse_machine
 from im_drake.results import CSV_COLUMNS
+from im_drake.synthetic import deep_chain, long_task
+from tests.im_drake.commands import assert_one_line_error, assert_printable_line, strict_loads
 
 
 def fuzz(examples: int) -> settings:
@@ -194,13 +196,6 @@ def learn_arguments(draw: st.DrawFn) -> list[str]:
 # -- the checks ---------------------------------------------------------------------------------
 
 
-def strict_json(text: str) -> Any:
-    def refuse(constant: str) -> None:
-        raise AssertionError(f"not strict JSON: {constant}")
-
-    return json.loads(text, parse_constant=refuse)
-
-
 def run_in_process(argv: list[str]) -> tuple[int, str, str]:
     stdout, stderr = io.StringIO(), io.StringIO()
     with contextlib.redirect_stdout(stdout), contextlib.redirect_stderr(stderr):
@@ -214,12 +209,12 @@ def check_outcome(code: int, stderr: str, out: Path, root: Path) -> None:
     assert "Traceback" not in stderr
     assert code in (0, 2), (code, stderr)
     if code == 2:
-        assert stderr.startswith("im-drake: error: ") and stderr.count("\n") == 1, stderr
-        assert all(c.isprintable() for c in stderr[:-1]), ascii(stderr)  # names escaped
+        assert_one_line_error(code, stderr)
+        assert_printable_line(stderr)  # names escaped
         assert not list(root.iterdir()), sorted(root.iterdir())
         return
     assert sorted(p.name for p in root.iterdir()) == [out.name]  # nothing beside the folder
-    summary = strict_json((out / "summary.json").read_text(encoding="utf-8"))
+    summary = strict_loads((out / "summary.json").read_text(encoding="utf-8"))
     assert summary["settings"]["runs"] >= 1
     with (out / "curves.csv").open(encoding="utf-8", newline="") as handle:
         rows = list(csv.reader(handle))
@@ -345,22 +340,13 @@ def test_commands_in_a_subprocess_fail_in_one_line_with_status_2(
 
 
 def test_a_deep_grammar_and_a_valid_run_finish_in_a_subprocess(tmp_path: Path) -> None:
-    levels = 1500
-    productions = ", ".join(
-        f'{{ lhs = "N{i}", rhs = ["e1", "N{i + 1}"], p = 1.0 }}' for i in range(levels)
-    )
-    (tmp_path / "deep.toml").write_text(
-        '[machine]\nname = "deep"\nrho = 1.0\n'
-        "[events.e1.algorithms.A]\ncost = 0.1\nreliability = [0.9]\n"
-        f'[grammar]\nstart = "N0"\nproductions = [{productions}, '
-        f'{{ lhs = "N{levels}", rhs = ["e1"], p = 1.0 }}]\n'
-    )
+    (tmp_path / "deep.toml").write_text(deep_chain(1500))
     completed = run_command(
         ["learn", "deep.toml", "--runs", "2", "--iterations", "3", "--out", "o", "--no-progress"],
         tmp_path,
     )
     assert completed.returncode == 0, completed.stderr
-    strict_json((tmp_path / "o" / "summary.json").read_text())
+    strict_loads((tmp_path / "o" / "summary.json").read_text())
 
 
 # -- names a terminal acts on, long tasks with contexts, concurrent runs ------------------------
@@ -378,9 +364,8 @@ unsafe_names = st.builds(
 
 def check_printable_line(code: int, stderr: str) -> None:
     """Exit 2 with one line in which every character is printable (escaped if it was not)."""
-    assert code == 2 and stderr.startswith("im-drake: error: "), stderr
-    assert stderr.count("\n") == 1 and stderr.endswith("\n"), ascii(stderr)
-    assert all(c.isprintable() for c in stderr[:-1]), ascii(stderr)
+    assert_one_line_error(code, stderr)
+    assert_printable_line(stderr)
 
 
 @fuzz(40)
@@ -481,8 +466,6 @@ def test_fuzz_long_tasks_with_contexts_take_each_value_from_the_last_source(
 def test_fuzz_long_tasks_with_contexts_learn_in_bounded_time(
     tmp_path: Path, events: int, iterations: int
 ) -> None:
-    from im_drake.synthetic import long_task
-
     root = fresh(tmp_path, "long")
     path = root / "long.toml"
     path.write_text(long_task(events))
@@ -490,7 +473,7 @@ def test_fuzz_long_tasks_with_contexts_learn_in_bounded_time(
             "--out", str(root / "out")]  # fmt: skip
     completed = run_command(argv, root)  # SUBPROCESS_TIMEOUT: quadratic took minutes
     assert completed.returncode == 0, completed.stderr
-    strict_json((root / "out" / "summary.json").read_text())
+    strict_loads((root / "out" / "summary.json").read_text())
 
 
 CONCURRENT = {
@@ -541,10 +524,10 @@ def test_fuzz_concurrent_commands_on_one_folder(
     assert finished  # the first to take the lock finishes
     assert ".checkpoint" not in os.listdir(out)
     if "summary.json" in finished:
-        summary = strict_json((out / "summary.json").read_text())
+        summary = strict_loads((out / "summary.json").read_text())
         assert summary["settings"]["seed"] in finished["summary.json"]
         assert (out / "curves.csv").is_file()
     if "compare.json" in finished:
-        report = strict_json((out / "compare.json").read_text())
+        report = strict_loads((out / "compare.json").read_text())
         assert report["settings"]["seed"] in finished["compare.json"]
         assert (out / "compare.csv").is_file()
