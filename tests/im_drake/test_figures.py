@@ -14,7 +14,14 @@ import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
 from im_drake.experiment import ExperimentSettings, Schedule, run_experiment  # noqa: E402
-from im_drake.figures import figure_file_names, learned_decisions, plot_curves, save_figures  # noqa: E402
+from im_drake.figures import (  # noqa: E402
+    MAX_COLUMNS,
+    MAX_LINES,
+    figure_file_names,
+    learned_decisions,
+    plot_curves,
+    save_figures,
+)
 from im_drake.machine_file import load_machine, parse_machine
 from im_drake.synthetic import wide_task
 from tests.im_drake.commands import assert_one_line_error, learn, machine_text, run
@@ -90,30 +97,16 @@ def test_state_names_unsafe_in_file_names_give_distinct_safe_figures(
     assert not (tmp_path / "nul").exists()
 
 
-def wide(events: int, algorithms: int) -> str:
-    """One task of ``events`` events with ``algorithms`` algorithms each."""
-    lines = ['[machine]\nname = "wide"\nrho = 1.0']
-    for e in range(events):
-        for a in range(algorithms):
-            lines.append(f"[events.e{e}.algorithms.A{a}]\ncost = 0.1\nreliability = [0.{a + 5}]")
-    rhs = ", ".join(f'"e{e}"' for e in range(events))
-    lines.append(f'[grammar]\nstart = "S"\nproductions = [{{ lhs = "S", rhs = [{rhs}], p = 1.0 }}]')
-    return "\n".join(lines) + "\n"
-
-
 def test_figures_of_a_machine_without_a_choice_and_of_one_with_many_decisions(
     tmp_path: Path, capsys
 ) -> None:
-    from im_drake.experiment import ExperimentSettings, run_experiment
-    from im_drake.figures import MAX_COLUMNS, plot_curves
-
     path = tmp_path / "single.toml"
-    path.write_text(wide(3, 1))
+    path.write_text(wide_task(3, 1))
     code, _, stderr = run(learn(path, tmp_path / "single"), capsys)
     assert code == 0, stderr
     assert (tmp_path / "single" / "curves-shared.png").is_file()
 
-    machine = parse_machine(wide(MAX_COLUMNS + 3, 2))
+    machine = parse_machine(wide_task(MAX_COLUMNS + 3, 2))
     result = run_experiment(machine, ExperimentSettings(runs=2, iterations=2))
     figure = plot_curves(result)
     assert len(figure.axes) == 2 * MAX_COLUMNS
@@ -123,9 +116,6 @@ def test_figures_of_a_machine_without_a_choice_and_of_one_with_many_decisions(
 def test_an_event_with_many_algorithms_draws_its_best_and_says_what_is_left_out(
     tmp_path: Path,
 ) -> None:
-    from im_drake import ExperimentSettings, run_experiment
-    from im_drake.figures import MAX_LINES, plot_curves
-
     machine = parse_machine(wide_task(1, 30))
     result = run_experiment(machine, ExperimentSettings(runs=3, iterations=40, scheme="thompson"))
     figure = plot_curves(result)

@@ -11,7 +11,7 @@ import pytest
 
 from im_drake.machine import MachineError
 from im_drake.machine_file import MAX_RHO, MAX_TASKS, load_machine, machine_from_dict, parse_machine
-from im_drake.synthetic import chain_of_choices
+from im_drake.synthetic import chain_of_choices, deep_chain
 from tests.im_drake.commands import assert_one_line_error, learn, machine_text, run
 
 VALID = """
@@ -358,30 +358,24 @@ def test_a_production_probability_of_nan_is_refused_as_such() -> None:
         parse_machine(text)
 
 
-def chain(levels: int, cyclic: bool = False) -> str:
-    """A chain grammar N0 -> e1 N1 -> ... of ``levels`` non-terminals (closed into a cycle)."""
-    productions = [f'{{ lhs = "N{i}", rhs = ["e1", "N{i + 1}"], p = 1.0 }}' for i in range(levels)]
-    last = f'{{ lhs = "N{levels}", rhs = ["e1"], p = {0.5 if cyclic else 1.0} }}'
-    productions.append(last)
-    if cyclic:
-        productions.append(f'{{ lhs = "N{levels}", rhs = ["e1", "N0"], p = 0.5 }}')
-    return (
-        '[machine]\nname = "chain"\nrho = 1.0\n'
-        "[events.e1.algorithms.A]\ncost = 0.1\nreliability = [0.9]\n"
-        "[events.e1.algorithms.B]\ncost = 0.1\nreliability = [0.8]\n"
-        '[grammar]\nstart = "N0"\nproductions = [\n' + ",\n".join(productions) + "\n]\n"
-    )
+def cyclic_chain(levels: int) -> str:
+    """:func:`~im_drake.synthetic.deep_chain` closed into a cycle: its last non-terminal may
+    also go back to N0."""
+    last = f'{{ lhs = "N{levels}", rhs = ["e1"], p = 1.0 }}'
+    either = last.replace("1.0", "0.5")
+    back = f'{{ lhs = "N{levels}", rhs = ["e1", "N0"], p = 0.5 }}'
+    return deep_chain(levels).replace(last, f"{either},\n{back}")
 
 
 def test_deep_grammar_loads(tmp_path: Path, capsys) -> None:
     assert sys.getrecursionlimit() <= 1000 * 3  # so a recursive derivation would fail here
-    machine = parse_machine(chain(3000))
+    machine = parse_machine(deep_chain(3000))
     (task,) = machine.grammar.tasks()
     assert task.productions == tuple(range(3001)) and len(task.events) == 3001
     with pytest.raises(ValueError, match=r"the grammar is recursive \(N0 -> N1 -> .* -> N0\)"):
-        parse_machine(chain(3000, cyclic=True))
+        parse_machine(cyclic_chain(3000))
     path = tmp_path / "chain.toml"
-    path.write_text(chain(1000))
+    path.write_text(deep_chain(1000))
     code, stdout, _ = run(learn(path, tmp_path / "out"), capsys)
     assert code == 0 and (tmp_path / "out" / "summary.json").is_file()
 
