@@ -27,26 +27,19 @@ pytestmark = pytest.mark.drake
 SCENARIO = ReactorScenario()
 
 
-@pytest.mark.parametrize("controller", ["LQR"])
-def test_the_linear_model_s_mean_trajectory_is_the_station_s(controller: str) -> None:
+def test_the_linear_model_s_mean_trajectory_is_the_station_s() -> None:
     """With no noise and the nominal inlet the station's T_R and the linear model's agree within
-    0.1 K over observe and regulate windows (the rest is the linearisation and the quantiser).
-    The MPC's active safety constraint and the PI's anti-windup switching, which the model leaves
-    out, make those two differ by 0.3-0.4 K (measured)."""
+    0.1 K over observe and regulate windows under the LQR (the rest is the linearisation and the
+    quantiser). The MPC's active safety constraint and the PI's anti-windup switching, which the
+    model leaves out, make those two differ by 0.3-0.4 K (measured)."""
     linear = LinearReactor(SCENARIO, 0)
-    model = linear.simulate(np.zeros(linear.draws), "both", "KF", control_law(SCENARIO, controller))
+    model = linear.simulate(np.zeros(linear.draws), "both", "KF", control_law(SCENARIO, "LQR"))
     station = ReactorStation(SCENARIO, "both", "KF")
     samples = episode_samples(SCENARIO)
     station.start(ReactorEpisode(False, 5.1, 130.0, 0.0, np.zeros(samples), np.zeros(samples)))
     station.open_loop(SCENARIO.estimate.heat)
     observe = station.run(SCENARIO.estimate.duration)
-    if controller == "MPC":
-        station.start_controller("MPC")
-    else:
-        from systems.reactor.controllers import PI_TUNINGS
-
-        kind = "LQR" if controller == "LQR" else "PI"
-        station.start_controller(kind, PI_TUNINGS.get(controller))
+    station.start_controller("LQR")
     spec = SCENARIO.regulate
     regulate = station.run(spec.duration, SCENARIO.samples(spec.duration) // 2, spec.load_step)
     simulated = np.concatenate([observe.states[:, 2], regulate.states[:, 2]])

@@ -9,8 +9,11 @@ import pytest
 
 from analysis.reactor import responses
 from analysis.reactor.responses import Response, Stations, controller_response, regulation_parts
+from systems.reactor.environment import ReactorEnvironment
+from systems.reactor.primitive_specs import trial_setup
 from systems.reactor.scenario import ReactorScenario
 from systems.reactor.station import PhaseLog
+from tests.systems.reactor.episodes import phase_log
 
 pytestmark = pytest.mark.drake
 
@@ -20,10 +23,6 @@ SCENARIO = ReactorScenario()
 def test_a_controller_response_is_the_primitive_s_episode() -> None:
     """The report's trajectories run the phases the primitives run: the same outcome as the
     environment's for the same seed, a tuned PI after its relay experiment."""
-    from analysis.reactor.responses import Stations, controller_response
-    from systems.reactor.environment import ReactorEnvironment
-    from systems.reactor.primitive_specs import trial_setup
-
     stations, environment = Stations(SCENARIO), ReactorEnvironment(None, SCENARIO)
     for controller, event in (("LQR", "regulate"), ("PI-ZN", "regulate-tuned")):
         response = controller_response(stations, 1, 5, controller)
@@ -38,14 +37,6 @@ def test_a_controller_response_is_the_primitive_s_episode() -> None:
         assert (response.tune is not None) == (event == "regulate-tuned")
 
 
-def _log(t_r: list[float], c_b: list[float]) -> PhaseLog:
-    """A regulation window's log with the given T_R (°C) and c_B (mol/l) per sample."""
-    states = np.zeros((len(t_r), 4))
-    states[:, 1], states[:, 2] = c_b, t_r
-    zeros = np.zeros(len(t_r))
-    return PhaseLog(zeros, states, np.zeros((len(t_r), 5)), zeros)
-
-
 def _episode(t_r_at_3: float, final_t_r: float, final_c_b: float) -> PhaseLog:
     """A regulation window at 135 °C with T_R ``t_r_at_3`` at sample 3 and ``final_t_r`` over
     the final window; c_B ``final_c_b`` in the final window and below the band (0.5 mol/l)
@@ -54,7 +45,7 @@ def _episode(t_r_at_3: float, final_t_r: float, final_c_b: float) -> PhaseLog:
     samples, final = SCENARIO.samples(spec.duration), SCENARIO.samples(spec.final)
     t_r = [135.0] * (samples - final) + [final_t_r] * final
     t_r[3] = t_r_at_3
-    return _log(t_r, [0.5] * (samples - final) + [final_c_b] * final)
+    return phase_log(t_r, [0.5] * (samples - final) + [final_c_b] * final)
 
 
 def test_the_regulation_parts_count_each_part_over_every_episode(monkeypatch) -> None:
@@ -110,7 +101,7 @@ class _RelayWithoutOscillation:
 
     def run(self, duration: float, *args) -> PhaseLog:
         self.asked.append(f"run {duration:.4f}")
-        return _log([135.0], [0.9])
+        return phase_log([135.0], [0.9])
 
     def start_relay(self) -> None:
         self.asked.append("relay")

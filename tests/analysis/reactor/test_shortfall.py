@@ -22,7 +22,6 @@ def test_the_shortfall_names_the_part_the_model_misses() -> None:
     Drake's episodes, its probability of staying below the safety limit is far lower (its spread
     of T_R after the set point step too wide); the spec's probability is at most each part's."""
     from analysis.reactor.models import regulate_prediction, regulation_parts
-    from analysis.reactor.shortfall import shortfall_markdown, shortfalls
 
     model = regulation_parts(SCENARIO, 0, "LQR", "KF")
     point = regulate_prediction(SCENARIO, 0, "LQR", "KF").point

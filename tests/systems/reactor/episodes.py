@@ -1,5 +1,5 @@
 """Set-ups shared by the reactor's test modules (no tests of its own): a station's observe phase,
-and one RK4 step on plain floats, the reference of the batched RK4."""
+a phase's log made by hand, and one RK4 step on plain floats, the reference of the batched RK4."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import numpy as np
 from systems.reactor.plant import cstr_derivatives
 from systems.reactor.primitive_specs import FOULED
 from systems.reactor.scenario import ReactorScenario
-from systems.reactor.station import ReactorStation, sample_episode
+from systems.reactor.station import PhaseLog, ReactorStation, sample_episode
 
 SCENARIO = ReactorScenario()
 
@@ -17,6 +17,18 @@ def observe(station: ReactorStation, state: int, seed: int):
     station.start(sample_episode(np.random.default_rng(seed), SCENARIO, state == FOULED))
     station.open_loop(SCENARIO.estimate.heat)
     return station.run(SCENARIO.estimate.duration)
+
+
+def phase_log(t_r, c_b=None, t_r_hat=None) -> PhaseLog:
+    """A phase's log with the given T_R (°C), c_B (mol/l, default 0.9) and T̂_R (default T_R)
+    per sample."""
+    t_r = np.asarray(t_r, dtype=float)
+    states = np.zeros((len(t_r), 4))
+    states[:, 1] = 0.9 if c_b is None else c_b
+    states[:, 2] = t_r
+    estimates = np.zeros((len(t_r), 5))
+    estimates[:, 2] = t_r if t_r_hat is None else t_r_hat
+    return PhaseLog(np.zeros(len(t_r)), states, estimates, np.zeros(len(t_r)))
 
 
 def rk4_reference(x, feed, heat, inlet_concentration, inlet_temperature, dt):

@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
 import pytest
 
 from systems.reactor.controllers import RelayResult
@@ -22,21 +21,11 @@ from systems.reactor.primitive_specs import (
 )
 from systems.reactor.scenario import ReactorScenario
 from systems.reactor.station import PhaseLog
+from tests.systems.reactor.episodes import phase_log
 
 pytestmark = pytest.mark.drake
 
 SCENARIO = ReactorScenario()
-
-
-def _log(t_r, c_b=None, t_r_hat=None) -> PhaseLog:
-    """A phase's log with the given T_R (°C), c_B (mol/l, default 0.9) and T̂_R (default T_R)."""
-    t_r = np.asarray(t_r, dtype=float)
-    states = np.zeros((len(t_r), 4))
-    states[:, 1] = 0.9 if c_b is None else c_b
-    states[:, 2] = t_r
-    estimates = np.zeros((len(t_r), 5))
-    estimates[:, 2] = t_r if t_r_hat is None else t_r_hat
-    return PhaseLog(np.zeros(len(t_r)), states, estimates, np.zeros(len(t_r)))
 
 
 def _context() -> ReactorContext:
@@ -59,9 +48,9 @@ def test_a_trial_runs_the_sensing_for_an_estimator_and_sensors_and_estimator_for
 
 
 def test_the_estimate_s_error_is_the_rms_of_the_estimate_s_error() -> None:
-    log = _log([130.0, 131.0, 132.0, 133.0], t_r_hat=[133.0, 127.0, 132.0, 133.0])
+    log = phase_log([130.0, 131.0, 132.0, 133.0], t_r_hat=[133.0, 127.0, 132.0, 133.0])
     assert rms_error(log) == pytest.approx(math.sqrt((9.0 + 16.0) / 4))
-    assert rms_error(_log([130.0, 131.0])) == 0.0
+    assert rms_error(phase_log([130.0, 131.0])) == 0.0
 
 
 def _regulation(final_t_r: float, hottest: float, final_c_b: float) -> PhaseLog:
@@ -72,7 +61,7 @@ def _regulation(final_t_r: float, hottest: float, final_c_b: float) -> PhaseLog:
     samples, final = SCENARIO.samples(spec.duration), SCENARIO.samples(spec.final)
     t_r = [hottest] + [135.9] * (samples - final - 1) + [final_t_r] * final
     c_b = [0.5] * (samples - final) + [final_c_b] * final
-    return _log(t_r, c_b)
+    return phase_log(t_r, c_b)
 
 
 def test_the_regulation_spec_holds_at_each_part_s_boundary_and_fails_past_it() -> None:
@@ -103,7 +92,7 @@ class ScriptedRelay:
 
     def run(self, duration: float) -> PhaseLog:
         self.runs.append(duration)
-        return _log([135.0, self.hottest, 134.0])
+        return phase_log([135.0, self.hottest, 134.0])
 
     def relay_result(self) -> RelayResult | None:
         return self.result

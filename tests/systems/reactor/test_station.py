@@ -8,8 +8,10 @@ import numpy as np
 import pytest
 
 from systems.reactor.plant import steady_state
+from systems.reactor.primitive_specs import CLEAN, FOULED
 from systems.reactor.scenario import ReactorScenario
 from systems.reactor.station import ReactorStation, episode_samples, sample_episode
+from tests.systems.reactor.episodes import observe
 
 pytestmark = pytest.mark.drake
 
@@ -79,17 +81,15 @@ def test_an_episode_s_log_does_not_depend_on_what_ran_before(station: ReactorSta
     regulate = SCENARIO.regulate
     samples = SCENARIO.samples(regulate.duration)
 
-    def episode(seed: int, fouled: bool):
-        station.start(sample_episode(np.random.default_rng(seed), SCENARIO, fouled))
-        station.open_loop(SCENARIO.estimate.heat)
-        observed = station.run(SCENARIO.estimate.duration)
+    def episode(seed: int, state: int):
+        observed = observe(station, state, seed)
         station.start_controller("LQR")
         regulated = station.run(regulate.duration, samples // 2, regulate.load_step)
         return observed, regulated
 
-    first = episode(2, False)
-    episode(3, True)  # another episode between
-    again = episode(2, False)
+    first = episode(2, CLEAN)
+    episode(3, FOULED)  # another episode between
+    again = episode(2, CLEAN)
     for log, log_again in zip(first, again, strict=True):
         np.testing.assert_array_equal(log.states, log_again.states)
         np.testing.assert_array_equal(log.estimates, log_again.estimates)
