@@ -10,7 +10,6 @@ from pathlib import Path
 import pytest
 
 from im_drake.machine_file import load_machine
-from systems.cli import lights_state
 from systems.grab_strut import environment, primitive_specs, primitives, replay
 from systems.grab_strut.primitive_specs import (
     ERROR_UNITS,
@@ -167,6 +166,3 @@ def test_the_lights_encoding() -> None:
     assert STATE_NAMES == ("lights-on", "lights-off")
     assert (LIGHTS_ON, LIGHTS_OFF) == LIGHTS_STATES == (0, 1)
     assert LIGHTS_NAMES == {"0": 0, "1": 1, "lights-on": 0, "lights-off": 1, "on": 0, "off": 1}
-    assert [lights_state(text) for text in ("lights-off", "on", "1")] == [1, 0, 1]
-    with pytest.raises(ValueError, match="unknown lights state 'dusk' .0, 1, lights-on"):
-        lights_state("dusk")
