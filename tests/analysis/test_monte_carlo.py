@@ -53,8 +53,6 @@ def test_other_seed_other_numbers() -> None:
 
 
 def test_monte_carlo_intervals_are_the_same_wilson_values() -> None:
-    Proportion = pytest.importorskip("analysis.monte_carlo").Proportion
-
     assert Proportion(7, 10).interval() == pytest.approx((0.396778, 0.892209), abs=1e-6)
     assert Proportion(0, 10).interval() == pytest.approx((0.0, 0.277533), abs=1e-6)
     assert Proportion(0, 0).interval() == (0.0, 1.0)

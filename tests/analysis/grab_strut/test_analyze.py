@@ -12,23 +12,25 @@ import os
 import pytest
 
 from analysis.agreement import ModelPrediction, agreement_rows
+from analysis.grab_strut import analyze as grab_strut_analyze
+from analysis.grab_strut import reliability as grab_strut
 from analysis.grab_strut.analyze import GrabStrutAnalysis, print_analysis
 from analysis.grab_strut.reliability import Optima
 from analysis.monte_carlo import Proportion
+from im_drake.cli import main
 from im_drake.design import Design
 from systems.case_study import NO_TASK
+from systems.grab_strut.primitives import all_cases
+from systems.grab_strut.scenario import GrabStrutScenario
+from tests.im_drake.commands import assert_one_line_error, run
 
 pytestmark = pytest.mark.drake
 
 
-@pytest.mark.drake
 def test_analyze_writes_the_table_the_optima_and_the_storm_models(
     tmp_path, capsys, monkeypatch
 ) -> None:
-    pytest.importorskip("pydrake")
     import stormpy
-
-    from im_drake.cli import main
 
     out = tmp_path / "analyze"
     argv = ["analyze", "--episodes", "2", "--workers", "2", "--out", str(out), "--no-progress"]
@@ -71,17 +73,9 @@ def test_analyze_writes_the_table_the_optima_and_the_storm_models(
     assert len(moves) == 2 and not (out / "optimum.json").exists()
 
 
-@pytest.mark.drake
 def test_analyze_reads_its_monte_carlo_from_a_cache_and_refuses_a_foreign_one(
     tmp_path, capsys, monkeypatch
 ) -> None:
-    pytest.importorskip("pydrake")
-    from analysis.grab_strut import analyze as grab_strut_analyze
-    from analysis.grab_strut import reliability as grab_strut
-    from im_drake.cli import main
-    from systems.grab_strut.primitives import all_cases
-    from systems.grab_strut.scenario import GrabStrutScenario
-
     cases = all_cases()
     keys = [grab_strut.case_key(case) for case in cases]
     models = {key: ModelPrediction(0.5, 0.4, "synthetic") for key in keys}
@@ -114,10 +108,8 @@ def test_analyze_reads_its_monte_carlo_from_a_cache_and_refuses_a_foreign_one(
     # refused before work:
     monkeypatch.setattr(grab_strut_analyze, "model_predictions", measured_again)
     other = tmp_path / "other"
-    assert main([*argv, "--out", str(other)]) == 2
-    err = capsys.readouterr().err
-    assert err.startswith("im-drake: error:") and err.count("\n") == 1
-    assert f"{cache}: not a Monte Carlo cache of im-drake" in err
+    code, _, err = run([*argv, "--out", str(other)], capsys)
+    assert_one_line_error(code, err, f"{cache}: not a Monte Carlo cache of im-drake")
     assert not other.exists()
 
 
@@ -186,16 +178,13 @@ def test_the_printed_analysis_counts_the_agreeing_rows_and_gives_each_state_s_op
 
 
 def test_analyze_refuses_a_table_twin_for_grab_strut(tmp_path, capsys, monkeypatch) -> None:
-    from analysis.grab_strut import analyze as grab_strut_analyze
-    from im_drake.cli import main
-
     def analyzed(*args, **kwargs):
         raise AssertionError("work done that the refusal should have saved")
 
     monkeypatch.setattr(grab_strut_analyze, "analyze_grab_strut", analyzed)
     out = tmp_path / "out"
-    code = main(["analyze", "--table", str(tmp_path / "twin.toml"), "--out", str(out)])
-    err = capsys.readouterr().err
-    assert code == 2 and err.count("\n") == 1
+    argv = ["analyze", "--table", str(tmp_path / "twin.toml"), "--out", str(out)]
+    code, _, err = run(argv, capsys)
+    assert_one_line_error(code, err)
     assert err.startswith("im-drake: error: --table: only the reactor's table twin is written")
     assert not out.exists()

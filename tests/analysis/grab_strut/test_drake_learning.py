@@ -79,9 +79,7 @@ class _Planted:
         return (Path.write_text, (self.marker, "code ran"))
 
 
-@pytest.mark.drake
 def test_learning_caches_are_data_never_code(tmp_path: Path) -> None:
-    pytest.importorskip("pydrake")
     marker = tmp_path / "marker"
     foreign = tmp_path / "drake-learning-event.npz"
     foreign.write_bytes(pickle.dumps({"fingerprint": {}, "result": _Planted(marker)}))

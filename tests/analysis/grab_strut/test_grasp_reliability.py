@@ -190,7 +190,6 @@ def test_rejects_unknown_cases() -> None:
 # --------------------------------------------------------------------------- against Drake
 
 
-@pytest.mark.drake
 def test_model_agrees_with_a_small_drake_monte_carlo() -> None:
     from analysis.monte_carlo import monte_carlo
     from systems.grab_strut.primitives import PrimitiveCase, PrimitiveTrials

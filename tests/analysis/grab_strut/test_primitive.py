@@ -12,13 +12,12 @@ from analysis.grab_strut.primitive import primitive_case, print_primitive
 from analysis.monte_carlo import Proportion
 from im_drake.cli import main
 from systems.grab_strut.primitives import PrimitiveCase
+from tests.im_drake.commands import assert_one_line_error, run
 
 pytestmark = pytest.mark.drake
 
 
-@pytest.mark.drake
 def test_primitive_prints_the_reliability_with_its_interval(capsys) -> None:
-    pytest.importorskip("pydrake")
     code = main(["primitive", "e4", "Paul", "--episodes", "3", "--no-progress"])
     out = capsys.readouterr().out
     assert code == 0
@@ -36,11 +35,8 @@ def test_primitive_prints_the_reliability_with_its_interval(capsys) -> None:
     ],
 )
 def test_primitive_rejects_bad_input_in_one_line(arguments: list[str], message: str, capsys):
-    pytest.importorskip("pydrake")
-    code = main(["primitive", *arguments, "--episodes", "1", "--no-progress"])
-    err = capsys.readouterr().err
-    assert code == 2
-    assert message in err and err.startswith("im-drake: error:") and err.count("\n") == 1
+    code, _, err = run(["primitive", *arguments, "--episodes", "1", "--no-progress"], capsys)
+    assert_one_line_error(code, err, message)
 
 
 def _arguments(event: str, algorithm: str, **given) -> argparse.Namespace:

@@ -123,11 +123,9 @@ STIFF = "[station.contact]\nstiffness_range = [1e12, 1e12]\n"
 minimum): a Drake fault inside e2 and e5."""
 
 
-@pytest.mark.drake
 def test_a_drake_fault_from_a_scenario_is_the_primitives_failure_and_the_run_goes_on(
     tmp_path: Path, capsys
 ) -> None:
-    pytest.importorskip("pydrake")
     scenario = tmp_path / "stiff.toml"
     scenario.write_text(STIFF)
     argv = ["primitive", "e2", "MSD4", "--episodes", "2", "--no-progress"]
@@ -148,11 +146,9 @@ def test_a_drake_fault_from_a_scenario_is_the_primitives_failure_and_the_run_goe
     assert moves and any(r["estimate"] > 0.0 for r in moves)  # the rest of the task still ran
 
 
-@pytest.mark.drake
 def test_a_drake_run_is_not_resumed_with_another_scenario(
     tmp_path: Path, capsys, monkeypatch
 ) -> None:
-    pytest.importorskip("pydrake")
     scenario = tmp_path / "stiff.toml"
     scenario.write_text(STIFF)
     out = tmp_path / "learn"

@@ -143,10 +143,8 @@ def test_the_command_line_records_a_replay(tmp_path, capsys):
     assert printed.count("\n  e") == 6
 
 
-@pytest.mark.drake
 @pytest.mark.parametrize("design", ["", "   "])
 def test_replay_refuses_an_empty_design(tmp_path: Path, capsys, design: str) -> None:
-    pytest.importorskip("pydrake")
     out = tmp_path / "episode.html"
     code, _, stderr = run(["replay", "--design", design, "--out", str(out)], capsys)
     assert_one_line_error(code, stderr, f"empty design {design!r}")
